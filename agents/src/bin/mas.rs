@@ -1,0 +1,153 @@
+//! `mas`: the in-process simulator, convergence study and initial-condition sweep.
+//!
+//! Exit status: 0 done, 1 I/O failure, 2 bad input (scenario, flags), 3 the run diverged.
+
+use agents::scenario::Scenario;
+use agents::sim::{self, Integrator, RunOptions};
+use agents::{output, study};
+use clap::{Args, Parser, Subcommand};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "mas", version, about = "Predefined-time consensus tracking (Zhu & Li 2025): in-process simulator")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Args, Clone)]
+struct ScenarioArgs {
+    /// Scenario file (TOML); default: the paper's example (launch_scripts/scenarios/paper.toml).
+    #[arg(long, value_name = "FILE")]
+    scenario: Option<PathBuf>,
+    /// Override a scenario value, e.g. --set controller.nu=8/121 --set timing.t_end=20.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run one scenario and write trajectories.csv, summary.json and plots.
+    Simulate {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// Output directory (default results/sim-<UTC timestamp>).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        #[arg(long, value_enum, default_value = "zoh")]
+        integrator: Integrator,
+        /// Write every N-th step to trajectories.csv (metrics always use every step).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+        every: u64,
+        /// Skip the PNG plots.
+        #[arg(long)]
+        no_plots: bool,
+    },
+    /// Rerun at dt, dt/2, dt/4, ... and print the discretisation error against coupled RK4.
+    Convergence {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// How many step sizes (dt / 2^l for l < levels).
+        #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(2..=8))]
+        levels: u32,
+    },
+    /// Run many random initial conditions in parallel and report the settling-time distribution.
+    Sweep {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// Distribution of every initial state, `uniform:LO:HI`.
+        #[arg(long, value_name = "uniform:LO:HI")]
+        initial: study::InitialDist,
+        #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+        runs: u64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Directory for sweep.csv and sweep.json (optional).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+    },
+}
+
+fn load(a: &ScenarioArgs) -> Result<Scenario, ExitCode> {
+    Scenario::load(a.scenario.as_deref(), &a.sets).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    })
+}
+
+fn io_fail(what: &str, path: &Path, e: impl std::fmt::Display) -> ExitCode {
+    eprintln!("error: cannot write {what} {}: {e}", path.display());
+    ExitCode::from(1)
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let r = match cli.cmd {
+        Cmd::Simulate { scenario, out, integrator, every, no_plots } => simulate(&scenario, out, integrator, every, no_plots),
+        Cmd::Convergence { scenario, levels } => convergence(&scenario, levels),
+        Cmd::Sweep { scenario, initial, runs, seed, out } => sweep(&scenario, initial, runs, seed, out),
+    };
+    r.unwrap_or_else(|code| code)
+}
+
+fn simulate(a: &ScenarioArgs, out: Option<PathBuf>, integrator: Integrator, every: u64, no_plots: bool) -> Result<ExitCode, ExitCode> {
+    let sc = load(a)?;
+    let out = out.unwrap_or_else(|| PathBuf::from(format!("results/sim-{}", study::utc_stamp())));
+    std::fs::create_dir_all(&out).map_err(|e| io_fail("directory", &out, e))?;
+    let bar = indicatif::ProgressBar::new(sc.steps + 1);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} simulating [{bar:40}] {percent}% ({eta} left)")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let progress = |k: u64| bar.set_position(k);
+    let show = sc.steps >= 200_000;
+    let res = sim::run(&sc, &RunOptions { integrator, record_every: every, progress: if show { Some(&progress) } else { None } });
+    bar.finish_and_clear();
+    let csv = out.join("trajectories.csv");
+    output::write_csv(&csv, &res.columns, &res.rows).map_err(|e| io_fail("trajectories", &csv, e))?;
+    let summary = out.join("summary.json");
+    output::Summary::new(&sc, &res, integrator.name(), "in-process")
+        .write(&summary)
+        .map_err(|e| io_fail("summary", &summary, e))?;
+    if !no_plots && res.row_count() > 1 {
+        match agents::report::plot_run(&out, &sc, &res) {
+            Ok(files) => tracing::info!("wrote {} plots", files.len()),
+            Err(e) => return Err(io_fail("plots in", &out, e)),
+        }
+    }
+    print!("{}", output::summary_table(&sc, &res));
+    println!("wrote {}", out.display());
+    Ok(if res.divergence.is_some() { ExitCode::from(3) } else { ExitCode::SUCCESS })
+}
+
+fn convergence(a: &ScenarioArgs, levels: u32) -> Result<ExitCode, ExitCode> {
+    let sc = load(a)?;
+    let table = study::convergence(&sc, levels).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    })?;
+    print!("{}", table.render());
+    Ok(if table.diverged() { ExitCode::from(3) } else { ExitCode::SUCCESS })
+}
+
+fn sweep(a: &ScenarioArgs, initial: study::InitialDist, runs: u64, seed: u64, out: Option<PathBuf>) -> Result<ExitCode, ExitCode> {
+    let sc = load(a)?;
+    let bar = indicatif::ProgressBar::new(runs);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} sweep [{bar:40}] {pos}/{len} runs ({eta} left)")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let rep = study::sweep(&sc, &initial, runs, seed, &|| bar.inc(1));
+    bar.finish_and_clear();
+    if let Some(dir) = out {
+        std::fs::create_dir_all(&dir).map_err(|e| io_fail("directory", &dir, e))?;
+        rep.write(&dir).map_err(|e| io_fail("sweep results in", &dir, e))?;
+    }
+    print!("{}", rep.render());
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,17 @@
+//! mas-consensus: adaptive fuzzy predefined-time consensus tracking of strict-feedback
+//! multi-agent systems (Zhu & Li, AIMS Mathematics 2025).
+//!
+//! The pure core (no I/O): [`law`], [`fuzzy`], [`controller`], [`graph`], [`plant`],
+//! [`scenario`], and the in-process simulator [`sim`].
+
+pub mod controller;
+pub mod error;
+pub mod fuzzy;
+pub mod graph;
+pub mod law;
+pub mod output;
+pub mod plant;
+pub mod scenario;
+pub mod report;
+pub mod sim;
+pub mod study;

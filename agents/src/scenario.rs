@@ -1,0 +1,537 @@
+//! Scenario files (TOML): parsing, `--set KEY=VALUE` overrides and validation. Every error
+//! names the field and the rule it breaks.
+
+use crate::controller::ControllerConfig;
+use crate::error::FieldError;
+use crate::fuzzy::{FuzzyBasis, MAX_RULES};
+use crate::graph::Graph;
+use crate::law::{LawKind, LawParams};
+use crate::plant::PlantModel;
+use leader::Trajectory;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// The paper's example, the default scenario (same file as `launch_scripts/scenarios/paper.toml`).
+pub const PAPER_TOML: &str = include_str!("../../launch_scripts/scenarios/paper.toml");
+
+/// Most steps one run may take.
+pub const MAX_STEPS: u64 = 2_000_000_000;
+
+// ---------------------------------------------------------------- file format
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    #[serde(default)]
+    pub name: Option<String>,
+    #[serde(default)]
+    pub description: Option<String>,
+    pub graph: GraphSpec,
+    #[serde(default)]
+    pub leader: Trajectory,
+    pub plant: PlantModel,
+    pub initial: InitialSpec,
+    pub controller: ControllerSpec,
+    pub timing: TimingSpec,
+    #[serde(default)]
+    pub simulation: SimulationSpec,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GraphSpec {
+    pub adjacency: Vec<Vec<f64>>,
+    pub leader: Vec<f64>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialSpec {
+    /// x_j(0), one row per follower.
+    pub x: Vec<Vec<f64>>,
+    #[serde(default)]
+    pub chi_hat: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSpec {
+    #[serde(default = "default_kind")]
+    pub kind: LawKind,
+    #[serde(rename = "T")]
+    pub t_pred: f64,
+    /// "k1/k2".
+    pub nu: String,
+    pub omega: f64,
+    pub varpi: f64,
+    #[serde(default)]
+    pub k2: Option<f64>,
+    #[serde(default)]
+    pub fuzzy: FuzzySpec,
+}
+
+fn default_kind() -> LawKind {
+    LawKind::Proposed
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FuzzySpec {
+    pub lo: f64,
+    pub hi: f64,
+    pub count: usize,
+    pub width: f64,
+}
+
+impl Default for FuzzySpec {
+    fn default() -> Self {
+        FuzzySpec { lo: -5.0, hi: 5.0, count: 11, width: 2.0 }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimingSpec {
+    pub dt: f64,
+    pub t_end: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimulationSpec {
+    /// A run is declared divergent once any |state| exceeds this.
+    #[serde(default = "default_bound")]
+    pub divergence_bound: f64,
+}
+
+fn default_bound() -> f64 {
+    1e6
+}
+
+impl Default for SimulationSpec {
+    fn default() -> Self {
+        SimulationSpec { divergence_bound: default_bound() }
+    }
+}
+
+// ---------------------------------------------------------------- errors
+
+#[derive(Debug)]
+pub enum ScenarioError {
+    Io { path: PathBuf, error: std::io::Error },
+    /// TOML syntax, or a value of the wrong type / an unknown key.
+    Parse { source: String, message: String },
+    /// A `--set` argument that cannot be applied.
+    Set { arg: String, message: String },
+    /// A value that breaks a rule.
+    Field { source: String, error: FieldError },
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ScenarioError::Io { path, error } => write!(f, "cannot read scenario {}: {error}", path.display()),
+            ScenarioError::Parse { source, message } => write!(f, "scenario {source}: {message}"),
+            ScenarioError::Set { arg, message } => write!(f, "--set {arg}: {message}"),
+            ScenarioError::Field { source, error } => write!(f, "scenario {source}: {error}"),
+        }
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+impl ScenarioError {
+    /// The field the error is about, when there is one.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            ScenarioError::Field { error, .. } => Some(&error.field),
+            _ => None,
+        }
+    }
+}
+
+// ---------------------------------------------------------------- resolved scenario
+
+/// nu = k1/k2 as written.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct NuFraction {
+    pub k1: u64,
+    pub k2: u64,
+}
+
+impl NuFraction {
+    pub fn value(&self) -> f64 {
+        self.k1 as f64 / self.k2 as f64
+    }
+
+    /// Parses "k1/k2" and checks k1 even, k2 odd, k1/k2 in (0, 1/e).
+    pub fn parse(s: &str) -> Result<NuFraction, FieldError> {
+        let bad = |m: String| FieldError::new("controller.nu", m);
+        let (a, b) = s.split_once('/').ok_or_else(|| {
+            bad(format!("must be a fraction \"k1/k2\" (k1 even, k2 odd, e.g. \"16/121\"), got \"{s}\""))
+        })?;
+        let parse = |t: &str, what: &str| {
+            t.trim().parse::<u64>().map_err(|_| bad(format!("{what} in \"{s}\" must be a positive integer, got \"{}\"", t.trim())))
+        };
+        let (k1, k2) = (parse(a, "k1")?, parse(b, "k2")?);
+        if k1 == 0 || k2 == 0 {
+            return Err(bad(format!("k1 and k2 must be positive, got \"{s}\"")));
+        }
+        if k1 % 2 != 0 || k2 % 2 != 1 {
+            return Err(bad(format!(
+                "k1 must be even and k2 odd so that 1 ± nu are ratios of odd integers (Section 4), got {k1}/{k2}"
+            )));
+        }
+        let nu = k1 as f64 / k2 as f64;
+        let e_inv = (-1f64).exp();
+        if nu >= e_inv {
+            return Err(bad(format!("must lie in (0, 1/e) = (0, {e_inv:.6}) (Lemma 2.7), got {k1}/{k2} = {nu}")));
+        }
+        Ok(NuFraction { k1, k2 })
+    }
+}
+
+impl fmt::Display for NuFraction {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}/{}", self.k1, self.k2)
+    }
+}
+
+/// A validated scenario, ready to run.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    /// Where it came from ("paper (built-in)" or a path), for messages.
+    pub source: String,
+    pub file: ScenarioFile,
+    pub graph: Graph,
+    pub leader: Trajectory,
+    pub plant: PlantModel,
+    pub law: LawParams,
+    pub nu: NuFraction,
+    pub fuzzy: FuzzyBasis,
+    /// Order n of every follower.
+    pub n: usize,
+    pub x0: Vec<Vec<f64>>,
+    pub chi_hat0: f64,
+    pub dt: f64,
+    pub t_end: f64,
+    /// Number of steps K: rows k = 0..=K with t_k = k dt.
+    pub steps: u64,
+    pub divergence_bound: f64,
+}
+
+fn positive(field: &str, v: f64) -> Result<(), FieldError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(FieldError::new(field, format!("must be a finite number > 0, got {v}")))
+    }
+}
+
+impl Scenario {
+    /// Loads `path` (or the built-in paper scenario) and applies `sets` ("key.path=value").
+    pub fn load(path: Option<&Path>, sets: &[String]) -> Result<Scenario, ScenarioError> {
+        let (source, text) = match path {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|error| ScenarioError::Io { path: p.to_path_buf(), error })?;
+                (p.display().to_string(), text)
+            }
+            None => ("paper (built-in)".to_string(), PAPER_TOML.to_string()),
+        };
+        Self::from_toml(&source, &text, sets)
+    }
+
+    /// Parses TOML text, applies overrides and validates.
+    pub fn from_toml(source: &str, text: &str, sets: &[String]) -> Result<Scenario, ScenarioError> {
+        let mut table: toml::Table =
+            text.parse().map_err(|e: toml::de::Error| ScenarioError::Parse { source: source.into(), message: e.to_string() })?;
+        for arg in sets {
+            apply_set(&mut table, arg)?;
+        }
+        let file: ScenarioFile = serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+            let path = e.path().to_string();
+            let inner = e.into_inner().to_string();
+            // toml appends "in `table`" lines; the path already says where.
+            let inner = inner.lines().next().unwrap_or_default().to_string();
+            let hint = if path == "controller.nu" { " (write nu as a fraction string, e.g. nu = \"16/121\")" } else { "" };
+            ScenarioError::Parse { source: source.into(), message: format!("{path}: {}{hint}", inner.trim_end()) }
+        })?;
+        Self::resolve(source, file).map_err(|error| ScenarioError::Field { source: source.into(), error })
+    }
+
+    /// Validates a parsed file and builds the run's objects.
+    pub fn resolve(source: &str, file: ScenarioFile) -> Result<Scenario, FieldError> {
+        let c = &file.controller;
+        let nu = NuFraction::parse(&c.nu)?;
+        positive("controller.T", c.t_pred)?;
+        positive("controller.omega", c.omega)?;
+        positive("controller.varpi", c.varpi)?;
+        if let Some(k2) = c.k2 {
+            positive("controller.k2", k2)?;
+        }
+        let f = &c.fuzzy;
+        if !(1..=MAX_RULES).contains(&f.count) {
+            return Err(FieldError::new("controller.fuzzy.count", format!("must be in 1..={MAX_RULES}, got {}", f.count)));
+        }
+        positive("controller.fuzzy.width", f.width)?;
+        if !f.lo.is_finite() || !f.hi.is_finite() || f.lo > f.hi || (f.lo == f.hi && f.count > 1) {
+            return Err(FieldError::new(
+                "controller.fuzzy.lo",
+                format!("must be finite with lo < hi (lo = hi only for count = 1), got lo = {}, hi = {}", f.lo, f.hi),
+            ));
+        }
+        let t = &file.timing;
+        positive("timing.dt", t.dt)?;
+        positive("timing.t_end", t.t_end)?;
+        if t.dt >= c.t_pred {
+            return Err(FieldError::new(
+                "timing.dt",
+                format!("must be smaller than the predefined time controller.T = {}, got {}", c.t_pred, t.dt),
+            ));
+        }
+        if t.dt > t.t_end {
+            return Err(FieldError::new("timing.dt", format!("must not exceed timing.t_end = {}, got {}", t.t_end, t.dt)));
+        }
+        let steps_f = (t.t_end / t.dt).round();
+        if steps_f > MAX_STEPS as f64 {
+            return Err(FieldError::new("timing.dt", format!("t_end/dt = {steps_f} steps exceeds the limit of {MAX_STEPS}")));
+        }
+        positive("simulation.divergence_bound", file.simulation.divergence_bound)?;
+
+        let graph = Graph::from_rows(&file.graph.adjacency, &file.graph.leader)?;
+        let nf = graph.len();
+        file.leader.validate().map_err(|e| FieldError::new(format!("leader.{}", e.field), e.message))?;
+        file.plant.validate(nf)?;
+        let n = file.plant.order();
+        let x0 = &file.initial.x;
+        if x0.len() != nf {
+            return Err(FieldError::new(
+                "initial.x",
+                format!("must have one row per follower (N = {nf} from graph.adjacency), got {} rows", x0.len()),
+            ));
+        }
+        for (j, row) in x0.iter().enumerate() {
+            if row.len() != n {
+                return Err(FieldError::new(
+                    format!("initial.x[{j}]"),
+                    format!("must have n = {n} entries (plant model {} has order {n}), got {}", file.plant.name(), row.len()),
+                ));
+            }
+            if let Some(i) = row.iter().position(|v| !v.is_finite()) {
+                return Err(FieldError::new(format!("initial.x[{j}][{i}]"), format!("must be finite, got {}", row[i])));
+            }
+        }
+        let chi0 = file.initial.chi_hat;
+        if !chi0.is_finite() || chi0 < 0.0 {
+            return Err(FieldError::new("initial.chi_hat", format!("must be finite and >= 0 (Lemma 2.6), got {chi0}")));
+        }
+        let law = LawParams::new(c.kind, c.t_pred, nu.value(), n, c.omega, c.varpi, c.k2);
+        Ok(Scenario {
+            source: source.to_string(),
+            graph,
+            leader: file.leader.clone(),
+            plant: file.plant.clone(),
+            law,
+            nu,
+            fuzzy: FuzzyBasis::new(f.lo, f.hi, f.count, f.width),
+            n,
+            x0: x0.clone(),
+            chi_hat0: chi0,
+            dt: t.dt,
+            t_end: t.t_end,
+            steps: steps_f as u64,
+            divergence_bound: file.simulation.divergence_bound,
+            file,
+        })
+    }
+
+    /// Number of followers N.
+    pub fn followers(&self) -> usize {
+        self.graph.len()
+    }
+
+    /// Predefined time T.
+    pub fn t_pred(&self) -> f64 {
+        self.file.controller.t_pred
+    }
+
+    /// Follower j's (0-based) controller configuration.
+    pub fn controller_config(&self, j: usize) -> ControllerConfig {
+        ControllerConfig {
+            law: self.law,
+            fuzzy: self.fuzzy.clone(),
+            n: self.n,
+            neighbours: self.graph.in_neighbours(j),
+            b: self.graph.b[j],
+            chi_hat0: self.chi_hat0,
+        }
+    }
+
+    /// The same scenario with another step (for convergence studies).
+    pub fn with_dt(&self, dt: f64) -> Result<Scenario, FieldError> {
+        let mut file = self.file.clone();
+        file.timing.dt = dt;
+        Scenario::resolve(&self.source, file)
+    }
+
+    /// The same scenario with other initial states.
+    pub fn with_initial(&self, x0: Vec<Vec<f64>>) -> Result<Scenario, FieldError> {
+        let mut file = self.file.clone();
+        file.initial.x = x0;
+        Scenario::resolve(&self.source, file)
+    }
+}
+
+/// Applies one `key.path=value` to the raw table. The value is read as a TOML value
+/// (`2`, `1e-4`, `"x"`, `[1, 2]`), and as a plain string when it is not one (`8/121`).
+fn apply_set(table: &mut toml::Table, arg: &str) -> Result<(), ScenarioError> {
+    let err = |m: String| ScenarioError::Set { arg: arg.to_string(), message: m };
+    let (key, raw) = arg.split_once('=').ok_or_else(|| err("expected KEY=VALUE, e.g. controller.nu=8/121".into()))?;
+    let key = key.trim();
+    let parts: Vec<&str> = key.split('.').collect();
+    if key.is_empty() || parts.iter().any(|p| p.is_empty()) {
+        return Err(err(format!("\"{key}\" is not a dotted key such as timing.dt")));
+    }
+    let value = match format!("v = {raw}").parse::<toml::Table>() {
+        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(raw.to_string())),
+        Err(_) => toml::Value::String(raw.trim().to_string()),
+    };
+    let mut cur = table;
+    for (i, p) in parts[..parts.len() - 1].iter().enumerate() {
+        let entry = cur.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        cur = match entry {
+            toml::Value::Table(t) => t,
+            _ => return Err(err(format!("{} is not a table, so it has no key {}", parts[..=i].join("."), parts[i + 1]))),
+        };
+    }
+    cur.insert(parts[parts.len() - 1].to_string(), value);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn load(sets: &[&str]) -> Result<Scenario, ScenarioError> {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        Scenario::load(None, &sets)
+    }
+
+    fn message(sets: &[&str]) -> String {
+        load(sets).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn paper_scenario_resolves() {
+        let s = load(&[]).unwrap();
+        assert_eq!((s.followers(), s.n, s.steps), (4, 2, 10_000));
+        assert_eq!(s.nu, NuFraction { k1: 16, k2: 121 });
+        assert_eq!(s.law.kind, LawKind::Proposed);
+        assert_eq!(s.graph.b.as_slice(), &[0.0, 1.0, 0.0, 0.0]);
+        assert_eq!(s.x0[3], vec![1.4, -0.6]);
+        assert_eq!(s.controller_config(2).neighbours, vec![(1, 1.0)]);
+    }
+
+    #[test]
+    fn set_overrides() {
+        let s = load(&["controller.nu=8/121", "controller.kind=baseline", "timing.dt=1e-4", "timing.t_end=20"]).unwrap();
+        assert_eq!(s.nu.to_string(), "8/121");
+        assert_eq!(s.law.kind, LawKind::Baseline);
+        assert_eq!((s.dt, s.t_end, s.steps), (1e-4, 20.0, 200_000));
+        let s = load(&["initial.x=[[0,0],[1,1],[2,2],[3,3]]"]).unwrap();
+        assert_eq!(s.x0[2], vec![2.0, 2.0]);
+    }
+
+    #[test]
+    fn nu_rules() {
+        assert_eq!(
+            message(&["controller.nu=3/121"]),
+            "scenario paper (built-in): controller.nu: k1 must be even and k2 odd so that 1 ± nu are ratios of odd integers (Section 4), got 3/121"
+        );
+        assert_eq!(
+            message(&["controller.nu=16/120"]),
+            "scenario paper (built-in): controller.nu: k1 must be even and k2 odd so that 1 ± nu are ratios of odd integers (Section 4), got 16/120"
+        );
+        assert!(message(&["controller.nu=2/5"]).contains("controller.nu: must lie in (0, 1/e) = (0, 0.367879) (Lemma 2.7), got 2/5 = 0.4"));
+        assert!(message(&["controller.nu=0/5"]).contains("controller.nu: k1 and k2 must be positive"));
+        assert!(message(&["controller.nu=x/5"]).contains("controller.nu: k1 in \"x/5\" must be a positive integer"));
+        assert!(message(&["controller.nu=0.13"]).contains("controller.nu: invalid type: floating point `0.13`, expected a string (write nu as a fraction string"));
+        assert!(message(&["controller.nu=abc"]).contains("controller.nu: must be a fraction \"k1/k2\""));
+    }
+
+    #[test]
+    fn positive_settings() {
+        for key in ["controller.T", "controller.omega", "controller.varpi", "timing.dt", "timing.t_end"] {
+            let m = message(&[&format!("{key}=0")]);
+            assert!(m.ends_with(&format!("{key}: must be a finite number > 0, got 0")), "{m}");
+            let m = message(&[&format!("{key}=-1.5")]);
+            assert!(m.ends_with(&format!("{key}: must be a finite number > 0, got -1.5")), "{m}");
+        }
+        assert!(message(&["timing.dt=nan"]).ends_with("timing.dt: must be a finite number > 0, got NaN"));
+        assert!(message(&["timing.dt=2.5"]).ends_with("timing.dt: must be smaller than the predefined time controller.T = 2, got 2.5"));
+        assert!(message(&["timing.dt=0.5", "timing.t_end=0.2"]).ends_with("timing.dt: must not exceed timing.t_end = 0.2, got 0.5"));
+    }
+
+    #[test]
+    fn graph_rules_reach_the_user() {
+        assert_eq!(
+            message(&["graph.leader=[0,0,0,0]"]),
+            "scenario paper (built-in): graph: follower 1 has no directed path from the leader (unreached followers: 1, 2, 3, 4); give some follower b_j > 0 and connect the rest through graph.adjacency"
+        );
+        assert!(message(&["graph.adjacency=[[1,1,0,0],[0,0,0,0],[0,1,0,0],[0,0,1,0]]"]).contains("graph.adjacency[0][0]: self-loop on follower 1"));
+        assert!(message(&["graph.adjacency=[[0,-1,0,0],[0,0,0,0],[0,1,0,0],[0,0,1,0]]"]).contains("graph.adjacency[0][1]: weights must be finite and >= 0, got -1"));
+        assert!(message(&["graph.adjacency=[[0,1,0],[0,0,0],[0,1,0]]"]).contains("graph.leader: must have 3 entries"));
+        assert!(message(&["graph.adjacency=[[0,1,0,0],[0,0,0],[0,1,0,0],[0,0,1,0]]"]).contains("graph.adjacency[1]: must have 4 entries"));
+    }
+
+    #[test]
+    fn initial_condition_rules() {
+        assert!(message(&["initial.x=[[0,0],[1,1],[2,2]]"]).ends_with(
+            "initial.x: must have one row per follower (N = 4 from graph.adjacency), got 3 rows"
+        ));
+        assert!(message(&["initial.x=[[0,0],[1,1,1],[2,2],[3,3]]"]).ends_with(
+            "initial.x[1]: must have n = 2 entries (plant model paper51 has order 2), got 3"
+        ));
+        assert!(message(&["initial.x=[[0,0],[1,1],[2,inf],[3,3]]"]).ends_with("initial.x[2][1]: must be finite, got inf"));
+        assert!(message(&["initial.chi_hat=-1"]).ends_with("initial.chi_hat: must be finite and >= 0 (Lemma 2.6), got -1"));
+    }
+
+    #[test]
+    fn unknown_keys_and_types() {
+        let m = message(&["controller.gain=3"]);
+        assert_eq!(
+            m,
+            "scenario paper (built-in): controller.gain: unknown field `gain`, expected one of `kind`, `T`, `nu`, `omega`, `varpi`, `k2`, `fuzzy`"
+        );
+        let m = message(&["timng.dt=3"]);
+        assert!(m.contains("unknown field `timng`"), "{m}");
+        let m = message(&["timing.dt=\"fast\""]);
+        assert!(m.contains("timing.dt: invalid type: string \"fast\", expected f64"), "{m}");
+        let m = message(&["plant.model=quadrotor"]);
+        assert!(m.contains("plant") && m.contains("unknown variant `quadrotor`"), "{m}");
+        let m = message(&["plant.gain=3"]);
+        assert!(m.contains("unknown field `gain`"), "{m}");
+        let m = message(&["timing.dt.x=3"]);
+        assert_eq!(m, "--set timing.dt.x=3: timing.dt is not a table, so it has no key x");
+        assert_eq!(message(&["timing.dt"]), "--set timing.dt: expected KEY=VALUE, e.g. controller.nu=8/121");
+        let e = Scenario::from_toml("x.toml", "graph = [", &[]).unwrap_err().to_string();
+        assert!(e.starts_with("scenario x.toml: TOML parse error at line 1"), "{e}");
+    }
+
+    #[test]
+    fn plant_rules() {
+        assert!(message(&["plant.c=[1,2]"]).ends_with("plant.c: must have 4 entries, got 2"));
+        assert!(message(&["plant.disturbance=[0.25]"]).ends_with("plant.disturbance: must have 2 entries, got 1"));
+        let m = message(&["plant.model=chain", "plant.order=1", "plant.disturbance=[]"]);
+        assert!(m.contains("unknown field `disturbance`") || m.contains("plant.order"), "{m}");
+        let m = message(&["plant={model=\"chain\", order=1}"]);
+        assert!(m.ends_with("plant.order: must be in 2..=8, got 1"), "{m}");
+    }
+
+    #[test]
+    fn missing_file_is_named() {
+        let e = Scenario::load(Some(Path::new("/nonexistent/s.toml")), &[]).unwrap_err().to_string();
+        assert!(e.starts_with("cannot read scenario /nonexistent/s.toml: "), "{e}");
+    }
+}
