@@ -12,12 +12,26 @@ pub fn spow(x: f64, p: f64) -> f64 {
     }
 }
 
+/// (sign(x)|x|^(1-nu), sign(x)|x|^(1+nu)) from one |x|^nu = exp(nu ln|x|): the two powers
+/// every level of the law needs, at the cost of one ln and one exp.
+#[inline]
+pub fn spow_pair(x: f64, nu: f64) -> (f64, f64) {
+    if x == 0.0 {
+        return (0.0, 0.0);
+    }
+    let a = x.abs();
+    let p = (nu * a.ln()).exp();
+    let sa = x.signum() * a;
+    (sa / p, sa * p)
+}
+
 /// Xi (4.8) (Lemma 2.7 with alpha = nu): continuous, with continuous derivative at |z| = nu.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Xi {
     pub nu: f64,
     pub m1: f64,
     pub m2: f64,
+    ln_nu: f64,
 }
 
 impl Xi {
@@ -25,17 +39,27 @@ impl Xi {
     pub fn new(nu: f64) -> Xi {
         let ln = nu.ln();
         let den = 1.0 - nu - nu * ln;
-        Xi { nu, m1: (-1.0 - ln) / den, m2: nu.powf(-2.0 * nu) / den }
+        Xi { nu, m1: (-1.0 - ln) / den, m2: nu.powf(-2.0 * nu) / den, ln_nu: ln }
     }
 
     /// Xi(z) (4.8).
     #[inline]
     pub fn xi_fn(&self, z: f64) -> f64 {
+        if z == 0.0 {
+            return 0.0;
+        }
+        let p = (self.nu * z.abs().ln()).exp();
+        self.xi_with(z, p)
+    }
+
+    /// Xi(z) given p = |z|^nu (z != 0): |z|^(1-nu) = |z|/p, |z|^(2-nu) = z^2/p.
+    #[inline]
+    fn xi_with(&self, z: f64, p: f64) -> f64 {
         let a = z.abs();
         if a >= self.nu {
-            spow(z, 1.0 - self.nu)
+            z / p
         } else {
-            self.m1 * spow(z, 2.0 - self.nu) + self.m2 * self.nu.powf(a) * z
+            self.m1 * z * a / p + self.m2 * (a * self.ln_nu).exp() * z
         }
     }
 
@@ -117,9 +141,13 @@ impl LawParams {
     /// proposed C(z) = (mu1/2) z + mu2 Xi(z) + mu3 z^(1+nu); baseline mu2 z^(1-nu) + mu3 z^(1+nu).
     #[inline]
     pub fn c_fn(&self, z: f64) -> f64 {
+        if z == 0.0 {
+            return 0.0;
+        }
+        let p = (self.nu * z.abs().ln()).exp();
         match self.kind {
-            LawKind::Proposed => 0.5 * self.mu1 * z + self.mu2 * self.xi.xi_fn(z) + self.mu3 * spow(z, 1.0 + self.nu),
-            LawKind::Baseline => self.mu2 * spow(z, 1.0 - self.nu) + self.mu3 * spow(z, 1.0 + self.nu),
+            LawKind::Proposed => 0.5 * self.mu1 * z + self.mu2 * self.xi.xi_with(z, p) + self.mu3 * z * p,
+            LawKind::Baseline => self.mu2 * z / p + self.mu3 * z * p,
         }
     }
 
@@ -130,10 +158,8 @@ impl LawParams {
     pub fn robust_and_adaptive(&self, z: f64, psi: f64, chi_hat: f64) -> (f64, f64) {
         let th = (z * psi / self.omega).tanh();
         let r = chi_hat * psi * th;
-        let rate = z * psi * th
-            - self.mu1 * chi_hat
-            - (self.mu2 / self.k2) * spow(chi_hat, 1.0 - self.nu)
-            - self.mu3 * spow(chi_hat, 1.0 + self.nu);
+        let (lo, hi) = spow_pair(chi_hat, self.nu);
+        let rate = z * psi * th - self.mu1 * chi_hat - (self.mu2 / self.k2) * lo - self.mu3 * hi;
         (r, rate)
     }
 }
@@ -152,6 +178,27 @@ mod tests {
         assert!((spow(-0.25, 1.0 - NU) + 0.25f64.powf(1.0 - NU)).abs() < 1e-15);
         assert!(spow(-1e-300, 1.0 - NU).is_finite());
         assert_eq!(spow(3.0, 1.0), 3.0);
+    }
+
+    #[test]
+    fn shared_powers_equal_powf() {
+        for x in [-37.5, -1.0, -0.2, -1e-9, 1e-300, 0.05, 0.132, 0.9, 4.0, 1e8] {
+            let (lo, hi) = spow_pair(x, NU);
+            // exp(nu ln|x|) carries the rounding of nu ln|x|: relative error ~ eps (1 + |ln x|)
+            let tol = 2.3e-16 * (1.0 + x.abs().ln().abs());
+            assert!((lo - spow(x, 1.0 - NU)).abs() <= tol * lo.abs(), "{x}");
+            assert!((hi - spow(x, 1.0 + NU)).abs() <= tol * hi.abs(), "{x}");
+        }
+        assert_eq!(spow_pair(0.0, NU), (0.0, 0.0));
+        let xi = Xi::new(NU);
+        for z in [-2.0f64, -0.1, -0.01, 0.001, 0.13, 0.2, 3.0] {
+            let reference = if z.abs() >= NU {
+                spow(z, 1.0 - NU)
+            } else {
+                xi.m1 * spow(z, 2.0 - NU) + xi.m2 * NU.powf(z.abs()) * z
+            };
+            assert!((xi.xi_fn(z) - reference).abs() <= 1e-15 * reference.abs(), "Xi({z})");
+        }
     }
 
     #[test]

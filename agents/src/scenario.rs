@@ -244,19 +244,31 @@ impl Scenario {
 
     /// Parses TOML text, applies overrides and validates.
     pub fn from_toml(source: &str, text: &str, sets: &[String]) -> Result<Scenario, ScenarioError> {
-        let mut table: toml::Table =
-            text.parse().map_err(|e: toml::de::Error| ScenarioError::Parse { source: source.into(), message: e.to_string() })?;
-        for arg in sets {
-            apply_set(&mut table, arg)?;
-        }
-        let file: ScenarioFile = serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
-            let path = e.path().to_string();
-            let inner = e.into_inner().to_string();
-            // toml appends "in `table`" lines; the path already says where.
-            let inner = inner.lines().next().unwrap_or_default().to_string();
-            let hint = if path == "controller.nu" { " (write nu as a fraction string, e.g. nu = \"16/121\")" } else { "" };
-            ScenarioError::Parse { source: source.into(), message: format!("{path}: {}{hint}", inner.trim_end()) }
-        })?;
+        let hint_for = |path: &str| if path == "controller.nu" { " (write nu as a fraction string, e.g. nu = \"16/121\")" } else { "" };
+        let file: ScenarioFile = if sets.is_empty() {
+            // straight from the text, so errors carry line and column
+            serde_path_to_error::deserialize(toml::Deserializer::new(text)).map_err(|e| {
+                let path = e.path().to_string();
+                let inner = e.into_inner().to_string();
+                let inner = inner.trim_end();
+                let message = if path == "." || path.is_empty() { inner.to_string() } else { format!("{path}: {inner}{}", hint_for(&path)) };
+                ScenarioError::Parse { source: source.into(), message }
+            })?
+        } else {
+            let mut table: toml::Table = text
+                .parse()
+                .map_err(|e: toml::de::Error| ScenarioError::Parse { source: source.into(), message: e.to_string() })?;
+            for arg in sets {
+                apply_set(&mut table, arg)?;
+            }
+            serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+                let path = e.path().to_string();
+                let inner = e.into_inner().to_string();
+                // toml appends "in `table`" lines; the path already says where.
+                let inner = inner.lines().next().unwrap_or_default().to_string();
+                ScenarioError::Parse { source: source.into(), message: format!("{path}: {}{}", inner.trim_end(), hint_for(&path)) }
+            })?
+        };
         Self::resolve(source, file).map_err(|error| ScenarioError::Field { source: source.into(), error })
     }
 
@@ -517,6 +529,11 @@ mod tests {
         assert_eq!(message(&["timing.dt"]), "--set timing.dt: expected KEY=VALUE, e.g. controller.nu=8/121");
         let e = Scenario::from_toml("x.toml", "graph = [", &[]).unwrap_err().to_string();
         assert!(e.starts_with("scenario x.toml: TOML parse error at line 1"), "{e}");
+        let e = Scenario::from_toml("x.toml", &PAPER_TOML.replace("varpi = 100.0", "varpi = 100.0\nvarpy = 1"), &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("scenario x.toml: controller.varpy: TOML parse error at line 47"), "{e}");
+        assert!(e.contains("unknown field `varpy`"), "{e}");
     }
 
     #[test]
