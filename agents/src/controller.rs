@@ -75,7 +75,14 @@ pub struct ControllerConfig {
 impl ControllerConfig {
     /// Evaluates the law at one instant (pure). `zeta` holds zeta_{j,1..n-1}; with `init` it
     /// is set to alpha level by level first (zeta(0) = alpha(0), (3.5)). Results go to `s`.
-    pub fn evaluate(&self, zeta: &mut [f64], chi_hat: &[f64], inp: &Inputs, init: bool, s: &mut Signals) {
+    pub fn evaluate(
+        &self,
+        zeta: &mut [f64],
+        chi_hat: &[f64],
+        inp: &Inputs,
+        init: bool,
+        s: &mut Signals,
+    ) {
         let n = self.n;
         let law = &self.law;
         let x = inp.x;
@@ -104,7 +111,11 @@ impl ControllerConfig {
         s.z[0] = z1;
         s.chi_hat_dot[0] = rate;
         // With every link removed the follower knows nothing: z1 = 0 and alpha_{j,1} = 0.
-        s.alpha[0] = if degree > 0.0 { (law.c_fn(z1) + r + 0.5 * z1 + lambda) / degree } else { 0.0 };
+        s.alpha[0] = if degree > 0.0 {
+            (law.c_fn(z1) + r + 0.5 * z1 + lambda) / degree
+        } else {
+            0.0
+        };
         if init {
             zeta[0] = s.alpha[0];
         }
@@ -172,7 +183,13 @@ impl FollowerController {
     /// first step's zeta(0) = alpha(0)).
     pub fn step(&mut self, inp: &Inputs) -> &Signals {
         let n = self.config.n;
-        self.config.evaluate(&mut self.zeta[..n - 1], &self.chi_hat[..n], inp, !self.initialised, &mut self.signals);
+        self.config.evaluate(
+            &mut self.zeta[..n - 1],
+            &self.chi_hat[..n],
+            inp,
+            !self.initialised,
+            &mut self.signals,
+        );
         self.initialised = true;
         &self.signals
     }
@@ -230,7 +247,13 @@ mod tests {
         let xk = [0.6, -0.9];
         let leader = [-1.0, 0.5];
         let s = c
-            .step(&Inputs { x: &x, neighbours: &xk, active: &[true], leader: &leader, leader_active: true })
+            .step(&Inputs {
+                x: &x,
+                neighbours: &xk,
+                active: &[true],
+                leader: &leader,
+                leader_active: true,
+            })
             .clone();
         let z1: f64 = 0.6 - (-1.2);
         assert_eq!(s.z[0], z1);
@@ -245,9 +268,15 @@ mod tests {
         assert_eq!(s.zeta_dot[0], 0.0);
         let z2 = 1.0 - alpha1;
         assert!((s.z[1] - z2).abs() < 1e-12);
-        let c_z2 = p.mu1 / 2.0 * z2 + p.mu2 * xi.xi_fn(z2) + p.mu3 * crate::law::spow(z2, 1.0 + p.nu);
+        let c_z2 =
+            p.mu1 / 2.0 * z2 + p.mu2 * xi.xi_fn(z2) + p.mu3 * crate::law::spow(z2, 1.0 + p.nu);
         // u = -[C(z2) + R2 - (d+b) z1 - zeta'] with R2 = 0
-        assert!((s.u - -(c_z2 - z1)).abs() < 1e-9, "{} vs {}", s.u, -(c_z2 - z1));
+        assert!(
+            (s.u - -(c_z2 - z1)).abs() < 1e-9,
+            "{} vs {}",
+            s.u,
+            -(c_z2 - z1)
+        );
         // chi_hat' = z psi tanh(z psi / omega) at chi_hat = 0
         let psi1 = s.psi[0];
         assert!((s.chi_hat_dot[0] - z1 * psi1 * (z1 * psi1 / 0.01).tanh()).abs() < 1e-12);
@@ -257,7 +286,13 @@ mod tests {
     #[test]
     fn advance_is_forward_euler_and_reset_restores() {
         let mut c = follower1();
-        let inp = Inputs { x: &[-1.2, 1.0], neighbours: &[0.6, -0.9], active: &[true], leader: &[0.0, 0.0], leader_active: true };
+        let inp = Inputs {
+            x: &[-1.2, 1.0],
+            neighbours: &[0.6, -0.9],
+            active: &[true],
+            leader: &[0.0, 0.0],
+            leader_active: true,
+        };
         let s = c.step(&inp).clone();
         c.advance(1e-3);
         assert_eq!(c.zeta()[0], s.zeta[0] + 1e-3 * s.zeta_dot[0]);
@@ -275,7 +310,13 @@ mod tests {
     fn disconnected_links_leave_the_sum() {
         let mut c = follower1();
         let s = c
-            .step(&Inputs { x: &[-1.2, 1.0], neighbours: &[0.6, -0.9], active: &[false], leader: &[0.0, 0.0], leader_active: true })
+            .step(&Inputs {
+                x: &[-1.2, 1.0],
+                neighbours: &[0.6, -0.9],
+                active: &[false],
+                leader: &[0.0, 0.0],
+                leader_active: true,
+            })
             .clone();
         assert_eq!((s.z[0], s.degree, s.alpha[0]), (0.0, 0.0, 0.0));
         assert!(s.u.is_finite());
@@ -292,7 +333,13 @@ mod tests {
             chi_hat0: 0.0,
         });
         let s = c
-            .step(&Inputs { x: &[0.1, 0.2, 0.3], neighbours: &[], active: &[], leader: &[0.4, 0.1, 0.0], leader_active: true })
+            .step(&Inputs {
+                x: &[0.1, 0.2, 0.3],
+                neighbours: &[],
+                active: &[],
+                leader: &[0.4, 0.1, 0.0],
+                leader_active: true,
+            })
             .clone();
         assert_eq!(s.degree, 2.0);
         assert_eq!(s.zeta, s.alpha);

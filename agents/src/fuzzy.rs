@@ -32,9 +32,15 @@ impl FuzzyBasis {
         let centres = if count == 1 {
             vec![0.5 * (lo + hi)]
         } else {
-            (0..count).map(|s| hi - (hi - lo) * s as f64 / (count - 1) as f64).collect()
+            (0..count)
+                .map(|s| hi - (hi - lo) * s as f64 / (count - 1) as f64)
+                .collect()
         };
-        let spacing = if count > 1 { (hi - lo) / (count - 1) as f64 } else { 0.0 };
+        let spacing = if count > 1 {
+            (hi - lo) / (count - 1) as f64
+        } else {
+            0.0
+        };
         let inv_w2 = 1.0 / (width * width);
         let level = |l: usize, k: f64| (-k * (l + 1) as f64 * inv_w2 * spacing * spacing).exp();
         FuzzyBasis {
@@ -90,7 +96,13 @@ impl FuzzyBasis {
             let h = self.spacing;
             // nearest centre (index grows as the centre decreases); e = 1 there, < 1 elsewhere
             let pos = ((self.hi - m) / h).round();
-            let star = if pos.is_nan() || pos <= 0.0 { 0 } else if pos >= (r - 1) as f64 { r - 1 } else { pos as usize };
+            let star = if pos.is_nan() || pos <= 0.0 {
+                0
+            } else if pos >= (r - 1) as f64 {
+                r - 1
+            } else {
+                pos as usize
+            };
             let d0 = self.centres[star] - m;
             let (e_h, q) = (self.e_h[l], self.q[l]);
             let (mut sum, mut sq) = (1.0, 1.0);
@@ -101,7 +113,10 @@ impl FuzzyBasis {
                 let g = (-t).exp();
                 (e_h / g, e_h * g)
             } else {
-                ((-a * (h * h - 2.0 * h * d0)).exp(), (-a * (h * h + 2.0 * h * d0)).exp())
+                (
+                    (-a * (h * h - 2.0 * h * d0)).exp(),
+                    (-a * (h * h + 2.0 * h * d0)).exp(),
+                )
             };
             // towards smaller centres: exponent steps -a((d0 - k h)^2 - (d0 - (k-1) h)^2)
             let mut ratio = up;
@@ -141,7 +156,11 @@ mod tests {
         let w: Vec<f64> = b
             .centres()
             .iter()
-            .map(|c| xbar.iter().map(|x| (-((x - c) / 2.0).powi(2)).exp()).product())
+            .map(|c| {
+                xbar.iter()
+                    .map(|x| (-((x - c) / 2.0).powi(2)).exp())
+                    .product()
+            })
             .collect();
         let s: f64 = w.iter().sum();
         w.iter().map(|v| v / s).collect()
@@ -150,7 +169,10 @@ mod tests {
     #[test]
     fn paper_centres() {
         let b = FuzzyBasis::paper();
-        assert_eq!(b.centres(), &[5.0, 4.0, 3.0, 2.0, 1.0, 0.0, -1.0, -2.0, -3.0, -4.0, -5.0]);
+        assert_eq!(
+            b.centres(),
+            &[5.0, 4.0, 3.0, 2.0, 1.0, 0.0, -1.0, -2.0, -3.0, -4.0, -5.0]
+        );
     }
 
     #[test]
@@ -187,9 +209,22 @@ mod tests {
 
     #[test]
     fn psi_recurrence_equals_the_direct_softmax() {
-        for b in [FuzzyBasis::paper(), FuzzyBasis::new(-3.0, 7.0, 6, 1.3), FuzzyBasis::new(0.0, 0.0, 1, 1.0), FuzzyBasis::new(-5.0, 5.0, 11, 0.05)] {
+        for b in [
+            FuzzyBasis::paper(),
+            FuzzyBasis::new(-3.0, 7.0, 6, 1.3),
+            FuzzyBasis::new(0.0, 0.0, 1, 1.0),
+            FuzzyBasis::new(-5.0, 5.0, 11, 0.05),
+        ] {
             let r = b.centres().len();
-            for x in [[0.0, 0.0, 0.0], [-1.2, 1.0, 0.3], [5.5, -7.0, 2.0], [60.0, -40.0, 100.0], [-1e3, 1e3, 3.0], [2.5, 2.5, 2.5], [1e5, -3e4, 0.0]] {
+            for x in [
+                [0.0, 0.0, 0.0],
+                [-1.2, 1.0, 0.3],
+                [5.5, -7.0, 2.0],
+                [60.0, -40.0, 100.0],
+                [-1e3, 1e3, 3.0],
+                [2.5, 2.5, 2.5],
+                [1e5, -3e4, 0.0],
+            ] {
                 let mut psi = [0.0; 3];
                 b.psi_levels(&x, &mut psi);
                 let mut phi = vec![0.0; r];
@@ -198,7 +233,12 @@ mod tests {
                     let norm = phi.iter().map(|v| v * v).sum::<f64>().sqrt();
                     // the direct softmax loses ~x^2 eps in its logits; the recurrence does not
                     let tol = 1e-14 + 1e-16 * x.iter().map(|v| v * v).fold(0.0, f64::max);
-                    assert!((psi[i - 1] - (norm + 1.0)).abs() < tol, "{x:?} level {i}: {} vs {}", psi[i - 1], norm + 1.0);
+                    assert!(
+                        (psi[i - 1] - (norm + 1.0)).abs() < tol,
+                        "{x:?} level {i}: {} vs {}",
+                        psi[i - 1],
+                        norm + 1.0
+                    );
                 }
             }
         }

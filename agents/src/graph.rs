@@ -18,23 +18,35 @@ impl Graph {
     pub fn from_rows(adjacency: &[Vec<f64>], leader: &[f64]) -> Result<Graph, FieldError> {
         let n = adjacency.len();
         if n == 0 {
-            return Err(FieldError::new("graph.adjacency", "must have at least one row (one per follower)"));
+            return Err(FieldError::new(
+                "graph.adjacency",
+                "must have at least one row (one per follower)",
+            ));
         }
         for (j, row) in adjacency.iter().enumerate() {
             if row.len() != n {
                 return Err(FieldError::new(
                     format!("graph.adjacency[{j}]"),
-                    format!("must have {n} entries (the matrix is N x N with N = {n} rows), got {}", row.len()),
+                    format!(
+                        "must have {n} entries (the matrix is N x N with N = {n} rows), got {}",
+                        row.len()
+                    ),
                 ));
             }
         }
         if leader.len() != n {
             return Err(FieldError::new(
                 "graph.leader",
-                format!("must have {n} entries (b_j for each of the N = {n} followers), got {}", leader.len()),
+                format!(
+                    "must have {n} entries (b_j for each of the N = {n} followers), got {}",
+                    leader.len()
+                ),
             ));
         }
-        let g = Graph { a: DMatrix::from_fn(n, n, |j, k| adjacency[j][k]), b: DVector::from_column_slice(leader) };
+        let g = Graph {
+            a: DMatrix::from_fn(n, n, |j, k| adjacency[j][k]),
+            b: DVector::from_column_slice(leader),
+        };
         g.validate()?;
         Ok(g)
     }
@@ -57,24 +69,37 @@ impl Graph {
                 let w = self.a[(j, k)];
                 let field = format!("graph.adjacency[{j}][{k}]");
                 if !w.is_finite() || w < 0.0 {
-                    return Err(FieldError::new(field, format!("weights must be finite and >= 0, got {w}")));
+                    return Err(FieldError::new(
+                        field,
+                        format!("weights must be finite and >= 0, got {w}"),
+                    ));
                 }
                 if j == k && w != 0.0 {
                     return Err(FieldError::new(
                         field,
-                        format!("self-loop on follower {}: the diagonal must be 0, got {w}", j + 1),
+                        format!(
+                            "self-loop on follower {}: the diagonal must be 0, got {w}",
+                            j + 1
+                        ),
                     ));
                 }
             }
             let w = self.b[j];
             if !w.is_finite() || w < 0.0 {
-                return Err(FieldError::new(format!("graph.leader[{j}]"), format!("weights must be finite and >= 0, got {w}")));
+                return Err(FieldError::new(
+                    format!("graph.leader[{j}]"),
+                    format!("weights must be finite and >= 0, got {w}"),
+                ));
             }
         }
         let reached = self.reachable_from_leader();
         if let Some(j) = reached.iter().position(|r| !r) {
-            let missing: Vec<String> =
-                reached.iter().enumerate().filter(|(_, r)| !**r).map(|(j, _)| (j + 1).to_string()).collect();
+            let missing: Vec<String> = reached
+                .iter()
+                .enumerate()
+                .filter(|(_, r)| !**r)
+                .map(|(j, _)| (j + 1).to_string())
+                .collect();
             return Err(FieldError::new(
                 "graph",
                 format!(
@@ -93,9 +118,9 @@ impl Graph {
         let mut seen: Vec<bool> = (0..n).map(|j| self.b[j] > 0.0).collect();
         let mut stack: Vec<usize> = (0..n).filter(|&j| seen[j]).collect();
         while let Some(k) = stack.pop() {
-            for j in 0..n {
-                if !seen[j] && self.a[(j, k)] > 0.0 {
-                    seen[j] = true;
+            for (j, s) in seen.iter_mut().enumerate() {
+                if !*s && self.a[(j, k)] > 0.0 {
+                    *s = true;
                     stack.push(j);
                 }
             }
@@ -105,7 +130,10 @@ impl Graph {
 
     /// In-neighbours N_j of follower j with weights: [(k, a_jk)] for a_jk > 0.
     pub fn in_neighbours(&self, j: usize) -> Vec<(usize, f64)> {
-        (0..self.len()).filter(|&k| self.a[(j, k)] > 0.0).map(|k| (k, self.a[(j, k)])).collect()
+        (0..self.len())
+            .filter(|&k| self.a[(j, k)] > 0.0)
+            .map(|k| (k, self.a[(j, k)]))
+            .collect()
     }
 
     /// In-degree d_j = sum_k a_jk.
@@ -125,7 +153,12 @@ mod tests {
     use super::*;
 
     fn paper_rows() -> Vec<Vec<f64>> {
-        vec![vec![0., 1., 0., 0.], vec![0., 0., 0., 0.], vec![0., 1., 0., 0.], vec![0., 0., 1., 0.]]
+        vec![
+            vec![0., 1., 0., 0.],
+            vec![0., 0., 0., 0.],
+            vec![0., 1., 0., 0.],
+            vec![0., 0., 1., 0.],
+        ]
     }
 
     #[test]
@@ -136,7 +169,13 @@ mod tests {
         assert_eq!(g.in_neighbours(3), vec![(2, 1.0)]);
         let l = g.laplacian();
         // the paper's L, Section 5
-        let expect = DMatrix::from_row_slice(4, 4, &[1., -1., 0., 0., 0., 0., 0., 0., 0., -1., 1., 0., 0., 0., -1., 1.]);
+        let expect = DMatrix::from_row_slice(
+            4,
+            4,
+            &[
+                1., -1., 0., 0., 0., 0., 0., 0., 0., -1., 1., 0., 0., 0., -1., 1.,
+            ],
+        );
         assert_eq!(l, expect);
     }
 
@@ -144,19 +183,30 @@ mod tests {
     fn errors_name_field_and_rule() {
         let e = Graph::from_rows(&paper_rows(), &[0., 0., 0., 0.]).unwrap_err();
         assert_eq!(e.field, "graph");
-        assert!(e.message.starts_with("follower 1 has no directed path from the leader (unreached followers: 1, 2, 3, 4)"));
+        assert!(e.message.starts_with(
+            "follower 1 has no directed path from the leader (unreached followers: 1, 2, 3, 4)"
+        ));
         let mut rows = paper_rows();
         rows[2][2] = 1.0;
         let e = Graph::from_rows(&rows, &[0., 1., 0., 0.]).unwrap_err();
-        assert_eq!(e.to_string(), "graph.adjacency[2][2]: self-loop on follower 3: the diagonal must be 0, got 1");
+        assert_eq!(
+            e.to_string(),
+            "graph.adjacency[2][2]: self-loop on follower 3: the diagonal must be 0, got 1"
+        );
         let mut rows = paper_rows();
         rows[0][1] = -0.5;
         let e = Graph::from_rows(&rows, &[0., 1., 0., 0.]).unwrap_err();
-        assert_eq!(e.to_string(), "graph.adjacency[0][1]: weights must be finite and >= 0, got -0.5");
+        assert_eq!(
+            e.to_string(),
+            "graph.adjacency[0][1]: weights must be finite and >= 0, got -0.5"
+        );
         let mut rows = paper_rows();
         rows[1].pop();
         let e = Graph::from_rows(&rows, &[0., 1., 0., 0.]).unwrap_err();
-        assert_eq!(e.to_string(), "graph.adjacency[1]: must have 4 entries (the matrix is N x N with N = 4 rows), got 3");
+        assert_eq!(
+            e.to_string(),
+            "graph.adjacency[1]: must have 4 entries (the matrix is N x N with N = 4 rows), got 3"
+        );
         let e = Graph::from_rows(&paper_rows(), &[0., 1., 0.]).unwrap_err();
         assert_eq!(e.field, "graph.leader");
         let e = Graph::from_rows(&paper_rows(), &[0., f64::NAN, 0., 0.]).unwrap_err();
@@ -168,6 +218,10 @@ mod tests {
         // 1 hears the leader, 2 -> 1 only: 2 is unreached (edges are directed)
         let rows = vec![vec![0., 1.], vec![0., 0.]];
         let e = Graph::from_rows(&rows, &[1., 0.]).unwrap_err();
-        assert!(e.message.starts_with("follower 2 has no directed path"), "{}", e.message);
+        assert!(
+            e.message.starts_with("follower 2 has no directed path"),
+            "{}",
+            e.message
+        );
     }
 }

@@ -66,7 +66,9 @@ impl Derived {
             m1: sc.law.xi.m1,
             m2: sc.law.xi.m2,
             steps: sc.steps,
-            laplacian: (0..l.nrows()).map(|r| l.row(r).iter().copied().collect()).collect(),
+            laplacian: (0..l.nrows())
+                .map(|r| l.row(r).iter().copied().collect())
+                .collect(),
         }
     }
 }
@@ -98,7 +100,8 @@ impl<'a> Summary<'a> {
             run,
             t_pred: sc.t_pred(),
             nu: sc.nu.to_string(),
-            all_settled_within_t: res.divergence.is_none() && res.summary.iter().all(|f| f.settled_within_t),
+            all_settled_within_t: res.divergence.is_none()
+                && res.summary.iter().all(|f| f.settled_within_t),
             worst_settling_time_s: res.worst_settling_time(),
             followers: &res.summary,
             divergence: res.divergence.as_ref(),
@@ -134,19 +137,25 @@ pub fn summary_table(sc: &Scenario, res: &RunResult) -> String {
         sc.t_end
     ));
     s.push_str("follower | settling time t_s [s] | t_s <= T | max |z1| on [T, t_end] | max |u|\n");
-    s.push_str("---------+-----------------------+----------+------------------------+-----------\n");
+    s.push_str(
+        "---------+-----------------------+----------+------------------------+-----------\n",
+    );
     for f in &res.summary {
         s.push_str(&format!(
             "{:>8} | {:>21} | {:>8} | {:>22} | {:>9.3}\n",
             f.agent,
             opt(f.settling_time_s, 3),
             if f.settled_within_t { "yes" } else { "no" },
-            f.max_abs_z1_after_t.map_or("-".to_string(), |v| format!("{v:.6}")),
+            f.max_abs_z1_after_t
+                .map_or("-".to_string(), |v| format!("{v:.6}")),
             f.max_abs_u
         ));
     }
     if let Some(d) = &res.divergence {
-        s.push_str(&format!("DIVERGED: follower {} at t = {} s (step {}): {}\n", d.agent, d.time_s, d.step, d.reason));
+        s.push_str(&format!(
+            "DIVERGED: follower {} at t = {} s (step {}): {}\n",
+            d.agent, d.time_s, d.step, d.reason
+        ));
     }
     s
 }

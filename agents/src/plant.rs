@@ -51,7 +51,10 @@ pub type Tau = [f64; MAX_ORDER];
 impl PlantModel {
     /// The paper's (5.1) with its parameters.
     pub fn paper() -> Self {
-        PlantModel::Paper51 { c: Vec::new(), disturbance: paper_disturbance() }
+        PlantModel::Paper51 {
+            c: Vec::new(),
+            disturbance: paper_disturbance(),
+        }
     }
 
     /// Order n of every follower.
@@ -75,18 +78,25 @@ impl PlantModel {
     /// Checks the parameters against the number of followers; errors name `plant.<field>`.
     pub fn validate(&self, followers: usize) -> Result<(), crate::error::FieldError> {
         use crate::error::FieldError;
-        let check_vec = |name: &str, v: &[f64], len: usize, allow_empty: bool| -> Result<(), FieldError> {
-            if v.is_empty() && allow_empty {
-                return Ok(());
-            }
-            if v.len() != len {
-                return Err(FieldError::new(format!("plant.{name}"), format!("must have {len} entries, got {}", v.len())));
-            }
-            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-                return Err(FieldError::new(format!("plant.{name}[{i}]"), format!("must be finite, got {}", v[i])));
-            }
-            Ok(())
-        };
+        let check_vec =
+            |name: &str, v: &[f64], len: usize, allow_empty: bool| -> Result<(), FieldError> {
+                if v.is_empty() && allow_empty {
+                    return Ok(());
+                }
+                if v.len() != len {
+                    return Err(FieldError::new(
+                        format!("plant.{name}"),
+                        format!("must have {len} entries, got {}", v.len()),
+                    ));
+                }
+                if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                    return Err(FieldError::new(
+                        format!("plant.{name}[{i}]"),
+                        format!("must be finite, got {}", v[i]),
+                    ));
+                }
+                Ok(())
+            };
         match self {
             PlantModel::Paper51 { c, disturbance } => {
                 check_vec("c", c, followers, true)?;
@@ -98,7 +108,10 @@ impl PlantModel {
             }
             PlantModel::Chain { order } => {
                 if !(2..=MAX_ORDER).contains(order) {
-                    return Err(FieldError::new("plant.order", format!("must be in 2..={MAX_ORDER}, got {order}")));
+                    return Err(FieldError::new(
+                        "plant.order",
+                        format!("must be in 2..={MAX_ORDER}, got {order}"),
+                    ));
                 }
                 Ok(())
             }
@@ -167,7 +180,11 @@ impl PlantModel {
     /// times t, t + h/2, t + h once and shared.
     pub fn rk4_step_all(&self, t: f64, h: f64, x: &mut [f64], u: &[f64]) {
         let n = self.order();
-        let taus = [self.disturbance(t), self.disturbance(t + 0.5 * h), self.disturbance(t + h)];
+        let taus = [
+            self.disturbance(t),
+            self.disturbance(t + 0.5 * h),
+            self.disturbance(t + h),
+        ];
         for (j, xj) in x.chunks_exact_mut(n).enumerate() {
             self.rk4_with(&taus, j, h, xj, u[j]);
         }
@@ -175,7 +192,11 @@ impl PlantModel {
 
     /// The same step for one follower (what a plant serving one agent at a time does).
     pub fn rk4_step(&self, j: usize, t: f64, h: f64, x: &mut [f64], u: f64) {
-        let taus = [self.disturbance(t), self.disturbance(t + 0.5 * h), self.disturbance(t + h)];
+        let taus = [
+            self.disturbance(t),
+            self.disturbance(t + 0.5 * h),
+            self.disturbance(t + h),
+        ];
         self.rk4_with(&taus, j, h, x, u);
     }
 
@@ -249,7 +270,10 @@ mod tests {
             (x[0] - e[0]).abs().max((x[1] - e[1]).abs())
         };
         let ratio = err(0.1) / err(0.05);
-        assert!(ratio > 25.0 && ratio < 40.0, "one-step error ratio {ratio}, expected ~32");
+        assert!(
+            ratio > 25.0 && ratio < 40.0,
+            "one-step error ratio {ratio}, expected ~32"
+        );
     }
 
     #[test]

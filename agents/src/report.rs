@@ -1,8 +1,79 @@
-//! Bridges a run to the plots.
+//! Turns a run's recorded rows into the figures of [`crate::plot`].
+
+use crate::plot::{self, FollowerTrace, Interval, PlotError, PlotInput};
 use crate::scenario::Scenario;
 use crate::sim::RunResult;
 use std::path::{Path, PathBuf};
 
-pub fn plot_run(_dir: &Path, _sc: &Scenario, _res: &RunResult) -> Result<Vec<PathBuf>, String> {
-    Err("plots not built yet".into())
+/// Writes z1.png, outputs.png, control.png, chi_hat.png and filter.png for a run;
+/// `shaded[j]` holds follower j's fault intervals (may be empty).
+pub fn plot_run_shaded(
+    dir: &Path,
+    sc: &Scenario,
+    res: &RunResult,
+    shaded: &[Vec<Interval>],
+    what: &str,
+) -> Result<Vec<PathBuf>, PlotError> {
+    let col = |name: &str| res.column(name).unwrap_or_default();
+    let t = col("t");
+    let y0 = col("y0");
+    let n = sc.n;
+    struct Cols {
+        y: Vec<f64>,
+        z1: Vec<f64>,
+        u: Vec<f64>,
+        chi: Vec<Vec<f64>>,
+        alpha1: Vec<f64>,
+        zeta1: Vec<f64>,
+    }
+    let cols: Vec<Cols> = (1..=sc.followers())
+        .map(|j| Cols {
+            y: col(&format!("x{j}_1")),
+            z1: col(&format!("z{j}_1")),
+            u: col(&format!("u{j}")),
+            chi: (1..=n).map(|i| col(&format!("chi_hat{j}_{i}"))).collect(),
+            alpha1: col(&format!("alpha{j}_1")),
+            zeta1: col(&format!("zeta{j}_1")),
+        })
+        .collect();
+    let followers = cols
+        .iter()
+        .enumerate()
+        .map(|(j, c)| FollowerTrace {
+            index: j + 1,
+            y: &c.y,
+            z1: &c.z1,
+            u: &c.u,
+            chi_hat: c.chi.iter().map(|v| v.as_slice()).collect(),
+            alpha1: &c.alpha1,
+            zeta1: &c.zeta1,
+            shaded: shaded.get(j).cloned().unwrap_or_default(),
+        })
+        .collect();
+    let law = match sc.law.kind {
+        crate::law::LawKind::Proposed => "proposed law (4.32)",
+        crate::law::LawKind::Baseline => "comparison law (5.2)",
+    };
+    let input = PlotInput {
+        t: &t,
+        y0: &y0,
+        nu: sc.law.nu,
+        nu_label: sc.nu.to_string(),
+        t_pred: sc.t_pred(),
+        title: format!(
+            "{law}, T = {} s, nu = {}, N = {}, n = {}, dt = {}, {what}",
+            sc.t_pred(),
+            sc.nu,
+            sc.followers(),
+            n,
+            sc.dt
+        ),
+        followers,
+    };
+    plot::write_plots(dir, &input)
+}
+
+/// [`plot_run_shaded`] with no fault intervals.
+pub fn plot_run(dir: &Path, sc: &Scenario, res: &RunResult) -> Result<Vec<PathBuf>, PlotError> {
+    plot_run_shaded(dir, sc, res, &[], "in-process")
 }

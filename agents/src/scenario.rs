@@ -86,7 +86,12 @@ pub struct FuzzySpec {
 
 impl Default for FuzzySpec {
     fn default() -> Self {
-        FuzzySpec { lo: -5.0, hi: 5.0, count: 11, width: 2.0 }
+        FuzzySpec {
+            lo: -5.0,
+            hi: 5.0,
+            count: 11,
+            width: 2.0,
+        }
     }
 }
 
@@ -111,7 +116,9 @@ fn default_bound() -> f64 {
 
 impl Default for SimulationSpec {
     fn default() -> Self {
-        SimulationSpec { divergence_bound: default_bound() }
+        SimulationSpec {
+            divergence_bound: default_bound(),
+        }
     }
 }
 
@@ -119,7 +126,10 @@ impl Default for SimulationSpec {
 
 #[derive(Debug)]
 pub enum ScenarioError {
-    Io { path: PathBuf, error: std::io::Error },
+    Io {
+        path: PathBuf,
+        error: std::io::Error,
+    },
     /// TOML syntax, or a value of the wrong type / an unknown key.
     Parse { source: String, message: String },
     /// A `--set` argument that cannot be applied.
@@ -131,7 +141,9 @@ pub enum ScenarioError {
 impl fmt::Display for ScenarioError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            ScenarioError::Io { path, error } => write!(f, "cannot read scenario {}: {error}", path.display()),
+            ScenarioError::Io { path, error } => {
+                write!(f, "cannot read scenario {}: {error}", path.display())
+            }
             ScenarioError::Parse { source, message } => write!(f, "scenario {source}: {message}"),
             ScenarioError::Set { arg, message } => write!(f, "--set {arg}: {message}"),
             ScenarioError::Field { source, error } => write!(f, "scenario {source}: {error}"),
@@ -169,10 +181,17 @@ impl NuFraction {
     pub fn parse(s: &str) -> Result<NuFraction, FieldError> {
         let bad = |m: String| FieldError::new("controller.nu", m);
         let (a, b) = s.split_once('/').ok_or_else(|| {
-            bad(format!("must be a fraction \"k1/k2\" (k1 even, k2 odd, e.g. \"16/121\"), got \"{s}\""))
+            bad(format!(
+                "must be a fraction \"k1/k2\" (k1 even, k2 odd, e.g. \"16/121\"), got \"{s}\""
+            ))
         })?;
         let parse = |t: &str, what: &str| {
-            t.trim().parse::<u64>().map_err(|_| bad(format!("{what} in \"{s}\" must be a positive integer, got \"{}\"", t.trim())))
+            t.trim().parse::<u64>().map_err(|_| {
+                bad(format!(
+                    "{what} in \"{s}\" must be a positive integer, got \"{}\"",
+                    t.trim()
+                ))
+            })
         };
         let (k1, k2) = (parse(a, "k1")?, parse(b, "k2")?);
         if k1 == 0 || k2 == 0 {
@@ -186,7 +205,9 @@ impl NuFraction {
         let nu = k1 as f64 / k2 as f64;
         let e_inv = (-1f64).exp();
         if nu >= e_inv {
-            return Err(bad(format!("must lie in (0, 1/e) = (0, {e_inv:.6}) (Lemma 2.7), got {k1}/{k2} = {nu}")));
+            return Err(bad(format!(
+                "must lie in (0, 1/e) = (0, {e_inv:.6}) (Lemma 2.7), got {k1}/{k2} = {nu}"
+            )));
         }
         Ok(NuFraction { k1, k2 })
     }
@@ -225,7 +246,10 @@ fn positive(field: &str, v: f64) -> Result<(), FieldError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(FieldError::new(field, format!("must be a finite number > 0, got {v}")))
+        Err(FieldError::new(
+            field,
+            format!("must be a finite number > 0, got {v}"),
+        ))
     }
 }
 
@@ -234,7 +258,10 @@ impl Scenario {
     pub fn load(path: Option<&Path>, sets: &[String]) -> Result<Scenario, ScenarioError> {
         let (source, text) = match path {
             Some(p) => {
-                let text = std::fs::read_to_string(p).map_err(|error| ScenarioError::Io { path: p.to_path_buf(), error })?;
+                let text = std::fs::read_to_string(p).map_err(|error| ScenarioError::Io {
+                    path: p.to_path_buf(),
+                    error,
+                })?;
                 (p.display().to_string(), text)
             }
             None => ("paper (built-in)".to_string(), PAPER_TOML.to_string()),
@@ -244,20 +271,36 @@ impl Scenario {
 
     /// Parses TOML text, applies overrides and validates.
     pub fn from_toml(source: &str, text: &str, sets: &[String]) -> Result<Scenario, ScenarioError> {
-        let hint_for = |path: &str| if path == "controller.nu" { " (write nu as a fraction string, e.g. nu = \"16/121\")" } else { "" };
+        let hint_for = |path: &str| {
+            if path == "controller.nu" {
+                " (write nu as a fraction string, e.g. nu = \"16/121\")"
+            } else {
+                ""
+            }
+        };
         let file: ScenarioFile = if sets.is_empty() {
             // straight from the text, so errors carry line and column
             serde_path_to_error::deserialize(toml::Deserializer::new(text)).map_err(|e| {
                 let path = e.path().to_string();
                 let inner = e.into_inner().to_string();
                 let inner = inner.trim_end();
-                let message = if path == "." || path.is_empty() { inner.to_string() } else { format!("{path}: {inner}{}", hint_for(&path)) };
-                ScenarioError::Parse { source: source.into(), message }
+                let message = if path == "." || path.is_empty() {
+                    inner.to_string()
+                } else {
+                    format!("{path}: {inner}{}", hint_for(&path))
+                };
+                ScenarioError::Parse {
+                    source: source.into(),
+                    message,
+                }
             })?
         } else {
-            let mut table: toml::Table = text
-                .parse()
-                .map_err(|e: toml::de::Error| ScenarioError::Parse { source: source.into(), message: e.to_string() })?;
+            let mut table: toml::Table =
+                text.parse()
+                    .map_err(|e: toml::de::Error| ScenarioError::Parse {
+                        source: source.into(),
+                        message: e.to_string(),
+                    })?;
             for arg in sets {
                 apply_set(&mut table, arg)?;
             }
@@ -266,10 +309,16 @@ impl Scenario {
                 let inner = e.into_inner().to_string();
                 // toml appends "in `table`" lines; the path already says where.
                 let inner = inner.lines().next().unwrap_or_default().to_string();
-                ScenarioError::Parse { source: source.into(), message: format!("{path}: {}{}", inner.trim_end(), hint_for(&path)) }
+                ScenarioError::Parse {
+                    source: source.into(),
+                    message: format!("{path}: {}{}", inner.trim_end(), hint_for(&path)),
+                }
             })?
         };
-        Self::resolve(source, file).map_err(|error| ScenarioError::Field { source: source.into(), error })
+        Self::resolve(source, file).map_err(|error| ScenarioError::Field {
+            source: source.into(),
+            error,
+        })
     }
 
     /// Validates a parsed file and builds the run's objects.
@@ -284,7 +333,10 @@ impl Scenario {
         }
         let f = &c.fuzzy;
         if !(1..=MAX_RULES).contains(&f.count) {
-            return Err(FieldError::new("controller.fuzzy.count", format!("must be in 1..={MAX_RULES}, got {}", f.count)));
+            return Err(FieldError::new(
+                "controller.fuzzy.count",
+                format!("must be in 1..={MAX_RULES}, got {}", f.count),
+            ));
         }
         positive("controller.fuzzy.width", f.width)?;
         if !f.lo.is_finite() || !f.hi.is_finite() || f.lo > f.hi || (f.lo == f.hi && f.count > 1) {
@@ -299,44 +351,71 @@ impl Scenario {
         if t.dt >= c.t_pred {
             return Err(FieldError::new(
                 "timing.dt",
-                format!("must be smaller than the predefined time controller.T = {}, got {}", c.t_pred, t.dt),
+                format!(
+                    "must be smaller than the predefined time controller.T = {}, got {}",
+                    c.t_pred, t.dt
+                ),
             ));
         }
         if t.dt > t.t_end {
-            return Err(FieldError::new("timing.dt", format!("must not exceed timing.t_end = {}, got {}", t.t_end, t.dt)));
+            return Err(FieldError::new(
+                "timing.dt",
+                format!("must not exceed timing.t_end = {}, got {}", t.t_end, t.dt),
+            ));
         }
         let steps_f = (t.t_end / t.dt).round();
         if steps_f > MAX_STEPS as f64 {
-            return Err(FieldError::new("timing.dt", format!("t_end/dt = {steps_f} steps exceeds the limit of {MAX_STEPS}")));
+            return Err(FieldError::new(
+                "timing.dt",
+                format!("t_end/dt = {steps_f} steps exceeds the limit of {MAX_STEPS}"),
+            ));
         }
-        positive("simulation.divergence_bound", file.simulation.divergence_bound)?;
+        positive(
+            "simulation.divergence_bound",
+            file.simulation.divergence_bound,
+        )?;
 
         let graph = Graph::from_rows(&file.graph.adjacency, &file.graph.leader)?;
         let nf = graph.len();
-        file.leader.validate().map_err(|e| FieldError::new(format!("leader.{}", e.field), e.message))?;
+        file.leader
+            .validate()
+            .map_err(|e| FieldError::new(format!("leader.{}", e.field), e.message))?;
         file.plant.validate(nf)?;
         let n = file.plant.order();
         let x0 = &file.initial.x;
         if x0.len() != nf {
             return Err(FieldError::new(
                 "initial.x",
-                format!("must have one row per follower (N = {nf} from graph.adjacency), got {} rows", x0.len()),
+                format!(
+                    "must have one row per follower (N = {nf} from graph.adjacency), got {} rows",
+                    x0.len()
+                ),
             ));
         }
         for (j, row) in x0.iter().enumerate() {
             if row.len() != n {
                 return Err(FieldError::new(
                     format!("initial.x[{j}]"),
-                    format!("must have n = {n} entries (plant model {} has order {n}), got {}", file.plant.name(), row.len()),
+                    format!(
+                        "must have n = {n} entries (plant model {} has order {n}), got {}",
+                        file.plant.name(),
+                        row.len()
+                    ),
                 ));
             }
             if let Some(i) = row.iter().position(|v| !v.is_finite()) {
-                return Err(FieldError::new(format!("initial.x[{j}][{i}]"), format!("must be finite, got {}", row[i])));
+                return Err(FieldError::new(
+                    format!("initial.x[{j}][{i}]"),
+                    format!("must be finite, got {}", row[i]),
+                ));
             }
         }
         let chi0 = file.initial.chi_hat;
         if !chi0.is_finite() || chi0 < 0.0 {
-            return Err(FieldError::new("initial.chi_hat", format!("must be finite and >= 0 (Lemma 2.6), got {chi0}")));
+            return Err(FieldError::new(
+                "initial.chi_hat",
+                format!("must be finite and >= 0 (Lemma 2.6), got {chi0}"),
+            ));
         }
         let law = LawParams::new(c.kind, c.t_pred, nu.value(), n, c.omega, c.varpi, c.k2);
         Ok(Scenario {
@@ -398,23 +477,40 @@ impl Scenario {
 /// Applies one `key.path=value` to the raw table. The value is read as a TOML value
 /// (`2`, `1e-4`, `"x"`, `[1, 2]`), and as a plain string when it is not one (`8/121`).
 fn apply_set(table: &mut toml::Table, arg: &str) -> Result<(), ScenarioError> {
-    let err = |m: String| ScenarioError::Set { arg: arg.to_string(), message: m };
-    let (key, raw) = arg.split_once('=').ok_or_else(|| err("expected KEY=VALUE, e.g. controller.nu=8/121".into()))?;
+    let err = |m: String| ScenarioError::Set {
+        arg: arg.to_string(),
+        message: m,
+    };
+    let (key, raw) = arg
+        .split_once('=')
+        .ok_or_else(|| err("expected KEY=VALUE, e.g. controller.nu=8/121".into()))?;
     let key = key.trim();
     let parts: Vec<&str> = key.split('.').collect();
     if key.is_empty() || parts.iter().any(|p| p.is_empty()) {
-        return Err(err(format!("\"{key}\" is not a dotted key such as timing.dt")));
+        return Err(err(format!(
+            "\"{key}\" is not a dotted key such as timing.dt"
+        )));
     }
     let value = match format!("v = {raw}").parse::<toml::Table>() {
-        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(raw.to_string())),
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| toml::Value::String(raw.to_string())),
         Err(_) => toml::Value::String(raw.trim().to_string()),
     };
     let mut cur = table;
     for (i, p) in parts[..parts.len() - 1].iter().enumerate() {
-        let entry = cur.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        let entry = cur
+            .entry(p.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
         cur = match entry {
             toml::Value::Table(t) => t,
-            _ => return Err(err(format!("{} is not a table, so it has no key {}", parts[..=i].join("."), parts[i + 1]))),
+            _ => {
+                return Err(err(format!(
+                    "{} is not a table, so it has no key {}",
+                    parts[..=i].join("."),
+                    parts[i + 1]
+                )))
+            }
         };
     }
     cur.insert(parts[parts.len() - 1].to_string(), value);
@@ -447,7 +543,13 @@ mod tests {
 
     #[test]
     fn set_overrides() {
-        let s = load(&["controller.nu=8/121", "controller.kind=baseline", "timing.dt=1e-4", "timing.t_end=20"]).unwrap();
+        let s = load(&[
+            "controller.nu=8/121",
+            "controller.kind=baseline",
+            "timing.dt=1e-4",
+            "timing.t_end=20",
+        ])
+        .unwrap();
         assert_eq!(s.nu.to_string(), "8/121");
         assert_eq!(s.law.kind, LawKind::Baseline);
         assert_eq!((s.dt, s.t_end, s.steps), (1e-4, 20.0, 200_000));
@@ -465,24 +567,47 @@ mod tests {
             message(&["controller.nu=16/120"]),
             "scenario paper (built-in): controller.nu: k1 must be even and k2 odd so that 1 ± nu are ratios of odd integers (Section 4), got 16/120"
         );
-        assert!(message(&["controller.nu=2/5"]).contains("controller.nu: must lie in (0, 1/e) = (0, 0.367879) (Lemma 2.7), got 2/5 = 0.4"));
-        assert!(message(&["controller.nu=0/5"]).contains("controller.nu: k1 and k2 must be positive"));
-        assert!(message(&["controller.nu=x/5"]).contains("controller.nu: k1 in \"x/5\" must be a positive integer"));
+        assert!(message(&["controller.nu=2/5"]).contains(
+            "controller.nu: must lie in (0, 1/e) = (0, 0.367879) (Lemma 2.7), got 2/5 = 0.4"
+        ));
+        assert!(
+            message(&["controller.nu=0/5"]).contains("controller.nu: k1 and k2 must be positive")
+        );
+        assert!(message(&["controller.nu=x/5"])
+            .contains("controller.nu: k1 in \"x/5\" must be a positive integer"));
         assert!(message(&["controller.nu=0.13"]).contains("controller.nu: invalid type: floating point `0.13`, expected a string (write nu as a fraction string"));
-        assert!(message(&["controller.nu=abc"]).contains("controller.nu: must be a fraction \"k1/k2\""));
+        assert!(
+            message(&["controller.nu=abc"]).contains("controller.nu: must be a fraction \"k1/k2\"")
+        );
     }
 
     #[test]
     fn positive_settings() {
-        for key in ["controller.T", "controller.omega", "controller.varpi", "timing.dt", "timing.t_end"] {
+        for key in [
+            "controller.T",
+            "controller.omega",
+            "controller.varpi",
+            "timing.dt",
+            "timing.t_end",
+        ] {
             let m = message(&[&format!("{key}=0")]);
-            assert!(m.ends_with(&format!("{key}: must be a finite number > 0, got 0")), "{m}");
+            assert!(
+                m.ends_with(&format!("{key}: must be a finite number > 0, got 0")),
+                "{m}"
+            );
             let m = message(&[&format!("{key}=-1.5")]);
-            assert!(m.ends_with(&format!("{key}: must be a finite number > 0, got -1.5")), "{m}");
+            assert!(
+                m.ends_with(&format!("{key}: must be a finite number > 0, got -1.5")),
+                "{m}"
+            );
         }
-        assert!(message(&["timing.dt=nan"]).ends_with("timing.dt: must be a finite number > 0, got NaN"));
-        assert!(message(&["timing.dt=2.5"]).ends_with("timing.dt: must be smaller than the predefined time controller.T = 2, got 2.5"));
-        assert!(message(&["timing.dt=0.5", "timing.t_end=0.2"]).ends_with("timing.dt: must not exceed timing.t_end = 0.2, got 0.5"));
+        assert!(message(&["timing.dt=nan"])
+            .ends_with("timing.dt: must be a finite number > 0, got NaN"));
+        assert!(message(&["timing.dt=2.5"]).ends_with(
+            "timing.dt: must be smaller than the predefined time controller.T = 2, got 2.5"
+        ));
+        assert!(message(&["timing.dt=0.5", "timing.t_end=0.2"])
+            .ends_with("timing.dt: must not exceed timing.t_end = 0.2, got 0.5"));
     }
 
     #[test]
@@ -491,10 +616,20 @@ mod tests {
             message(&["graph.leader=[0,0,0,0]"]),
             "scenario paper (built-in): graph: follower 1 has no directed path from the leader (unreached followers: 1, 2, 3, 4); give some follower b_j > 0 and connect the rest through graph.adjacency"
         );
-        assert!(message(&["graph.adjacency=[[1,1,0,0],[0,0,0,0],[0,1,0,0],[0,0,1,0]]"]).contains("graph.adjacency[0][0]: self-loop on follower 1"));
-        assert!(message(&["graph.adjacency=[[0,-1,0,0],[0,0,0,0],[0,1,0,0],[0,0,1,0]]"]).contains("graph.adjacency[0][1]: weights must be finite and >= 0, got -1"));
-        assert!(message(&["graph.adjacency=[[0,1,0],[0,0,0],[0,1,0]]"]).contains("graph.leader: must have 3 entries"));
-        assert!(message(&["graph.adjacency=[[0,1,0,0],[0,0,0],[0,1,0,0],[0,0,1,0]]"]).contains("graph.adjacency[1]: must have 4 entries"));
+        assert!(
+            message(&["graph.adjacency=[[1,1,0,0],[0,0,0,0],[0,1,0,0],[0,0,1,0]]"])
+                .contains("graph.adjacency[0][0]: self-loop on follower 1")
+        );
+        assert!(
+            message(&["graph.adjacency=[[0,-1,0,0],[0,0,0,0],[0,1,0,0],[0,0,1,0]]"])
+                .contains("graph.adjacency[0][1]: weights must be finite and >= 0, got -1")
+        );
+        assert!(message(&["graph.adjacency=[[0,1,0],[0,0,0],[0,1,0]]"])
+            .contains("graph.leader: must have 3 entries"));
+        assert!(
+            message(&["graph.adjacency=[[0,1,0,0],[0,0,0],[0,1,0,0],[0,0,1,0]]"])
+                .contains("graph.adjacency[1]: must have 4 entries")
+        );
     }
 
     #[test]
@@ -502,11 +637,15 @@ mod tests {
         assert!(message(&["initial.x=[[0,0],[1,1],[2,2]]"]).ends_with(
             "initial.x: must have one row per follower (N = 4 from graph.adjacency), got 3 rows"
         ));
-        assert!(message(&["initial.x=[[0,0],[1,1,1],[2,2],[3,3]]"]).ends_with(
-            "initial.x[1]: must have n = 2 entries (plant model paper51 has order 2), got 3"
-        ));
-        assert!(message(&["initial.x=[[0,0],[1,1],[2,inf],[3,3]]"]).ends_with("initial.x[2][1]: must be finite, got inf"));
-        assert!(message(&["initial.chi_hat=-1"]).ends_with("initial.chi_hat: must be finite and >= 0 (Lemma 2.6), got -1"));
+        assert!(
+            message(&["initial.x=[[0,0],[1,1,1],[2,2],[3,3]]"]).ends_with(
+                "initial.x[1]: must have n = 2 entries (plant model paper51 has order 2), got 3"
+            )
+        );
+        assert!(message(&["initial.x=[[0,0],[1,1],[2,inf],[3,3]]"])
+            .ends_with("initial.x[2][1]: must be finite, got inf"));
+        assert!(message(&["initial.chi_hat=-1"])
+            .ends_with("initial.chi_hat: must be finite and >= 0 (Lemma 2.6), got -1"));
     }
 
     #[test]
@@ -519,36 +658,69 @@ mod tests {
         let m = message(&["timng.dt=3"]);
         assert!(m.contains("unknown field `timng`"), "{m}");
         let m = message(&["timing.dt=\"fast\""]);
-        assert!(m.contains("timing.dt: invalid type: string \"fast\", expected f64"), "{m}");
+        assert!(
+            m.contains("timing.dt: invalid type: string \"fast\", expected f64"),
+            "{m}"
+        );
         let m = message(&["plant.model=quadrotor"]);
-        assert!(m.contains("plant") && m.contains("unknown variant `quadrotor`"), "{m}");
+        assert!(
+            m.contains("plant") && m.contains("unknown variant `quadrotor`"),
+            "{m}"
+        );
         let m = message(&["plant.gain=3"]);
         assert!(m.contains("unknown field `gain`"), "{m}");
         let m = message(&["timing.dt.x=3"]);
-        assert_eq!(m, "--set timing.dt.x=3: timing.dt is not a table, so it has no key x");
-        assert_eq!(message(&["timing.dt"]), "--set timing.dt: expected KEY=VALUE, e.g. controller.nu=8/121");
-        let e = Scenario::from_toml("x.toml", "graph = [", &[]).unwrap_err().to_string();
-        assert!(e.starts_with("scenario x.toml: TOML parse error at line 1"), "{e}");
-        let e = Scenario::from_toml("x.toml", &PAPER_TOML.replace("varpi = 100.0", "varpi = 100.0\nvarpy = 1"), &[])
+        assert_eq!(
+            m,
+            "--set timing.dt.x=3: timing.dt is not a table, so it has no key x"
+        );
+        assert_eq!(
+            message(&["timing.dt"]),
+            "--set timing.dt: expected KEY=VALUE, e.g. controller.nu=8/121"
+        );
+        let e = Scenario::from_toml("x.toml", "graph = [", &[])
             .unwrap_err()
             .to_string();
-        assert!(e.starts_with("scenario x.toml: controller.varpy: TOML parse error at line 47"), "{e}");
+        assert!(
+            e.starts_with("scenario x.toml: TOML parse error at line 1"),
+            "{e}"
+        );
+        let e = Scenario::from_toml(
+            "x.toml",
+            &PAPER_TOML.replace("varpi = 100.0", "varpi = 100.0\nvarpy = 1"),
+            &[],
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.starts_with("scenario x.toml: controller.varpy: TOML parse error at line 47"),
+            "{e}"
+        );
         assert!(e.contains("unknown field `varpy`"), "{e}");
     }
 
     #[test]
     fn plant_rules() {
         assert!(message(&["plant.c=[1,2]"]).ends_with("plant.c: must have 4 entries, got 2"));
-        assert!(message(&["plant.disturbance=[0.25]"]).ends_with("plant.disturbance: must have 2 entries, got 1"));
+        assert!(message(&["plant.disturbance=[0.25]"])
+            .ends_with("plant.disturbance: must have 2 entries, got 1"));
         let m = message(&["plant.model=chain", "plant.order=1", "plant.disturbance=[]"]);
-        assert!(m.contains("unknown field `disturbance`") || m.contains("plant.order"), "{m}");
+        assert!(
+            m.contains("unknown field `disturbance`") || m.contains("plant.order"),
+            "{m}"
+        );
         let m = message(&["plant={model=\"chain\", order=1}"]);
         assert!(m.ends_with("plant.order: must be in 2..=8, got 1"), "{m}");
     }
 
     #[test]
     fn missing_file_is_named() {
-        let e = Scenario::load(Some(Path::new("/nonexistent/s.toml")), &[]).unwrap_err().to_string();
-        assert!(e.starts_with("cannot read scenario /nonexistent/s.toml: "), "{e}");
+        let e = Scenario::load(Some(Path::new("/nonexistent/s.toml")), &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("cannot read scenario /nonexistent/s.toml: "),
+            "{e}"
+        );
     }
 }

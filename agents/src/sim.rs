@@ -34,7 +34,13 @@ impl Integrator {
 pub fn columns(followers: usize, n: usize) -> Vec<String> {
     let mut c = vec!["t".to_string(), "y0".to_string()];
     for j in 1..=followers {
-        for (name, count) in [("x", n), ("z", n), ("alpha", n - 1), ("zeta", n - 1), ("chi_hat", n)] {
+        for (name, count) in [
+            ("x", n),
+            ("z", n),
+            ("alpha", n - 1),
+            ("zeta", n - 1),
+            ("chi_hat", n),
+        ] {
             c.extend((1..=count).map(|i| format!("{name}{j}_{i}")));
         }
         c.push(format!("u{j}"));
@@ -160,7 +166,11 @@ pub struct RunOptions<'a> {
 
 impl Default for RunOptions<'_> {
     fn default() -> Self {
-        RunOptions { integrator: Integrator::Zoh, record_every: 1, progress: None }
+        RunOptions {
+            integrator: Integrator::Zoh,
+            record_every: 1,
+            progress: None,
+        }
     }
 }
 
@@ -192,26 +202,47 @@ impl RunResult {
     /// One column over all recorded rows.
     pub fn column(&self, name: &str) -> Option<Vec<f64>> {
         let c = self.columns.iter().position(|n| n == name)?;
-        Some(self.rows.iter().skip(c).step_by(self.width()).copied().collect())
+        Some(
+            self.rows
+                .iter()
+                .skip(c)
+                .step_by(self.width())
+                .copied()
+                .collect(),
+        )
     }
 
     /// Worst settling time over followers (None if any never settled).
     pub fn worst_settling_time(&self) -> Option<f64> {
-        self.summary.iter().try_fold(0.0f64, |acc, f| f.settling_time_s.map(|t| acc.max(t)))
+        self.summary
+            .iter()
+            .try_fold(0.0f64, |acc, f| f.settling_time_s.map(|t| acc.max(t)))
     }
 }
 
 /// Checks a follower's values at step k; the reason names what went wrong.
 fn check(bound: f64, x: &[f64], s: &Signals) -> Option<String> {
     if let Some(i) = x.iter().position(|v| !v.is_finite() || v.abs() > bound) {
-        return Some(format!("x_{} = {} left the divergence bound {bound}", i + 1, x[i]));
+        return Some(format!(
+            "x_{} = {} left the divergence bound {bound}",
+            i + 1,
+            x[i]
+        ));
     }
     if !s.u.is_finite() {
         return Some(format!("u = {} is not finite", s.u));
     }
-    for (name, v) in [("zeta", &s.zeta), ("chi_hat", &s.chi_hat), ("alpha", &s.alpha)] {
+    for (name, v) in [
+        ("zeta", &s.zeta),
+        ("chi_hat", &s.chi_hat),
+        ("alpha", &s.alpha),
+    ] {
         if let Some(i) = v.iter().position(|v| !v.is_finite() || v.abs() > bound) {
-            return Some(format!("{name}_{} = {} left the divergence bound {bound}", i + 1, v[i]));
+            return Some(format!(
+                "{name}_{} = {} left the divergence bound {bound}",
+                i + 1,
+                v[i]
+            ));
         }
     }
     None
@@ -243,7 +274,7 @@ struct Recorder<'a> {
 
 impl<'a> Recorder<'a> {
     fn new(sc: &Scenario, opts: &RunOptions<'a>, width: usize) -> Self {
-        let rows_expected = if opts.record_every == 0 { 0 } else { sc.steps / opts.record_every + 1 };
+        let rows_expected = sc.steps.checked_div(opts.record_every).map_or(0, |r| r + 1);
         Recorder {
             every: opts.record_every,
             rows: Vec::with_capacity((rows_expected as usize).saturating_mul(width).min(1 << 28)),
@@ -255,7 +286,7 @@ impl<'a> Recorder<'a> {
 
     #[inline]
     fn wants(&self, k: u64) -> bool {
-        self.every != 0 && k % self.every == 0
+        self.every != 0 && k.is_multiple_of(self.every)
     }
 }
 
@@ -264,9 +295,17 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
     let cols = columns(nf, n);
     let mut rec = Recorder::new(sc, opts, cols.len());
     let mut metrics = Metrics::new(nf, sc.law.nu, sc.t_pred(), dt);
-    let mut ctrls: Vec<FollowerController> = (0..nf).map(|j| FollowerController::new(sc.controller_config(j))).collect();
-    let mut nbuf: Vec<Vec<f64>> = ctrls.iter().map(|c| vec![0.0; c.neighbours().len() * n]).collect();
-    let active: Vec<Vec<bool>> = ctrls.iter().map(|c| vec![true; c.neighbours().len()]).collect();
+    let mut ctrls: Vec<FollowerController> = (0..nf)
+        .map(|j| FollowerController::new(sc.controller_config(j)))
+        .collect();
+    let mut nbuf: Vec<Vec<f64>> = ctrls
+        .iter()
+        .map(|c| vec![0.0; c.neighbours().len() * n])
+        .collect();
+    let active: Vec<Vec<bool>> = ctrls
+        .iter()
+        .map(|c| vec![true; c.neighbours().len()])
+        .collect();
     let mut x: Vec<f64> = sc.x0.iter().flatten().copied().collect();
     let mut u = vec![0.0; nf];
     let mut x0 = [0.0; MAX_ORDER];
@@ -284,10 +323,21 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
         for j in 0..nf {
             gather(ctrls[j].neighbours(), &x, n, &mut nbuf[j]);
             let xj = &x[j * n..j * n + n];
-            let s = ctrls[j].step(&Inputs { x: xj, neighbours: &nbuf[j], active: &active[j], leader: &x0, leader_active: true });
+            let s = ctrls[j].step(&Inputs {
+                x: xj,
+                neighbours: &nbuf[j],
+                active: &active[j],
+                leader: &x0,
+                leader_active: true,
+            });
             if divergence.is_none() {
                 if let Some(reason) = check(sc.divergence_bound, xj, s) {
-                    divergence = Some(Divergence { agent: j + 1, time_s: t, step: k, reason });
+                    divergence = Some(Divergence {
+                        agent: j + 1,
+                        time_s: t,
+                        step: k,
+                        reason,
+                    });
                 }
             }
             u[j] = s.u;
@@ -319,9 +369,21 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
     finish(cols, rec.rows, &metrics, divergence, computed)
 }
 
-fn finish(columns: Vec<String>, rows: Vec<f64>, metrics: &Metrics, divergence: Option<Divergence>, computed: u64) -> RunResult {
+fn finish(
+    columns: Vec<String>,
+    rows: Vec<f64>,
+    metrics: &Metrics,
+    divergence: Option<Divergence>,
+    computed: u64,
+) -> RunResult {
     let summary = metrics.summary(divergence.is_none());
-    RunResult { columns, rows, summary, divergence, steps_computed: computed }
+    RunResult {
+        columns,
+        rows,
+        summary,
+        divergence,
+        steps_computed: computed,
+    }
 }
 
 /// The closed loop as one ODE: per follower [x (n), zeta (n-1), chi_hat (n)].
@@ -337,12 +399,20 @@ struct ClosedLoop<'a> {
 impl<'a> ClosedLoop<'a> {
     fn new(sc: &'a Scenario) -> Self {
         let n = sc.n;
-        let configs: Vec<_> = (0..sc.followers()).map(|j| sc.controller_config(j)).collect();
+        let configs: Vec<_> = (0..sc.followers())
+            .map(|j| sc.controller_config(j))
+            .collect();
         ClosedLoop {
             sc,
             signals: configs.iter().map(|_| Signals::new(n)).collect(),
-            nbuf: configs.iter().map(|c| vec![0.0; c.neighbours.len() * n]).collect(),
-            active: configs.iter().map(|c| vec![true; c.neighbours.len()]).collect(),
+            nbuf: configs
+                .iter()
+                .map(|c| vec![0.0; c.neighbours.len() * n])
+                .collect(),
+            active: configs
+                .iter()
+                .map(|c| vec![true; c.neighbours.len()])
+                .collect(),
             configs,
             zeta_tmp: vec![0.0; n],
         }
@@ -358,15 +428,30 @@ impl<'a> ClosedLoop<'a> {
         let b = self.block();
         let mut x0 = [0.0; MAX_ORDER];
         self.sc.leader.state(t, &mut x0[..n.max(2)]);
-        let xs: Vec<f64> = state.chunks_exact(b).flat_map(|blk| blk[..n].to_vec()).collect();
+        let xs: Vec<f64> = state
+            .chunks_exact(b)
+            .flat_map(|blk| blk[..n].to_vec())
+            .collect();
         for j in 0..self.configs.len() {
             gather(&self.configs[j].neighbours, &xs, n, &mut self.nbuf[j]);
             let blk = &mut state[j * b..(j + 1) * b];
             let (xj, rest) = blk.split_at_mut(n);
             let (zeta, chi) = rest.split_at_mut(n - 1);
             self.zeta_tmp[..n - 1].copy_from_slice(zeta);
-            let inp = Inputs { x: xj, neighbours: &self.nbuf[j], active: &self.active[j], leader: &x0, leader_active: true };
-            self.configs[j].evaluate(&mut self.zeta_tmp[..n - 1], chi, &inp, init, &mut self.signals[j]);
+            let inp = Inputs {
+                x: xj,
+                neighbours: &self.nbuf[j],
+                active: &self.active[j],
+                leader: &x0,
+                leader_active: true,
+            };
+            self.configs[j].evaluate(
+                &mut self.zeta_tmp[..n - 1],
+                chi,
+                &inp,
+                init,
+                &mut self.signals[j],
+            );
             if init {
                 zeta.copy_from_slice(&self.zeta_tmp[..n - 1]);
             }
@@ -383,7 +468,9 @@ impl<'a> ClosedLoop<'a> {
         for j in 0..self.configs.len() {
             let s = &self.signals[j];
             let o = &mut out[j * b..(j + 1) * b];
-            self.sc.plant.deriv(j, &state[j * b..j * b + n], s.u, &tau, &mut o[..n]);
+            self.sc
+                .plant
+                .deriv(j, &state[j * b..j * b + n], s.u, &tau, &mut o[..n]);
             o[n..2 * n - 1].copy_from_slice(&s.zeta_dot);
             o[2 * n - 1..].copy_from_slice(&s.chi_hat_dot);
         }
@@ -404,7 +491,13 @@ fn run_coupled(sc: &Scenario, opts: &RunOptions) -> RunResult {
     }
     cl.evaluate(0.0, &mut state, true);
     let len = state.len();
-    let (mut k1, mut k2, mut k3, mut k4, mut y) = (vec![0.0; len], vec![0.0; len], vec![0.0; len], vec![0.0; len], vec![0.0; len]);
+    let (mut k1, mut k2, mut k3, mut k4, mut y) = (
+        vec![0.0; len],
+        vec![0.0; len],
+        vec![0.0; len],
+        vec![0.0; len],
+        vec![0.0; len],
+    );
     let mut divergence = None;
     let mut computed = 0;
     for k in 0..=sc.steps {
@@ -421,7 +514,12 @@ fn run_coupled(sc: &Scenario, opts: &RunOptions) -> RunResult {
             let xj = &state[j * b..j * b + n];
             if divergence.is_none() {
                 if let Some(reason) = check(sc.divergence_bound, xj, s) {
-                    divergence = Some(Divergence { agent: j + 1, time_s: t, step: k, reason });
+                    divergence = Some(Divergence {
+                        agent: j + 1,
+                        time_s: t,
+                        step: k,
+                        reason,
+                    });
                 }
             }
             metrics.observe(k, j, s.z[0], s.u);
@@ -471,7 +569,10 @@ mod tests {
     #[test]
     fn columns_follow_the_documented_header() {
         let c = columns(1, 2);
-        assert_eq!(c.join(","), "t,y0,x1_1,x1_2,z1_1,z1_2,alpha1_1,zeta1_1,chi_hat1_1,chi_hat1_2,u1");
+        assert_eq!(
+            c.join(","),
+            "t,y0,x1_1,x1_2,z1_1,z1_2,alpha1_1,zeta1_1,chi_hat1_1,chi_hat1_2,u1"
+        );
         assert_eq!(columns(4, 3).len(), 2 + 4 * follower_width(3));
     }
 

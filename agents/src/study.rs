@@ -11,7 +11,10 @@ use std::str::FromStr;
 
 /// UTC time as `YYYYmmdd-HHMMSS` (for default output directories).
 pub fn utc_stamp() -> String {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
     let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
     // civil-from-days (H. Hinnant)
     let z = days + 719_468;
@@ -23,7 +26,12 @@ pub fn utc_stamp() -> String {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = yoe + era * 400 + i64::from(m <= 2);
-    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem / 60 % 60, rem % 60)
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
 }
 
 // ---------------------------------------------------------------- convergence
@@ -67,8 +75,12 @@ impl ConvergenceTable {
                 e(r.err_x),
                 r.order.map_or("-".to_string(), |o| format!("{o:.2}")),
                 e(r.err_z1),
-                r.worst_settling_time_s.map_or("never".to_string(), |t| format!("{t:.4}")),
-                r.divergence.as_ref().map_or(String::new(), |d| format!("  DIVERGED (follower {} at t = {})", d.agent, d.time_s)),
+                r.worst_settling_time_s
+                    .map_or("never".to_string(), |t| format!("{t:.4}")),
+                r.divergence.as_ref().map_or(String::new(), |d| format!(
+                    "  DIVERGED (follower {} at t = {})",
+                    d.agent, d.time_s
+                )),
             );
         }
         s
@@ -79,7 +91,13 @@ fn max_diff(a: &RunResult, b: &RunResult, pick: impl Fn(&str) -> bool) -> Option
     if a.row_count() != b.row_count() || a.divergence.is_some() || b.divergence.is_some() {
         return None;
     }
-    let cols: Vec<usize> = a.columns.iter().enumerate().filter(|(_, c)| pick(c)).map(|(i, _)| i).collect();
+    let cols: Vec<usize> = a
+        .columns
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| pick(c))
+        .map(|(i, _)| i)
+        .collect();
     let mut m: f64 = 0.0;
     for r in 0..a.row_count() {
         let (ra, rb) = (a.row(r), b.row(r));
@@ -92,14 +110,35 @@ fn max_diff(a: &RunResult, b: &RunResult, pick: impl Fn(&str) -> bool) -> Option
 
 /// Runs `zoh` at dt / 2^l (l < levels) and `coupled-rk4` at dt / 2^levels as the reference,
 /// compared at the times of the coarsest grid.
-pub fn convergence(sc: &Scenario, levels: u32) -> Result<ConvergenceTable, crate::error::FieldError> {
-    let mut jobs: Vec<(f64, Integrator, u64)> = (0..levels).map(|l| (sc.dt / f64::from(1u32 << l), Integrator::Zoh, 1u64 << l)).collect();
-    jobs.push((sc.dt / f64::from(1u32 << levels), Integrator::CoupledRk4, 1u64 << levels));
-    let scenarios: Vec<Scenario> = jobs.iter().map(|(dt, _, _)| sc.with_dt(*dt)).collect::<Result<_, _>>()?;
+pub fn convergence(
+    sc: &Scenario,
+    levels: u32,
+) -> Result<ConvergenceTable, crate::error::FieldError> {
+    let mut jobs: Vec<(f64, Integrator, u64)> = (0..levels)
+        .map(|l| (sc.dt / f64::from(1u32 << l), Integrator::Zoh, 1u64 << l))
+        .collect();
+    jobs.push((
+        sc.dt / f64::from(1u32 << levels),
+        Integrator::CoupledRk4,
+        1u64 << levels,
+    ));
+    let scenarios: Vec<Scenario> = jobs
+        .iter()
+        .map(|(dt, _, _)| sc.with_dt(*dt))
+        .collect::<Result<_, _>>()?;
     let results: Vec<RunResult> = scenarios
         .par_iter()
         .zip(jobs.par_iter())
-        .map(|(s, (_, integ, every))| sim::run(s, &RunOptions { integrator: *integ, record_every: *every, progress: None }))
+        .map(|(s, (_, integ, every))| {
+            sim::run(
+                s,
+                &RunOptions {
+                    integrator: *integ,
+                    record_every: *every,
+                    progress: None,
+                },
+            )
+        })
         .collect();
     let reference = &results[levels as usize];
     let is_x = |c: &str| c.starts_with('x');
@@ -107,7 +146,11 @@ pub fn convergence(sc: &Scenario, levels: u32) -> Result<ConvergenceTable, crate
     let mut rows: Vec<ConvergenceRow> = Vec::new();
     for (i, res) in results.iter().enumerate() {
         let is_ref = i == levels as usize;
-        let err_x = if is_ref { None } else { max_diff(res, reference, is_x) };
+        let err_x = if is_ref {
+            None
+        } else {
+            max_diff(res, reference, is_x)
+        };
         let order = match (rows.last().and_then(|r| r.err_x), err_x) {
             (Some(p), Some(e)) if e > 0.0 && !is_ref => Some((p / e).log2()),
             _ => None,
@@ -117,7 +160,11 @@ pub fn convergence(sc: &Scenario, levels: u32) -> Result<ConvergenceTable, crate
             integrator: jobs[i].1.name(),
             err_x,
             order,
-            err_z1: if is_ref { None } else { max_diff(res, reference, is_z1) },
+            err_z1: if is_ref {
+                None
+            } else {
+                max_diff(res, reference, is_z1)
+            },
             worst_settling_time_s: res.worst_settling_time(),
             divergence: res.divergence.clone(),
         });
@@ -175,9 +222,21 @@ impl SplitMix64 {
 }
 
 /// Initial states of sweep run `r` (depends only on seed and r).
-pub fn sweep_initial(dist: &InitialDist, followers: usize, n: usize, seed: u64, r: u64) -> Vec<Vec<f64>> {
+pub fn sweep_initial(
+    dist: &InitialDist,
+    followers: usize,
+    n: usize,
+    seed: u64,
+    r: u64,
+) -> Vec<Vec<f64>> {
     let mut rng = SplitMix64::new(seed ^ (r.wrapping_add(1)).wrapping_mul(0xD1B5_4A32_D192_ED03));
-    (0..followers).map(|_| (0..n).map(|_| dist.lo + (dist.hi - dist.lo) * rng.next_f64()).collect()).collect()
+    (0..followers)
+        .map(|_| {
+            (0..n)
+                .map(|_| dist.lo + (dist.hi - dist.lo) * rng.next_f64())
+                .collect()
+        })
+        .collect()
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -210,15 +269,30 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 }
 
 /// Runs `runs` random initial conditions in parallel (metrics only, nothing recorded).
-pub fn sweep(sc: &Scenario, dist: &InitialDist, runs: u64, seed: u64, tick: &(dyn Fn() + Sync)) -> SweepReport {
+pub fn sweep(
+    sc: &Scenario,
+    dist: &InitialDist,
+    runs: u64,
+    seed: u64,
+    tick: &(dyn Fn() + Sync),
+) -> SweepReport {
     let (nf, n) = (sc.followers(), sc.n);
     let y00 = sc.leader.output(0.0);
     let out: Vec<SweepRun> = (0..runs)
         .into_par_iter()
         .map(|r| {
             let x0 = sweep_initial(dist, nf, n, seed, r);
-            let s = sc.with_initial(x0.clone()).expect("sweep initial states are finite and of the right shape");
-            let res = sim::run(&s, &RunOptions { integrator: Integrator::Zoh, record_every: 0, progress: None });
+            let s = sc
+                .with_initial(x0.clone())
+                .expect("sweep initial states are finite and of the right shape");
+            let res = sim::run(
+                &s,
+                &RunOptions {
+                    integrator: Integrator::Zoh,
+                    record_every: 0,
+                    progress: None,
+                },
+            );
             let z10 = (0..nf)
                 .map(|j| {
                     let mut z = sc.graph.b[j] * (y00 - x0[j][0]);
@@ -234,14 +308,24 @@ pub fn sweep(sc: &Scenario, dist: &InitialDist, runs: u64, seed: u64, tick: &(dy
                 max_abs_z1_0: z10,
                 worst_settling_time_s: res.worst_settling_time(),
                 settling_time_s: res.summary.iter().map(|f| f.settling_time_s).collect(),
-                worst_max_abs_z1_after_t: res.summary.iter().filter_map(|f| f.max_abs_z1_after_t).reduce(f64::max),
+                worst_max_abs_z1_after_t: res
+                    .summary
+                    .iter()
+                    .filter_map(|f| f.max_abs_z1_after_t)
+                    .reduce(f64::max),
                 max_abs_u: res.summary.iter().map(|f| f.max_abs_u).fold(0.0, f64::max),
                 divergence: res.divergence,
                 x0,
             }
         })
         .collect();
-    SweepReport { lo: dist.lo, hi: dist.hi, seed, t_pred: sc.t_pred(), runs: out }
+    SweepReport {
+        lo: dist.lo,
+        hi: dist.hi,
+        seed,
+        t_pred: sc.t_pred(),
+        runs: out,
+    }
 }
 
 impl SweepReport {
@@ -250,11 +334,17 @@ impl SweepReport {
     }
 
     pub fn never_settled(&self) -> impl Iterator<Item = &SweepRun> {
-        self.runs.iter().filter(|r| r.divergence.is_none() && r.worst_settling_time_s.is_none())
+        self.runs
+            .iter()
+            .filter(|r| r.divergence.is_none() && r.worst_settling_time_s.is_none())
     }
 
     pub fn settled_times(&self) -> Vec<f64> {
-        let mut v: Vec<f64> = self.runs.iter().filter_map(|r| r.worst_settling_time_s).collect();
+        let mut v: Vec<f64> = self
+            .runs
+            .iter()
+            .filter_map(|r| r.worst_settling_time_s)
+            .collect();
         v.sort_by(f64::total_cmp);
         v
     }
@@ -263,8 +353,15 @@ impl SweepReport {
         let mut s = String::new();
         let total = self.runs.len();
         let ts = self.settled_times();
-        let within = ts.iter().filter(|t| **t <= self.t_pred * (1.0 + 1e-12)).count();
-        let _ = writeln!(s, "sweep: {total} runs, every initial state uniform on [{}, {}], seed {}", self.lo, self.hi, self.seed);
+        let within = ts
+            .iter()
+            .filter(|t| **t <= self.t_pred * (1.0 + 1e-12))
+            .count();
+        let _ = writeln!(
+            s,
+            "sweep: {total} runs, every initial state uniform on [{}, {}], seed {}",
+            self.lo, self.hi, self.seed
+        );
         let _ = writeln!(
             s,
             "settled within T = {} s: {within}   settled after T: {}   never settled: {}   diverged: {}",
@@ -275,32 +372,72 @@ impl SweepReport {
         );
         if !ts.is_empty() {
             let mean = ts.iter().sum::<f64>() / ts.len() as f64;
-            let _ = writeln!(s, "worst settling time over followers, runs that settled [s]:");
-            let _ = writeln!(s, "  min {:.4}  p10 {:.4}  median {:.4}  p90 {:.4}  max {:.4}  mean {:.4}",
-                ts[0], quantile(&ts, 0.1), quantile(&ts, 0.5), quantile(&ts, 0.9), ts[ts.len() - 1], mean);
+            let _ = writeln!(
+                s,
+                "worst settling time over followers, runs that settled [s]:"
+            );
+            let _ = writeln!(
+                s,
+                "  min {:.4}  p10 {:.4}  median {:.4}  p90 {:.4}  max {:.4}  mean {:.4}",
+                ts[0],
+                quantile(&ts, 0.1),
+                quantile(&ts, 0.5),
+                quantile(&ts, 0.9),
+                ts[ts.len() - 1],
+                mean
+            );
         }
         // Does t_s depend on how far from consensus a run starts? Quartiles of max|z1(0)|.
         let mut by: Vec<&SweepRun> = self.runs.iter().collect();
         by.sort_by(|a, b| a.max_abs_z1_0.total_cmp(&b.max_abs_z1_0));
         if by.len() >= 4 {
-            let _ = writeln!(s, "by initial distance from consensus (quartiles of max_j |z_j1(0)|):");
-            let _ = writeln!(s, "  max|z1(0)| range   | runs | median t_s | max t_s | not settled");
+            let _ = writeln!(
+                s,
+                "by initial distance from consensus (quartiles of max_j |z_j1(0)|):"
+            );
+            let _ = writeln!(
+                s,
+                "  max|z1(0)| range   | runs | median t_s | max t_s | not settled"
+            );
             for q in 0..4 {
                 let part = &by[q * by.len() / 4..(q + 1) * by.len() / 4];
-                let mut t: Vec<f64> = part.iter().filter_map(|r| r.worst_settling_time_s).collect();
+                let mut t: Vec<f64> = part
+                    .iter()
+                    .filter_map(|r| r.worst_settling_time_s)
+                    .collect();
                 t.sort_by(f64::total_cmp);
-                let med = if t.is_empty() { "-".into() } else { format!("{:.4}", quantile(&t, 0.5)) };
+                let med = if t.is_empty() {
+                    "-".into()
+                } else {
+                    format!("{:.4}", quantile(&t, 0.5))
+                };
                 let max = t.last().map_or("-".into(), |v| format!("{v:.4}"));
-                let _ = writeln!(s, "  {:>7.3} .. {:<7.3} | {:>4} | {:>10} | {:>7} | {:>3}",
-                    part[0].max_abs_z1_0, part[part.len() - 1].max_abs_z1_0, part.len(), med, max, part.len() - t.len());
+                let _ = writeln!(
+                    s,
+                    "  {:>7.3} .. {:<7.3} | {:>4} | {:>10} | {:>7} | {:>3}",
+                    part[0].max_abs_z1_0,
+                    part[part.len() - 1].max_abs_z1_0,
+                    part.len(),
+                    med,
+                    max,
+                    part.len() - t.len()
+                );
             }
         }
         for r in self.diverged().take(10) {
-            let d = r.divergence.as_ref().map(|d| format!("follower {} at t = {} s: {}", d.agent, d.time_s, d.reason)).unwrap_or_default();
+            let d = r
+                .divergence
+                .as_ref()
+                .map(|d| format!("follower {} at t = {} s: {}", d.agent, d.time_s, d.reason))
+                .unwrap_or_default();
             let _ = writeln!(s, "  diverged: run {} x0 = {:?}: {d}", r.run, r.x0);
         }
         for r in self.never_settled().take(10) {
-            let _ = writeln!(s, "  never settled: run {} x0 = {:?}, worst max|z1| after T = {:?}", r.run, r.x0, r.worst_max_abs_z1_after_t);
+            let _ = writeln!(
+                s,
+                "  never settled: run {} x0 = {:?}, worst max|z1| after T = {:?}",
+                r.run, r.x0, r.worst_max_abs_z1_after_t
+            );
         }
         s
     }
@@ -308,12 +445,25 @@ impl SweepReport {
     /// sweep.csv (one row per run) and sweep.json.
     pub fn write(&self, dir: &Path) -> std::io::Result<()> {
         let n_f = self.runs.first().map_or(0, |r| r.x0.len());
-        let n = self.runs.first().and_then(|r| r.x0.first()).map_or(0, |x| x.len());
+        let n = self
+            .runs
+            .first()
+            .and_then(|r| r.x0.first())
+            .map_or(0, |x| x.len());
         let mut cols = vec!["run".to_string()];
         for j in 1..=n_f {
             cols.extend((1..=n).map(|i| format!("x{j}_{i}_0")));
         }
-        cols.extend(["max_abs_z1_0", "worst_settling_time_s", "worst_max_abs_z1_after_T", "max_abs_u", "diverged"].map(String::from));
+        cols.extend(
+            [
+                "max_abs_z1_0",
+                "worst_settling_time_s",
+                "worst_max_abs_z1_after_T",
+                "max_abs_u",
+                "diverged",
+            ]
+            .map(String::from),
+        );
         let nan = f64::NAN;
         let rows: Vec<f64> = self
             .runs
@@ -332,7 +482,10 @@ impl SweepReport {
             })
             .collect();
         output::write_csv(&dir.join("sweep.csv"), &cols, &rows)?;
-        std::fs::write(dir.join("sweep.json"), serde_json::to_string_pretty(self).map_err(std::io::Error::other)? + "\n")
+        std::fs::write(
+            dir.join("sweep.json"),
+            serde_json::to_string_pretty(self).map_err(std::io::Error::other)? + "\n",
+        )
     }
 }
 
@@ -342,8 +495,17 @@ mod tests {
 
     #[test]
     fn initial_dist_parses_and_rejects() {
-        assert_eq!("uniform:-5:5".parse::<InitialDist>(), Ok(InitialDist { lo: -5.0, hi: 5.0 }));
-        for bad in ["normal:0:1", "uniform:5:-5", "uniform:1", "uniform:0:nan", "uniform:0:1:2"] {
+        assert_eq!(
+            "uniform:-5:5".parse::<InitialDist>(),
+            Ok(InitialDist { lo: -5.0, hi: 5.0 })
+        );
+        for bad in [
+            "normal:0:1",
+            "uniform:5:-5",
+            "uniform:1",
+            "uniform:0:nan",
+            "uniform:0:1:2",
+        ] {
             assert_eq!(
                 bad.parse::<InitialDist>().unwrap_err(),
                 format!("--initial must be uniform:LO:HI with finite LO < HI, got \"{bad}\"")

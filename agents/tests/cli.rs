@@ -4,7 +4,10 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 fn mas(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_mas")).args(args).output().expect("run mas")
+    Command::new(env!("CARGO_BIN_EXE_mas"))
+        .args(args)
+        .output()
+        .expect("run mas")
 }
 
 fn stderr(o: &Output) -> String {
@@ -15,19 +18,39 @@ fn stderr(o: &Output) -> String {
 fn simulate_writes_csv_summary_and_plots() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let o = mas(&["simulate", "--out", out.to_str().unwrap(), "--set", "timing.t_end=3"]);
+    let o = mas(&[
+        "simulate",
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "timing.t_end=3",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(stdout.contains("follower | settling time t_s [s] | t_s <= T"), "{stdout}");
+    assert!(
+        stdout.contains("follower | settling time t_s [s] | t_s <= T"),
+        "{stdout}"
+    );
     let csv = std::fs::read_to_string(out.join("trajectories.csv")).unwrap();
     let mut lines = csv.lines();
     let header = lines.next().unwrap();
-    assert!(header.starts_with("t,y0,x1_1,x1_2,z1_1,z1_2,alpha1_1,zeta1_1,chi_hat1_1,chi_hat1_2,u1,x2_1,"), "{header}");
+    assert!(
+        header.starts_with(
+            "t,y0,x1_1,x1_2,z1_1,z1_2,alpha1_1,zeta1_1,chi_hat1_1,chi_hat1_2,u1,x2_1,"
+        ),
+        "{header}"
+    );
     assert!(header.ends_with(",u4"));
     assert_eq!(csv.lines().count(), 1 + 3001);
-    let first: Vec<f64> = lines.next().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+    let first: Vec<f64> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
     assert_eq!(&first[..4], &[0.0, -1.0, -1.2, 1.0]);
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let followers = summary["followers"].as_array().unwrap();
     assert_eq!(followers.len(), 4);
     for (j, f) in followers.iter().enumerate() {
@@ -40,7 +63,13 @@ fn simulate_writes_csv_summary_and_plots() {
     assert_eq!(summary["divergence"], serde_json::Value::Null);
     assert_eq!(summary["scenario"]["controller"]["nu"], "16/121");
     assert_eq!(summary["scenario"]["timing"]["t_end"], 3.0);
-    for png in ["z1.png", "outputs.png", "control.png", "chi_hat.png", "filter.png"] {
+    for png in [
+        "z1.png",
+        "outputs.png",
+        "control.png",
+        "chi_hat.png",
+        "filter.png",
+    ] {
         let p = out.join(png);
         let bytes = std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{png}");
@@ -59,29 +88,77 @@ fn assert_rejected(args: &[&str], needle: &str) {
 fn bad_input_exits_2_with_the_field_named() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().to_str().unwrap();
-    assert_rejected(&["simulate", "--out", out, "--set", "controller.nu=3/121"], "controller.nu: k1 must be even and k2 odd");
-    assert_rejected(&["simulate", "--out", out, "--set", "controller.nu=2/5"], "controller.nu: must lie in (0, 1/e)");
-    assert_rejected(&["simulate", "--out", out, "--set", "timing.dt=-1"], "timing.dt: must be a finite number > 0, got -1");
-    assert_rejected(&["simulate", "--out", out, "--set", "controller.wat=1"], "controller.wat: unknown field `wat`");
-    assert_rejected(&["simulate", "--out", out, "--set", "graph.leader=[0,0,0,0]"], "follower 1 has no directed path from the leader");
-    assert_rejected(&["simulate", "--out", out, "--set", "nonsense"], "--set nonsense: expected KEY=VALUE");
-    assert_rejected(&["simulate", "--out", out, "--scenario", "/nonexistent.toml"], "cannot read scenario /nonexistent.toml");
-    assert_rejected(&["simulate", "--out", out, "--integrator", "euler"], "invalid value 'euler' for '--integrator");
-    assert_rejected(&["sweep", "--initial", "gauss:0:1"], "--initial must be uniform:LO:HI");
+    assert_rejected(
+        &["simulate", "--out", out, "--set", "controller.nu=3/121"],
+        "controller.nu: k1 must be even and k2 odd",
+    );
+    assert_rejected(
+        &["simulate", "--out", out, "--set", "controller.nu=2/5"],
+        "controller.nu: must lie in (0, 1/e)",
+    );
+    assert_rejected(
+        &["simulate", "--out", out, "--set", "timing.dt=-1"],
+        "timing.dt: must be a finite number > 0, got -1",
+    );
+    assert_rejected(
+        &["simulate", "--out", out, "--set", "controller.wat=1"],
+        "controller.wat: unknown field `wat`",
+    );
+    assert_rejected(
+        &["simulate", "--out", out, "--set", "graph.leader=[0,0,0,0]"],
+        "follower 1 has no directed path from the leader",
+    );
+    assert_rejected(
+        &["simulate", "--out", out, "--set", "nonsense"],
+        "--set nonsense: expected KEY=VALUE",
+    );
+    assert_rejected(
+        &["simulate", "--out", out, "--scenario", "/nonexistent.toml"],
+        "cannot read scenario /nonexistent.toml",
+    );
+    assert_rejected(
+        &["simulate", "--out", out, "--integrator", "euler"],
+        "invalid value 'euler' for '--integrator",
+    );
+    assert_rejected(
+        &["sweep", "--initial", "gauss:0:1"],
+        "--initial must be uniform:LO:HI",
+    );
     let bad = Path::new(out).join("bad.toml");
-    std::fs::write(&bad, agents::scenario::PAPER_TOML.replace("omega = 0.01", "omega = -0.01")).unwrap();
-    assert_rejected(&["simulate", "--out", out, "--scenario", bad.to_str().unwrap()], "controller.omega: must be a finite number > 0, got -0.01");
+    std::fs::write(
+        &bad,
+        agents::scenario::PAPER_TOML.replace("omega = 0.01", "omega = -0.01"),
+    )
+    .unwrap();
+    assert_rejected(
+        &[
+            "simulate",
+            "--out",
+            out,
+            "--scenario",
+            bad.to_str().unwrap(),
+        ],
+        "controller.omega: must be a finite number > 0, got -0.01",
+    );
 }
 
 #[test]
 fn divergence_exits_3_and_says_where() {
     let tmp = tempfile::tempdir().unwrap();
-    let o = mas(&["simulate", "--out", tmp.path().to_str().unwrap(), "--no-plots", "--set", "timing.dt=0.05"]);
+    let o = mas(&[
+        "simulate",
+        "--out",
+        tmp.path().to_str().unwrap(),
+        "--no-plots",
+        "--set",
+        "timing.dt=0.05",
+    ]);
     assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("DIVERGED: follower"), "{stdout}");
     let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("summary.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("summary.json")).unwrap())
+            .unwrap();
     assert!(summary["divergence"]["agent"].as_u64().is_some());
     let csv = std::fs::read_to_string(tmp.path().join("trajectories.csv")).unwrap();
     assert!(!csv.contains("NaN") && !csv.contains("inf"));
@@ -92,10 +169,25 @@ fn convergence_and_sweep_print_their_tables() {
     let o = mas(&["convergence", "--set", "timing.t_end=2"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let t = String::from_utf8_lossy(&o.stdout);
-    assert!(t.starts_with("dt          | integrator  | max|x - x_ref| | order"), "{t}");
+    assert!(
+        t.starts_with("dt          | integrator  | max|x - x_ref| | order"),
+        "{t}"
+    );
     assert_eq!(t.lines().count(), 2 + 4);
     let tmp = tempfile::tempdir().unwrap();
-    let o = mas(&["sweep", "--initial", "uniform:-2:2", "--runs", "6", "--seed", "3", "--set", "timing.t_end=2.5", "--out", tmp.path().to_str().unwrap()]);
+    let o = mas(&[
+        "sweep",
+        "--initial",
+        "uniform:-2:2",
+        "--runs",
+        "6",
+        "--seed",
+        "3",
+        "--set",
+        "timing.t_end=2.5",
+        "--out",
+        tmp.path().to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let t = String::from_utf8_lossy(&o.stdout);
     assert!(t.contains("sweep: 6 runs"), "{t}");

@@ -6,7 +6,11 @@ use agents::sim::{self, Integrator, RunOptions, RunResult};
 use agents::study;
 
 fn scenario(sets: &[&str]) -> Scenario {
-    Scenario::load(None, &sets.iter().map(|s| s.to_string()).collect::<Vec<_>>()).expect("scenario")
+    Scenario::load(
+        None,
+        &sets.iter().map(|s| s.to_string()).collect::<Vec<_>>(),
+    )
+    .expect("scenario")
 }
 
 fn run(sc: &Scenario) -> RunResult {
@@ -30,19 +34,40 @@ fn paper_example_settles_inside_the_band_within_t() {
     let expect_max_u = [1010.11, 901.31, 893.70, 1391.86];
     for (j, f) in res.summary.iter().enumerate() {
         let ts = f.settling_time_s.expect("settles");
-        assert!(close(ts, expect_ts[j], 0.002), "follower {}: t_s = {ts}", j + 1);
+        assert!(
+            close(ts, expect_ts[j], 0.002),
+            "follower {}: t_s = {ts}",
+            j + 1
+        );
         assert!(f.settled_within_t);
         let m = f.max_abs_z1_after_t.expect("run is longer than T");
-        assert!(m < nu, "follower {}: max |z1| after T = {m} leaves the band", j + 1);
-        assert!(close(m, expect_max_z1[j], 2e-4), "follower {}: max |z1| after T = {m}", j + 1);
-        assert!(close(f.max_abs_u, expect_max_u[j], 0.05), "follower {}: max |u| = {}", j + 1, f.max_abs_u);
+        assert!(
+            m < nu,
+            "follower {}: max |z1| after T = {m} leaves the band",
+            j + 1
+        );
+        assert!(
+            close(m, expect_max_z1[j], 2e-4),
+            "follower {}: max |z1| after T = {m}",
+            j + 1
+        );
+        assert!(
+            close(f.max_abs_u, expect_max_u[j], 0.05),
+            "follower {}: max |u| = {}",
+            j + 1,
+            f.max_abs_u
+        );
     }
     // consensus means y_j follows y_0: at t_end every |y_j - y_0| is small
     let last = res.row(res.row_count() - 1);
     let y0 = last[1];
     for j in 0..4 {
         let yj = last[2 + j * 9];
-        assert!((yj - y0).abs() < 0.15, "follower {} at t_end: y = {yj}, y0 = {y0}", j + 1);
+        assert!(
+            (yj - y0).abs() < 0.15,
+            "follower {} at t_end: y = {yj}, y0 = {y0}",
+            j + 1
+        );
     }
 }
 
@@ -65,9 +90,19 @@ fn a_run_is_deterministic_to_the_bit() {
     let sc = scenario(&["timing.t_end=3"]);
     let (a, b) = (run(&sc), run(&sc));
     assert_eq!(a.rows.len(), b.rows.len());
-    assert!(a.rows.iter().zip(&b.rows).all(|(x, y)| x.to_bits() == y.to_bits()));
+    assert!(a
+        .rows
+        .iter()
+        .zip(&b.rows)
+        .all(|(x, y)| x.to_bits() == y.to_bits()));
     // recording does not change the computation
-    let c = sim::run(&sc, &RunOptions { record_every: 0, ..Default::default() });
+    let c = sim::run(
+        &sc,
+        &RunOptions {
+            record_every: 0,
+            ..Default::default()
+        },
+    );
     assert_eq!(c.summary, a.summary);
     assert!(c.rows.is_empty());
 }
@@ -80,22 +115,40 @@ fn zoh_converges_to_coupled_rk4_at_first_order() {
     assert!(errs[0] > errs[1] && errs[1] > errs[2], "{errs:?}");
     for r in &table.rows[1..3] {
         let p = r.order.unwrap();
-        assert!((0.85..1.2).contains(&p), "observed order {p} at dt = {}", r.dt);
+        assert!(
+            (0.85..1.2).contains(&p),
+            "observed order {p} at dt = {}",
+            r.dt
+        );
     }
     assert!(errs[2] < 0.1, "{errs:?}");
     assert!(table.rows[3].integrator == "coupled-rk4" && table.rows[3].err_x.is_none());
     // both schemes agree on the claim
     for r in &table.rows {
         let t = r.worst_settling_time_s.unwrap();
-        assert!(close(t, 0.239, 0.002), "worst t_s {t} at dt {} ({})", r.dt, r.integrator);
+        assert!(
+            close(t, 0.239, 0.002),
+            "worst t_s {t} at dt {} ({})",
+            r.dt,
+            r.integrator
+        );
     }
 }
 
 #[test]
 fn coupled_rk4_reproduces_the_paper_example_too() {
     let sc = scenario(&[]);
-    let res = sim::run(&sc, &RunOptions { integrator: Integrator::CoupledRk4, ..Default::default() });
-    assert!(res.summary.iter().all(|f| f.settled_within_t && f.max_abs_z1_after_t.unwrap() < 16.0 / 121.0));
+    let res = sim::run(
+        &sc,
+        &RunOptions {
+            integrator: Integrator::CoupledRk4,
+            ..Default::default()
+        },
+    );
+    assert!(res
+        .summary
+        .iter()
+        .all(|f| f.settled_within_t && f.max_abs_z1_after_t.unwrap() < 16.0 / 121.0));
 }
 
 #[test]
@@ -109,8 +162,17 @@ fn third_order_followers_track() {
     assert!(res.divergence.is_none());
     assert_eq!(res.width(), 2 + 4 * 14);
     for f in &res.summary {
-        assert!(f.settled_within_t, "follower {}: {:?}", f.agent, f.settling_time_s);
-        assert!(f.max_abs_z1_after_t.unwrap() < 0.03, "follower {}: {:?}", f.agent, f.max_abs_z1_after_t);
+        assert!(
+            f.settled_within_t,
+            "follower {}: {:?}",
+            f.agent, f.settling_time_s
+        );
+        assert!(
+            f.max_abs_z1_after_t.unwrap() < 0.03,
+            "follower {}: {:?}",
+            f.agent,
+            f.max_abs_z1_after_t
+        );
     }
 }
 
@@ -125,7 +187,11 @@ fn six_followers_with_a_cycle_track() {
     let res = run(&sc);
     assert!(res.divergence.is_none());
     for f in &res.summary {
-        assert!(f.settled_within_t, "follower {}: {:?}", f.agent, f.settling_time_s);
+        assert!(
+            f.settled_within_t,
+            "follower {}: {:?}",
+            f.agent, f.settling_time_s
+        );
     }
 }
 
@@ -133,27 +199,65 @@ fn six_followers_with_a_cycle_track() {
 fn divergence_is_reported_with_agent_and_time_not_written_as_nan() {
     let sc = scenario(&["timing.dt=0.05"]);
     let res = run(&sc);
-    let d = res.divergence.as_ref().expect("dt = 0.05 is far too coarse for these gains");
+    let d = res
+        .divergence
+        .as_ref()
+        .expect("dt = 0.05 is far too coarse for these gains");
     assert!((1..=4).contains(&d.agent));
     assert_eq!(d.time_s, d.step as f64 * 0.05);
-    assert!(d.reason.contains("left the divergence bound"), "{}", d.reason);
+    assert!(
+        d.reason.contains("left the divergence bound"),
+        "{}",
+        d.reason
+    );
     assert!(res.rows.iter().all(|v| v.is_finite()));
     assert_eq!(res.row_count() as u64, d.step);
-    assert!(res.summary.iter().all(|f| f.settling_time_s.is_none() && !f.settled_within_t));
+    assert!(res
+        .summary
+        .iter()
+        .all(|f| f.settling_time_s.is_none() && !f.settled_within_t));
 }
 
 #[test]
 fn sweep_reports_every_run() {
     let sc = scenario(&["timing.t_end=3"]);
-    let rep = study::sweep(&sc, &study::InitialDist { lo: -3.0, hi: 3.0 }, 8, 42, &|| {});
+    let rep = study::sweep(
+        &sc,
+        &study::InitialDist { lo: -3.0, hi: 3.0 },
+        8,
+        42,
+        &|| {},
+    );
     assert_eq!(rep.runs.len(), 8);
-    assert_eq!(rep.runs.iter().map(|r| r.run).collect::<Vec<_>>(), (0..8).collect::<Vec<_>>());
-    let again = study::sweep(&sc, &study::InitialDist { lo: -3.0, hi: 3.0 }, 8, 42, &|| {});
     assert_eq!(
-        rep.runs.iter().map(|r| r.worst_settling_time_s).collect::<Vec<_>>(),
-        again.runs.iter().map(|r| r.worst_settling_time_s).collect::<Vec<_>>()
+        rep.runs.iter().map(|r| r.run).collect::<Vec<_>>(),
+        (0..8).collect::<Vec<_>>()
+    );
+    let again = study::sweep(
+        &sc,
+        &study::InitialDist { lo: -3.0, hi: 3.0 },
+        8,
+        42,
+        &|| {},
+    );
+    assert_eq!(
+        rep.runs
+            .iter()
+            .map(|r| r.worst_settling_time_s)
+            .collect::<Vec<_>>(),
+        again
+            .runs
+            .iter()
+            .map(|r| r.worst_settling_time_s)
+            .collect::<Vec<_>>()
     );
     let text = rep.render();
-    assert!(text.starts_with("sweep: 8 runs, every initial state uniform on [-3, 3], seed 42"), "{text}");
-    assert!(text.contains("by initial distance from consensus"), "{text}");
+    assert!(
+        text.starts_with("sweep: 8 runs, every initial state uniform on [-3, 3], seed 42"),
+        "{text}"
+    );
+    assert!(
+        text.contains("by initial distance from consensus"),
+        "{text}"
+    );
 }

@@ -58,8 +58,18 @@ impl Default for Trajectory {
         Trajectory {
             offset: 0.0,
             terms: vec![
-                Term { kind: Wave::Cos, amplitude: -1.0, omega: 1.5, phase: 0.0 },
-                Term { kind: Wave::Sin, amplitude: 1.0, omega: 0.5, phase: 0.0 },
+                Term {
+                    kind: Wave::Cos,
+                    amplitude: -1.0,
+                    omega: 1.5,
+                    phase: 0.0,
+                },
+                Term {
+                    kind: Wave::Sin,
+                    amplitude: 1.0,
+                    omega: 0.5,
+                    phase: 0.0,
+                },
             ],
         }
     }
@@ -75,7 +85,11 @@ impl Trajectory {
             });
         }
         for (i, term) in self.terms.iter().enumerate() {
-            for (name, v) in [("amplitude", term.amplitude), ("omega", term.omega), ("phase", term.phase)] {
+            for (name, v) in [
+                ("amplitude", term.amplitude),
+                ("omega", term.omega),
+                ("phase", term.phase),
+            ] {
                 if !v.is_finite() {
                     return Err(LeaderError {
                         field: format!("terms[{i}].{name}"),
@@ -148,7 +162,12 @@ mod tests {
     fn derivative_matches_finite_difference() {
         let leader = Trajectory {
             offset: 0.5,
-            terms: vec![Term { kind: Wave::Sin, amplitude: 2.0, omega: 3.0, phase: 0.4 }],
+            terms: vec![Term {
+                kind: Wave::Sin,
+                amplitude: 2.0,
+                omega: 3.0,
+                phase: 0.4,
+            }],
         };
         let h = 1e-6;
         let (mut a, mut b, mut x) = ([0.0; 3], [0.0; 3], [0.0; 3]);
@@ -157,7 +176,11 @@ mod tests {
         leader.state(1.0, &mut x);
         for d in 0..2 {
             let fd = (b[d] - a[d]) / (2.0 * h);
-            assert!((fd - x[d + 1]).abs() < 1e-6, "derivative {d}: {fd} vs {}", x[d + 1]);
+            assert!(
+                (fd - x[d + 1]).abs() < 1e-6,
+                "derivative {d}: {fd} vs {}",
+                x[d + 1]
+            );
         }
     }
 

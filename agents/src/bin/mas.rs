@@ -10,7 +10,11 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "mas", version, about = "Predefined-time consensus tracking (Zhu & Li 2025): in-process simulator")]
+#[command(
+    name = "mas",
+    version,
+    about = "Predefined-time consensus tracking (Zhu & Li 2025): in-process simulator"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -83,33 +87,63 @@ fn io_fail(what: &str, path: &Path, e: impl std::fmt::Display) -> ExitCode {
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
     let r = match cli.cmd {
-        Cmd::Simulate { scenario, out, integrator, every, no_plots } => simulate(&scenario, out, integrator, every, no_plots),
+        Cmd::Simulate {
+            scenario,
+            out,
+            integrator,
+            every,
+            no_plots,
+        } => simulate(&scenario, out, integrator, every, no_plots),
         Cmd::Convergence { scenario, levels } => convergence(&scenario, levels),
-        Cmd::Sweep { scenario, initial, runs, seed, out } => sweep(&scenario, initial, runs, seed, out),
+        Cmd::Sweep {
+            scenario,
+            initial,
+            runs,
+            seed,
+            out,
+        } => sweep(&scenario, initial, runs, seed, out),
     };
     r.unwrap_or_else(|code| code)
 }
 
-fn simulate(a: &ScenarioArgs, out: Option<PathBuf>, integrator: Integrator, every: u64, no_plots: bool) -> Result<ExitCode, ExitCode> {
+fn simulate(
+    a: &ScenarioArgs,
+    out: Option<PathBuf>,
+    integrator: Integrator,
+    every: u64,
+    no_plots: bool,
+) -> Result<ExitCode, ExitCode> {
     let sc = load(a)?;
     let out = out.unwrap_or_else(|| PathBuf::from(format!("results/sim-{}", study::utc_stamp())));
     std::fs::create_dir_all(&out).map_err(|e| io_fail("directory", &out, e))?;
     let bar = indicatif::ProgressBar::new(sc.steps + 1);
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} simulating [{bar:40}] {percent}% ({eta} left)")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        indicatif::ProgressStyle::with_template(
+            "{spinner} simulating [{bar:40}] {percent}% ({eta} left)",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let progress = |k: u64| bar.set_position(k);
     let show = sc.steps >= 200_000;
-    let res = sim::run(&sc, &RunOptions { integrator, record_every: every, progress: if show { Some(&progress) } else { None } });
+    let res = sim::run(
+        &sc,
+        &RunOptions {
+            integrator,
+            record_every: every,
+            progress: if show { Some(&progress) } else { None },
+        },
+    );
     bar.finish_and_clear();
     let csv = out.join("trajectories.csv");
-    output::write_csv(&csv, &res.columns, &res.rows).map_err(|e| io_fail("trajectories", &csv, e))?;
+    output::write_csv(&csv, &res.columns, &res.rows)
+        .map_err(|e| io_fail("trajectories", &csv, e))?;
     let summary = out.join("summary.json");
     output::Summary::new(&sc, &res, integrator.name(), "in-process")
         .write(&summary)
@@ -122,7 +156,11 @@ fn simulate(a: &ScenarioArgs, out: Option<PathBuf>, integrator: Integrator, ever
     }
     print!("{}", output::summary_table(&sc, &res));
     println!("wrote {}", out.display());
-    Ok(if res.divergence.is_some() { ExitCode::from(3) } else { ExitCode::SUCCESS })
+    Ok(if res.divergence.is_some() {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
 fn convergence(a: &ScenarioArgs, levels: u32) -> Result<ExitCode, ExitCode> {
@@ -132,21 +170,34 @@ fn convergence(a: &ScenarioArgs, levels: u32) -> Result<ExitCode, ExitCode> {
         ExitCode::from(2)
     })?;
     print!("{}", table.render());
-    Ok(if table.diverged() { ExitCode::from(3) } else { ExitCode::SUCCESS })
+    Ok(if table.diverged() {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
 }
 
-fn sweep(a: &ScenarioArgs, initial: study::InitialDist, runs: u64, seed: u64, out: Option<PathBuf>) -> Result<ExitCode, ExitCode> {
+fn sweep(
+    a: &ScenarioArgs,
+    initial: study::InitialDist,
+    runs: u64,
+    seed: u64,
+    out: Option<PathBuf>,
+) -> Result<ExitCode, ExitCode> {
     let sc = load(a)?;
     let bar = indicatif::ProgressBar::new(runs);
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} sweep [{bar:40}] {pos}/{len} runs ({eta} left)")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        indicatif::ProgressStyle::with_template(
+            "{spinner} sweep [{bar:40}] {pos}/{len} runs ({eta} left)",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let rep = study::sweep(&sc, &initial, runs, seed, &|| bar.inc(1));
     bar.finish_and_clear();
     if let Some(dir) = out {
         std::fs::create_dir_all(&dir).map_err(|e| io_fail("directory", &dir, e))?;
-        rep.write(&dir).map_err(|e| io_fail("sweep results in", &dir, e))?;
+        rep.write(&dir)
+            .map_err(|e| io_fail("sweep results in", &dir, e))?;
     }
     print!("{}", rep.render());
     Ok(ExitCode::SUCCESS)
