@@ -8,8 +8,7 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Through
 use std::time::Instant;
 
 fn paper(dt: &str) -> Scenario {
-    Scenario::load(None, &[format!("timing.dt={dt}"), "timing.t_end=10".into()])
-        .expect("paper scenario")
+    Scenario::load(None, &[format!("timing.dt={dt}"), "timing.t_end=10".into()]).expect("paper scenario")
 }
 
 fn bench_simulate(c: &mut Criterion) {
@@ -42,9 +41,7 @@ fn bench_sweep(c: &mut Criterion) {
     let mut g = c.benchmark_group("sweep");
     g.sample_size(10);
     let runs = 200;
-    g.throughput(Throughput::Elements(
-        runs * (sc.steps + 1) * sc.followers() as u64,
-    ));
+    g.throughput(Throughput::Elements(runs * (sc.steps + 1) * sc.followers() as u64));
     g.bench_function("200_runs_uniform_-5_5_10s", |b| {
         b.iter(|| study::sweep(&sc, &InitialDist { lo: -5.0, hi: 5.0 }, runs, 1, &|| {}))
     });
@@ -58,10 +55,7 @@ fn table(_: &mut Criterion) {
         ("paper 10 s, dt=1e-4", paper("1e-4"), 0),
         ("paper 10 s, dt=1e-3, recorded", paper("1e-3"), 1),
     ];
-    println!(
-        "\n{:<34} | {:>12} | {:>16}",
-        "case", "best of 20", "agent-steps/s"
-    );
+    println!("\n{:<34} | {:>12} | {:>16}", "case", "best of 20", "agent-steps/s");
     for (name, sc, every) in &cases {
         let mut best = f64::INFINITY;
         for _ in 0..20 {
@@ -77,21 +71,11 @@ fn table(_: &mut Criterion) {
             best = best.min(t.elapsed().as_secs_f64());
         }
         let steps = ((sc.steps + 1) * sc.followers() as u64) as f64;
-        println!(
-            "{name:<34} | {:>9.3} ms | {:>16.3e}",
-            best * 1e3,
-            steps / best
-        );
+        println!("{name:<34} | {:>9.3} ms | {:>16.3e}", best * 1e3, steps / best);
     }
     let sc = paper("1e-3");
     let t = Instant::now();
-    std::hint::black_box(study::sweep(
-        &sc,
-        &InitialDist { lo: -5.0, hi: 5.0 },
-        200,
-        1,
-        &|| {},
-    ));
+    std::hint::black_box(study::sweep(&sc, &InitialDist { lo: -5.0, hi: 5.0 }, 200, 1, &|| {}));
     let dt = t.elapsed().as_secs_f64();
     let steps = (200 * (sc.steps + 1) * sc.followers() as u64) as f64;
     println!(

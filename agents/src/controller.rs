@@ -75,14 +75,7 @@ pub struct ControllerConfig {
 impl ControllerConfig {
     /// Evaluates the law at one instant (pure). `zeta` holds zeta_{j,1..n-1}; with `init` it
     /// is set to alpha level by level first (zeta(0) = alpha(0), (3.5)). Results go to `s`.
-    pub fn evaluate(
-        &self,
-        zeta: &mut [f64],
-        chi_hat: &[f64],
-        inp: &Inputs,
-        init: bool,
-        s: &mut Signals,
-    ) {
+    pub fn evaluate(&self, zeta: &mut [f64], chi_hat: &[f64], inp: &Inputs, init: bool, s: &mut Signals) {
         let n = self.n;
         let law = &self.law;
         let x = inp.x;
@@ -268,15 +261,9 @@ mod tests {
         assert_eq!(s.zeta_dot[0], 0.0);
         let z2 = 1.0 - alpha1;
         assert!((s.z[1] - z2).abs() < 1e-12);
-        let c_z2 =
-            p.mu1 / 2.0 * z2 + p.mu2 * xi.xi_fn(z2) + p.mu3 * crate::law::spow(z2, 1.0 + p.nu);
+        let c_z2 = p.mu1 / 2.0 * z2 + p.mu2 * xi.xi_fn(z2) + p.mu3 * crate::law::spow(z2, 1.0 + p.nu);
         // u = -[C(z2) + R2 - (d+b) z1 - zeta'] with R2 = 0
-        assert!(
-            (s.u - -(c_z2 - z1)).abs() < 1e-9,
-            "{} vs {}",
-            s.u,
-            -(c_z2 - z1)
-        );
+        assert!((s.u - -(c_z2 - z1)).abs() < 1e-9, "{} vs {}", s.u, -(c_z2 - z1));
         // chi_hat' = z psi tanh(z psi / omega) at chi_hat = 0
         let psi1 = s.psi[0];
         assert!((s.chi_hat_dot[0] - z1 * psi1 * (z1 * psi1 / 0.01).tanh()).abs() < 1e-12);

@@ -36,11 +36,7 @@ impl FuzzyBasis {
                 .map(|s| hi - (hi - lo) * s as f64 / (count - 1) as f64)
                 .collect()
         };
-        let spacing = if count > 1 {
-            (hi - lo) / (count - 1) as f64
-        } else {
-            0.0
-        };
+        let spacing = if count > 1 { (hi - lo) / (count - 1) as f64 } else { 0.0 };
         let inv_w2 = 1.0 / (width * width);
         let level = |l: usize, k: f64| (-k * (l + 1) as f64 * inv_w2 * spacing * spacing).exp();
         FuzzyBasis {
@@ -113,10 +109,7 @@ impl FuzzyBasis {
                 let g = (-t).exp();
                 (e_h / g, e_h * g)
             } else {
-                (
-                    (-a * (h * h - 2.0 * h * d0)).exp(),
-                    (-a * (h * h + 2.0 * h * d0)).exp(),
-                )
+                ((-a * (h * h - 2.0 * h * d0)).exp(), (-a * (h * h + 2.0 * h * d0)).exp())
             };
             // towards smaller centres: exponent steps -a((d0 - k h)^2 - (d0 - (k-1) h)^2)
             let mut ratio = up;
@@ -156,11 +149,7 @@ mod tests {
         let w: Vec<f64> = b
             .centres()
             .iter()
-            .map(|c| {
-                xbar.iter()
-                    .map(|x| (-((x - c) / 2.0).powi(2)).exp())
-                    .product()
-            })
+            .map(|c| xbar.iter().map(|x| (-((x - c) / 2.0).powi(2)).exp()).product())
             .collect();
         let s: f64 = w.iter().sum();
         w.iter().map(|v| v / s).collect()

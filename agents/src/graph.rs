@@ -77,10 +77,7 @@ impl Graph {
                 if j == k && w != 0.0 {
                     return Err(FieldError::new(
                         field,
-                        format!(
-                            "self-loop on follower {}: the diagonal must be 0, got {w}",
-                            j + 1
-                        ),
+                        format!("self-loop on follower {}: the diagonal must be 0, got {w}", j + 1),
                     ));
                 }
             }
@@ -172,9 +169,7 @@ mod tests {
         let expect = DMatrix::from_row_slice(
             4,
             4,
-            &[
-                1., -1., 0., 0., 0., 0., 0., 0., 0., -1., 1., 0., 0., 0., -1., 1.,
-            ],
+            &[1., -1., 0., 0., 0., 0., 0., 0., 0., -1., 1., 0., 0., 0., -1., 1.],
         );
         assert_eq!(l, expect);
     }
@@ -183,9 +178,9 @@ mod tests {
     fn errors_name_field_and_rule() {
         let e = Graph::from_rows(&paper_rows(), &[0., 0., 0., 0.]).unwrap_err();
         assert_eq!(e.field, "graph");
-        assert!(e.message.starts_with(
-            "follower 1 has no directed path from the leader (unreached followers: 1, 2, 3, 4)"
-        ));
+        assert!(e
+            .message
+            .starts_with("follower 1 has no directed path from the leader (unreached followers: 1, 2, 3, 4)"));
         let mut rows = paper_rows();
         rows[2][2] = 1.0;
         let e = Graph::from_rows(&rows, &[0., 1., 0., 0.]).unwrap_err();

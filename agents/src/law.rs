@@ -134,15 +134,7 @@ pub fn gains_baseline(t_pred: f64, nu: f64) -> (f64, f64) {
 
 impl LawParams {
     /// Gains from (T, nu, n) for the chosen law; `k2 = None` takes [`k2_default`].
-    pub fn new(
-        kind: LawKind,
-        t_pred: f64,
-        nu: f64,
-        n: usize,
-        omega: f64,
-        varpi: f64,
-        k2: Option<f64>,
-    ) -> Self {
+    pub fn new(kind: LawKind, t_pred: f64, nu: f64, n: usize, omega: f64, varpi: f64, k2: Option<f64>) -> Self {
         let (mu1, mu2, mu3) = match kind {
             LawKind::Proposed => gains_proposed(t_pred, nu, n),
             LawKind::Baseline => {
@@ -172,9 +164,7 @@ impl LawParams {
         }
         let p = (self.nu * z.abs().ln()).exp();
         match self.kind {
-            LawKind::Proposed => {
-                0.5 * self.mu1 * z + self.mu2 * self.xi.xi_with(z, p) + self.mu3 * z * p
-            }
+            LawKind::Proposed => 0.5 * self.mu1 * z + self.mu2 * self.xi.xi_with(z, p) + self.mu3 * z * p,
             LawKind::Baseline => self.mu2 * z / p + self.mu3 * z * p,
         }
     }
@@ -225,10 +215,7 @@ mod tests {
             } else {
                 xi.m1 * spow(z, 2.0 - NU) + xi.m2 * NU.powf(z.abs()) * z
             };
-            assert!(
-                (xi.xi_fn(z) - reference).abs() <= 1e-15 * reference.abs(),
-                "Xi({z})"
-            );
+            assert!((xi.xi_fn(z) - reference).abs() <= 1e-15 * reference.abs(), "Xi({z})");
         }
     }
 
@@ -239,16 +226,8 @@ mod tests {
         let den = 1.0 - NU - NU * ln;
         assert!((xi.m1 - (-1.0 - ln) / den).abs() < 1e-15);
         // Reference values for nu = 16/121, evaluated independently in Python.
-        assert!(
-            (xi.m1 - 0.901_261_649_698_371).abs() < 1e-13,
-            "m1 = {}",
-            xi.m1
-        );
-        assert!(
-            (xi.m2 - 1.504_055_643_166_54).abs() < 1e-13,
-            "m2 = {}",
-            xi.m2
-        );
+        assert!((xi.m1 - 0.901_261_649_698_371).abs() < 1e-13, "m1 = {}", xi.m1);
+        assert!((xi.m2 - 1.504_055_643_166_54).abs() < 1e-13, "m2 = {}", xi.m2);
     }
 
     #[test]
@@ -263,20 +242,14 @@ mod tests {
                 assert!((lim - spow(at, 1.0 - nu)).abs() < 1e-15);
                 let d_out = xi.xi_prime(at);
                 let d_in = xi.xi_prime(inside);
-                assert!(
-                    (d_out - d_in).abs() < 1e-9,
-                    "Xi' jumps at {at}: {d_in} vs {d_out}"
-                );
+                assert!((d_out - d_in).abs() < 1e-9, "Xi' jumps at {at}: {d_in} vs {d_out}");
                 // and the analytic derivative is the derivative
                 let h = 1e-7;
                 let fd = (xi.xi_fn(0.5 * at + h) - xi.xi_fn(0.5 * at - h)) / (2.0 * h);
                 assert!((fd - xi.xi_prime(0.5 * at)).abs() < 1e-6);
             }
             assert_eq!(xi.xi_fn(0.0), 0.0);
-            assert!(
-                (xi.xi_fn(-0.3 * nu) + xi.xi_fn(0.3 * nu)).abs() < 1e-16,
-                "Xi is odd"
-            );
+            assert!((xi.xi_fn(-0.3 * nu) + xi.xi_fn(0.3 * nu)).abs() < 1e-16, "Xi is odd");
         }
     }
 
@@ -289,8 +262,7 @@ mod tests {
         assert!((mu2 - 5.937_853_257_966_30).abs() < 1e-12, "mu2 = {mu2}");
         assert!((mu3 - 3.0 * 2f64.powf(NU / 2.0) / (2.0 * NU * 2.0)).abs() < 1e-12);
         // printed form 3 2^(nu/2) n^(nu/2) / (nu T 2^(1+nu/2)) is the same number
-        let printed = 3.0 * 2f64.powf(NU / 2.0) * 2f64.powf(NU / 2.0)
-            / (NU * 2.0 * 2f64.powf(1.0 + NU / 2.0));
+        let printed = 3.0 * 2f64.powf(NU / 2.0) * 2f64.powf(NU / 2.0) / (NU * 2.0 * 2f64.powf(1.0 + NU / 2.0));
         assert!((mu3 - printed).abs() < 1e-12);
         let (b2, b3) = gains_baseline(2.0, NU);
         assert!((b2 - std::f64::consts::PI / (NU * 2.0)).abs() < 1e-12);

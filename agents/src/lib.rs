@@ -9,6 +9,7 @@ pub mod error;
 pub mod fuzzy;
 pub mod graph;
 pub mod law;
+pub mod node;
 pub mod output;
 pub mod plant;
 pub mod plot;

@@ -66,9 +66,7 @@ impl Derived {
             m1: sc.law.xi.m1,
             m2: sc.law.xi.m2,
             steps: sc.steps,
-            laplacian: (0..l.nrows())
-                .map(|r| l.row(r).iter().copied().collect())
-                .collect(),
+            laplacian: (0..l.nrows()).map(|r| l.row(r).iter().copied().collect()).collect(),
         }
     }
 }
@@ -90,6 +88,9 @@ pub struct Summary<'a> {
     pub steps_computed: u64,
     pub derived: Derived,
     pub scenario: &'a crate::scenario::ScenarioFile,
+    /// Distributed runs: missing samples, duplicates, rejections, deadline misses.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub distributed: Option<serde_json::Value>,
 }
 
 impl<'a> Summary<'a> {
@@ -100,14 +101,14 @@ impl<'a> Summary<'a> {
             run,
             t_pred: sc.t_pred(),
             nu: sc.nu.to_string(),
-            all_settled_within_t: res.divergence.is_none()
-                && res.summary.iter().all(|f| f.settled_within_t),
+            all_settled_within_t: res.divergence.is_none() && res.summary.iter().all(|f| f.settled_within_t),
             worst_settling_time_s: res.worst_settling_time(),
             followers: &res.summary,
             divergence: res.divergence.as_ref(),
             steps_computed: res.steps_computed,
             derived: Derived::of(sc),
             scenario: &sc.file,
+            distributed: None,
         }
     }
 
@@ -137,17 +138,14 @@ pub fn summary_table(sc: &Scenario, res: &RunResult) -> String {
         sc.t_end
     ));
     s.push_str("follower | settling time t_s [s] | t_s <= T | max |z1| on [T, t_end] | max |u|\n");
-    s.push_str(
-        "---------+-----------------------+----------+------------------------+-----------\n",
-    );
+    s.push_str("---------+-----------------------+----------+------------------------+-----------\n");
     for f in &res.summary {
         s.push_str(&format!(
             "{:>8} | {:>21} | {:>8} | {:>22} | {:>9.3}\n",
             f.agent,
             opt(f.settling_time_s, 3),
             if f.settled_within_t { "yes" } else { "no" },
-            f.max_abs_z1_after_t
-                .map_or("-".to_string(), |v| format!("{v:.6}")),
+            f.max_abs_z1_after_t.map_or("-".to_string(), |v| format!("{v:.6}")),
             f.max_abs_u
         ));
     }

@@ -78,25 +78,24 @@ impl PlantModel {
     /// Checks the parameters against the number of followers; errors name `plant.<field>`.
     pub fn validate(&self, followers: usize) -> Result<(), crate::error::FieldError> {
         use crate::error::FieldError;
-        let check_vec =
-            |name: &str, v: &[f64], len: usize, allow_empty: bool| -> Result<(), FieldError> {
-                if v.is_empty() && allow_empty {
-                    return Ok(());
-                }
-                if v.len() != len {
-                    return Err(FieldError::new(
-                        format!("plant.{name}"),
-                        format!("must have {len} entries, got {}", v.len()),
-                    ));
-                }
-                if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-                    return Err(FieldError::new(
-                        format!("plant.{name}[{i}]"),
-                        format!("must be finite, got {}", v[i]),
-                    ));
-                }
-                Ok(())
-            };
+        let check_vec = |name: &str, v: &[f64], len: usize, allow_empty: bool| -> Result<(), FieldError> {
+            if v.is_empty() && allow_empty {
+                return Ok(());
+            }
+            if v.len() != len {
+                return Err(FieldError::new(
+                    format!("plant.{name}"),
+                    format!("must have {len} entries, got {}", v.len()),
+                ));
+            }
+            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                return Err(FieldError::new(
+                    format!("plant.{name}[{i}]"),
+                    format!("must be finite, got {}", v[i]),
+                ));
+            }
+            Ok(())
+        };
         match self {
             PlantModel::Paper51 { c, disturbance } => {
                 check_vec("c", c, followers, true)?;

@@ -98,10 +98,7 @@ pub enum PlotError {
     /// Drawing a figure failed.
     Draw { file: PathBuf, message: String },
     /// Creating or writing a file failed.
-    Io {
-        file: PathBuf,
-        source: std::io::Error,
-    },
+    Io { file: PathBuf, source: std::io::Error },
     /// PNG encoding failed.
     Encode { file: PathBuf, message: String },
 }
@@ -113,11 +110,7 @@ impl fmt::Display for PlotError {
             PlotError::NoFiniteTime => {
                 write!(f, "cannot plot: series `t` has no finite sample")
             }
-            PlotError::LengthMismatch {
-                series,
-                len,
-                expected,
-            } => write!(
+            PlotError::LengthMismatch { series, len, expected } => write!(
                 f,
                 "cannot plot: series `{series}` has {len} samples but `t` has {expected}"
             ),
@@ -167,8 +160,7 @@ pub fn write_plots(dir: &Path, input: &PlotInput) -> Result<Vec<PathBuf>, PlotEr
 
     // The figures are independent: two threads take them in turn.
     let next = AtomicUsize::new(0);
-    let mut results: Vec<Option<Result<PathBuf, PlotError>>> =
-        figures.iter().map(|_| None).collect();
+    let mut results: Vec<Option<Result<PathBuf, PlotError>>> = figures.iter().map(|_| None).collect();
     std::thread::scope(|s| {
         let worker = || {
             let mut done = Vec::new();
@@ -211,12 +203,7 @@ pub fn write_plots(dir: &Path, input: &PlotInput) -> Result<Vec<PathBuf>, PlotEr
 /// A non-finite `t` or `y` ends the current polyline; the result is a list of
 /// polylines. The global minimum and maximum of the finite samples are
 /// always kept. Only the first `min(t.len(), y.len())` samples are read.
-pub fn decimate_minmax(
-    t: &[f64],
-    y: &[f64],
-    x_range: (f64, f64),
-    columns: usize,
-) -> Vec<Vec<(f64, f64)>> {
+pub fn decimate_minmax(t: &[f64], y: &[f64], x_range: (f64, f64), columns: usize) -> Vec<Vec<(f64, f64)>> {
     let n = t.len().min(y.len());
     let cols = column_index(&t[..n], x_range, columns);
     decimate_cols(&cols, t, y)
@@ -260,10 +247,7 @@ fn validate(input: &PlotInput) -> Result<(), PlotError> {
     Ok(())
 }
 
-static FONT_BYTES: &[u8] = include_bytes!(concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/assets/DejaVuSans.ttf"
-));
+static FONT_BYTES: &[u8] = include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/assets/DejaVuSans.ttf"));
 const FAMILY: &str = "sans-serif";
 
 fn ensure_font() -> Result<(), PlotError> {
@@ -314,11 +298,7 @@ impl<'a> Prep<'a> {
                 if !iv.t0.is_finite() || !iv.t1.is_finite() {
                     continue;
                 }
-                let (a, b) = if iv.t0 <= iv.t1 {
-                    (iv.t0, iv.t1)
-                } else {
-                    (iv.t1, iv.t0)
-                };
+                let (a, b) = if iv.t0 <= iv.t1 { (iv.t0, iv.t1) } else { (iv.t1, iv.t0) };
                 let g = match groups.iter_mut().position(|g| g.label == iv.label) {
                     Some(k) => &mut groups[k],
                     None => {
@@ -365,10 +345,7 @@ impl<'a> Prep<'a> {
                 } else {
                     format!(
                         "followers {}",
-                        js.iter()
-                            .map(|j| j.to_string())
-                            .collect::<Vec<_>>()
-                            .join(", ")
+                        js.iter().map(|j| j.to_string()).collect::<Vec<_>>().join(", ")
                     )
                 };
                 let label = if g.label.is_empty() {
@@ -397,14 +374,8 @@ impl<'a> Prep<'a> {
     }
 
     fn t_legend(&self) -> Option<LegendItem> {
-        self.t_pred().map(|t| {
-            LegendItem::line(
-                T_LINE,
-                2,
-                Stroke::DashDot,
-                format!("t = T = {} s", fmt_num(t)),
-            )
-        })
+        self.t_pred()
+            .map(|t| LegendItem::line(T_LINE, 2, Stroke::DashDot, format!("t = T = {} s", fmt_num(t))))
     }
 }
 
@@ -646,12 +617,7 @@ fn clip_segment(
     let (dx, dy) = (q.0 - p.0, q.1 - p.1);
     let mut a = 0.0_f64;
     let mut b = 1.0_f64;
-    for (pk, qk) in [
-        (-dx, p.0 - x0),
-        (dx, x1 - p.0),
-        (-dy, p.1 - y0),
-        (dy, y1 - p.1),
-    ] {
+    for (pk, qk) in [(-dx, p.0 - x0), (dx, x1 - p.0), (-dy, p.1 - y0), (dy, y1 - p.1)] {
         if pk == 0.0 {
             if qk < 0.0 {
                 return None;
@@ -668,16 +634,8 @@ fn clip_segment(
     if a > b || a.is_nan() || b.is_nan() {
         return None;
     }
-    let pa = if a == 0.0 {
-        p
-    } else {
-        (p.0 + a * dx, p.1 + a * dy)
-    };
-    let pb = if b == 1.0 {
-        q
-    } else {
-        (p.0 + b * dx, p.1 + b * dy)
-    };
+    let pa = if a == 0.0 { p } else { (p.0 + a * dx, p.1 + a * dy) };
+    let pb = if b == 1.0 { q } else { (p.0 + b * dx, p.1 + b * dy) };
     let finite = |p: (f64, f64)| p.0.is_finite() && p.1.is_finite();
     (finite(pa) && finite(pb)).then_some((pa, pb))
 }
@@ -719,10 +677,7 @@ fn clip_polyline(seg: &[(f64, f64)], r: (f64, f64, f64, f64)) -> Vec<Vec<(f64, f
 
 /// Splits a pixel-space polyline into the "on" pieces of a dash pattern.
 fn dash_polyline(pts: &[(f64, f64)], pattern: &[f64]) -> Vec<Vec<(f64, f64)>> {
-    let length: f64 = pts
-        .windows(2)
-        .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1))
-        .sum();
+    let length: f64 = pts.windows(2).map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1)).sum();
     // An absurdly long (or NaN-length) path is drawn solid.
     if pattern.is_empty() || pts.len() < 2 || length.is_nan() || length >= 1e7 {
         return vec![pts.to_vec()];
@@ -871,8 +826,7 @@ fn auto_y_range(full: Option<(f64, f64)>, raw: &[&[f64]]) -> YRange {
 // ---------------------------------------------------------------------------
 
 type Root<'b> = DrawingArea<BitMapBackend<'b>, Shift>;
-type Chart<'a, 'b> =
-    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+type Chart<'a, 'b> = ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 fn err<E: fmt::Display>(e: E) -> String {
     e.to_string()
@@ -925,10 +879,7 @@ fn stroke_px(root: &Root, pts: &[(f64, f64)], color: RGBColor, width: u32) -> Re
         if !(p.0.is_finite() && p.1.is_finite()) {
             continue;
         }
-        let q = (
-            p.0.round().clamp(-1e6, 1e6) as i32,
-            p.1.round().clamp(-1e6, 1e6) as i32,
-        );
+        let q = (p.0.round().clamp(-1e6, 1e6) as i32, p.1.round().clamp(-1e6, 1e6) as i32);
         if ip.last() != Some(&q) {
             ip.push(q);
         }
@@ -986,47 +937,23 @@ fn draw_lines(
     Ok(())
 }
 
-fn draw_hline(
-    root: &Root,
-    m: &Map,
-    y: f64,
-    color: RGBColor,
-    width: u32,
-    dash: Stroke,
-) -> Result<(), String> {
+fn draw_hline(root: &Root, m: &Map, y: f64, color: RGBColor, width: u32, dash: Stroke) -> Result<(), String> {
     draw_lines(root, m, &[vec![(m.x0, y), (m.x1, y)]], color, width, dash)
 }
 
-fn draw_vline(
-    root: &Root,
-    m: &Map,
-    x: f64,
-    color: RGBColor,
-    width: u32,
-    dash: Stroke,
-) -> Result<(), String> {
+fn draw_vline(root: &Root, m: &Map, x: f64, color: RGBColor, width: u32, dash: Stroke) -> Result<(), String> {
     draw_lines(root, m, &[vec![(x, m.y0), (x, m.y1)]], color, width, dash)
 }
 
 fn fill_rect_px(root: &Root, a: (f64, f64), b: (f64, f64), color: RGBAColor) -> Result<(), String> {
     let (l, r) = (a.0.min(b.0).round() as i32, a.0.max(b.0).round() as i32);
     let (t, bt) = (a.1.min(b.1).round() as i32, a.1.max(b.1).round() as i32);
-    root.draw(&Rectangle::new(
-        [(l, t), (r.max(l + 1), bt.max(t + 1))],
-        color.filled(),
-    ))
-    .map_err(err)
+    root.draw(&Rectangle::new([(l, t), (r.max(l + 1), bt.max(t + 1))], color.filled()))
+        .map_err(err)
 }
 
 /// A translucent vertical span between t = a and t = b with faint edges.
-fn draw_vspan(
-    root: &Root,
-    m: &Map,
-    a: f64,
-    b: f64,
-    fill: RGBAColor,
-    edge: RGBAColor,
-) -> Result<(), String> {
+fn draw_vspan(root: &Root, m: &Map, a: f64, b: f64, fill: RGBAColor, edge: RGBAColor) -> Result<(), String> {
     let a = a.max(m.x0);
     let b = b.min(m.x1);
     if a > b {
@@ -1089,11 +1016,8 @@ fn draw_frame(root: &Root, m: &Map) -> Result<(), String> {
     let b = m.px((m.x1, m.y1));
     let (l, r) = (a.0.min(b.0) as i32, a.0.max(b.0) as i32);
     let (t, bt) = (a.1.min(b.1) as i32, a.1.max(b.1) as i32);
-    root.draw(&Rectangle::new(
-        [(l, t), (r, bt)],
-        RGBColor(60, 60, 60).stroke_width(1),
-    ))
-    .map_err(err)
+    root.draw(&Rectangle::new([(l, t), (r, bt)], RGBColor(60, 60, 60).stroke_width(1)))
+        .map_err(err)
 }
 
 struct PanelSpec<'s> {
@@ -1106,11 +1030,7 @@ struct PanelSpec<'s> {
 }
 
 /// Builds a panel with grid, ticks and axis labels; returns its map.
-fn panel<'a, 'b>(
-    root: &Root<'b>,
-    area: &'a Root<'b>,
-    spec: &PanelSpec,
-) -> Result<(Chart<'a, 'b>, Map), String> {
+fn panel<'a, 'b>(root: &Root<'b>, area: &'a Root<'b>, spec: &PanelSpec) -> Result<(Chart<'a, 'b>, Map), String> {
     let (tick, desc, cap) = if spec.compact {
         (13, 15.0, 15.0)
     } else {
@@ -1172,16 +1092,7 @@ fn panel<'a, 'b>(
     )?;
     if let Some(c) = &spec.caption {
         let c = fit_text(c, cap, (r - l).max(20) as u32);
-        label(
-            root,
-            &c,
-            cap,
-            TEXT,
-            (mid_x, t - 8),
-            HPos::Center,
-            VPos::Bottom,
-            false,
-        )?;
+        label(root, &c, cap, TEXT, (mid_x, t - 8), HPos::Center, VPos::Bottom, false)?;
     }
     Ok((chart, m))
 }
@@ -1193,8 +1104,7 @@ fn panel<'a, 'b>(
 
 fn glyph_font() -> Option<&'static FontRef<'static>> {
     static FONT: OnceLock<Option<FontRef<'static>>> = OnceLock::new();
-    FONT.get_or_init(|| FontRef::try_from_slice(FONT_BYTES).ok())
-        .as_ref()
+    FONT.get_or_init(|| FontRef::try_from_slice(FONT_BYTES).ok()).as_ref()
 }
 
 /// Splits `a_{b}c` into runs: [("a", false), ("b", true), ("c", false)].
@@ -1440,11 +1350,8 @@ fn draw_legend(root: &Root, items: &[LegendItem]) -> Result<(), String> {
                 }
             }
             Swatch::Fill(f, e) => {
-                root.draw(&Rectangle::new(
-                    [(x + 10, cy - 7), (x + 10 + sw, cy + 7)],
-                    f.filled(),
-                ))
-                .map_err(err)?;
+                root.draw(&Rectangle::new([(x + 10, cy - 7), (x + 10 + sw, cy + 7)], f.filled()))
+                    .map_err(err)?;
                 root.draw(&Rectangle::new(
                     [(x + 10, cy - 7), (x + 10 + sw, cy + 7)],
                     ShapeStyle {
@@ -1462,16 +1369,7 @@ fn draw_legend(root: &Root, items: &[LegendItem]) -> Result<(), String> {
             _ => (text_x, text_w),
         };
         let s = fit_text(&it.text, size, tw);
-        label(
-            root,
-            &s,
-            size,
-            TEXT,
-            (tx, cy),
-            HPos::Left,
-            VPos::Center,
-            false,
-        )?;
+        label(root, &s, size, TEXT, (tx, cy), HPos::Left, VPos::Center, false)?;
         y += row;
         if let Some(sb) = &it.sub {
             let s = fit_text(sb, size - 2.0, tw);
@@ -1514,25 +1412,15 @@ fn draw_header(root: &Root, title: &str, run: &str, note: Option<&str>) -> Resul
         None => run.to_string(),
     };
     let s = fit_text(&line, 15.0, max_w);
-    label(
-        root,
-        &s,
-        15.0,
-        SUBTLE,
-        (16, 42),
-        HPos::Left,
-        VPos::Top,
-        false,
-    )?;
+    label(root, &s, 15.0, SUBTLE, (16, 42), HPos::Left, VPos::Top, false)?;
     Ok(())
 }
 
 /// Splits the canvas into the plot region (left) and returns it.
 fn plot_region<'b>(root: &Root<'b>) -> Root<'b> {
-    let body = root.clone().shrink(
-        (0, HEADER_H),
-        (WIDTH as i32 - LEGEND_W, HEIGHT as i32 - HEADER_H),
-    );
+    let body = root
+        .clone()
+        .shrink((0, HEADER_H), (WIDTH as i32 - LEGEND_W, HEIGHT as i32 - HEADER_H));
     body.margin(0, 6, 4, 0)
 }
 
@@ -1563,11 +1451,7 @@ fn no_data_note(root: &Root, what: &str) -> Result<(), String> {
 // Figures
 // ---------------------------------------------------------------------------
 
-fn render_file(
-    path: &Path,
-    prep: &Prep,
-    fig: fn(&Prep, &Root) -> Result<(), String>,
-) -> Result<PathBuf, PlotError> {
+fn render_file(path: &Path, prep: &Prep, fig: fn(&Prep, &Root) -> Result<(), String>) -> Result<PathBuf, PlotError> {
     let mut buf = vec![255u8; (WIDTH * HEIGHT * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut buf, (WIDTH, HEIGHT)).into_drawing_area();
@@ -1606,12 +1490,7 @@ fn render_file(
 /// Fig. 4a: z_{j,1}(t) with the ±nu band, and a zoom on the band after T.
 fn fig_z1(p: &Prep, root: &Root) -> Result<(), String> {
     let inp = p.input;
-    draw_header(
-        root,
-        "Consensus tracking errors z_{j,1}(t)",
-        &inp.title,
-        None,
-    )?;
+    draw_header(root, "Consensus tracking errors z_{j,1}(t)", &inp.title, None)?;
     let region = plot_region(root);
     let nu = p.nu();
     let t_pred = p.t_pred();
@@ -1729,12 +1608,8 @@ fn fig_z1(p: &Prep, root: &Root) -> Result<(), String> {
     let mut items = follower_items(p, |j| format!("z_{{{j},1}}  follower {j}"));
     if let Some(nu) = nu {
         items.push(
-            LegendItem::fill(
-                BAND_FILL,
-                BAND_EDGE.to_rgba(),
-                format!("±ν = {}", inp.nu_label),
-            )
-            .with_sub(format!("ν ≈ {}", fmt_num(nu))),
+            LegendItem::fill(BAND_FILL, BAND_EDGE.to_rgba(), format!("±ν = {}", inp.nu_label))
+                .with_sub(format!("ν ≈ {}", fmt_num(nu))),
         );
     }
     items.extend(p.t_legend());
@@ -1754,11 +1629,7 @@ fn fig_outputs(p: &Prep, root: &Root) -> Result<(), String> {
     let region = plot_region(root);
     let cols = column_index(inp.t, p.trange, region.dim_in_pixel().0 as usize);
     let lead = decimate_cols(&cols, inp.t, inp.y0);
-    let data: Vec<_> = inp
-        .followers
-        .iter()
-        .map(|f| decimate_cols(&cols, inp.t, f.y))
-        .collect();
+    let data: Vec<_> = inp.followers.iter().map(|f| decimate_cols(&cols, inp.t, f.y)).collect();
     let mut all: Vec<&Vec<Vec<(f64, f64)>>> = data.iter().collect();
     all.push(&lead);
     let ext = extent(&all).unwrap_or((-1.0, 1.0));
@@ -1796,11 +1667,7 @@ fn fig_control(p: &Prep, root: &Root) -> Result<(), String> {
     let inp = p.input;
     let region = plot_region(root);
     let cols = column_index(inp.t, p.trange, region.dim_in_pixel().0 as usize);
-    let data: Vec<_> = inp
-        .followers
-        .iter()
-        .map(|f| decimate_cols(&cols, inp.t, f.u))
-        .collect();
+    let data: Vec<_> = inp.followers.iter().map(|f| decimate_cols(&cols, inp.t, f.u)).collect();
     let raw: Vec<&[f64]> = inp.followers.iter().map(|f| f.u).collect();
     let yr = auto_y_range(extent(&data.iter().collect::<Vec<_>>()), &raw);
 
@@ -1849,12 +1716,7 @@ fn fig_control(p: &Prep, root: &Root) -> Result<(), String> {
         let lo = yr.lo.max(m.y0);
         let hi = yr.hi.min(m.y1);
         if lo < hi {
-            fill_rect_px(
-                root,
-                m.px((m.x0, lo)),
-                m.px((m.x1, hi)),
-                RGBAColor(0, 90, 200, 0.08),
-            )?;
+            fill_rect_px(root, m.px((m.x0, lo)), m.px((m.x1, hi)), RGBAColor(0, 90, 200, 0.08))?;
         }
         draw_frame(root, &m)?;
         drop(chart);
@@ -1905,12 +1767,7 @@ fn fig_control(p: &Prep, root: &Root) -> Result<(), String> {
 /// Fig. 6b: chi_hat_{j,i}(t), colour by follower, dash pattern by i.
 fn fig_chi_hat(p: &Prep, root: &Root) -> Result<(), String> {
     let inp = p.input;
-    draw_header(
-        root,
-        "Adaptive parameter estimates χ̂_{j,i}(t)",
-        &inp.title,
-        None,
-    )?;
+    draw_header(root, "Adaptive parameter estimates χ̂_{j,i}(t)", &inp.title, None)?;
     if inp.followers.iter().all(|f| f.chi_hat.is_empty()) {
         return no_data_note(root, "no adaptive parameters in this run");
     }
@@ -2018,13 +1875,8 @@ fn fig_filter(p: &Prep, root: &Root) -> Result<(), String> {
         drop(chart);
     }
     let mut items = vec![
-        LegendItem::line(
-            RGBColor(110, 110, 110),
-            3,
-            Stroke::Solid,
-            "α_{j,1}  virtual control",
-        )
-        .with_sub("in the follower's colour"),
+        LegendItem::line(RGBColor(110, 110, 110), 3, Stroke::Solid, "α_{j,1}  virtual control")
+            .with_sub("in the follower's colour"),
         LegendItem::line(LEADER, 1, Stroke::Dashed, "ζ_{j,1}  filter output"),
         LegendItem::heading("followers"),
     ];
@@ -2044,10 +1896,7 @@ mod tests {
     #[test]
     fn clipping_cuts_segments_at_the_rectangle() {
         let r = (0.0, 10.0, -1.0, 1.0);
-        assert_eq!(
-            clip_segment((-5.0, 0.0), (5.0, 0.0), r),
-            Some(((0.0, 0.0), (5.0, 0.0)))
-        );
+        assert_eq!(clip_segment((-5.0, 0.0), (5.0, 0.0), r), Some(((0.0, 0.0), (5.0, 0.0))));
         assert_eq!(clip_segment((1.0, 2.0), (9.0, 2.0), r), None);
         let pieces = clip_polyline(&[(0.0, 0.0), (1.0, 5.0), (2.0, 0.0), (3.0, 0.5)], r);
         assert_eq!(pieces.len(), 2);

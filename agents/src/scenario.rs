@@ -8,15 +8,13 @@ use crate::graph::Graph;
 use crate::law::{LawKind, LawParams};
 use crate::plant::PlantModel;
 use leader::Trajectory;
+pub use mas_msgs::timing::{Mode, TimingSpec};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
 /// The paper's example, the default scenario (same file as `launch_scripts/scenarios/paper.toml`).
 pub const PAPER_TOML: &str = include_str!("../../launch_scripts/scenarios/paper.toml");
-
-/// Most steps one run may take.
-pub const MAX_STEPS: u64 = 2_000_000_000;
 
 // ---------------------------------------------------------------- file format
 
@@ -97,13 +95,6 @@ impl Default for FuzzySpec {
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct TimingSpec {
-    pub dt: f64,
-    pub t_end: f64,
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct SimulationSpec {
     /// A run is declared divergent once any |state| exceeds this.
     #[serde(default = "default_bound")]
@@ -131,11 +122,20 @@ pub enum ScenarioError {
         error: std::io::Error,
     },
     /// TOML syntax, or a value of the wrong type / an unknown key.
-    Parse { source: String, message: String },
+    Parse {
+        source: String,
+        message: String,
+    },
     /// A `--set` argument that cannot be applied.
-    Set { arg: String, message: String },
+    Set {
+        arg: String,
+        message: String,
+    },
     /// A value that breaks a rule.
-    Field { source: String, error: FieldError },
+    Field {
+        source: String,
+        error: FieldError,
+    },
 }
 
 impl fmt::Display for ScenarioError {
@@ -239,6 +239,7 @@ pub struct Scenario {
     pub t_end: f64,
     /// Number of steps K: rows k = 0..=K with t_k = k dt.
     pub steps: u64,
+    pub timing: TimingSpec,
     pub divergence_bound: f64,
 }
 
@@ -246,10 +247,7 @@ fn positive(field: &str, v: f64) -> Result<(), FieldError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(FieldError::new(
-            field,
-            format!("must be a finite number > 0, got {v}"),
-        ))
+        Err(FieldError::new(field, format!("must be a finite number > 0, got {v}")))
     }
 }
 
@@ -295,12 +293,10 @@ impl Scenario {
                 }
             })?
         } else {
-            let mut table: toml::Table =
-                text.parse()
-                    .map_err(|e: toml::de::Error| ScenarioError::Parse {
-                        source: source.into(),
-                        message: e.to_string(),
-                    })?;
+            let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| ScenarioError::Parse {
+                source: source.into(),
+                message: e.to_string(),
+            })?;
             for arg in sets {
                 apply_set(&mut table, arg)?;
             }
@@ -342,12 +338,15 @@ impl Scenario {
         if !f.lo.is_finite() || !f.hi.is_finite() || f.lo > f.hi || (f.lo == f.hi && f.count > 1) {
             return Err(FieldError::new(
                 "controller.fuzzy.lo",
-                format!("must be finite with lo < hi (lo = hi only for count = 1), got lo = {}, hi = {}", f.lo, f.hi),
+                format!(
+                    "must be finite with lo < hi (lo = hi only for count = 1), got lo = {}, hi = {}",
+                    f.lo, f.hi
+                ),
             ));
         }
         let t = &file.timing;
-        positive("timing.dt", t.dt)?;
-        positive("timing.t_end", t.t_end)?;
+        t.validate()
+            .map_err(|(field, message)| FieldError::new(field, message))?;
         if t.dt >= c.t_pred {
             return Err(FieldError::new(
                 "timing.dt",
@@ -357,23 +356,7 @@ impl Scenario {
                 ),
             ));
         }
-        if t.dt > t.t_end {
-            return Err(FieldError::new(
-                "timing.dt",
-                format!("must not exceed timing.t_end = {}, got {}", t.t_end, t.dt),
-            ));
-        }
-        let steps_f = (t.t_end / t.dt).round();
-        if steps_f > MAX_STEPS as f64 {
-            return Err(FieldError::new(
-                "timing.dt",
-                format!("t_end/dt = {steps_f} steps exceeds the limit of {MAX_STEPS}"),
-            ));
-        }
-        positive(
-            "simulation.divergence_bound",
-            file.simulation.divergence_bound,
-        )?;
+        positive("simulation.divergence_bound", file.simulation.divergence_bound)?;
 
         let graph = Graph::from_rows(&file.graph.adjacency, &file.graph.leader)?;
         let nf = graph.len();
@@ -431,7 +414,8 @@ impl Scenario {
             chi_hat0: chi0,
             dt: t.dt,
             t_end: t.t_end,
-            steps: steps_f as u64,
+            steps: t.steps(),
+            timing: t.clone(),
             divergence_bound: file.simulation.divergence_bound,
             file,
         })
@@ -487,14 +471,10 @@ fn apply_set(table: &mut toml::Table, arg: &str) -> Result<(), ScenarioError> {
     let key = key.trim();
     let parts: Vec<&str> = key.split('.').collect();
     if key.is_empty() || parts.iter().any(|p| p.is_empty()) {
-        return Err(err(format!(
-            "\"{key}\" is not a dotted key such as timing.dt"
-        )));
+        return Err(err(format!("\"{key}\" is not a dotted key such as timing.dt")));
     }
     let value = match format!("v = {raw}").parse::<toml::Table>() {
-        Ok(mut t) => t
-            .remove("v")
-            .unwrap_or_else(|| toml::Value::String(raw.to_string())),
+        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(raw.to_string())),
         Err(_) => toml::Value::String(raw.trim().to_string()),
     };
     let mut cur = table;
@@ -567,18 +547,14 @@ mod tests {
             message(&["controller.nu=16/120"]),
             "scenario paper (built-in): controller.nu: k1 must be even and k2 odd so that 1 ± nu are ratios of odd integers (Section 4), got 16/120"
         );
-        assert!(message(&["controller.nu=2/5"]).contains(
-            "controller.nu: must lie in (0, 1/e) = (0, 0.367879) (Lemma 2.7), got 2/5 = 0.4"
+        assert!(message(&["controller.nu=2/5"])
+            .contains("controller.nu: must lie in (0, 1/e) = (0, 0.367879) (Lemma 2.7), got 2/5 = 0.4"));
+        assert!(message(&["controller.nu=0/5"]).contains("controller.nu: k1 and k2 must be positive"));
+        assert!(message(&["controller.nu=x/5"]).contains("controller.nu: k1 in \"x/5\" must be a positive integer"));
+        assert!(message(&["controller.nu=0.13"]).contains(
+            "controller.nu: invalid type: floating point `0.13`, expected a string (write nu as a fraction string"
         ));
-        assert!(
-            message(&["controller.nu=0/5"]).contains("controller.nu: k1 and k2 must be positive")
-        );
-        assert!(message(&["controller.nu=x/5"])
-            .contains("controller.nu: k1 in \"x/5\" must be a positive integer"));
-        assert!(message(&["controller.nu=0.13"]).contains("controller.nu: invalid type: floating point `0.13`, expected a string (write nu as a fraction string"));
-        assert!(
-            message(&["controller.nu=abc"]).contains("controller.nu: must be a fraction \"k1/k2\"")
-        );
+        assert!(message(&["controller.nu=abc"]).contains("controller.nu: must be a fraction \"k1/k2\""));
     }
 
     #[test]
@@ -601,11 +577,9 @@ mod tests {
                 "{m}"
             );
         }
-        assert!(message(&["timing.dt=nan"])
-            .ends_with("timing.dt: must be a finite number > 0, got NaN"));
-        assert!(message(&["timing.dt=2.5"]).ends_with(
-            "timing.dt: must be smaller than the predefined time controller.T = 2, got 2.5"
-        ));
+        assert!(message(&["timing.dt=nan"]).ends_with("timing.dt: must be a finite number > 0, got NaN"));
+        assert!(message(&["timing.dt=2.5"])
+            .ends_with("timing.dt: must be smaller than the predefined time controller.T = 2, got 2.5"));
         assert!(message(&["timing.dt=0.5", "timing.t_end=0.2"])
             .ends_with("timing.dt: must not exceed timing.t_end = 0.2, got 0.5"));
     }
@@ -616,36 +590,27 @@ mod tests {
             message(&["graph.leader=[0,0,0,0]"]),
             "scenario paper (built-in): graph: follower 1 has no directed path from the leader (unreached followers: 1, 2, 3, 4); give some follower b_j > 0 and connect the rest through graph.adjacency"
         );
-        assert!(
-            message(&["graph.adjacency=[[1,1,0,0],[0,0,0,0],[0,1,0,0],[0,0,1,0]]"])
-                .contains("graph.adjacency[0][0]: self-loop on follower 1")
-        );
-        assert!(
-            message(&["graph.adjacency=[[0,-1,0,0],[0,0,0,0],[0,1,0,0],[0,0,1,0]]"])
-                .contains("graph.adjacency[0][1]: weights must be finite and >= 0, got -1")
-        );
-        assert!(message(&["graph.adjacency=[[0,1,0],[0,0,0],[0,1,0]]"])
-            .contains("graph.leader: must have 3 entries"));
-        assert!(
-            message(&["graph.adjacency=[[0,1,0,0],[0,0,0],[0,1,0,0],[0,0,1,0]]"])
-                .contains("graph.adjacency[1]: must have 4 entries")
-        );
+        assert!(message(&["graph.adjacency=[[1,1,0,0],[0,0,0,0],[0,1,0,0],[0,0,1,0]]"])
+            .contains("graph.adjacency[0][0]: self-loop on follower 1"));
+        assert!(message(&["graph.adjacency=[[0,-1,0,0],[0,0,0,0],[0,1,0,0],[0,0,1,0]]"])
+            .contains("graph.adjacency[0][1]: weights must be finite and >= 0, got -1"));
+        assert!(message(&["graph.adjacency=[[0,1,0],[0,0,0],[0,1,0]]"]).contains("graph.leader: must have 3 entries"));
+        assert!(message(&["graph.adjacency=[[0,1,0,0],[0,0,0],[0,1,0,0],[0,0,1,0]]"])
+            .contains("graph.adjacency[1]: must have 4 entries"));
     }
 
     #[test]
     fn initial_condition_rules() {
-        assert!(message(&["initial.x=[[0,0],[1,1],[2,2]]"]).ends_with(
-            "initial.x: must have one row per follower (N = 4 from graph.adjacency), got 3 rows"
-        ));
+        assert!(message(&["initial.x=[[0,0],[1,1],[2,2]]"])
+            .ends_with("initial.x: must have one row per follower (N = 4 from graph.adjacency), got 3 rows"));
+        assert!(message(&["initial.x=[[0,0],[1,1,1],[2,2],[3,3]]"])
+            .ends_with("initial.x[1]: must have n = 2 entries (plant model paper51 has order 2), got 3"));
         assert!(
-            message(&["initial.x=[[0,0],[1,1,1],[2,2],[3,3]]"]).ends_with(
-                "initial.x[1]: must have n = 2 entries (plant model paper51 has order 2), got 3"
-            )
+            message(&["initial.x=[[0,0],[1,1],[2,inf],[3,3]]"]).ends_with("initial.x[2][1]: must be finite, got inf")
         );
-        assert!(message(&["initial.x=[[0,0],[1,1],[2,inf],[3,3]]"])
-            .ends_with("initial.x[2][1]: must be finite, got inf"));
-        assert!(message(&["initial.chi_hat=-1"])
-            .ends_with("initial.chi_hat: must be finite and >= 0 (Lemma 2.6), got -1"));
+        assert!(
+            message(&["initial.chi_hat=-1"]).ends_with("initial.chi_hat: must be finite and >= 0 (Lemma 2.6), got -1")
+        );
     }
 
     #[test]
@@ -663,28 +628,17 @@ mod tests {
             "{m}"
         );
         let m = message(&["plant.model=quadrotor"]);
-        assert!(
-            m.contains("plant") && m.contains("unknown variant `quadrotor`"),
-            "{m}"
-        );
+        assert!(m.contains("plant") && m.contains("unknown variant `quadrotor`"), "{m}");
         let m = message(&["plant.gain=3"]);
         assert!(m.contains("unknown field `gain`"), "{m}");
         let m = message(&["timing.dt.x=3"]);
-        assert_eq!(
-            m,
-            "--set timing.dt.x=3: timing.dt is not a table, so it has no key x"
-        );
+        assert_eq!(m, "--set timing.dt.x=3: timing.dt is not a table, so it has no key x");
         assert_eq!(
             message(&["timing.dt"]),
             "--set timing.dt: expected KEY=VALUE, e.g. controller.nu=8/121"
         );
-        let e = Scenario::from_toml("x.toml", "graph = [", &[])
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.starts_with("scenario x.toml: TOML parse error at line 1"),
-            "{e}"
-        );
+        let e = Scenario::from_toml("x.toml", "graph = [", &[]).unwrap_err().to_string();
+        assert!(e.starts_with("scenario x.toml: TOML parse error at line 1"), "{e}");
         let e = Scenario::from_toml(
             "x.toml",
             &PAPER_TOML.replace("varpi = 100.0", "varpi = 100.0\nvarpy = 1"),
@@ -702,8 +656,7 @@ mod tests {
     #[test]
     fn plant_rules() {
         assert!(message(&["plant.c=[1,2]"]).ends_with("plant.c: must have 4 entries, got 2"));
-        assert!(message(&["plant.disturbance=[0.25]"])
-            .ends_with("plant.disturbance: must have 2 entries, got 1"));
+        assert!(message(&["plant.disturbance=[0.25]"]).ends_with("plant.disturbance: must have 2 entries, got 1"));
         let m = message(&["plant.model=chain", "plant.order=1", "plant.disturbance=[]"]);
         assert!(
             m.contains("unknown field `disturbance`") || m.contains("plant.order"),
@@ -718,9 +671,6 @@ mod tests {
         let e = Scenario::load(Some(Path::new("/nonexistent/s.toml")), &[])
             .unwrap_err()
             .to_string();
-        assert!(
-            e.starts_with("cannot read scenario /nonexistent/s.toml: "),
-            "{e}"
-        );
+        assert!(e.starts_with("cannot read scenario /nonexistent/s.toml: "), "{e}");
     }
 }

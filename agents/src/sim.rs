@@ -34,13 +34,7 @@ impl Integrator {
 pub fn columns(followers: usize, n: usize) -> Vec<String> {
     let mut c = vec!["t".to_string(), "y0".to_string()];
     for j in 1..=followers {
-        for (name, count) in [
-            ("x", n),
-            ("z", n),
-            ("alpha", n - 1),
-            ("zeta", n - 1),
-            ("chi_hat", n),
-        ] {
+        for (name, count) in [("x", n), ("z", n), ("alpha", n - 1), ("zeta", n - 1), ("chi_hat", n)] {
             c.extend((1..=count).map(|i| format!("{name}{j}_{i}")));
         }
         c.push(format!("u{j}"));
@@ -202,14 +196,7 @@ impl RunResult {
     /// One column over all recorded rows.
     pub fn column(&self, name: &str) -> Option<Vec<f64>> {
         let c = self.columns.iter().position(|n| n == name)?;
-        Some(
-            self.rows
-                .iter()
-                .skip(c)
-                .step_by(self.width())
-                .copied()
-                .collect(),
-        )
+        Some(self.rows.iter().skip(c).step_by(self.width()).copied().collect())
     }
 
     /// Worst settling time over followers (None if any never settled).
@@ -223,26 +210,14 @@ impl RunResult {
 /// Checks a follower's values at step k; the reason names what went wrong.
 fn check(bound: f64, x: &[f64], s: &Signals) -> Option<String> {
     if let Some(i) = x.iter().position(|v| !v.is_finite() || v.abs() > bound) {
-        return Some(format!(
-            "x_{} = {} left the divergence bound {bound}",
-            i + 1,
-            x[i]
-        ));
+        return Some(format!("x_{} = {} left the divergence bound {bound}", i + 1, x[i]));
     }
     if !s.u.is_finite() {
         return Some(format!("u = {} is not finite", s.u));
     }
-    for (name, v) in [
-        ("zeta", &s.zeta),
-        ("chi_hat", &s.chi_hat),
-        ("alpha", &s.alpha),
-    ] {
+    for (name, v) in [("zeta", &s.zeta), ("chi_hat", &s.chi_hat), ("alpha", &s.alpha)] {
         if let Some(i) = v.iter().position(|v| !v.is_finite() || v.abs() > bound) {
-            return Some(format!(
-                "{name}_{} = {} left the divergence bound {bound}",
-                i + 1,
-                v[i]
-            ));
+            return Some(format!("{name}_{} = {} left the divergence bound {bound}", i + 1, v[i]));
         }
     }
     None
@@ -298,14 +273,8 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
     let mut ctrls: Vec<FollowerController> = (0..nf)
         .map(|j| FollowerController::new(sc.controller_config(j)))
         .collect();
-    let mut nbuf: Vec<Vec<f64>> = ctrls
-        .iter()
-        .map(|c| vec![0.0; c.neighbours().len() * n])
-        .collect();
-    let active: Vec<Vec<bool>> = ctrls
-        .iter()
-        .map(|c| vec![true; c.neighbours().len()])
-        .collect();
+    let mut nbuf: Vec<Vec<f64>> = ctrls.iter().map(|c| vec![0.0; c.neighbours().len() * n]).collect();
+    let active: Vec<Vec<bool>> = ctrls.iter().map(|c| vec![true; c.neighbours().len()]).collect();
     let mut x: Vec<f64> = sc.x0.iter().flatten().copied().collect();
     let mut u = vec![0.0; nf];
     let mut x0 = [0.0; MAX_ORDER];
@@ -399,20 +368,12 @@ struct ClosedLoop<'a> {
 impl<'a> ClosedLoop<'a> {
     fn new(sc: &'a Scenario) -> Self {
         let n = sc.n;
-        let configs: Vec<_> = (0..sc.followers())
-            .map(|j| sc.controller_config(j))
-            .collect();
+        let configs: Vec<_> = (0..sc.followers()).map(|j| sc.controller_config(j)).collect();
         ClosedLoop {
             sc,
             signals: configs.iter().map(|_| Signals::new(n)).collect(),
-            nbuf: configs
-                .iter()
-                .map(|c| vec![0.0; c.neighbours.len() * n])
-                .collect(),
-            active: configs
-                .iter()
-                .map(|c| vec![true; c.neighbours.len()])
-                .collect(),
+            nbuf: configs.iter().map(|c| vec![0.0; c.neighbours.len() * n]).collect(),
+            active: configs.iter().map(|c| vec![true; c.neighbours.len()]).collect(),
             configs,
             zeta_tmp: vec![0.0; n],
         }
@@ -428,10 +389,7 @@ impl<'a> ClosedLoop<'a> {
         let b = self.block();
         let mut x0 = [0.0; MAX_ORDER];
         self.sc.leader.state(t, &mut x0[..n.max(2)]);
-        let xs: Vec<f64> = state
-            .chunks_exact(b)
-            .flat_map(|blk| blk[..n].to_vec())
-            .collect();
+        let xs: Vec<f64> = state.chunks_exact(b).flat_map(|blk| blk[..n].to_vec()).collect();
         for j in 0..self.configs.len() {
             gather(&self.configs[j].neighbours, &xs, n, &mut self.nbuf[j]);
             let blk = &mut state[j * b..(j + 1) * b];
@@ -445,13 +403,7 @@ impl<'a> ClosedLoop<'a> {
                 leader: &x0,
                 leader_active: true,
             };
-            self.configs[j].evaluate(
-                &mut self.zeta_tmp[..n - 1],
-                chi,
-                &inp,
-                init,
-                &mut self.signals[j],
-            );
+            self.configs[j].evaluate(&mut self.zeta_tmp[..n - 1], chi, &inp, init, &mut self.signals[j]);
             if init {
                 zeta.copy_from_slice(&self.zeta_tmp[..n - 1]);
             }
@@ -468,9 +420,7 @@ impl<'a> ClosedLoop<'a> {
         for j in 0..self.configs.len() {
             let s = &self.signals[j];
             let o = &mut out[j * b..(j + 1) * b];
-            self.sc
-                .plant
-                .deriv(j, &state[j * b..j * b + n], s.u, &tau, &mut o[..n]);
+            self.sc.plant.deriv(j, &state[j * b..j * b + n], s.u, &tau, &mut o[..n]);
             o[n..2 * n - 1].copy_from_slice(&s.zeta_dot);
             o[2 * n - 1..].copy_from_slice(&s.chi_hat_dot);
         }

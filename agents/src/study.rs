@@ -110,10 +110,7 @@ fn max_diff(a: &RunResult, b: &RunResult, pick: impl Fn(&str) -> bool) -> Option
 
 /// Runs `zoh` at dt / 2^l (l < levels) and `coupled-rk4` at dt / 2^levels as the reference,
 /// compared at the times of the coarsest grid.
-pub fn convergence(
-    sc: &Scenario,
-    levels: u32,
-) -> Result<ConvergenceTable, crate::error::FieldError> {
+pub fn convergence(sc: &Scenario, levels: u32) -> Result<ConvergenceTable, crate::error::FieldError> {
     let mut jobs: Vec<(f64, Integrator, u64)> = (0..levels)
         .map(|l| (sc.dt / f64::from(1u32 << l), Integrator::Zoh, 1u64 << l))
         .collect();
@@ -146,11 +143,7 @@ pub fn convergence(
     let mut rows: Vec<ConvergenceRow> = Vec::new();
     for (i, res) in results.iter().enumerate() {
         let is_ref = i == levels as usize;
-        let err_x = if is_ref {
-            None
-        } else {
-            max_diff(res, reference, is_x)
-        };
+        let err_x = if is_ref { None } else { max_diff(res, reference, is_x) };
         let order = match (rows.last().and_then(|r| r.err_x), err_x) {
             (Some(p), Some(e)) if e > 0.0 && !is_ref => Some((p / e).log2()),
             _ => None,
@@ -160,11 +153,7 @@ pub fn convergence(
             integrator: jobs[i].1.name(),
             err_x,
             order,
-            err_z1: if is_ref {
-                None
-            } else {
-                max_diff(res, reference, is_z1)
-            },
+            err_z1: if is_ref { None } else { max_diff(res, reference, is_z1) },
             worst_settling_time_s: res.worst_settling_time(),
             divergence: res.divergence.clone(),
         });
@@ -222,20 +211,10 @@ impl SplitMix64 {
 }
 
 /// Initial states of sweep run `r` (depends only on seed and r).
-pub fn sweep_initial(
-    dist: &InitialDist,
-    followers: usize,
-    n: usize,
-    seed: u64,
-    r: u64,
-) -> Vec<Vec<f64>> {
+pub fn sweep_initial(dist: &InitialDist, followers: usize, n: usize, seed: u64, r: u64) -> Vec<Vec<f64>> {
     let mut rng = SplitMix64::new(seed ^ (r.wrapping_add(1)).wrapping_mul(0xD1B5_4A32_D192_ED03));
     (0..followers)
-        .map(|_| {
-            (0..n)
-                .map(|_| dist.lo + (dist.hi - dist.lo) * rng.next_f64())
-                .collect()
-        })
+        .map(|_| (0..n).map(|_| dist.lo + (dist.hi - dist.lo) * rng.next_f64()).collect())
         .collect()
 }
 
@@ -269,13 +248,7 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 }
 
 /// Runs `runs` random initial conditions in parallel (metrics only, nothing recorded).
-pub fn sweep(
-    sc: &Scenario,
-    dist: &InitialDist,
-    runs: u64,
-    seed: u64,
-    tick: &(dyn Fn() + Sync),
-) -> SweepReport {
+pub fn sweep(sc: &Scenario, dist: &InitialDist, runs: u64, seed: u64, tick: &(dyn Fn() + Sync)) -> SweepReport {
     let (nf, n) = (sc.followers(), sc.n);
     let y00 = sc.leader.output(0.0);
     let out: Vec<SweepRun> = (0..runs)
@@ -308,11 +281,7 @@ pub fn sweep(
                 max_abs_z1_0: z10,
                 worst_settling_time_s: res.worst_settling_time(),
                 settling_time_s: res.summary.iter().map(|f| f.settling_time_s).collect(),
-                worst_max_abs_z1_after_t: res
-                    .summary
-                    .iter()
-                    .filter_map(|f| f.max_abs_z1_after_t)
-                    .reduce(f64::max),
+                worst_max_abs_z1_after_t: res.summary.iter().filter_map(|f| f.max_abs_z1_after_t).reduce(f64::max),
                 max_abs_u: res.summary.iter().map(|f| f.max_abs_u).fold(0.0, f64::max),
                 divergence: res.divergence,
                 x0,
@@ -340,11 +309,7 @@ impl SweepReport {
     }
 
     pub fn settled_times(&self) -> Vec<f64> {
-        let mut v: Vec<f64> = self
-            .runs
-            .iter()
-            .filter_map(|r| r.worst_settling_time_s)
-            .collect();
+        let mut v: Vec<f64> = self.runs.iter().filter_map(|r| r.worst_settling_time_s).collect();
         v.sort_by(f64::total_cmp);
         v
     }
@@ -353,10 +318,7 @@ impl SweepReport {
         let mut s = String::new();
         let total = self.runs.len();
         let ts = self.settled_times();
-        let within = ts
-            .iter()
-            .filter(|t| **t <= self.t_pred * (1.0 + 1e-12))
-            .count();
+        let within = ts.iter().filter(|t| **t <= self.t_pred * (1.0 + 1e-12)).count();
         let _ = writeln!(
             s,
             "sweep: {total} runs, every initial state uniform on [{}, {}], seed {}",
@@ -372,10 +334,7 @@ impl SweepReport {
         );
         if !ts.is_empty() {
             let mean = ts.iter().sum::<f64>() / ts.len() as f64;
-            let _ = writeln!(
-                s,
-                "worst settling time over followers, runs that settled [s]:"
-            );
+            let _ = writeln!(s, "worst settling time over followers, runs that settled [s]:");
             let _ = writeln!(
                 s,
                 "  min {:.4}  p10 {:.4}  median {:.4}  p90 {:.4}  max {:.4}  mean {:.4}",
@@ -391,20 +350,11 @@ impl SweepReport {
         let mut by: Vec<&SweepRun> = self.runs.iter().collect();
         by.sort_by(|a, b| a.max_abs_z1_0.total_cmp(&b.max_abs_z1_0));
         if by.len() >= 4 {
-            let _ = writeln!(
-                s,
-                "by initial distance from consensus (quartiles of max_j |z_j1(0)|):"
-            );
-            let _ = writeln!(
-                s,
-                "  max|z1(0)| range   | runs | median t_s | max t_s | not settled"
-            );
+            let _ = writeln!(s, "by initial distance from consensus (quartiles of max_j |z_j1(0)|):");
+            let _ = writeln!(s, "  max|z1(0)| range   | runs | median t_s | max t_s | not settled");
             for q in 0..4 {
                 let part = &by[q * by.len() / 4..(q + 1) * by.len() / 4];
-                let mut t: Vec<f64> = part
-                    .iter()
-                    .filter_map(|r| r.worst_settling_time_s)
-                    .collect();
+                let mut t: Vec<f64> = part.iter().filter_map(|r| r.worst_settling_time_s).collect();
                 t.sort_by(f64::total_cmp);
                 let med = if t.is_empty() {
                     "-".into()
@@ -445,11 +395,7 @@ impl SweepReport {
     /// sweep.csv (one row per run) and sweep.json.
     pub fn write(&self, dir: &Path) -> std::io::Result<()> {
         let n_f = self.runs.first().map_or(0, |r| r.x0.len());
-        let n = self
-            .runs
-            .first()
-            .and_then(|r| r.x0.first())
-            .map_or(0, |x| x.len());
+        let n = self.runs.first().and_then(|r| r.x0.first()).map_or(0, |x| x.len());
         let mut cols = vec!["run".to_string()];
         for j in 1..=n_f {
             cols.extend((1..=n).map(|i| format!("x{j}_{i}_0")));

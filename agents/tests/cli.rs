@@ -18,13 +18,7 @@ fn stderr(o: &Output) -> String {
 fn simulate_writes_csv_summary_and_plots() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let o = mas(&[
-        "simulate",
-        "--out",
-        out.to_str().unwrap(),
-        "--set",
-        "timing.t_end=3",
-    ]);
+    let o = mas(&["simulate", "--out", out.to_str().unwrap(), "--set", "timing.t_end=3"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
@@ -35,19 +29,12 @@ fn simulate_writes_csv_summary_and_plots() {
     let mut lines = csv.lines();
     let header = lines.next().unwrap();
     assert!(
-        header.starts_with(
-            "t,y0,x1_1,x1_2,z1_1,z1_2,alpha1_1,zeta1_1,chi_hat1_1,chi_hat1_2,u1,x2_1,"
-        ),
+        header.starts_with("t,y0,x1_1,x1_2,z1_1,z1_2,alpha1_1,zeta1_1,chi_hat1_1,chi_hat1_2,u1,x2_1,"),
         "{header}"
     );
     assert!(header.ends_with(",u4"));
     assert_eq!(csv.lines().count(), 1 + 3001);
-    let first: Vec<f64> = lines
-        .next()
-        .unwrap()
-        .split(',')
-        .map(|v| v.parse().unwrap())
-        .collect();
+    let first: Vec<f64> = lines.next().unwrap().split(',').map(|v| v.parse().unwrap()).collect();
     assert_eq!(&first[..4], &[0.0, -1.0, -1.2, 1.0]);
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
@@ -63,13 +50,7 @@ fn simulate_writes_csv_summary_and_plots() {
     assert_eq!(summary["divergence"], serde_json::Value::Null);
     assert_eq!(summary["scenario"]["controller"]["nu"], "16/121");
     assert_eq!(summary["scenario"]["timing"]["t_end"], 3.0);
-    for png in [
-        "z1.png",
-        "outputs.png",
-        "control.png",
-        "chi_hat.png",
-        "filter.png",
-    ] {
+    for png in ["z1.png", "outputs.png", "control.png", "chi_hat.png", "filter.png"] {
         let p = out.join(png);
         let bytes = std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{png}");
@@ -120,10 +101,7 @@ fn bad_input_exits_2_with_the_field_named() {
         &["simulate", "--out", out, "--integrator", "euler"],
         "invalid value 'euler' for '--integrator",
     );
-    assert_rejected(
-        &["sweep", "--initial", "gauss:0:1"],
-        "--initial must be uniform:LO:HI",
-    );
+    assert_rejected(&["sweep", "--initial", "gauss:0:1"], "--initial must be uniform:LO:HI");
     let bad = Path::new(out).join("bad.toml");
     std::fs::write(
         &bad,
@@ -131,13 +109,7 @@ fn bad_input_exits_2_with_the_field_named() {
     )
     .unwrap();
     assert_rejected(
-        &[
-            "simulate",
-            "--out",
-            out,
-            "--scenario",
-            bad.to_str().unwrap(),
-        ],
+        &["simulate", "--out", out, "--scenario", bad.to_str().unwrap()],
         "controller.omega: must be a finite number > 0, got -0.01",
     );
 }
@@ -157,8 +129,7 @@ fn divergence_exits_3_and_says_where() {
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("DIVERGED: follower"), "{stdout}");
     let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("summary.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("summary.json")).unwrap()).unwrap();
     assert!(summary["divergence"]["agent"].as_u64().is_some());
     let csv = std::fs::read_to_string(tmp.path().join("trajectories.csv")).unwrap();
     assert!(!csv.contains("NaN") && !csv.contains("inf"));

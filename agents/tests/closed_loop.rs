@@ -6,11 +6,7 @@ use agents::sim::{self, Integrator, RunOptions, RunResult};
 use agents::study;
 
 fn scenario(sets: &[&str]) -> Scenario {
-    Scenario::load(
-        None,
-        &sets.iter().map(|s| s.to_string()).collect::<Vec<_>>(),
-    )
-    .expect("scenario")
+    Scenario::load(None, &sets.iter().map(|s| s.to_string()).collect::<Vec<_>>()).expect("scenario")
 }
 
 fn run(sc: &Scenario) -> RunResult {
@@ -34,18 +30,10 @@ fn paper_example_settles_inside_the_band_within_t() {
     let expect_max_u = [1010.11, 901.31, 893.70, 1391.86];
     for (j, f) in res.summary.iter().enumerate() {
         let ts = f.settling_time_s.expect("settles");
-        assert!(
-            close(ts, expect_ts[j], 0.002),
-            "follower {}: t_s = {ts}",
-            j + 1
-        );
+        assert!(close(ts, expect_ts[j], 0.002), "follower {}: t_s = {ts}", j + 1);
         assert!(f.settled_within_t);
         let m = f.max_abs_z1_after_t.expect("run is longer than T");
-        assert!(
-            m < nu,
-            "follower {}: max |z1| after T = {m} leaves the band",
-            j + 1
-        );
+        assert!(m < nu, "follower {}: max |z1| after T = {m} leaves the band", j + 1);
         assert!(
             close(m, expect_max_z1[j], 2e-4),
             "follower {}: max |z1| after T = {m}",
@@ -90,11 +78,7 @@ fn a_run_is_deterministic_to_the_bit() {
     let sc = scenario(&["timing.t_end=3"]);
     let (a, b) = (run(&sc), run(&sc));
     assert_eq!(a.rows.len(), b.rows.len());
-    assert!(a
-        .rows
-        .iter()
-        .zip(&b.rows)
-        .all(|(x, y)| x.to_bits() == y.to_bits()));
+    assert!(a.rows.iter().zip(&b.rows).all(|(x, y)| x.to_bits() == y.to_bits()));
     // recording does not change the computation
     let c = sim::run(
         &sc,
@@ -115,11 +99,7 @@ fn zoh_converges_to_coupled_rk4_at_first_order() {
     assert!(errs[0] > errs[1] && errs[1] > errs[2], "{errs:?}");
     for r in &table.rows[1..3] {
         let p = r.order.unwrap();
-        assert!(
-            (0.85..1.2).contains(&p),
-            "observed order {p} at dt = {}",
-            r.dt
-        );
+        assert!((0.85..1.2).contains(&p), "observed order {p} at dt = {}", r.dt);
     }
     assert!(errs[2] < 0.1, "{errs:?}");
     assert!(table.rows[3].integrator == "coupled-rk4" && table.rows[3].err_x.is_none());
@@ -162,11 +142,7 @@ fn third_order_followers_track() {
     assert!(res.divergence.is_none());
     assert_eq!(res.width(), 2 + 4 * 14);
     for f in &res.summary {
-        assert!(
-            f.settled_within_t,
-            "follower {}: {:?}",
-            f.agent, f.settling_time_s
-        );
+        assert!(f.settled_within_t, "follower {}: {:?}", f.agent, f.settling_time_s);
         assert!(
             f.max_abs_z1_after_t.unwrap() < 0.03,
             "follower {}: {:?}",
@@ -187,11 +163,7 @@ fn six_followers_with_a_cycle_track() {
     let res = run(&sc);
     assert!(res.divergence.is_none());
     for f in &res.summary {
-        assert!(
-            f.settled_within_t,
-            "follower {}: {:?}",
-            f.agent, f.settling_time_s
-        );
+        assert!(f.settled_within_t, "follower {}: {:?}", f.agent, f.settling_time_s);
     }
 }
 
@@ -205,11 +177,7 @@ fn divergence_is_reported_with_agent_and_time_not_written_as_nan() {
         .expect("dt = 0.05 is far too coarse for these gains");
     assert!((1..=4).contains(&d.agent));
     assert_eq!(d.time_s, d.step as f64 * 0.05);
-    assert!(
-        d.reason.contains("left the divergence bound"),
-        "{}",
-        d.reason
-    );
+    assert!(d.reason.contains("left the divergence bound"), "{}", d.reason);
     assert!(res.rows.iter().all(|v| v.is_finite()));
     assert_eq!(res.row_count() as u64, d.step);
     assert!(res
@@ -221,43 +189,21 @@ fn divergence_is_reported_with_agent_and_time_not_written_as_nan() {
 #[test]
 fn sweep_reports_every_run() {
     let sc = scenario(&["timing.t_end=3"]);
-    let rep = study::sweep(
-        &sc,
-        &study::InitialDist { lo: -3.0, hi: 3.0 },
-        8,
-        42,
-        &|| {},
-    );
+    let rep = study::sweep(&sc, &study::InitialDist { lo: -3.0, hi: 3.0 }, 8, 42, &|| {});
     assert_eq!(rep.runs.len(), 8);
     assert_eq!(
         rep.runs.iter().map(|r| r.run).collect::<Vec<_>>(),
         (0..8).collect::<Vec<_>>()
     );
-    let again = study::sweep(
-        &sc,
-        &study::InitialDist { lo: -3.0, hi: 3.0 },
-        8,
-        42,
-        &|| {},
-    );
+    let again = study::sweep(&sc, &study::InitialDist { lo: -3.0, hi: 3.0 }, 8, 42, &|| {});
     assert_eq!(
-        rep.runs
-            .iter()
-            .map(|r| r.worst_settling_time_s)
-            .collect::<Vec<_>>(),
-        again
-            .runs
-            .iter()
-            .map(|r| r.worst_settling_time_s)
-            .collect::<Vec<_>>()
+        rep.runs.iter().map(|r| r.worst_settling_time_s).collect::<Vec<_>>(),
+        again.runs.iter().map(|r| r.worst_settling_time_s).collect::<Vec<_>>()
     );
     let text = rep.render();
     assert!(
         text.starts_with("sweep: 8 runs, every initial state uniform on [-3, 3], seed 42"),
         "{text}"
     );
-    assert!(
-        text.contains("by initial distance from consensus"),
-        "{text}"
-    );
+    assert!(text.contains("by initial distance from consensus"), "{text}");
 }

@@ -4,6 +4,8 @@
 //!
 //! The trajectory is a sum of sinusoids plus an offset, so every derivative is exact.
 
+pub mod node;
+
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
@@ -176,11 +178,7 @@ mod tests {
         leader.state(1.0, &mut x);
         for d in 0..2 {
             let fd = (b[d] - a[d]) / (2.0 * h);
-            assert!(
-                (fd - x[d + 1]).abs() < 1e-6,
-                "derivative {d}: {fd} vs {}",
-                x[d + 1]
-            );
+            assert!((fd - x[d + 1]).abs() < 1e-6, "derivative {d}: {fd} vs {}", x[d + 1]);
         }
     }
 

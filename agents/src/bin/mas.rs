@@ -56,6 +56,20 @@ enum Cmd {
         #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(2..=8))]
         levels: u32,
     },
+    /// Validate a scenario (with --set overrides) and write it out resolved, for the nodes of a
+    /// distributed run (`launch_scripts/launch.sh` uses this).
+    Resolve {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// Where to write the resolved TOML (default: standard output).
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+    },
+    /// Print facts about a scenario as key=value lines (followers, order, mode, steps).
+    Info {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+    },
     /// Run many random initial conditions in parallel and report the settling-time distribution.
     Sweep {
         #[command(flatten)]
@@ -87,9 +101,7 @@ fn io_fail(what: &str, path: &Path, e: impl std::fmt::Display) -> ExitCode {
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
-        )
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
@@ -102,6 +114,8 @@ fn main() -> ExitCode {
             no_plots,
         } => simulate(&scenario, out, integrator, every, no_plots),
         Cmd::Convergence { scenario, levels } => convergence(&scenario, levels),
+        Cmd::Resolve { scenario, out } => resolve(&scenario, out),
+        Cmd::Info { scenario } => info(&scenario),
         Cmd::Sweep {
             scenario,
             initial,
@@ -125,10 +139,8 @@ fn simulate(
     std::fs::create_dir_all(&out).map_err(|e| io_fail("directory", &out, e))?;
     let bar = indicatif::ProgressBar::new(sc.steps + 1);
     bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} simulating [{bar:40}] {percent}% ({eta} left)",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        indicatif::ProgressStyle::with_template("{spinner} simulating [{bar:40}] {percent}% ({eta} left)")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let progress = |k: u64| bar.set_position(k);
     let show = sc.steps >= 200_000;
@@ -142,8 +154,7 @@ fn simulate(
     );
     bar.finish_and_clear();
     let csv = out.join("trajectories.csv");
-    output::write_csv(&csv, &res.columns, &res.rows)
-        .map_err(|e| io_fail("trajectories", &csv, e))?;
+    output::write_csv(&csv, &res.columns, &res.rows).map_err(|e| io_fail("trajectories", &csv, e))?;
     let summary = out.join("summary.json");
     output::Summary::new(&sc, &res, integrator.name(), "in-process")
         .write(&summary)
@@ -187,18 +198,39 @@ fn sweep(
     let sc = load(a)?;
     let bar = indicatif::ProgressBar::new(runs);
     bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} sweep [{bar:40}] {pos}/{len} runs ({eta} left)",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        indicatif::ProgressStyle::with_template("{spinner} sweep [{bar:40}] {pos}/{len} runs ({eta} left)")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let rep = study::sweep(&sc, &initial, runs, seed, &|| bar.inc(1));
     bar.finish_and_clear();
     if let Some(dir) = out {
         std::fs::create_dir_all(&dir).map_err(|e| io_fail("directory", &dir, e))?;
-        rep.write(&dir)
-            .map_err(|e| io_fail("sweep results in", &dir, e))?;
+        rep.write(&dir).map_err(|e| io_fail("sweep results in", &dir, e))?;
     }
     print!("{}", rep.render());
+    Ok(ExitCode::SUCCESS)
+}
+
+fn resolve(a: &ScenarioArgs, out: Option<PathBuf>) -> Result<ExitCode, ExitCode> {
+    let sc = load(a)?;
+    let text = toml::to_string(&sc.file).map_err(|e| {
+        eprintln!("error: cannot write the scenario as TOML: {e}");
+        ExitCode::from(1)
+    })?;
+    let text = format!("# resolved from {} {}\n{text}", sc.source, a.sets.join(" "));
+    match out {
+        Some(p) => std::fs::write(&p, text).map_err(|e| io_fail("scenario", &p, e))?,
+        None => print!("{text}"),
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn info(a: &ScenarioArgs) -> Result<ExitCode, ExitCode> {
+    let sc = load(a)?;
+    let mode = match sc.timing.mode {
+        agents::scenario::Mode::Lockstep => "lockstep",
+        agents::scenario::Mode::Realtime => "realtime",
+    };
+    println!("followers={}\norder={}\nmode={mode}\nsteps={}\ndt={}\nt_end={}", sc.followers(), sc.n, sc.steps, sc.dt, sc.t_end);
     Ok(ExitCode::SUCCESS)
 }

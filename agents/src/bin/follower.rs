@@ -1,0 +1,35 @@
+//! `follower --scenario FILE --index J`: follower J's node. Honours `ROS_DOMAIN_ID` and
+//! `RUST_LOG`. Exit status: 0 done, 1 runtime failure, 2 bad input.
+
+use agents::node;
+use clap::Parser;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "follower", version, about = "Follower node of mas-consensus: runs the controller of follower J")]
+struct Args {
+    /// Scenario file (TOML), the same one every node of the run reads.
+    #[arg(long, value_name = "FILE")]
+    scenario: PathBuf,
+    /// Which follower, 1..N.
+    #[arg(long, value_name = "J", value_parser = clap::value_parser!(u32).range(1..))]
+    index: u32,
+    /// Write per-step event times (CSV, wall-clock ns) here.
+    #[arg(long, value_name = "FILE")]
+    stats: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    mas_msgs::node::init_tracing("follower");
+    let sc = match node::load_scenario(&args.scenario) {
+        Ok(sc) => sc,
+        Err(code) => return code,
+    };
+    if args.index as usize > sc.followers() {
+        eprintln!("error: --index {}: the scenario has followers 1..{}", args.index, sc.followers());
+        return ExitCode::from(2);
+    }
+    node::block_on("follower", node::follower::run(sc, args.index as usize - 1, args.stats))
+}

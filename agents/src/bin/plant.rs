@@ -1,0 +1,29 @@
+//! `plant --scenario FILE`: the plant simulator node (integrates the followers, owns `/clock`).
+//! Honours `ROS_DOMAIN_ID` and `RUST_LOG`. Exit status: 0 done, 1 runtime failure (or
+//! divergence), 2 bad input.
+
+use agents::node;
+use clap::Parser;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "plant", version, about = "Plant simulator node of mas-consensus: integrates the followers and owns /clock")]
+struct Args {
+    /// Scenario file (TOML), the same one every node of the run reads.
+    #[arg(long, value_name = "FILE")]
+    scenario: PathBuf,
+    /// Write per-step event times (CSV, wall-clock ns) here.
+    #[arg(long, value_name = "FILE")]
+    stats: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    mas_msgs::node::init_tracing("plant");
+    let sc = match node::load_scenario(&args.scenario) {
+        Ok(sc) => sc,
+        Err(code) => return code,
+    };
+    node::block_on("plant", node::plant::run(sc, args.stats))
+}

@@ -1,0 +1,33 @@
+//! `recorder --scenario FILE --out DIR`: records a distributed run into DIR
+//! (trajectories.csv, summary.json, plots). Exit status: 0 complete record, 1 samples missing
+//! or runtime failure, 2 bad input.
+
+use agents::node;
+use clap::Parser;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "recorder", version, about = "Recorder node of mas-consensus: writes the run's report")]
+struct Args {
+    /// Scenario file (TOML), the same one every node of the run reads.
+    #[arg(long, value_name = "FILE")]
+    scenario: PathBuf,
+    /// Output directory.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    mas_msgs::node::init_tracing("recorder");
+    let sc = match node::load_scenario(&args.scenario) {
+        Ok(sc) => sc,
+        Err(code) => return code,
+    };
+    let what = match sc.timing.mode {
+        agents::scenario::Mode::Lockstep => "distributed-lockstep",
+        agents::scenario::Mode::Realtime => "distributed-realtime",
+    };
+    node::block_on("recorder", node::recorder::run(sc, args.out, what))
+}

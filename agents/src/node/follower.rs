@@ -1,0 +1,505 @@
+//! Follower j as a node: receives its measurement from the plant, re-publishes its state for
+//! its out-neighbours, receives its in-neighbours' states (and the leader's if b_j > 0), runs
+//! [`FollowerController`] and publishes u_j and its internal signals.
+
+use super::{latency_ns, wall_ns, Rejections, StepStats};
+use crate::controller::{FollowerController, Inputs};
+use crate::scenario::{Mode, Scenario};
+use futures::stream::{select_all, StreamExt};
+use mas_msgs::discovery::{wait_for_matches, Requirement};
+use mas_msgs::lockstep::StepBuffer;
+use mas_msgs::node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings};
+use mas_msgs::validate::{validate_agent_state, Expect, MsgKind, ValidationError};
+use mas_msgs::{topics, AgentState, Control, ControllerState, Time};
+use ros2_client::{MessageInfo, Subscription};
+use std::path::PathBuf;
+use std::time::Duration;
+use tokio::time::{timeout_at, Instant};
+
+/// Where a received state came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Src {
+    /// The plant's measurement of this follower.
+    Meas,
+    /// In-neighbour number m (in [`FollowerController::neighbours`] order).
+    Neigh(usize),
+    Leader,
+}
+
+/// One input channel: a step buffer (lockstep) and the last value that passed validation.
+#[derive(Debug)]
+pub struct Channel {
+    pub agent: u32,
+    pub topic: String,
+    pub buf: StepBuffer<Vec<f64>>,
+    pub held: Option<(u64, Vec<f64>)>,
+}
+
+/// Everything follower j has received, validated and classified by step (pure, no I/O).
+#[derive(Debug)]
+pub struct Inbox {
+    pub n: usize,
+    pub max_abs: f64,
+    pub meas: Channel,
+    pub neigh: Vec<Channel>,
+    pub leader: Option<Channel>,
+    pub rejections: Rejections,
+}
+
+impl Inbox {
+    pub fn new(j: usize, n: usize, neighbours: &[(usize, f64)], hears_leader: bool, lookahead: u64, max_abs: f64) -> Self {
+        let ch = |agent: u32, topic: String| Channel { agent, topic, buf: StepBuffer::new(0, lookahead), held: None };
+        Inbox {
+            n,
+            max_abs,
+            meas: ch(j as u32 + 1, topics::follower_measurement(j as u32 + 1)),
+            neigh: neighbours.iter().map(|(k, _)| ch(*k as u32 + 1, topics::follower_state(*k as u32 + 1))).collect(),
+            leader: hears_leader.then(|| ch(topics::LEADER_AGENT, topics::LEADER_STATE.to_string())),
+            rejections: Rejections::default(),
+        }
+    }
+
+    pub fn channel(&mut self, src: Src) -> Option<&mut Channel> {
+        match src {
+            Src::Meas => Some(&mut self.meas),
+            Src::Neigh(m) => self.neigh.get_mut(m),
+            Src::Leader => self.leader.as_mut(),
+        }
+    }
+
+    /// Validates and files a message (lockstep). Returns false if it was rejected.
+    pub fn offer(&mut self, src: Src, msg: AgentState) -> bool {
+        let (n, max_abs) = (self.n, self.max_abs);
+        let Some(ch) = self.channel(src) else { return false };
+        let expect = Expect::new().agent(ch.agent).dim(n).max_abs(max_abs);
+        let topic = ch.topic.clone();
+        let verdict = validate_agent_state(&msg, &expect).and_then(|()| {
+            let step = msg.step;
+            let offer = ch.buf.offer(step, msg.x);
+            match offer.problem(step, &ch.buf) {
+                None => Ok(()),
+                Some(problem) => Err(ValidationError { msg: MsgKind::AgentState, agent: ch.agent, problem }),
+            }
+        });
+        match verdict {
+            Ok(()) => true,
+            Err(e) => {
+                self.rejections.reject(&topic, &e);
+                false
+            }
+        }
+    }
+
+    /// Real time: keeps the newest valid value of each source.
+    pub fn offer_latest(&mut self, src: Src, msg: AgentState) -> bool {
+        let (n, max_abs) = (self.n, self.max_abs);
+        let Some(ch) = self.channel(src) else { return false };
+        let expect = Expect::new().agent(ch.agent).dim(n).max_abs(max_abs);
+        match validate_agent_state(&msg, &expect) {
+            Ok(()) if ch.held.as_ref().is_none_or(|(s, _)| msg.step > *s) => {
+                ch.held = Some((msg.step, msg.x));
+                true
+            }
+            Ok(()) => {
+                let topic = ch.topic.clone();
+                self.rejections.reject_other(&topic, "stale or repeated step");
+                false
+            }
+            Err(e) => {
+                let topic = ch.topic.clone();
+                self.rejections.reject(&topic, &e);
+                false
+            }
+        }
+    }
+
+    /// Whether every input of step k (neighbours and leader) is buffered.
+    pub fn inputs_ready(&self, k: u64) -> bool {
+        self.neigh.iter().all(|c| c.buf.is_ready(k)) && self.leader.as_ref().is_none_or(|c| c.buf.is_ready(k))
+    }
+
+    /// Moves every buffer past step k.
+    pub fn advance_past(&mut self, k: u64) {
+        self.meas.buf.advance_to(k + 1);
+        for c in &mut self.neigh {
+            c.buf.advance_to(k + 1);
+        }
+        if let Some(c) = &mut self.leader {
+            c.buf.advance_to(k + 1);
+        }
+    }
+}
+
+impl Channel {
+    /// Step k's value if it arrived (it becomes the held value), else the held value.
+    /// Returns (value, arrived in time).
+    pub fn take_or_hold(&mut self, k: u64) -> (Option<&[f64]>, bool) {
+        if let Some(x) = self.buf.take(k) {
+            self.held = Some((k, x));
+            (self.held.as_ref().map(|(_, x)| x.as_slice()), true)
+        } else {
+            (self.held.as_ref().map(|(_, x)| x.as_slice()), false)
+        }
+    }
+}
+
+type Item = (Src, ros2_client::ReadResult<(AgentState, MessageInfo)>);
+
+/// Runs follower j (0-based) until the run ends.
+pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>) -> Result<(), String> {
+    let e = |e: &dyn std::fmt::Display| e.to_string();
+    let agent = j as u32 + 1;
+    let name = topics::follower_node(agent);
+    let timing = sc.timing.clone();
+    let n = sc.n;
+    let ctx = mas_msgs::domain::context_from_env().map_err(|x| e(&x))?;
+    let mut node = create_node(&ctx, &NodeSettings::new(&name).use_sim_time(true)).map_err(|x| e(&x))?;
+    let profile = timing.qos_kind().profile(timing.depth);
+    let mut ctrl = FollowerController::new(sc.controller_config(j));
+    let neighbours = ctrl.neighbours().to_vec();
+    let hears_leader = sc.graph.b[j] > 0.0;
+    let meas_sub: Subscription<AgentState> =
+        create_subscription(&mut node, &topics::follower_measurement(agent), &profile).map_err(|x| e(&x))?;
+    let mut neigh_subs: Vec<Subscription<AgentState>> = Vec::new();
+    for (k, _) in &neighbours {
+        neigh_subs.push(create_subscription(&mut node, &topics::follower_state(*k as u32 + 1), &profile).map_err(|x| e(&x))?);
+    }
+    let leader_sub: Option<Subscription<AgentState>> = if hears_leader {
+        Some(create_subscription(&mut node, topics::LEADER_STATE, &profile).map_err(|x| e(&x))?)
+    } else {
+        None
+    };
+    let state_pub = create_publisher::<AgentState>(&mut node, &topics::follower_state(agent), &profile).map_err(|x| e(&x))?;
+    let control_pub = create_publisher::<Control>(&mut node, &topics::follower_control(agent), &profile).map_err(|x| e(&x))?;
+    let cs_pub =
+        create_publisher::<ControllerState>(&mut node, &topics::follower_controller_state(agent), &profile).map_err(|x| e(&x))?;
+    let spinner = spawn_spinner(&mut node).map_err(|x| e(&x))?;
+
+    // who listens to us: followers k with a_kj > 0
+    let out: Vec<String> =
+        (0..sc.followers()).filter(|&k| sc.graph.a[(k, j)] > 0.0).map(|k| topics::follower_node(k as u32 + 1)).collect();
+    let state_topic = topics::follower_state(agent);
+    let meas_topic = topics::follower_measurement(agent);
+    let control_topic = topics::follower_control(agent);
+    let cs_topic = topics::follower_controller_state(agent);
+    let neigh_topics: Vec<String> = neighbours.iter().map(|(k, _)| topics::follower_state(*k as u32 + 1)).collect();
+    let mut reqs = vec![
+        Requirement::new(&meas_sub, meas_topic.clone(), 1).peers([topics::PLANT_NODE]),
+        Requirement::new(&state_pub, state_topic.clone(), out.len()).peers(out.clone()),
+        Requirement::new(&control_pub, control_topic.clone(), 1).peers([topics::PLANT_NODE]),
+        Requirement::new(&cs_pub, cs_topic.clone(), 1).peers([topics::RECORDER_NODE]),
+    ];
+    for (m, sub) in neigh_subs.iter().enumerate() {
+        reqs.push(Requirement::new(sub, neigh_topics[m].clone(), 1).peers([topics::follower_node(neighbours[m].0 as u32 + 1)]));
+    }
+    if let Some(s) = &leader_sub {
+        reqs.push(Requirement::new(s, topics::LEADER_STATE, 1).peers([topics::LEADER_NODE]));
+    }
+    wait_for_matches(&node, &reqs, timing.discovery_timeout()).await.map_err(|x| e(&x))?;
+    drop(reqs);
+    tracing::info!(follower = agent, neighbours = ?neigh_topics, leader = hears_leader, "discovered its peers");
+
+    let mut streams: Vec<futures::stream::BoxStream<'_, Item>> =
+        vec![meas_sub.async_stream().map(|r| (Src::Meas, r)).boxed()];
+    for (m, s) in neigh_subs.iter().enumerate() {
+        streams.push(s.async_stream().map(move |r| (Src::Neigh(m), r)).boxed());
+    }
+    if let Some(s) = &leader_sub {
+        streams.push(s.async_stream().map(|r| (Src::Leader, r)).boxed());
+    }
+    let mut merged = select_all(streams);
+    let mut inbox = Inbox::new(j, n, &neighbours, hears_leader, timing.depth as u64, sc.divergence_bound);
+    let publishers = Publishers { agent, state: &state_pub, control: &control_pub, cs: &cs_pub };
+    let result = match timing.mode {
+        Mode::Lockstep => lockstep(&sc, &mut ctrl, &mut inbox, &mut merged, &publishers, stats_path).await,
+        Mode::Realtime => realtime(&sc, &mut ctrl, &mut inbox, &mut merged, &publishers, stats_path).await,
+    };
+    if inbox.rejections.total() > 0 {
+        tracing::warn!(rejected = inbox.rejections.total(), counts = ?inbox.rejections.counts(), "messages rejected during the run");
+    }
+    // let reliable writers deliver their last samples before the participant goes away
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    drop(merged);
+    drop((state_pub, control_pub, cs_pub, meas_sub, neigh_subs, leader_sub));
+    spinner.shutdown(node, Duration::from_secs(2)).await.map_err(|x| e(&x))?;
+    result
+}
+
+struct Publishers<'a> {
+    agent: u32,
+    state: &'a ros2_client::Publisher<AgentState>,
+    control: &'a ros2_client::Publisher<Control>,
+    cs: &'a ros2_client::Publisher<ControllerState>,
+}
+
+impl Publishers<'_> {
+    fn state(&self, k: u64, t: f64, x: &[f64]) -> Result<(), String> {
+        let m = AgentState { stamp: Time::from_secs_f64_clamped(t), step: k, agent: self.agent, x: x.to_vec() };
+        self.state.publish(m).map_err(|e| format!("publish {}: {e:?}", topics::follower_state(self.agent)))
+    }
+
+    fn outputs(&self, k: u64, t: f64, s: &crate::controller::Signals, active: Vec<u32>, dropped: Vec<u32>, misses: u64) -> Result<(), String> {
+        let stamp = Time::from_secs_f64_clamped(t);
+        self.control
+            .publish(Control { stamp, step: k, agent: self.agent, u: s.u })
+            .map_err(|e| format!("publish {}: {e:?}", topics::follower_control(self.agent)))?;
+        let cs = ControllerState {
+            stamp,
+            step: k,
+            agent: self.agent,
+            z: s.z.clone(),
+            alpha: s.alpha.clone(),
+            zeta: s.zeta.clone(),
+            chi_hat: s.chi_hat.clone(),
+            u: s.u,
+            active_links: active,
+            dropped_links: dropped,
+            deadline_misses: misses,
+        };
+        self.cs.publish(cs).map_err(|e| format!("publish {}: {e:?}", topics::follower_controller_state(self.agent)))
+    }
+}
+
+/// Files one received item; read errors are counted as rejections.
+fn dispatch(inbox: &mut Inbox, item: Item, latest: bool) -> Option<Src> {
+    let (src, r) = item;
+    match r {
+        Ok((msg, _info)) => {
+            let ok = if latest { inbox.offer_latest(src, msg) } else { inbox.offer(src, msg) };
+            ok.then_some(src)
+        }
+        Err(err) => {
+            let topic = inbox.channel(src).map(|c| c.topic.clone()).unwrap_or_default();
+            inbox.rejections.reject_other(&topic, &format!("undecodable sample: {err:?}"));
+            None
+        }
+    }
+}
+
+async fn lockstep(
+    sc: &Scenario,
+    ctrl: &mut FollowerController,
+    inbox: &mut Inbox,
+    merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
+    p: &Publishers<'_>,
+    stats_path: Option<PathBuf>,
+) -> Result<(), String> {
+    let timing = &sc.timing;
+    let n = sc.n;
+    let j = (p.agent - 1) as usize;
+    let last = timing.steps();
+    let mut stats = StepStats::new(vec!["step", "meas_recv_ns", "state_pub_ns", "inputs_ready_ns", "control_pub_ns"], last);
+    let m_count = inbox.neigh.len();
+    let mut nbuf = vec![0.0; m_count * n];
+    let mut active = vec![true; m_count];
+    let mut leader_x = vec![0.0; n.max(2)];
+    let mut misses = 0u64;
+    let x0 = sc.x0[j].clone();
+    for k in 0..=last {
+        let t = timing.t(k);
+        // 1. own measurement of step k
+        let deadline = Instant::now() + timing.deadline();
+        while !inbox.meas.buf.is_ready(k) {
+            match timeout_at(deadline, merged.next()).await {
+                Ok(Some(item)) => {
+                    dispatch(inbox, item, false);
+                }
+                Ok(None) => return Err("all subscriptions closed".into()),
+                Err(_) => break,
+            }
+        }
+        let meas_recv = wall_ns();
+        let (x, fresh) = inbox.meas.take_or_hold(k);
+        let x = x.map(|v| v.to_vec()).unwrap_or_else(|| x0.clone());
+        if !fresh {
+            misses += 1;
+            tracing::warn!(step = k, "deadline: no measurement from /plant, holding the last one");
+        }
+        p.state(k, t, &x)?;
+        let state_pub = wall_ns();
+        // 2. in-neighbours and leader for step k
+        let deadline = Instant::now() + timing.deadline();
+        while !inbox.inputs_ready(k) {
+            match timeout_at(deadline, merged.next()).await {
+                Ok(Some(item)) => {
+                    dispatch(inbox, item, false);
+                }
+                Ok(None) => return Err("all subscriptions closed".into()),
+                Err(_) => break,
+            }
+        }
+        let inputs_ready = wall_ns();
+        let (mut act, mut dropped) = (Vec::new(), Vec::new());
+        for m in 0..m_count {
+            let ch = &mut inbox.neigh[m];
+            let agent = ch.agent;
+            let (v, fresh) = ch.take_or_hold(k);
+            match v {
+                Some(v) => {
+                    nbuf[m * n..m * n + n].copy_from_slice(v);
+                    active[m] = true;
+                }
+                None => active[m] = false,
+            }
+            if fresh {
+                act.push(agent);
+            } else {
+                misses += 1;
+                dropped.push(agent);
+                tracing::warn!(step = k, from = agent, "deadline: no state, {}", if active[m] { "holding the last one" } else { "link left out" });
+            }
+        }
+        let mut leader_active = false;
+        if let Some(ch) = &mut inbox.leader {
+            let (v, fresh) = ch.take_or_hold(k);
+            if let Some(v) = v {
+                leader_x[..n].copy_from_slice(v);
+                leader_active = true;
+            }
+            if fresh {
+                act.push(0);
+            } else {
+                misses += 1;
+                dropped.push(0);
+                tracing::warn!(step = k, "deadline: no leader state");
+            }
+        }
+        let s = ctrl.step(&Inputs { x: &x, neighbours: &nbuf, active: &active, leader: &leader_x, leader_active });
+        p.outputs(k, t, s, act, dropped, misses)?;
+        let control_pub = wall_ns();
+        ctrl.advance(timing.dt);
+        inbox.advance_past(k);
+        stats.push(&[k as i64, meas_recv, state_pub, inputs_ready, control_pub]);
+    }
+    tracing::info!(steps = last + 1, deadline_misses = misses, "follower done");
+    if let Some(path) = stats_path {
+        stats.write(&path).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
+    Ok(())
+}
+
+async fn realtime(
+    sc: &Scenario,
+    ctrl: &mut FollowerController,
+    inbox: &mut Inbox,
+    merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
+    p: &Publishers<'_>,
+    stats_path: Option<PathBuf>,
+) -> Result<(), String> {
+    let timing = &sc.timing;
+    let n = sc.n;
+    let last = timing.steps();
+    let mut stats = StepStats::new(vec!["step", "meas_latency_ns", "compute_ns", "max_input_age_steps"], last);
+    let m_count = inbox.neigh.len();
+    let mut nbuf = vec![0.0; m_count * n];
+    let mut active = vec![false; m_count];
+    let mut leader_x = vec![0.0; n.max(2)];
+    let mut prev: Option<u64> = None;
+    let idle = Duration::from_secs_f64((timing.dt * 200.0).max(2.0));
+    loop {
+        let item = match tokio::time::timeout(idle, merged.next()).await {
+            Ok(Some(item)) => item,
+            Ok(None) => return Err("all subscriptions closed".into()),
+            Err(_) if prev.is_some() => {
+                tracing::info!(last_step = ?prev, "no measurement for {:.1} s: the plant has stopped", idle.as_secs_f64());
+                break;
+            }
+            Err(_) => continue,
+        };
+        let latency = match &item.1 {
+            Ok((_, info)) => latency_ns(info).unwrap_or(0),
+            Err(_) => 0,
+        };
+        if dispatch(inbox, item, true) != Some(Src::Meas) {
+            continue;
+        }
+        let started = wall_ns();
+        let Some((k, x)) = inbox.meas.held.clone() else { continue };
+        p.state(k, timing.t(k), &x)?;
+        if let Some(kp) = prev {
+            ctrl.advance(timing.dt * (k - kp) as f64);
+        }
+        let (mut act, mut dropped, mut max_age) = (Vec::new(), Vec::new(), 0u64);
+        for m in 0..m_count {
+            let ch = &inbox.neigh[m];
+            match &ch.held {
+                Some((s, v)) => {
+                    nbuf[m * n..m * n + n].copy_from_slice(v);
+                    active[m] = true;
+                    max_age = max_age.max(k.saturating_sub(*s));
+                    act.push(ch.agent);
+                }
+                None => {
+                    active[m] = false;
+                    dropped.push(ch.agent);
+                }
+            }
+        }
+        let mut leader_active = false;
+        if let Some(ch) = &inbox.leader {
+            if let Some((s, v)) = &ch.held {
+                leader_x[..n].copy_from_slice(v);
+                leader_active = true;
+                max_age = max_age.max(k.saturating_sub(*s));
+                act.push(0);
+            } else {
+                dropped.push(0);
+            }
+        }
+        let s = ctrl.step(&Inputs { x: &x, neighbours: &nbuf, active: &active, leader: &leader_x, leader_active });
+        p.outputs(k, timing.t(k), s, act, dropped, 0)?;
+        stats.push(&[k as i64, latency, wall_ns() - started, max_age as i64]);
+        prev = Some(k);
+        if k >= last {
+            break;
+        }
+    }
+    tracing::info!(last_step = ?prev, "follower done (real time)");
+    if let Some(path) = stats_path {
+        stats.write(&path).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(step: u64, agent: u32, x: Vec<f64>) -> AgentState {
+        AgentState { stamp: Time::ZERO, step, agent, x }
+    }
+
+    #[test]
+    fn inbox_files_by_step_and_rejects_with_reasons() {
+        // follower 1 hears follower 2
+        let mut ib = Inbox::new(0, 2, &[(1, 1.0)], false, 8, 1e6);
+        assert!(ib.offer(Src::Neigh(0), state(0, 2, vec![0.6, -0.9])));
+        assert!(ib.offer(Src::Neigh(0), state(3, 2, vec![0.1, 0.2])), "early steps are buffered");
+        assert!(!ib.offer(Src::Neigh(0), state(0, 2, vec![9.0, 9.0])), "duplicate");
+        assert!(!ib.offer(Src::Neigh(0), state(1, 3, vec![0.0, 0.0])), "wrong agent id");
+        assert!(!ib.offer(Src::Neigh(0), state(1, 2, vec![0.0])), "wrong length");
+        assert!(!ib.offer(Src::Neigh(0), state(1, 2, vec![f64::NAN, 0.0])), "NaN");
+        assert!(!ib.offer(Src::Neigh(0), state(1, 2, vec![1e300, 0.0])), "out of bounds");
+        assert!(!ib.offer(Src::Neigh(0), state(100, 2, vec![0.0, 0.0])), "too far ahead");
+        assert!(!ib.offer(Src::Leader, state(0, 0, vec![0.0, 0.0])), "no leader link");
+        assert!(ib.inputs_ready(0));
+        let (v, fresh) = ib.neigh[0].take_or_hold(0);
+        assert_eq!((v.map(|v| v.to_vec()), fresh), (Some(vec![0.6, -0.9]), true));
+        ib.advance_past(0);
+        assert!(!ib.offer(Src::Neigh(0), state(0, 2, vec![0.6, -0.9])), "stale");
+        let (v, fresh) = ib.neigh[0].take_or_hold(1);
+        assert_eq!((v.map(|v| v.to_vec()), fresh), (Some(vec![0.6, -0.9]), false), "held");
+        let c = ib.rejections.counts();
+        for reason in ["duplicate step", "unexpected agent id", "wrong length", "non-finite value", "value out of bounds", "step too far ahead", "stale step"] {
+            assert_eq!(c.get(&format!("/follower_2/state: {reason}")), Some(&1), "{reason}: {c:?}");
+        }
+    }
+
+    #[test]
+    fn latest_keeps_the_newest() {
+        let mut ib = Inbox::new(0, 2, &[], true, 8, 1e6);
+        assert!(ib.offer_latest(Src::Leader, state(5, 0, vec![1.0, 2.0])));
+        assert!(!ib.offer_latest(Src::Leader, state(4, 0, vec![3.0, 4.0])));
+        assert_eq!(ib.leader.as_ref().unwrap().held, Some((5, vec![1.0, 2.0])));
+    }
+}

@@ -1,0 +1,141 @@
+//! The node runtime: thin loops around the pure core, over DDS (ros2-client / RustDDS).
+//! Every binary (follower, plant, recorder) runs one node in one current-thread tokio runtime.
+
+pub mod follower;
+pub mod plant;
+pub mod recorder;
+
+use crate::scenario::Scenario;
+use mas_msgs::validate::ValidationError;
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::ExitCode;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// Loads the scenario a node was given; prints the error and returns exit status 2 otherwise.
+pub fn load_scenario(path: &Path) -> Result<Scenario, ExitCode> {
+    Scenario::load(Some(path), &[]).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    })
+}
+
+/// Runs a node's future on a current-thread runtime; errors exit with status 1.
+pub fn block_on(name: &str, fut: impl std::future::Future<Output = Result<(), String>>) -> ExitCode {
+    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: {name}: cannot start the async runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    match rt.block_on(fut) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {name}: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// Wall-clock nanoseconds since the Unix epoch (what DDS source timestamps use), so latencies
+/// between processes on one machine can be measured.
+pub fn wall_ns() -> i64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0)
+}
+
+/// Latency of a received sample from its DDS source timestamp [ns].
+pub fn latency_ns(info: &ros2_client::MessageInfo) -> Option<i64> {
+    info.source_timestamp().map(|t| wall_ns() - t.to_nanos())
+}
+
+/// Counts rejected messages by reason and logs them, at most once per second per reason.
+#[derive(Debug, Default)]
+pub struct Rejections {
+    counts: BTreeMap<String, u64>,
+    last_log: BTreeMap<String, Instant>,
+}
+
+impl Rejections {
+    pub fn reject(&mut self, topic: &str, e: &ValidationError) {
+        let key = format!("{topic}: {}", reason_kind(e));
+        *self.counts.entry(key.clone()).or_insert(0) += 1;
+        let now = Instant::now();
+        let due = self.last_log.get(&key).is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(1));
+        if due {
+            tracing::warn!(topic, count = self.counts[&key], "rejected: {e}");
+            self.last_log.insert(key, now);
+        }
+    }
+
+    pub fn reject_other(&mut self, topic: &str, reason: &str) {
+        let key = format!("{topic}: {reason}");
+        *self.counts.entry(key.clone()).or_insert(0) += 1;
+        let now = Instant::now();
+        if self.last_log.get(&key).is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(1)) {
+            tracing::warn!(topic, count = self.counts[&key], "rejected: {reason}");
+            self.last_log.insert(key, now);
+        }
+    }
+
+    pub fn total(&self) -> u64 {
+        self.counts.values().sum()
+    }
+
+    pub fn counts(&self) -> &BTreeMap<String, u64> {
+        &self.counts
+    }
+}
+
+fn reason_kind(e: &ValidationError) -> &'static str {
+    use mas_msgs::validate::Problem::*;
+    match e.problem {
+        NonFinite { .. } => "non-finite value",
+        OutOfBounds { .. } => "value out of bounds",
+        WrongLength { .. } => "wrong length",
+        UnexpectedAgent { .. } => "unexpected agent id",
+        BadStamp { .. } => "bad stamp",
+        StaleStep { .. } => "stale step",
+        DuplicateStep { .. } => "duplicate step",
+        TooFarAhead { .. } => "step too far ahead",
+    }
+}
+
+/// Percentiles of a latency sample in microseconds: (p50, p90, p99, max).
+pub fn percentiles_us(ns: &mut [i64]) -> Option<[f64; 4]> {
+    if ns.is_empty() {
+        return None;
+    }
+    ns.sort_unstable();
+    let at = |q: f64| ns[((ns.len() - 1) as f64 * q).round() as usize] as f64 / 1e3;
+    Some([at(0.5), at(0.9), at(0.99), ns[ns.len() - 1] as f64 / 1e3])
+}
+
+/// Per-step event times of one node, written as CSV with `--stats FILE` (wall ns).
+#[derive(Debug)]
+pub struct StepStats {
+    pub names: Vec<&'static str>,
+    pub rows: Vec<i64>,
+}
+
+impl StepStats {
+    pub fn new(names: Vec<&'static str>, steps: u64) -> Self {
+        let w = names.len();
+        StepStats { names, rows: Vec::with_capacity((steps as usize + 1).min(1 << 24) * w) }
+    }
+
+    pub fn push(&mut self, values: &[i64]) {
+        self.rows.extend_from_slice(values);
+    }
+
+    pub fn write(&self, path: &Path) -> std::io::Result<()> {
+        use std::io::Write;
+        let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
+        writeln!(w, "{}", self.names.join(","))?;
+        for r in self.rows.chunks_exact(self.names.len()) {
+            let line: Vec<String> = r.iter().map(|v| v.to_string()).collect();
+            writeln!(w, "{}", line.join(","))?;
+        }
+        w.flush()
+    }
+}

@@ -1,0 +1,333 @@
+//! The plant simulator as a node: owns the follower dynamics and the clock. Lockstep: publishes
+//! every x_j(t_k), waits for every u_j(k) (with a deadline: a missing u_j is held from its last
+//! value), integrates one RK4 step, repeats. Real time: steps at wall-clock rate 1/dt and
+//! applies the latest u_j it holds (zero-order hold).
+
+use super::{latency_ns, percentiles_us, wall_ns, Rejections, StepStats};
+use crate::scenario::{Mode, Scenario};
+use futures::stream::{select_all, StreamExt};
+use futures::FutureExt;
+use mas_msgs::discovery::{wait_for_matches, Requirement};
+use mas_msgs::lockstep::StepBuffer;
+use mas_msgs::node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings};
+use mas_msgs::validate::{validate_control, Expect, MsgKind, ValidationError};
+use mas_msgs::{qos, topics, AgentState, Clock, Control, Time};
+use ros2_client::{MessageInfo, Publisher, Subscription};
+use std::path::PathBuf;
+use std::time::Duration;
+use tokio::time::{timeout_at, Instant};
+
+/// Largest |u| the plant accepts from the wire.
+pub const MAX_ABS_U: f64 = 1e12;
+
+type Item = (usize, ros2_client::ReadResult<(Control, MessageInfo)>);
+
+/// Received controls, validated and classified by step (pure).
+#[derive(Debug)]
+pub struct Controls {
+    pub bufs: Vec<StepBuffer<f64>>,
+    pub held: Vec<f64>,
+    pub rejections: Rejections,
+    topics: Vec<String>,
+}
+
+impl Controls {
+    pub fn new(followers: usize, lookahead: u64) -> Self {
+        Controls {
+            bufs: (0..followers).map(|_| StepBuffer::new(0, lookahead)).collect(),
+            held: vec![0.0; followers],
+            rejections: Rejections::default(),
+            topics: (0..followers).map(|j| topics::follower_control(j as u32 + 1)).collect(),
+        }
+    }
+
+    /// Lockstep: validates and buffers `c`, received on follower j's control topic.
+    pub fn offer(&mut self, j: usize, c: Control) -> bool {
+        let expect = Expect::new().agent(j as u32 + 1).max_abs(MAX_ABS_U);
+        let step = c.step;
+        let r = validate_control(&c, &expect).and_then(|()| {
+            let offer = self.bufs[j].offer(step, c.u);
+            match offer.problem(step, &self.bufs[j]) {
+                None => Ok(()),
+                Some(problem) => Err(ValidationError { msg: MsgKind::Control, agent: j as u32 + 1, problem }),
+            }
+        });
+        match r {
+            Ok(()) => true,
+            Err(e) => {
+                self.rejections.reject(&self.topics[j], &e);
+                false
+            }
+        }
+    }
+
+    /// Real time: holds the newest valid u_j; returns the step it was computed for.
+    pub fn offer_latest(&mut self, j: usize, c: Control, newest: &mut [Option<u64>]) -> Option<u64> {
+        let expect = Expect::new().agent(j as u32 + 1).max_abs(MAX_ABS_U);
+        match validate_control(&c, &expect) {
+            Ok(()) if newest[j].is_none_or(|s| c.step > s) => {
+                newest[j] = Some(c.step);
+                self.held[j] = c.u;
+                Some(c.step)
+            }
+            Ok(()) => {
+                self.rejections.reject_other(&self.topics[j], "stale or repeated step");
+                None
+            }
+            Err(e) => {
+                self.rejections.reject(&self.topics[j], &e);
+                None
+            }
+        }
+    }
+}
+
+/// Runs the plant until t_end.
+pub async fn run(sc: Scenario, stats_path: Option<PathBuf>) -> Result<(), String> {
+    let e = |e: &dyn std::fmt::Display| e.to_string();
+    let timing = sc.timing.clone();
+    let nf = sc.followers();
+    let ctx = mas_msgs::domain::context_from_env().map_err(|x| e(&x))?;
+    let mut node = create_node(&ctx, &NodeSettings::new(topics::PLANT_NODE)).map_err(|x| e(&x))?;
+    let profile = timing.qos_kind().profile(timing.depth);
+    let mut meas_pubs: Vec<Publisher<AgentState>> = Vec::new();
+    let mut control_subs: Vec<Subscription<Control>> = Vec::new();
+    for j in 0..nf as u32 {
+        meas_pubs.push(create_publisher(&mut node, &topics::follower_measurement(j + 1), &profile).map_err(|x| e(&x))?);
+        control_subs.push(create_subscription(&mut node, &topics::follower_control(j + 1), &profile).map_err(|x| e(&x))?);
+    }
+    let clock_pub = create_publisher::<Clock>(&mut node, topics::CLOCK, &qos::clock()).map_err(|x| e(&x))?;
+    let spinner = spawn_spinner(&mut node).map_err(|x| e(&x))?;
+    let mut reqs = Vec::new();
+    for j in 0..nf {
+        let f = topics::follower_node(j as u32 + 1);
+        reqs.push(
+            Requirement::new(&meas_pubs[j], topics::follower_measurement(j as u32 + 1), 2)
+                .peers([f.clone(), topics::RECORDER_NODE.to_string()]),
+        );
+        reqs.push(Requirement::new(&control_subs[j], topics::follower_control(j as u32 + 1), 1).peers([f]));
+    }
+    reqs.push(Requirement::new(&clock_pub, topics::CLOCK, 1).peers([topics::LEADER_NODE]));
+    wait_for_matches(&node, &reqs, timing.discovery_timeout()).await.map_err(|x| e(&x))?;
+    drop(reqs);
+    tracing::info!(followers = nf, steps = timing.steps(), mode = ?timing.mode, "plant discovered its peers");
+
+    let streams: Vec<futures::stream::BoxStream<'_, Item>> =
+        control_subs.iter().enumerate().map(|(j, s)| s.async_stream().map(move |r| (j, r)).boxed()).collect();
+    let mut merged = select_all(streams);
+    let mut controls = Controls::new(nf, timing.depth as u64);
+    let io = PlantIo { meas: &meas_pubs, clock: &clock_pub };
+    let result = match timing.mode {
+        Mode::Lockstep => lockstep(&sc, &io, &mut controls, &mut merged, stats_path).await,
+        Mode::Realtime => realtime(&sc, &io, &mut controls, &mut merged, stats_path).await,
+    };
+    if controls.rejections.total() > 0 {
+        tracing::warn!(rejected = controls.rejections.total(), counts = ?controls.rejections.counts(), "messages rejected during the run");
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    drop(merged);
+    drop((meas_pubs, control_subs, clock_pub));
+    spinner.shutdown(node, Duration::from_secs(2)).await.map_err(|x| e(&x))?;
+    result
+}
+
+struct PlantIo<'a> {
+    meas: &'a [Publisher<AgentState>],
+    clock: &'a Publisher<Clock>,
+}
+
+impl PlantIo<'_> {
+    fn publish(&self, sc: &Scenario, k: u64, x: &[f64], clock: bool) -> Result<(), String> {
+        let t = sc.timing.t(k);
+        let stamp = Time::from_secs_f64_clamped(t);
+        let n = sc.n;
+        for (j, p) in self.meas.iter().enumerate() {
+            let m = AgentState { stamp, step: k, agent: j as u32 + 1, x: x[j * n..j * n + n].to_vec() };
+            p.publish(m).map_err(|e| format!("publish {}: {e:?}", topics::follower_measurement(j as u32 + 1)))?;
+        }
+        if clock {
+            self.clock.publish(Clock { clock: stamp }).map_err(|e| format!("publish /clock: {e:?}"))?;
+        }
+        Ok(())
+    }
+}
+
+fn check(sc: &Scenario, k: u64, x: &[f64]) -> Result<(), String> {
+    let n = sc.n;
+    match x.iter().position(|v| !v.is_finite() || v.abs() > sc.divergence_bound) {
+        None => Ok(()),
+        Some(i) => Err(format!(
+            "diverged: follower {} at t = {} s (step {k}): x_{} = {} left the divergence bound {}",
+            i / n + 1,
+            sc.timing.t(k),
+            i % n + 1,
+            x[i],
+            sc.divergence_bound
+        )),
+    }
+}
+
+async fn lockstep(
+    sc: &Scenario,
+    io: &PlantIo<'_>,
+    controls: &mut Controls,
+    merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
+    stats_path: Option<PathBuf>,
+) -> Result<(), String> {
+    let timing = &sc.timing;
+    let nf = sc.followers();
+    let last = timing.steps();
+    let every = timing.clock_every();
+    let mut x: Vec<f64> = sc.x0.iter().flatten().copied().collect();
+    let mut u = vec![0.0; nf];
+    let mut misses = vec![0u64; nf];
+    let mut stats = StepStats::new(vec!["step", "meas_pub_ns", "controls_done_ns"], last);
+    for k in 0..=last {
+        check(sc, k, &x)?;
+        io.publish(sc, k, &x, k % every == 0 || k == last)?;
+        let published = wall_ns();
+        let deadline = Instant::now() + timing.deadline();
+        while !controls.bufs.iter().all(|b| b.is_ready(k)) {
+            match timeout_at(deadline, merged.next()).await {
+                Ok(Some((j, Ok((c, _))))) => {
+                    controls.offer(j, c);
+                }
+                Ok(Some((j, Err(err)))) => {
+                    controls.rejections.reject_other(&topics::follower_control(j as u32 + 1), &format!("undecodable sample: {err:?}"))
+                }
+                Ok(None) => return Err("all control subscriptions closed".into()),
+                Err(_) => break,
+            }
+        }
+        for j in 0..nf {
+            match controls.bufs[j].take(k) {
+                Some(v) => {
+                    u[j] = v;
+                    controls.held[j] = v;
+                }
+                None => {
+                    misses[j] += 1;
+                    u[j] = controls.held[j];
+                    tracing::warn!(step = k, follower = j + 1, u = u[j], "deadline: no control, holding the last one");
+                }
+            }
+            controls.bufs[j].advance_to(k + 1);
+        }
+        stats.push(&[k as i64, published, wall_ns()]);
+        if k == last {
+            break;
+        }
+        sc.plant.rk4_step_all(timing.t(k), timing.dt, &mut x, &u);
+    }
+    tracing::info!(steps = last + 1, deadline_misses = ?misses, "plant done");
+    if let Some(path) = stats_path {
+        stats.write(&path).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
+    Ok(())
+}
+
+async fn realtime(
+    sc: &Scenario,
+    io: &PlantIo<'_>,
+    controls: &mut Controls,
+    merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
+    stats_path: Option<PathBuf>,
+) -> Result<(), String> {
+    let timing = &sc.timing;
+    let nf = sc.followers();
+    let last = timing.steps();
+    let mut x: Vec<f64> = sc.x0.iter().flatten().copied().collect();
+    let mut newest = vec![None; nf];
+    let mut published_at = vec![0i64; last as usize + 1];
+    let mut latencies: Vec<i64> = Vec::with_capacity(nf * (last as usize + 1));
+    let mut dds_latencies: Vec<i64> = Vec::new();
+    let mut ticker = tokio::time::interval(Duration::from_secs_f64(timing.dt));
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
+    let start = std::time::Instant::now();
+    let mut late_ticks = 0u64;
+    for k in 0..=last {
+        let tick = ticker.tick().await;
+        if tick.elapsed() > Duration::from_secs_f64(timing.dt) {
+            late_ticks += 1;
+        }
+        // take whatever controls arrived since the last tick
+        while let Some(Some((j, r))) = merged.next().now_or_never() {
+            match r {
+                Ok((c, info)) => {
+                    if let Some(s) = controls.offer_latest(j, c, &mut newest) {
+                        if let Some(p) = published_at.get(s as usize).filter(|p| **p > 0) {
+                            latencies.push(wall_ns() - p);
+                        }
+                        if let Some(l) = latency_ns(&info) {
+                            dds_latencies.push(l);
+                        }
+                    }
+                }
+                Err(err) => {
+                    controls.rejections.reject_other(&topics::follower_control(j as u32 + 1), &format!("undecodable sample: {err:?}"))
+                }
+            }
+        }
+        check(sc, k, &x)?;
+        io.publish(sc, k, &x, true)?;
+        published_at[k as usize] = wall_ns();
+        if k == last {
+            break;
+        }
+        sc.plant.rk4_step_all(timing.t(k), timing.dt, &mut x, &controls.held);
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let rate = last as f64 / wall;
+    let p = percentiles_us(&mut latencies);
+    tracing::info!(
+        steps = last + 1,
+        achieved_rate_hz = rate,
+        target_rate_hz = 1.0 / timing.dt,
+        late_ticks,
+        "plant done (real time); measurement-to-control latency p50/p90/p99/max [us] = {p:?}"
+    );
+    if let Some(path) = stats_path {
+        let mut s = StepStats::new(vec!["meas_to_control_ns"], latencies.len() as u64);
+        for l in &latencies {
+            s.push(&[*l]);
+        }
+        s.write(&path).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        let summary = serde_json::json!({
+            "steps": last + 1,
+            "wall_s": wall,
+            "achieved_rate_hz": rate,
+            "target_rate_hz": 1.0 / timing.dt,
+            "late_ticks": late_ticks,
+            "meas_to_control_us": p.map(|p| serde_json::json!({"p50": p[0], "p90": p[1], "p99": p[2], "max": p[3]})),
+            "controls_received": latencies.len(),
+        });
+        let jpath = path.with_extension("json");
+        std::fs::write(&jpath, summary.to_string() + "\n").map_err(|e| format!("cannot write {}: {e}", jpath.display()))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn c(step: u64, agent: u32, u: f64) -> Control {
+        Control { stamp: Time::ZERO, step, agent, u }
+    }
+
+    #[test]
+    fn controls_are_validated_and_held() {
+        let mut cs = Controls::new(2, 8);
+        assert!(cs.offer(0, c(0, 1, 3.0)));
+        assert!(!cs.offer(0, c(0, 1, 4.0)), "duplicate");
+        assert!(!cs.offer(1, c(0, 1, 4.0)), "agent 1 on follower 2's topic");
+        assert!(!cs.offer(1, c(0, 2, f64::INFINITY)));
+        assert!(!cs.offer(1, c(0, 2, 1e300)));
+        assert_eq!(cs.bufs[0].take(0), Some(3.0));
+        assert_eq!(cs.rejections.total(), 4);
+        let mut newest = vec![None, None];
+        assert_eq!(cs.offer_latest(1, c(7, 2, 1.5), &mut newest), Some(7));
+        assert_eq!(cs.offer_latest(1, c(6, 2, 2.5), &mut newest), None);
+        assert_eq!(cs.held, vec![0.0, 1.5]);
+    }
+}

@@ -1,0 +1,520 @@
+//! The recorder: subscribes to every topic of a run and writes the same `trajectories.csv`,
+//! `summary.json` and plots as `mas simulate`. Every step of every follower is stored exactly
+//! once; what never arrived is reported as missing, never interpolated. Rows are written in
+//! step order as they complete, and flushed as it goes.
+
+use super::Rejections;
+use crate::output;
+use crate::plot::Interval;
+use crate::scenario::Scenario;
+use crate::sim::{self, Metrics, RunResult};
+use futures::stream::{select_all, StreamExt};
+use mas_msgs::node::{create_node, create_subscription, spawn_spinner, NodeSettings};
+use mas_msgs::validate::{validate_agent_state, validate_controller_state, ControllerDims, Expect};
+use mas_msgs::{topics, AgentState, ControllerState};
+use ros2_client::{MessageInfo, Subscription};
+use serde::Serialize;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// Which part of a row a message fills.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+pub enum Part {
+    Leader,
+    Measurement(usize),
+    ControllerState(usize),
+}
+
+impl Part {
+    pub fn topic(&self) -> String {
+        match self {
+            Part::Leader => topics::LEADER_STATE.to_string(),
+            Part::Measurement(j) => topics::follower_measurement(*j as u32 + 1),
+            Part::ControllerState(j) => topics::follower_controller_state(*j as u32 + 1),
+        }
+    }
+}
+
+/// Samples that never arrived, for one topic.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Missing {
+    pub topic: String,
+    /// Agent the samples belong to (0 = leader).
+    pub agent: u32,
+    pub count: u64,
+    /// Missing steps as inclusive ranges.
+    pub steps: Vec<(u64, u64)>,
+}
+
+/// Builds rows from the parts as they arrive (pure).
+#[derive(Debug)]
+pub struct Assembler {
+    pub columns: Vec<String>,
+    nf: usize,
+    n: usize,
+    last: u64,
+    rows: Vec<f64>,
+    parts_in: Vec<u16>,
+    seen: Vec<Vec<bool>>,
+    pub duplicates: u64,
+    pub rejections: Rejections,
+    /// (step, follower 0-based, dropped in-links) for every step that had any.
+    pub dropped: Vec<(u64, usize, Vec<u32>)>,
+    pub deadline_misses: Vec<u64>,
+    max_abs: f64,
+}
+
+impl Assembler {
+    pub fn new(sc: &Scenario) -> Self {
+        let (nf, n, last) = (sc.followers(), sc.n, sc.steps);
+        let columns = sim::columns(nf, n);
+        let w = columns.len();
+        let mut rows = vec![f64::NAN; (last as usize + 1) * w];
+        for k in 0..=last {
+            rows[k as usize * w] = sc.timing.t(k);
+        }
+        Assembler {
+            columns,
+            nf,
+            n,
+            last,
+            rows,
+            parts_in: vec![0; last as usize + 1],
+            seen: vec![vec![false; last as usize + 1]; 1 + 2 * nf],
+            duplicates: 0,
+            rejections: Rejections::default(),
+            dropped: Vec::new(),
+            deadline_misses: vec![0; nf],
+            max_abs: f64::MAX,
+        }
+    }
+
+    fn width(&self) -> usize {
+        self.columns.len()
+    }
+
+    fn parts_per_row(&self) -> u16 {
+        (1 + 2 * self.nf) as u16
+    }
+
+    fn slot(&self, p: Part) -> usize {
+        match p {
+            Part::Leader => 0,
+            Part::Measurement(j) => 1 + j,
+            Part::ControllerState(j) => 1 + self.nf + j,
+        }
+    }
+
+    /// Marks (part, step) as received; false for an out-of-range step or a duplicate.
+    fn claim(&mut self, p: Part, step: u64) -> bool {
+        if step > self.last {
+            self.rejections.reject_other(&p.topic(), &format!("step {step} beyond the last step {}", self.last));
+            return false;
+        }
+        let s = self.slot(p);
+        if self.seen[s][step as usize] {
+            self.duplicates += 1;
+            self.rejections.reject_other(&p.topic(), "duplicate step (the first sample is kept)");
+            return false;
+        }
+        self.seen[s][step as usize] = true;
+        self.parts_in[step as usize] += 1;
+        true
+    }
+
+    fn base(&self, k: u64, j: usize) -> usize {
+        k as usize * self.width() + 2 + j * sim::follower_width(self.n)
+    }
+
+    pub fn offer_leader(&mut self, m: AgentState) -> bool {
+        if let Err(e) = validate_agent_state(&m, &Expect::new().agent(0).max_abs(self.max_abs)) {
+            self.rejections.reject(topics::LEADER_STATE, &e);
+            return false;
+        }
+        if m.x.is_empty() {
+            self.rejections.reject_other(topics::LEADER_STATE, "empty x");
+            return false;
+        }
+        if !self.claim(Part::Leader, m.step) {
+            return false;
+        }
+        let w = self.width();
+        self.rows[m.step as usize * w + 1] = m.x[0];
+        true
+    }
+
+    pub fn offer_measurement(&mut self, j: usize, m: AgentState) -> bool {
+        let p = Part::Measurement(j);
+        if let Err(e) = validate_agent_state(&m, &Expect::new().agent(j as u32 + 1).dim(self.n).max_abs(self.max_abs)) {
+            self.rejections.reject(&p.topic(), &e);
+            return false;
+        }
+        if !self.claim(p, m.step) {
+            return false;
+        }
+        let b = self.base(m.step, j);
+        self.rows[b..b + self.n].copy_from_slice(&m.x);
+        true
+    }
+
+    pub fn offer_controller_state(&mut self, j: usize, m: ControllerState) -> bool {
+        let p = Part::ControllerState(j);
+        let n = self.n;
+        let dims = ControllerDims { z: Some(n), alpha: Some(n - 1), zeta: Some(n - 1), chi_hat: Some(n) };
+        if let Err(e) = validate_controller_state(&m, &Expect::new().agent(j as u32 + 1).max_abs(self.max_abs), &dims) {
+            self.rejections.reject(&p.topic(), &e);
+            return false;
+        }
+        if !self.claim(p, m.step) {
+            return false;
+        }
+        let b = self.base(m.step, j) + n;
+        let r = &mut self.rows[b..b + 4 * n - 1];
+        r[..n].copy_from_slice(&m.z);
+        r[n..2 * n - 1].copy_from_slice(&m.alpha);
+        r[2 * n - 1..3 * n - 2].copy_from_slice(&m.zeta);
+        r[3 * n - 2..4 * n - 2].copy_from_slice(&m.chi_hat);
+        r[4 * n - 2] = m.u;
+        if !m.dropped_links.is_empty() {
+            self.dropped.push((m.step, j, m.dropped_links));
+        }
+        self.deadline_misses[j] = self.deadline_misses[j].max(m.deadline_misses);
+        true
+    }
+
+    pub fn complete(&self, k: u64) -> bool {
+        self.parts_in.get(k as usize).is_some_and(|c| *c == self.parts_per_row())
+    }
+
+    pub fn all_complete(&self) -> bool {
+        self.parts_in.iter().all(|c| *c == self.parts_per_row())
+    }
+
+    pub fn row(&self, k: u64) -> &[f64] {
+        let w = self.width();
+        &self.rows[k as usize * w..(k as usize + 1) * w]
+    }
+
+    pub fn last(&self) -> u64 {
+        self.last
+    }
+
+    /// What never arrived, per topic.
+    pub fn missing(&self) -> Vec<Missing> {
+        let mut parts = vec![Part::Leader];
+        parts.extend((0..self.nf).map(Part::Measurement));
+        parts.extend((0..self.nf).map(Part::ControllerState));
+        let mut out = Vec::new();
+        for p in parts {
+            let seen = &self.seen[self.slot(p)];
+            let mut ranges: Vec<(u64, u64)> = Vec::new();
+            for (k, s) in seen.iter().enumerate() {
+                if !s {
+                    match ranges.last_mut() {
+                        Some((_, b)) if *b + 1 == k as u64 => *b = k as u64,
+                        _ => ranges.push((k as u64, k as u64)),
+                    }
+                }
+            }
+            if !ranges.is_empty() {
+                let agent = match p {
+                    Part::Leader => 0,
+                    Part::Measurement(j) | Part::ControllerState(j) => j as u32 + 1,
+                };
+                let count = ranges.iter().map(|(a, b)| b - a + 1).sum();
+                out.push(Missing { topic: p.topic(), agent, count, steps: ranges });
+            }
+        }
+        out
+    }
+
+    /// The recorded run as the simulator reports it; metrics skip missing samples.
+    pub fn result(&self, sc: &Scenario) -> RunResult {
+        let mut m = Metrics::new(self.nf, sc.law.nu, sc.t_pred(), sc.dt);
+        let fw = sim::follower_width(self.n);
+        for k in 0..=self.last {
+            let r = self.row(k);
+            for j in 0..self.nf {
+                let (z1, u) = (r[2 + j * fw + self.n], r[2 + j * fw + fw - 1]);
+                if z1.is_finite() && u.is_finite() {
+                    m.observe(k, j, z1, u);
+                }
+            }
+        }
+        RunResult {
+            columns: self.columns.clone(),
+            rows: self.rows.clone(),
+            summary: m.summary(true),
+            divergence: None,
+            steps_computed: self.last + 1,
+        }
+    }
+
+    /// Steps where follower j's in-links were dropped, as shaded intervals per link.
+    pub fn dropped_intervals(&self, dt: f64) -> Vec<Vec<Interval>> {
+        let mut per: Vec<std::collections::BTreeMap<u32, Vec<(u64, u64)>>> = vec![Default::default(); self.nf];
+        let mut sorted = self.dropped.clone();
+        sorted.sort();
+        for (k, j, links) in sorted {
+            for l in links {
+                let v = per[j].entry(l).or_default();
+                match v.last_mut() {
+                    Some((_, b)) if *b + 1 == k => *b = k,
+                    _ => v.push((k, k)),
+                }
+            }
+        }
+        per.into_iter()
+            .map(|m| {
+                m.into_iter()
+                    .flat_map(|(l, rs)| {
+                        rs.into_iter().map(move |(a, b)| Interval {
+                            t0: a as f64 * dt,
+                            t1: (b + 1) as f64 * dt,
+                            label: format!("link {l} dropped"),
+                        })
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+/// Writes rows to trajectories.csv in step order as they complete.
+pub struct CsvStream {
+    w: std::io::BufWriter<std::fs::File>,
+    next: u64,
+    buf: ryu::Buffer,
+}
+
+impl CsvStream {
+    pub fn create(path: &Path, columns: &[String]) -> std::io::Result<Self> {
+        let mut w = std::io::BufWriter::with_capacity(1 << 16, std::fs::File::create(path)?);
+        writeln!(w, "{}", columns.join(","))?;
+        Ok(CsvStream { w, next: 0, buf: ryu::Buffer::new() })
+    }
+
+    fn write_row(&mut self, row: &[f64]) -> std::io::Result<()> {
+        for (i, v) in row.iter().enumerate() {
+            if i > 0 {
+                self.w.write_all(b",")?;
+            }
+            // a missing sample is an empty cell
+            if !v.is_nan() {
+                self.w.write_all(output::format_f64(&mut self.buf, *v).as_bytes())?;
+            }
+        }
+        self.w.write_all(b"\n")
+    }
+
+    /// Writes every complete row from the next one on; flushes what it wrote.
+    pub fn advance(&mut self, a: &Assembler) -> std::io::Result<()> {
+        let start = self.next;
+        while self.next <= a.last() && a.complete(self.next) {
+            let row = a.row(self.next).to_vec();
+            self.write_row(&row)?;
+            self.next += 1;
+        }
+        if self.next > start {
+            self.w.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Writes the rest, incomplete rows included (missing cells empty).
+    pub fn finish(mut self, a: &Assembler) -> std::io::Result<()> {
+        while self.next <= a.last() {
+            let row = a.row(self.next).to_vec();
+            self.write_row(&row)?;
+            self.next += 1;
+        }
+        self.w.flush()
+    }
+}
+
+enum Msg {
+    Leader(AgentState),
+    Meas(usize, AgentState),
+    Cs(usize, ControllerState),
+    Bad(Part, String),
+}
+
+/// Runs the recorder until every row is complete or the run has gone quiet.
+pub async fn run(sc: Scenario, out: PathBuf, what: &str) -> Result<(), String> {
+    let e = |e: &dyn std::fmt::Display| e.to_string();
+    std::fs::create_dir_all(&out).map_err(|x| format!("cannot create {}: {x}", out.display()))?;
+    let timing = sc.timing.clone();
+    let nf = sc.followers();
+    let ctx = mas_msgs::domain::context_from_env().map_err(|x| e(&x))?;
+    let mut node = create_node(&ctx, &NodeSettings::new(topics::RECORDER_NODE).use_sim_time(true)).map_err(|x| e(&x))?;
+    let profile = timing.qos_kind().profile(timing.depth);
+    let leader_sub: Subscription<AgentState> = create_subscription(&mut node, topics::LEADER_STATE, &profile).map_err(|x| e(&x))?;
+    let mut meas: Vec<Subscription<AgentState>> = Vec::new();
+    let mut cs: Vec<Subscription<ControllerState>> = Vec::new();
+    for j in 0..nf as u32 {
+        meas.push(create_subscription(&mut node, &topics::follower_measurement(j + 1), &profile).map_err(|x| e(&x))?);
+        cs.push(create_subscription(&mut node, &topics::follower_controller_state(j + 1), &profile).map_err(|x| e(&x))?);
+    }
+    let spinner = spawn_spinner(&mut node).map_err(|x| e(&x))?;
+    type S<'a> = futures::stream::BoxStream<'a, Msg>;
+    let fold = |p: Part, r: ros2_client::ReadResult<(AgentState, MessageInfo)>| match r {
+        Ok((m, _)) => match p {
+            Part::Leader => Msg::Leader(m),
+            Part::Measurement(j) => Msg::Meas(j, m),
+            Part::ControllerState(_) => unreachable!("controller states use their own stream"),
+        },
+        Err(err) => Msg::Bad(p, format!("undecodable sample: {err:?}")),
+    };
+    let mut streams: Vec<S<'_>> = vec![leader_sub.async_stream().map(move |r| fold(Part::Leader, r)).boxed()];
+    for (j, s) in meas.iter().enumerate() {
+        streams.push(s.async_stream().map(move |r| fold(Part::Measurement(j), r)).boxed());
+    }
+    for (j, s) in cs.iter().enumerate() {
+        streams.push(
+            s.async_stream()
+                .map(move |r| match r {
+                    Ok((m, _)) => Msg::Cs(j, m),
+                    Err(err) => Msg::Bad(Part::ControllerState(j), format!("undecodable sample: {err:?}")),
+                })
+                .boxed(),
+        );
+    }
+    let mut merged = select_all(streams);
+    let mut asm = Assembler::new(&sc);
+    let csv_path = out.join("trajectories.csv");
+    let mut csv = CsvStream::create(&csv_path, &asm.columns).map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+    tracing::info!(out = %out.display(), steps = asm.last() + 1, "recorder listening");
+    let first_wait = timing.discovery_timeout() + Duration::from_secs(5);
+    let idle = Duration::from_secs_f64((timing.deadline_ms / 1e3 * 10.0).max(5.0));
+    let mut any = false;
+    let mut since_flush = 0usize;
+    while !asm.all_complete() {
+        let wait = if any { idle } else { first_wait };
+        let msg = match tokio::time::timeout(wait, merged.next()).await {
+            Ok(Some(m)) => m,
+            Ok(None) => break,
+            Err(_) => {
+                tracing::warn!("nothing received for {:.1} s: closing the record", wait.as_secs_f64());
+                break;
+            }
+        };
+        any = true;
+        match msg {
+            Msg::Leader(m) => asm.offer_leader(m),
+            Msg::Meas(j, m) => asm.offer_measurement(j, m),
+            Msg::Cs(j, m) => asm.offer_controller_state(j, m),
+            Msg::Bad(p, why) => {
+                asm.rejections.reject_other(&p.topic(), &why);
+                false
+            }
+        };
+        since_flush += 1;
+        if since_flush >= 2 * nf + 1 {
+            csv.advance(&asm).map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+            since_flush = 0;
+        }
+    }
+    csv.advance(&asm).map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+    csv.finish(&asm).map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+    drop(merged);
+    drop((leader_sub, meas, cs));
+    let res = asm.result(&sc);
+    let missing = asm.missing();
+    let distributed = serde_json::json!({
+        "missing": missing,
+        "missing_samples": missing.iter().map(|m| m.count).sum::<u64>(),
+        "duplicates": asm.duplicates,
+        "rejected": asm.rejections.counts(),
+        "deadline_misses": asm.deadline_misses,
+        "steps_with_dropped_links": asm.dropped.len(),
+    });
+    let summary_path = out.join("summary.json");
+    let mut summary = output::Summary::new(&sc, &res, "zoh", what);
+    summary.distributed = Some(distributed);
+    summary.write(&summary_path).map_err(|x| format!("cannot write {}: {x}", summary_path.display()))?;
+    if res.row_count() > 1 {
+        let shaded = asm.dropped_intervals(sc.dt);
+        if let Err(x) = crate::report::plot_run_shaded(&out, &sc, &res, &shaded, what) {
+            tracing::error!("plots: {x}");
+        }
+    }
+    print!("{}", output::summary_table(&sc, &res));
+    for m in &missing {
+        println!("MISSING: {} samples of {} (steps {:?})", m.count, m.topic, m.steps);
+    }
+    println!("wrote {}", out.display());
+    spinner.shutdown(node, Duration::from_secs(2)).await.map_err(|x| e(&x))?;
+    if missing.is_empty() {
+        Ok(())
+    } else {
+        Err(format!("{} samples never arrived (see summary.json \"distributed.missing\")", missing.iter().map(|m| m.count).sum::<u64>()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mas_msgs::Time;
+
+    fn sc() -> Scenario {
+        Scenario::load(None, &["timing.t_end=0.003".to_string()]).unwrap()
+    }
+
+    fn st(step: u64, agent: u32, x: Vec<f64>) -> AgentState {
+        AgentState { stamp: Time::ZERO, step, agent, x }
+    }
+
+    fn cs(step: u64, agent: u32) -> ControllerState {
+        ControllerState {
+            stamp: Time::ZERO,
+            step,
+            agent,
+            z: vec![0.1, 0.2],
+            alpha: vec![0.3],
+            zeta: vec![0.4],
+            chi_hat: vec![0.5, 0.6],
+            u: 0.7,
+            active_links: vec![],
+            dropped_links: if step == 1 { vec![2] } else { vec![] },
+            deadline_misses: step,
+        }
+    }
+
+    #[test]
+    fn rows_assemble_exactly_once_and_missing_is_reported() {
+        let s = sc();
+        let mut a = Assembler::new(&s);
+        assert_eq!(a.last(), 3);
+        for k in 0..=3 {
+            assert!(a.offer_leader(st(k, 0, vec![k as f64, 0.0])));
+            for j in 0..4 {
+                if !(j == 2 && k >= 2) {
+                    assert!(a.offer_measurement(j, st(k, j as u32 + 1, vec![1.0, 2.0])));
+                }
+                assert!(a.offer_controller_state(j, cs(k, j as u32 + 1)));
+            }
+        }
+        assert!(!a.offer_leader(st(1, 0, vec![9.0, 9.0])), "duplicate");
+        assert!(!a.offer_measurement(0, st(9, 1, vec![1.0, 2.0])), "beyond the end");
+        assert!(!a.offer_measurement(0, st(2, 2, vec![1.0, 2.0])), "wrong agent");
+        assert_eq!(a.duplicates, 1);
+        assert!(a.complete(1) && !a.complete(2) && !a.all_complete());
+        assert_eq!(a.row(1)[..4], [0.001, 1.0, 1.0, 2.0]);
+        assert_eq!(a.row(1)[4..11], [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7]);
+        let m = a.missing();
+        assert_eq!(m, vec![Missing { topic: "/follower_3/measurement".into(), agent: 3, count: 2, steps: vec![(2, 3)] }]);
+        assert_eq!(a.deadline_misses, vec![3, 3, 3, 3]);
+        let sh = a.dropped_intervals(0.001);
+        assert_eq!(sh[0], vec![Interval { t0: 0.001, t1: 0.002, label: "link 2 dropped".into() }]);
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.csv");
+        let mut w = CsvStream::create(&p, &a.columns).unwrap();
+        w.advance(&a).unwrap();
+        w.finish(&a).unwrap();
+        let text = std::fs::read_to_string(&p).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 5);
+        assert!(lines[3].contains(",,"), "missing cells are empty: {}", lines[3]);
+    }
+}

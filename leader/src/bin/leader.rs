@@ -1,0 +1,52 @@
+//! `leader --scenario FILE`: the leader node (publishes `/leader/state`). Honours
+//! `ROS_DOMAIN_ID` and `RUST_LOG`. Exit status: 0 done, 1 runtime failure, 2 bad input.
+
+use clap::Parser;
+use leader::node::{run, LeaderView};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "leader",
+    version,
+    about = "Leader node of mas-consensus: publishes x_0(t_k) on /leader/state"
+)]
+struct Args {
+    /// Scenario file (TOML), the same one every node of the run reads.
+    #[arg(long, value_name = "FILE")]
+    scenario: PathBuf,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    mas_msgs::node::init_tracing("leader");
+    let text = match std::fs::read_to_string(&args.scenario) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("error: cannot read scenario {}: {e}", args.scenario.display());
+            return ExitCode::from(2);
+        }
+    };
+    let view = match LeaderView::parse(&text) {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("error: scenario {}: {e}", args.scenario.display());
+            return ExitCode::from(2);
+        }
+    };
+    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the async runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    match rt.block_on(run(view, mas_msgs::topics::LEADER_NODE)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: leader: {e}");
+            ExitCode::from(1)
+        }
+    }
+}

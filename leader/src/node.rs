@@ -1,0 +1,193 @@
+//! The leader node: publishes x_0(t_k) on `/leader/state`.
+//!
+//! Lockstep: the leader follows `/clock` (sim time, published by the plant) and stays at most a
+//! small window of steps ahead of it; followers buffer early steps. Real time: one state per
+//! `/clock` tick. It exits by itself once the plant's clock reaches t_end.
+
+use crate::Trajectory;
+use futures::StreamExt;
+use mas_msgs::discovery::{wait_for_matches, Requirement};
+use mas_msgs::node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings};
+use mas_msgs::timing::{Mode, TimingSpec};
+use mas_msgs::{qos, topics, AgentState, Clock, Time};
+use serde::Deserialize;
+use std::time::Duration;
+
+/// The part of a scenario file the leader reads (the rest is the agents' business).
+#[derive(Clone, Debug, Deserialize)]
+pub struct LeaderView {
+    #[serde(default)]
+    pub leader: Trajectory,
+    pub timing: TimingSpec,
+    pub graph: GraphView,
+    pub initial: InitialView,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+pub struct GraphView {
+    pub leader: Vec<f64>,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+pub struct InitialView {
+    pub x: Vec<Vec<f64>>,
+}
+
+impl LeaderView {
+    /// Parses and checks the leader's part of a scenario; errors name the field.
+    pub fn parse(text: &str) -> Result<LeaderView, String> {
+        let v: LeaderView = toml::from_str(text).map_err(|e| e.to_string())?;
+        v.leader.validate().map_err(|e| format!("leader.{e}"))?;
+        v.timing.validate().map_err(|(f, m)| format!("{f}: {m}"))?;
+        match v.initial.x.first() {
+            Some(x) if x.len() >= 2 => {}
+            _ => return Err("initial.x: must hold one row of n >= 2 states per follower".into()),
+        }
+        Ok(v)
+    }
+
+    /// Order n: the leader publishes x_0 = (y_0, ..., y_0^(n-1)).
+    pub fn order(&self) -> usize {
+        self.initial.x[0].len()
+    }
+
+    /// Followers that listen to the leader (b_j > 0).
+    pub fn listeners(&self) -> usize {
+        self.graph.leader.iter().filter(|b| **b > 0.0).count()
+    }
+}
+
+/// The state message of step k (pure: the same numbers the in-process simulator uses).
+pub fn state_message(tr: &Trajectory, timing: &TimingSpec, n: usize, k: u64) -> AgentState {
+    let t = timing.t(k);
+    let mut x = vec![0.0; n];
+    tr.state(t, &mut x);
+    AgentState {
+        stamp: Time::from_secs_f64_clamped(t),
+        step: k,
+        agent: topics::LEADER_AGENT,
+        x,
+    }
+}
+
+/// Runs the leader node until the run ends.
+pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
+    let ctx = mas_msgs::domain::context_from_env().map_err(|e| e.to_string())?;
+    let mut node = create_node(&ctx, &NodeSettings::new(node_name).use_sim_time(true)).map_err(|e| e.to_string())?;
+    let timing = &view.timing;
+    let profile = timing.qos_kind().profile(timing.depth);
+    let publisher =
+        create_publisher::<AgentState>(&mut node, topics::LEADER_STATE, &profile).map_err(|e| e.to_string())?;
+    let clock = create_subscription::<Clock>(&mut node, topics::CLOCK, &qos::clock()).map_err(|e| e.to_string())?;
+    let spinner = spawn_spinner(&mut node).map_err(|e| e.to_string())?;
+    let listeners: Vec<String> = view
+        .graph
+        .leader
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| **b > 0.0)
+        .map(|(j, _)| topics::follower_node(j as u32 + 1))
+        .chain([topics::RECORDER_NODE.to_string()])
+        .collect();
+    wait_for_matches(
+        &node,
+        &[
+            Requirement::new(&publisher, topics::LEADER_STATE, view.listeners() + 1).peers(listeners),
+            Requirement::new(&clock, topics::CLOCK, 1).peers([topics::PLANT_NODE]),
+        ],
+        timing.discovery_timeout(),
+    )
+    .await
+    .map_err(|e| e.to_string())?;
+    tracing::info!(steps = timing.steps(), mode = ?timing.mode, "leader discovered its peers");
+    let n = view.order();
+    let last = timing.steps();
+    // lockstep: at most two clock periods (plus slack) ahead of the plant's clock
+    let window = match timing.mode {
+        Mode::Lockstep => 2 * timing.clock_every() + 2,
+        Mode::Realtime => 0,
+    };
+    let mut next = 0u64; // next step to publish
+    let publish_up_to = |upto: u64, next: &mut u64| -> Result<(), String> {
+        while *next <= upto.min(last) {
+            publisher
+                .publish(state_message(&view.leader, timing, n, *next))
+                .map_err(|e| format!("publish /leader/state: {e:?}"))?;
+            *next += 1;
+        }
+        Ok(())
+    };
+    if timing.mode == Mode::Lockstep {
+        publish_up_to(window, &mut next)?;
+    }
+    // Silence for this long means the plant is gone.
+    let idle = Duration::from_secs_f64((timing.deadline_ms / 1e3 * 20.0).max(5.0));
+    let mut clock_step = 0u64;
+    {
+        let stream = clock.async_stream();
+        futures::pin_mut!(stream);
+        while clock_step < last {
+            match tokio::time::timeout(idle, stream.next()).await {
+                Ok(Some(Ok((c, _)))) => {
+                    let t = c.clock.to_secs_f64();
+                    clock_step = clock_step.max(timing.step_at(t));
+                    match timing.mode {
+                        Mode::Lockstep => publish_up_to(clock_step + window, &mut next)?,
+                        Mode::Realtime => {
+                            if clock_step >= next || next == 0 {
+                                publisher
+                                    .publish(state_message(&view.leader, timing, n, clock_step))
+                                    .map_err(|e| format!("publish /leader/state: {e:?}"))?;
+                                next = clock_step + 1;
+                            }
+                        }
+                    }
+                }
+                Ok(Some(Err(e))) => tracing::warn!("bad /clock sample: {e:?}"),
+                Ok(None) => break,
+                Err(_) => {
+                    return Err(format!(
+                        "no /clock from {} for {:.1} s (last sim time step {clock_step} of {last})",
+                        topics::PLANT_NODE,
+                        idle.as_secs_f64()
+                    ))
+                }
+            }
+        }
+    }
+    tracing::info!(published = next, "leader done");
+    drop(clock);
+    drop(publisher);
+    spinner
+        .shutdown(node, Duration::from_secs(2))
+        .await
+        .map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn view_of_the_paper_scenario() {
+        let text = include_str!("../../launch_scripts/scenarios/paper.toml");
+        let v = LeaderView::parse(text).unwrap();
+        assert_eq!((v.order(), v.listeners(), v.timing.steps()), (2, 1, 10_000));
+        let m = state_message(&v.leader, &v.timing, 2, 0);
+        assert_eq!(m.x, vec![-1.0, 0.0]);
+        assert_eq!((m.step, m.agent), (0, 0));
+        let m = state_message(&v.leader, &v.timing, 2, 1500);
+        let t = 1500.0 * 1e-3;
+        assert_eq!(m.x[0], v.leader.output(t));
+        assert_eq!(m.stamp, Time::new(1, 500_000_000));
+    }
+
+    #[test]
+    fn bad_views_are_named() {
+        let text = include_str!("../../launch_scripts/scenarios/paper.toml");
+        let e = LeaderView::parse(&text.replace("dt = 1e-3", "dt = -1e-3")).unwrap_err();
+        assert_eq!(e, "timing.dt: must be a finite number > 0, got -0.001");
+        let e = LeaderView::parse(&text.replace("omega = 1.5", "omega = -1.5")).unwrap_err();
+        assert!(e.starts_with("leader.terms[0].omega: must be >= 0"), "{e}");
+    }
+}

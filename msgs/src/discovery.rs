@@ -1,0 +1,333 @@
+//! Waiting for discovery: "this publisher has at least k matched
+//! subscriptions", "this subscription has a matched publisher", for a list of
+//! topics, with a timeout whose error says exactly what is missing.
+//!
+//! What ros2-client 0.12 exposes (DDS backend):
+//! - `Publisher::get_subscription_count(&node)` /
+//!   `Subscription::get_publisher_count(&node)`: matched remote endpoints of
+//!   this very writer/reader, QoS-compatible ones only. Kept up to date by
+//!   the node's Spinner from RustDDS `RemoteReaderMatched` /
+//!   `RemoteWriterMatched` / `ReaderLost` / `WriterLost` participant status
+//!   events; always 0 without a running Spinner. Logs an `error!` (log
+//!   crate) when asked before the first match of that endpoint, so this
+//!   module first checks "has it ever matched" quietly (below).
+//! - `Publisher::wait_for_subscription(&node)` /
+//!   `Subscription::wait_for_publisher(&node)`: futures for "at least one",
+//!   no timeout, no count; ready at once if already matched (used here with
+//!   `now_or_never` as the quiet check).
+//! - `Node::subscription_count(topic)` / `Node::publisher_count(topic)`:
+//!   remote readers/writers *discovered* on a topic name (SEDP), matched or
+//!   not (e.g. with incompatible QoS). Used here to explain failures.
+//! - `Node::status_receiver()`: async channel of `NodeEvent`s (graph changes);
+//!   used here only as a wake-up, with polling as a fallback.
+//!
+//! RustDDS per-endpoint `PublicationMatched`/`SubscriptionMatched` statuses
+//! exist but ros2-client's `Publisher`/`Subscription` do not expose their
+//! DataWriter/DataReader.
+
+use std::{
+    fmt,
+    time::{Duration, Instant},
+};
+
+use futures::FutureExt;
+use ros2_client::{Node, Publisher, Subscription};
+use serde::Serialize;
+
+/// How often matched counts are re-read when no graph event wakes us.
+pub const POLL_INTERVAL: Duration = Duration::from_millis(25);
+
+/// Which end of a topic the local endpoint is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Side {
+    /// A local publisher waiting for remote subscriptions.
+    Publisher,
+    /// A local subscription waiting for remote publishers.
+    Subscription,
+}
+
+/// Anything that can report its matched remote endpoints.
+pub trait Matched {
+    fn side(&self) -> Side;
+    /// Matched remote endpoints; `node` must be the node that created `self`.
+    /// (ros2-client logs an error if this endpoint has never matched; see
+    /// [`Matched::has_ever_matched`].)
+    fn matched_count(&self, node: &Node) -> usize;
+    /// Whether the endpoint currently has a match, asked without the error
+    /// log: resolves ros2-client's `wait_for_*` future once, without
+    /// waiting. Needs a running Spinner.
+    fn has_ever_matched(&self, node: &Node) -> bool;
+}
+
+impl<M: Serialize> Matched for Publisher<M> {
+    fn side(&self) -> Side {
+        Side::Publisher
+    }
+    fn matched_count(&self, node: &Node) -> usize {
+        self.get_subscription_count(node)
+    }
+    fn has_ever_matched(&self, node: &Node) -> bool {
+        self.wait_for_subscription(node).now_or_never().is_some()
+    }
+}
+
+impl<M: 'static> Matched for Subscription<M> {
+    fn side(&self) -> Side {
+        Side::Subscription
+    }
+    fn matched_count(&self, node: &Node) -> usize {
+        self.get_publisher_count(node)
+    }
+    fn has_ever_matched(&self, node: &Node) -> bool {
+        self.wait_for_publisher(node).now_or_never().is_some()
+    }
+}
+
+/// One thing to wait for.
+pub struct Requirement<'a> {
+    /// Fully qualified topic name of the endpoint (as it was created with).
+    pub topic: String,
+    /// Matched remote endpoints needed.
+    pub min_matched: usize,
+    /// Nodes expected on the other end, for the error message.
+    pub peers: Vec<String>,
+    endpoint: &'a (dyn Matched + Sync),
+}
+
+impl<'a> Requirement<'a> {
+    /// `endpoint` (a `Publisher` or `Subscription` created on `topic`) needs
+    /// at least `min_matched` matched remote endpoints.
+    pub fn new(endpoint: &'a (dyn Matched + Sync), topic: impl Into<String>, min_matched: usize) -> Self {
+        Requirement {
+            topic: topic.into(),
+            min_matched,
+            peers: Vec::new(),
+            endpoint,
+        }
+    }
+
+    /// Names the nodes expected on the other end (only used in messages).
+    pub fn peers<S: Into<String>>(mut self, peers: impl IntoIterator<Item = S>) -> Self {
+        self.peers = peers.into_iter().map(Into::into).collect();
+        self
+    }
+}
+
+impl fmt::Debug for Requirement<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Requirement")
+            .field("topic", &self.topic)
+            .field("side", &self.endpoint.side())
+            .field("min_matched", &self.min_matched)
+            .field("peers", &self.peers)
+            .finish()
+    }
+}
+
+/// State of one requirement at one moment.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MatchStatus {
+    pub topic: String,
+    pub side: Side,
+    pub required: usize,
+    /// QoS-compatible matched remote endpoints.
+    pub matched: usize,
+    /// Remote endpoints of the other kind discovered on the topic name.
+    pub discovered: usize,
+    pub peers: Vec<String>,
+}
+
+impl MatchStatus {
+    pub fn is_met(&self) -> bool {
+        self.matched >= self.required
+    }
+}
+
+impl fmt::Display for MatchStatus {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (me, them) = match self.side {
+            Side::Publisher => ("publisher", "subscriptions"),
+            Side::Subscription => ("subscription", "publishers"),
+        };
+        write!(
+            f,
+            "{}: {me} has {} matched {them}, expected at least {}",
+            self.topic, self.matched, self.required
+        )?;
+        if !self.peers.is_empty() {
+            write!(f, " (from {})", self.peers.join(", "))?;
+        }
+        if self.discovered > self.matched {
+            write!(
+                f,
+                "; {} {them} discovered on the topic but not matched (incompatible QoS?)",
+                self.discovered - self.matched
+            )?;
+        } else if self.discovered == 0 {
+            write!(f, "; no {them} discovered on the topic")?;
+        }
+        Ok(())
+    }
+}
+
+/// Discovery did not complete.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DiscoveryError {
+    #[error("node '{node}' has no running Spinner, so matched counts never change; call spawn_spinner first")]
+    NoSpinner { node: String },
+    #[error("node '{node}': discovery timed out after {:.1} s; missing: {}", waited.as_secs_f64(), list(missing))]
+    Timeout {
+        node: String,
+        waited: Duration,
+        /// The requirements not met at the deadline.
+        missing: Vec<MatchStatus>,
+    },
+}
+
+fn list(v: &[MatchStatus]) -> String {
+    v.iter().map(ToString::to_string).collect::<Vec<_>>().join("; ")
+}
+
+/// Reads the current state of each requirement. Needs a running Spinner.
+pub fn match_status(node: &Node, reqs: &[Requirement<'_>]) -> Vec<MatchStatus> {
+    let mut seen = vec![false; reqs.len()];
+    status_with_cache(node, reqs, &mut seen)
+}
+
+/// `seen[i]`: requirement i's endpoint has matched before, so its matched
+/// count can be read without ros2-client logging an error.
+fn status_with_cache(node: &Node, reqs: &[Requirement<'_>], seen: &mut [bool]) -> Vec<MatchStatus> {
+    reqs.iter()
+        .zip(seen.iter_mut())
+        .map(|(r, seen)| {
+            let side = r.endpoint.side();
+            let discovered = match side {
+                Side::Publisher => node.subscription_count(&r.topic),
+                Side::Subscription => node.publisher_count(&r.topic),
+            };
+            if !*seen && discovered > 0 {
+                *seen = r.endpoint.has_ever_matched(node);
+            }
+            let matched = if *seen { r.endpoint.matched_count(node) } else { 0 };
+            MatchStatus {
+                topic: r.topic.clone(),
+                side,
+                required: r.min_matched,
+                matched,
+                discovered,
+                peers: r.peers.clone(),
+            }
+        })
+        .collect()
+}
+
+/// Waits until every requirement is met, or `timeout` passes. Needs the
+/// node's Spinner running ([`crate::node::spawn_spinner`]) and a tokio
+/// runtime.
+pub async fn wait_for_matches(node: &Node, reqs: &[Requirement<'_>], timeout: Duration) -> Result<(), DiscoveryError> {
+    let start = Instant::now();
+    let deadline = start + timeout;
+    let mut events = node.status_receiver();
+    if events.is_none() {
+        return Err(DiscoveryError::NoSpinner {
+            node: node.fully_qualified_name(),
+        });
+    }
+    let mut seen = vec![false; reqs.len()];
+    loop {
+        let status = status_with_cache(node, reqs, &mut seen);
+        if status.iter().all(MatchStatus::is_met) {
+            tracing::debug!(
+                node = %node.fully_qualified_name(),
+                waited_ms = start.elapsed().as_millis() as u64,
+                "discovery complete"
+            );
+            return Ok(());
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            return Err(DiscoveryError::Timeout {
+                node: node.fully_qualified_name(),
+                waited: now - start,
+                missing: status.into_iter().filter(|s| !s.is_met()).collect(),
+            });
+        }
+        let wake = tokio::time::Instant::from_std(deadline.min(now + POLL_INTERVAL));
+        let closed = match events.as_ref() {
+            Some(rx) => tokio::select! {
+                r = rx.recv() => r.is_err(),
+                _ = tokio::time::sleep_until(wake) => false,
+            },
+            None => {
+                tokio::time::sleep_until(wake).await;
+                false
+            }
+        };
+        if closed {
+            // Spinner gone; keep polling until the deadline.
+            events = None;
+        }
+    }
+}
+
+/// Shorthand: `publisher` on `topic` needs `k` matched subscriptions.
+pub async fn wait_for_subscribers<M: Serialize + Sync>(
+    node: &Node,
+    publisher: &Publisher<M>,
+    topic: &str,
+    k: usize,
+    timeout: Duration,
+) -> Result<(), DiscoveryError> {
+    wait_for_matches(node, &[Requirement::new(publisher, topic, k)], timeout).await
+}
+
+/// Shorthand: `subscription` on `topic` needs `k` matched publishers.
+pub async fn wait_for_publishers<M: Sync + 'static>(
+    node: &Node,
+    subscription: &Subscription<M>,
+    topic: &str,
+    k: usize,
+    timeout: Duration,
+) -> Result<(), DiscoveryError> {
+    wait_for_matches(node, &[Requirement::new(subscription, topic, k)], timeout).await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn status_text() {
+        let s = MatchStatus {
+            topic: "/follower_1/control".into(),
+            side: Side::Subscription,
+            required: 1,
+            matched: 0,
+            discovered: 0,
+            peers: vec!["/follower_1".into()],
+        };
+        assert_eq!(
+            s.to_string(),
+            "/follower_1/control: subscription has 0 matched publishers, expected at least 1 (from /follower_1); no publishers discovered on the topic"
+        );
+        let s2 = MatchStatus {
+            topic: "/leader/state".into(),
+            side: Side::Publisher,
+            required: 2,
+            matched: 1,
+            discovered: 2,
+            peers: vec![],
+        };
+        let e = DiscoveryError::Timeout {
+            node: "/plant".into(),
+            waited: Duration::from_millis(1500),
+            missing: vec![s, s2],
+        };
+        let text = e.to_string();
+        assert!(
+            text.starts_with("node '/plant': discovery timed out after 1.5 s; missing: /follower_1/control"),
+            "{text}"
+        );
+        assert!(text.contains("/leader/state: publisher has 1 matched subscriptions, expected at least 2; 1 subscriptions discovered on the topic but not matched (incompatible QoS?)"), "{text}");
+    }
+}

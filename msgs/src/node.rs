@@ -1,0 +1,270 @@
+//! Node creation, the Spinner task, typed publishers and subscriptions.
+//!
+//! A ros2-client `Node` does its background work (DDS match bookkeeping
+//! behind matched counts and `wait_for_*`, `/clock` for sim time, parameter
+//! services, `status_receiver` events) only while its Spinner runs:
+//! `node.spinner()?.spin()` is a `Send + 'static` future, so
+//! [`spawn_spinner`] runs it with `tokio::spawn`. It stops when the Node is
+//! dropped ([`SpinnerHandle::shutdown`]). A Node can have only one
+//! Spinner.
+
+use std::time::Duration;
+
+use ros2_client::{
+    Context, CreateError, Name, Node, NodeCreateError, NodeName, NodeOptions, ParameterValue, Publisher, QosProfile,
+    Subscription,
+};
+use tokio::task::JoinHandle;
+
+use crate::{
+    msg::RosMessageType,
+    topics::{node_name, topic_name, BadName},
+};
+
+/// Failure to create a node or one of its entities.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    #[error(transparent)]
+    Name(#[from] BadName),
+    #[error("cannot create node '{node}': {source}")]
+    Node {
+        node: String,
+        #[source]
+        source: NodeCreateError,
+    },
+    #[error("cannot create {what} for topic '{topic}' ({type_name}) on node '{node}': {source}")]
+    Entity {
+        what: &'static str,
+        topic: String,
+        type_name: String,
+        node: String,
+        #[source]
+        source: CreateError,
+    },
+    #[error("cannot start the spinner of node '{node}': {source}")]
+    Spinner {
+        node: String,
+        #[source]
+        source: CreateError,
+    },
+}
+
+/// What [`create_node`] needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeSettings {
+    /// Fully qualified node name, e.g. `/follower_1` or `/sim/plant`.
+    pub name: String,
+    /// Publish log records to `/rosout` (ros2-client default: true).
+    pub enable_rosout: bool,
+    /// Offer the six `rcl_interfaces` parameter services (ros2-client
+    /// default: true; they add 12 DDS endpoints per node).
+    pub parameter_services: bool,
+    /// Parameters to declare, with their initial values.
+    pub parameters: Vec<(String, ParameterValue)>,
+    /// Allow setting parameters that were not declared.
+    pub allow_undeclared_parameters: bool,
+}
+
+impl NodeSettings {
+    /// Defaults for this project: rosout on, parameter services off.
+    pub fn new(name: impl Into<String>) -> NodeSettings {
+        NodeSettings {
+            name: name.into(),
+            enable_rosout: true,
+            parameter_services: false,
+            parameters: Vec::new(),
+            allow_undeclared_parameters: false,
+        }
+    }
+
+    pub fn enable_rosout(mut self, on: bool) -> Self {
+        self.enable_rosout = on;
+        self
+    }
+
+    pub fn parameter_services(mut self, on: bool) -> Self {
+        self.parameter_services = on;
+        self
+    }
+
+    pub fn declare_parameter(mut self, name: impl Into<String>, value: ParameterValue) -> Self {
+        self.parameters.push((name.into(), value));
+        self
+    }
+
+    /// `use_sim_time` (built into ros2-client): `node.time_now()` then
+    /// follows `/clock`.
+    pub fn use_sim_time(self, on: bool) -> Self {
+        self.declare_parameter("use_sim_time", ParameterValue::Boolean(on))
+    }
+
+    /// The ros2-client options these settings describe (excluding
+    /// `use_sim_time`, which ros2-client declares itself).
+    pub fn options(&self) -> NodeOptions {
+        let mut o = NodeOptions::new()
+            .enable_rosout(self.enable_rosout)
+            .start_parameter_services(self.parameter_services)
+            .allow_undeclared_parameters(self.allow_undeclared_parameters);
+        for (name, value) in &self.parameters {
+            if name != "use_sim_time" {
+                o = o.declare_parameter(name, value.clone());
+            }
+        }
+        o
+    }
+}
+
+/// Creates a node on `ctx` from `settings`. `use_sim_time`, when given, is
+/// set after creation (ros2-client declares it itself).
+pub fn create_node(ctx: &Context, settings: &NodeSettings) -> Result<Node, NodeError> {
+    let name = node_name(&settings.name)?;
+    let node = create_node_with_options(ctx, name, settings.options())?;
+    for (pname, value) in &settings.parameters {
+        if pname == "use_sim_time" {
+            node.set_parameter(pname, value.clone())
+                .map_err(|reason| NodeError::Node {
+                    node: settings.name.clone(),
+                    source: NodeCreateError::BadParameter(reason),
+                })?;
+        }
+    }
+    Ok(node)
+}
+
+/// Creates a node with full control over ros2-client [`NodeOptions`]
+/// (validators, set actions, ...).
+pub fn create_node_with_options(ctx: &Context, name: NodeName, options: NodeOptions) -> Result<Node, NodeError> {
+    let fqn = name.fully_qualified_name();
+    ctx.new_node(name, options)
+        .map_err(|source| NodeError::Node { node: fqn, source })
+}
+
+/// A running Spinner task.
+#[derive(Debug)]
+pub struct SpinnerHandle {
+    node: String,
+    join: JoinHandle<Result<(), CreateError>>,
+}
+
+/// Why a spinner ended badly.
+#[derive(Debug, thiserror::Error)]
+pub enum SpinnerError {
+    #[error("spinner of node '{node}' failed: {source}")]
+    Failed {
+        node: String,
+        #[source]
+        source: CreateError,
+    },
+    #[error("spinner task of node '{node}' panicked or was cancelled: {reason}")]
+    Join { node: String, reason: String },
+    #[error("spinner of node '{node}' did not stop within {timeout:?}")]
+    Timeout { node: String, timeout: Duration },
+}
+
+/// Starts `node`'s Spinner as a tokio task. Must be called inside a tokio
+/// runtime. Start it right after creating the node's publishers and
+/// subscriptions (match events that happen earlier are queued by RustDDS,
+/// up to 2048, and processed once it runs).
+pub fn spawn_spinner(node: &mut Node) -> Result<SpinnerHandle, NodeError> {
+    let name = node.fully_qualified_name();
+    let spinner = node.spinner().map_err(|source| NodeError::Spinner {
+        node: name.clone(),
+        source,
+    })?;
+    let join = tokio::spawn(spinner.spin());
+    Ok(SpinnerHandle { node: name, join })
+}
+
+impl SpinnerHandle {
+    /// Whether the task has ended (it should not while its Node lives).
+    pub fn is_finished(&self) -> bool {
+        self.join.is_finished()
+    }
+
+    /// Drops `node` (which tells its spinner to stop) and waits up to
+    /// `timeout` for the spinner task to end. Do this before the Context is
+    /// dropped, so RustDDS can tell peers it is leaving. (Prefer this over
+    /// `node.stop_spinner()`: that makes the Node's own drop log a
+    /// "Cannot notify spin task to stop" error.)
+    pub async fn shutdown(self, node: Node, timeout: Duration) -> Result<(), SpinnerError> {
+        drop(node);
+        self.join(timeout).await
+    }
+
+    /// Waits up to `timeout` for the task to end (after the Node was dropped).
+    pub async fn join(self, timeout: Duration) -> Result<(), SpinnerError> {
+        let node = self.node;
+        match tokio::time::timeout(timeout, self.join).await {
+            Err(_) => Err(SpinnerError::Timeout { node, timeout }),
+            Ok(Err(e)) => Err(SpinnerError::Join {
+                node,
+                reason: e.to_string(),
+            }),
+            Ok(Ok(Err(source))) => Err(SpinnerError::Failed { node, source }),
+            Ok(Ok(Ok(()))) => Ok(()),
+        }
+    }
+}
+
+fn entity_error<M: RosMessageType>(
+    what: &'static str,
+    topic: &str,
+    node: &Node,
+) -> impl FnOnce(CreateError) -> NodeError {
+    let topic = topic.to_owned();
+    let node = node.fully_qualified_name();
+    move |source| NodeError::Entity {
+        what,
+        topic,
+        type_name: M::ros_type(),
+        node,
+        source,
+    }
+}
+
+fn make_topic<M: RosMessageType>(
+    node: &Node,
+    topic: &str,
+    qos: &QosProfile,
+    what: &'static str,
+) -> Result<ros2_client::dds::rustdds::Topic, NodeError> {
+    let name: Name = topic_name(topic)?;
+    node.create_topic(&name, M::type_name(), qos)
+        .map_err(entity_error::<M>(what, topic, node))
+}
+
+/// Creates a publisher of `M` on `topic` (fully qualified name) with `qos`.
+pub fn create_publisher<M: RosMessageType>(
+    node: &mut Node,
+    topic: &str,
+    qos: &QosProfile,
+) -> Result<Publisher<M>, NodeError> {
+    let t = make_topic::<M>(node, topic, qos, "publisher")?;
+    let err = entity_error::<M>("publisher", topic, node);
+    node.create_publisher::<M>(&t, Some(qos.clone())).map_err(err)
+}
+
+/// Creates a subscription to `M` on `topic` (fully qualified name) with
+/// `qos`.
+pub fn create_subscription<M: RosMessageType>(
+    node: &mut Node,
+    topic: &str,
+    qos: &QosProfile,
+) -> Result<Subscription<M>, NodeError> {
+    let t = make_topic::<M>(node, topic, qos, "subscription")?;
+    let err = entity_error::<M>("subscription", topic, node);
+    node.create_subscription::<M>(&t, Some(qos.clone())).map_err(err)
+}
+
+/// Logging for a node process: `RUST_LOG` (default `info`; RustDDS's own log, which reports
+/// harmless multicast and type-name noise on loopback, is off unless asked for), to stderr.
+pub fn init_tracing(node: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,rustdds=error,ros2_client=warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+    tracing::debug!(node, "logging ready");
+}

@@ -1,0 +1,215 @@
+//! The `[timing]` table every node reads from the scenario: step, horizon, lockstep or real
+//! time, deadlines and QoS. One definition, shared by the leader (which cannot depend on the
+//! controller crate) and the agents.
+
+use crate::qos::QosKind;
+use serde::{Deserialize, Serialize};
+use std::time::Duration;
+
+/// How the distributed system advances (DESIGN §2).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// The plant is the clock master; every message carries its step; deterministic.
+    #[default]
+    Lockstep,
+    /// The plant integrates at wall-clock rate 1/dt with zero-order hold of the latest u_j.
+    Realtime,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimingSpec {
+    /// Step [s].
+    pub dt: f64,
+    /// Horizon [s]: steps k = 0..=round(t_end/dt).
+    pub t_end: f64,
+    #[serde(default)]
+    pub mode: Mode,
+    /// Lockstep: how long a node waits for a step's message before it falls back [ms].
+    #[serde(default = "default_deadline_ms")]
+    pub deadline_ms: f64,
+    /// How long a node waits for its peers at start-up [s].
+    #[serde(default = "default_discovery_s")]
+    pub discovery_timeout_s: f64,
+    /// Reliability of the state/control topics; default reliable in lockstep, best effort in
+    /// real time.
+    #[serde(default)]
+    pub qos: Option<QosKind>,
+    /// Keep-last depth of those topics.
+    #[serde(default = "default_depth")]
+    pub depth: usize,
+    /// `/clock` is published every this many seconds of sim time (lockstep) [s].
+    #[serde(default = "default_clock_period")]
+    pub clock_period_s: f64,
+}
+
+fn default_deadline_ms() -> f64 {
+    500.0
+}
+fn default_discovery_s() -> f64 {
+    30.0
+}
+fn default_depth() -> usize {
+    1000
+}
+fn default_clock_period() -> f64 {
+    0.01
+}
+
+/// Most steps one run may take.
+pub const MAX_STEPS: u64 = 2_000_000_000;
+
+/// A timing value that breaks a rule: (`timing.<field>`, what was expected).
+pub type TimingError = (String, String);
+
+impl TimingSpec {
+    /// Checks every value; errors name `timing.<field>`.
+    pub fn validate(&self) -> Result<(), TimingError> {
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err((
+                    format!("timing.{name}"),
+                    format!("must be a finite number > 0, got {v}"),
+                ))
+            }
+        };
+        positive("dt", self.dt)?;
+        positive("t_end", self.t_end)?;
+        positive("deadline_ms", self.deadline_ms)?;
+        positive("discovery_timeout_s", self.discovery_timeout_s)?;
+        positive("clock_period_s", self.clock_period_s)?;
+        if self.dt > self.t_end {
+            return Err((
+                "timing.dt".into(),
+                format!("must not exceed timing.t_end = {}, got {}", self.t_end, self.dt),
+            ));
+        }
+        let steps = (self.t_end / self.dt).round();
+        if steps > MAX_STEPS as f64 {
+            return Err((
+                "timing.dt".into(),
+                format!("t_end/dt = {steps} steps exceeds the limit of {MAX_STEPS}"),
+            ));
+        }
+        if !(1..=100_000).contains(&self.depth) {
+            return Err((
+                "timing.depth".into(),
+                format!("must be in 1..=100000, got {}", self.depth),
+            ));
+        }
+        Ok(())
+    }
+
+    /// K: the last step index (rows k = 0..=K).
+    pub fn steps(&self) -> u64 {
+        (self.t_end / self.dt).round() as u64
+    }
+
+    /// t_k = k dt, the one formula every node uses.
+    #[inline]
+    pub fn t(&self, k: u64) -> f64 {
+        k as f64 * self.dt
+    }
+
+    pub fn deadline(&self) -> Duration {
+        Duration::from_secs_f64(self.deadline_ms / 1e3)
+    }
+
+    pub fn discovery_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.discovery_timeout_s)
+    }
+
+    /// Reliability in force for state, measurement and control topics.
+    pub fn qos_kind(&self) -> QosKind {
+        self.qos.unwrap_or(match self.mode {
+            Mode::Lockstep => QosKind::Reliable,
+            Mode::Realtime => QosKind::BestEffort,
+        })
+    }
+
+    /// `/clock` every this many steps in lockstep (at least 1).
+    pub fn clock_every(&self) -> u64 {
+        ((self.clock_period_s / self.dt).round() as u64).max(1)
+    }
+
+    /// The nearest step to sim time `t` (for nodes that follow `/clock`).
+    pub fn step_at(&self, t: f64) -> u64 {
+        if t.is_finite() && t > 0.0 {
+            (t / self.dt).round() as u64
+        } else {
+            0
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> TimingSpec {
+        toml_like(1e-3, 10.0)
+    }
+
+    fn toml_like(dt: f64, t_end: f64) -> TimingSpec {
+        TimingSpec {
+            dt,
+            t_end,
+            mode: Mode::Lockstep,
+            deadline_ms: 500.0,
+            discovery_timeout_s: 30.0,
+            qos: None,
+            depth: 1000,
+            clock_period_s: 0.01,
+        }
+    }
+
+    #[test]
+    fn steps_and_times() {
+        let s = spec();
+        assert_eq!(s.steps(), 10_000);
+        assert_eq!(s.t(239), 239.0 * 1e-3);
+        assert_eq!(s.clock_every(), 10);
+        assert_eq!(s.step_at(0.0105), 11);
+        assert_eq!(s.qos_kind(), QosKind::Reliable);
+        assert_eq!(
+            TimingSpec {
+                mode: Mode::Realtime,
+                ..spec()
+            }
+            .qos_kind(),
+            QosKind::BestEffort
+        );
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        assert_eq!(
+            toml_like(0.0, 1.0).validate().unwrap_err(),
+            (
+                "timing.dt".to_string(),
+                "must be a finite number > 0, got 0".to_string()
+            )
+        );
+        assert_eq!(
+            toml_like(2.0, 1.0).validate().unwrap_err().1,
+            "must not exceed timing.t_end = 1, got 2"
+        );
+        assert_eq!(
+            TimingSpec { depth: 0, ..spec() }.validate().unwrap_err().0,
+            "timing.depth"
+        );
+        assert_eq!(
+            TimingSpec {
+                deadline_ms: f64::NAN,
+                ..spec()
+            }
+            .validate()
+            .unwrap_err()
+            .0,
+            "timing.deadline_ms"
+        );
+    }
+}
