@@ -7,7 +7,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "follower", version, about = "Follower node of mas-consensus: runs the controller of follower J")]
+#[command(
+    name = "follower",
+    version,
+    about = "Follower node of mas-consensus: runs the controller of follower J"
+)]
 struct Args {
     /// Scenario file (TOML), the same one every node of the run reads.
     #[arg(long, value_name = "FILE")]
@@ -28,7 +32,11 @@ fn main() -> ExitCode {
         Err(code) => return code,
     };
     if args.index as usize > sc.followers() {
-        eprintln!("error: --index {}: the scenario has followers 1..{}", args.index, sc.followers());
+        eprintln!(
+            "error: --index {}: the scenario has followers 1..{}",
+            args.index,
+            sc.followers()
+        );
         return ExitCode::from(2);
     }
     node::block_on("follower", node::follower::run(sc, args.index as usize - 1, args.stats))

@@ -231,6 +231,13 @@ fn info(a: &ScenarioArgs) -> Result<ExitCode, ExitCode> {
         agents::scenario::Mode::Lockstep => "lockstep",
         agents::scenario::Mode::Realtime => "realtime",
     };
-    println!("followers={}\norder={}\nmode={mode}\nsteps={}\ndt={}\nt_end={}", sc.followers(), sc.n, sc.steps, sc.dt, sc.t_end);
+    println!(
+        "followers={}\norder={}\nmode={mode}\nsteps={}\ndt={}\nt_end={}",
+        sc.followers(),
+        sc.n,
+        sc.steps,
+        sc.dt,
+        sc.t_end
+    );
     Ok(ExitCode::SUCCESS)
 }

@@ -8,7 +8,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "plant", version, about = "Plant simulator node of mas-consensus: integrates the followers and owns /clock")]
+#[command(
+    name = "plant",
+    version,
+    about = "Plant simulator node of mas-consensus: integrates the followers and owns /clock"
+)]
 struct Args {
     /// Scenario file (TOML), the same one every node of the run reads.
     #[arg(long, value_name = "FILE")]

@@ -8,7 +8,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "recorder", version, about = "Recorder node of mas-consensus: writes the run's report")]
+#[command(
+    name = "recorder",
+    version,
+    about = "Recorder node of mas-consensus: writes the run's report"
+)]
 struct Args {
     /// Scenario file (TOML), the same one every node of the run reads.
     #[arg(long, value_name = "FILE")]

@@ -47,13 +47,28 @@ pub struct Inbox {
 }
 
 impl Inbox {
-    pub fn new(j: usize, n: usize, neighbours: &[(usize, f64)], hears_leader: bool, lookahead: u64, max_abs: f64) -> Self {
-        let ch = |agent: u32, topic: String| Channel { agent, topic, buf: StepBuffer::new(0, lookahead), held: None };
+    pub fn new(
+        j: usize,
+        n: usize,
+        neighbours: &[(usize, f64)],
+        hears_leader: bool,
+        lookahead: u64,
+        max_abs: f64,
+    ) -> Self {
+        let ch = |agent: u32, topic: String| Channel {
+            agent,
+            topic,
+            buf: StepBuffer::new(0, lookahead),
+            held: None,
+        };
         Inbox {
             n,
             max_abs,
             meas: ch(j as u32 + 1, topics::follower_measurement(j as u32 + 1)),
-            neigh: neighbours.iter().map(|(k, _)| ch(*k as u32 + 1, topics::follower_state(*k as u32 + 1))).collect(),
+            neigh: neighbours
+                .iter()
+                .map(|(k, _)| ch(*k as u32 + 1, topics::follower_state(*k as u32 + 1)))
+                .collect(),
             leader: hears_leader.then(|| ch(topics::LEADER_AGENT, topics::LEADER_STATE.to_string())),
             rejections: Rejections::default(),
         }
@@ -78,7 +93,11 @@ impl Inbox {
             let offer = ch.buf.offer(step, msg.x);
             match offer.problem(step, &ch.buf) {
                 None => Ok(()),
-                Some(problem) => Err(ValidationError { msg: MsgKind::AgentState, agent: ch.agent, problem }),
+                Some(problem) => Err(ValidationError {
+                    msg: MsgKind::AgentState,
+                    agent: ch.agent,
+                    problem,
+                }),
             }
         });
         match verdict {
@@ -162,27 +181,35 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>) -> Result<
         create_subscription(&mut node, &topics::follower_measurement(agent), &profile).map_err(|x| e(&x))?;
     let mut neigh_subs: Vec<Subscription<AgentState>> = Vec::new();
     for (k, _) in &neighbours {
-        neigh_subs.push(create_subscription(&mut node, &topics::follower_state(*k as u32 + 1), &profile).map_err(|x| e(&x))?);
+        neigh_subs
+            .push(create_subscription(&mut node, &topics::follower_state(*k as u32 + 1), &profile).map_err(|x| e(&x))?);
     }
     let leader_sub: Option<Subscription<AgentState>> = if hears_leader {
         Some(create_subscription(&mut node, topics::LEADER_STATE, &profile).map_err(|x| e(&x))?)
     } else {
         None
     };
-    let state_pub = create_publisher::<AgentState>(&mut node, &topics::follower_state(agent), &profile).map_err(|x| e(&x))?;
-    let control_pub = create_publisher::<Control>(&mut node, &topics::follower_control(agent), &profile).map_err(|x| e(&x))?;
-    let cs_pub =
-        create_publisher::<ControllerState>(&mut node, &topics::follower_controller_state(agent), &profile).map_err(|x| e(&x))?;
+    let state_pub =
+        create_publisher::<AgentState>(&mut node, &topics::follower_state(agent), &profile).map_err(|x| e(&x))?;
+    let control_pub =
+        create_publisher::<Control>(&mut node, &topics::follower_control(agent), &profile).map_err(|x| e(&x))?;
+    let cs_pub = create_publisher::<ControllerState>(&mut node, &topics::follower_controller_state(agent), &profile)
+        .map_err(|x| e(&x))?;
     let spinner = spawn_spinner(&mut node).map_err(|x| e(&x))?;
 
     // who listens to us: followers k with a_kj > 0
-    let out: Vec<String> =
-        (0..sc.followers()).filter(|&k| sc.graph.a[(k, j)] > 0.0).map(|k| topics::follower_node(k as u32 + 1)).collect();
+    let out: Vec<String> = (0..sc.followers())
+        .filter(|&k| sc.graph.a[(k, j)] > 0.0)
+        .map(|k| topics::follower_node(k as u32 + 1))
+        .collect();
     let state_topic = topics::follower_state(agent);
     let meas_topic = topics::follower_measurement(agent);
     let control_topic = topics::follower_control(agent);
     let cs_topic = topics::follower_controller_state(agent);
-    let neigh_topics: Vec<String> = neighbours.iter().map(|(k, _)| topics::follower_state(*k as u32 + 1)).collect();
+    let neigh_topics: Vec<String> = neighbours
+        .iter()
+        .map(|(k, _)| topics::follower_state(*k as u32 + 1))
+        .collect();
     let mut reqs = vec![
         Requirement::new(&meas_sub, meas_topic.clone(), 1).peers([topics::PLANT_NODE]),
         Requirement::new(&state_pub, state_topic.clone(), out.len()).peers(out.clone()),
@@ -190,12 +217,17 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>) -> Result<
         Requirement::new(&cs_pub, cs_topic.clone(), 1).peers([topics::RECORDER_NODE]),
     ];
     for (m, sub) in neigh_subs.iter().enumerate() {
-        reqs.push(Requirement::new(sub, neigh_topics[m].clone(), 1).peers([topics::follower_node(neighbours[m].0 as u32 + 1)]));
+        reqs.push(
+            Requirement::new(sub, neigh_topics[m].clone(), 1)
+                .peers([topics::follower_node(neighbours[m].0 as u32 + 1)]),
+        );
     }
     if let Some(s) = &leader_sub {
         reqs.push(Requirement::new(s, topics::LEADER_STATE, 1).peers([topics::LEADER_NODE]));
     }
-    wait_for_matches(&node, &reqs, timing.discovery_timeout()).await.map_err(|x| e(&x))?;
+    wait_for_matches(&node, &reqs, timing.discovery_timeout())
+        .await
+        .map_err(|x| e(&x))?;
     drop(reqs);
     tracing::info!(follower = agent, neighbours = ?neigh_topics, leader = hears_leader, "discovered its peers");
 
@@ -208,8 +240,20 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>) -> Result<
         streams.push(s.async_stream().map(|r| (Src::Leader, r)).boxed());
     }
     let mut merged = select_all(streams);
-    let mut inbox = Inbox::new(j, n, &neighbours, hears_leader, timing.depth as u64, sc.divergence_bound);
-    let publishers = Publishers { agent, state: &state_pub, control: &control_pub, cs: &cs_pub };
+    let mut inbox = Inbox::new(
+        j,
+        n,
+        &neighbours,
+        hears_leader,
+        timing.depth as u64,
+        sc.divergence_bound,
+    );
+    let publishers = Publishers {
+        agent,
+        state: &state_pub,
+        control: &control_pub,
+        cs: &cs_pub,
+    };
     let result = match timing.mode {
         Mode::Lockstep => lockstep(&sc, &mut ctrl, &mut inbox, &mut merged, &publishers, stats_path).await,
         Mode::Realtime => realtime(&sc, &mut ctrl, &mut inbox, &mut merged, &publishers, stats_path).await,
@@ -221,7 +265,10 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>) -> Result<
     tokio::time::sleep(Duration::from_millis(300)).await;
     drop(merged);
     drop((state_pub, control_pub, cs_pub, meas_sub, neigh_subs, leader_sub));
-    spinner.shutdown(node, Duration::from_secs(2)).await.map_err(|x| e(&x))?;
+    spinner
+        .shutdown(node, Duration::from_secs(2))
+        .await
+        .map_err(|x| e(&x))?;
     result
 }
 
@@ -234,14 +281,34 @@ struct Publishers<'a> {
 
 impl Publishers<'_> {
     fn state(&self, k: u64, t: f64, x: &[f64]) -> Result<(), String> {
-        let m = AgentState { stamp: Time::from_secs_f64_clamped(t), step: k, agent: self.agent, x: x.to_vec() };
-        self.state.publish(m).map_err(|e| format!("publish {}: {e:?}", topics::follower_state(self.agent)))
+        let m = AgentState {
+            stamp: Time::from_secs_f64_clamped(t),
+            step: k,
+            agent: self.agent,
+            x: x.to_vec(),
+        };
+        self.state
+            .publish(m)
+            .map_err(|e| format!("publish {}: {e:?}", topics::follower_state(self.agent)))
     }
 
-    fn outputs(&self, k: u64, t: f64, s: &crate::controller::Signals, active: Vec<u32>, dropped: Vec<u32>, misses: u64) -> Result<(), String> {
+    fn outputs(
+        &self,
+        k: u64,
+        t: f64,
+        s: &crate::controller::Signals,
+        active: Vec<u32>,
+        dropped: Vec<u32>,
+        misses: u64,
+    ) -> Result<(), String> {
         let stamp = Time::from_secs_f64_clamped(t);
         self.control
-            .publish(Control { stamp, step: k, agent: self.agent, u: s.u })
+            .publish(Control {
+                stamp,
+                step: k,
+                agent: self.agent,
+                u: s.u,
+            })
             .map_err(|e| format!("publish {}: {e:?}", topics::follower_control(self.agent)))?;
         let cs = ControllerState {
             stamp,
@@ -256,7 +323,9 @@ impl Publishers<'_> {
             dropped_links: dropped,
             deadline_misses: misses,
         };
-        self.cs.publish(cs).map_err(|e| format!("publish {}: {e:?}", topics::follower_controller_state(self.agent)))
+        self.cs
+            .publish(cs)
+            .map_err(|e| format!("publish {}: {e:?}", topics::follower_controller_state(self.agent)))
     }
 }
 
@@ -265,12 +334,18 @@ fn dispatch(inbox: &mut Inbox, item: Item, latest: bool) -> Option<Src> {
     let (src, r) = item;
     match r {
         Ok((msg, _info)) => {
-            let ok = if latest { inbox.offer_latest(src, msg) } else { inbox.offer(src, msg) };
+            let ok = if latest {
+                inbox.offer_latest(src, msg)
+            } else {
+                inbox.offer(src, msg)
+            };
             ok.then_some(src)
         }
         Err(err) => {
             let topic = inbox.channel(src).map(|c| c.topic.clone()).unwrap_or_default();
-            inbox.rejections.reject_other(&topic, &format!("undecodable sample: {err:?}"));
+            inbox
+                .rejections
+                .reject_other(&topic, &format!("undecodable sample: {err:?}"));
             None
         }
     }
@@ -288,7 +363,16 @@ async fn lockstep(
     let n = sc.n;
     let j = (p.agent - 1) as usize;
     let last = timing.steps();
-    let mut stats = StepStats::new(vec!["step", "meas_recv_ns", "state_pub_ns", "inputs_ready_ns", "control_pub_ns"], last);
+    let mut stats = StepStats::new(
+        vec![
+            "step",
+            "meas_recv_ns",
+            "state_pub_ns",
+            "inputs_ready_ns",
+            "control_pub_ns",
+        ],
+        last,
+    );
     let m_count = inbox.neigh.len();
     let mut nbuf = vec![0.0; m_count * n];
     let mut active = vec![true; m_count];
@@ -346,7 +430,16 @@ async fn lockstep(
             } else {
                 misses += 1;
                 dropped.push(agent);
-                tracing::warn!(step = k, from = agent, "deadline: no state, {}", if active[m] { "holding the last one" } else { "link left out" });
+                tracing::warn!(
+                    step = k,
+                    from = agent,
+                    "deadline: no state, {}",
+                    if active[m] {
+                        "holding the last one"
+                    } else {
+                        "link left out"
+                    }
+                );
             }
         }
         let mut leader_active = false;
@@ -364,7 +457,13 @@ async fn lockstep(
                 tracing::warn!(step = k, "deadline: no leader state");
             }
         }
-        let s = ctrl.step(&Inputs { x: &x, neighbours: &nbuf, active: &active, leader: &leader_x, leader_active });
+        let s = ctrl.step(&Inputs {
+            x: &x,
+            neighbours: &nbuf,
+            active: &active,
+            leader: &leader_x,
+            leader_active,
+        });
         p.outputs(k, t, s, act, dropped, misses)?;
         let control_pub = wall_ns();
         ctrl.advance(timing.dt);
@@ -373,7 +472,9 @@ async fn lockstep(
     }
     tracing::info!(steps = last + 1, deadline_misses = misses, "follower done");
     if let Some(path) = stats_path {
-        stats.write(&path).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        stats
+            .write(&path)
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     }
     Ok(())
 }
@@ -389,7 +490,10 @@ async fn realtime(
     let timing = &sc.timing;
     let n = sc.n;
     let last = timing.steps();
-    let mut stats = StepStats::new(vec!["step", "meas_latency_ns", "compute_ns", "max_input_age_steps"], last);
+    let mut stats = StepStats::new(
+        vec!["step", "meas_latency_ns", "compute_ns", "max_input_age_steps"],
+        last,
+    );
     let m_count = inbox.neigh.len();
     let mut nbuf = vec![0.0; m_count * n];
     let mut active = vec![false; m_count];
@@ -414,7 +518,9 @@ async fn realtime(
             continue;
         }
         let started = wall_ns();
-        let Some((k, x)) = inbox.meas.held.clone() else { continue };
+        let Some((k, x)) = inbox.meas.held.clone() else {
+            continue;
+        };
         p.state(k, timing.t(k), &x)?;
         if let Some(kp) = prev {
             ctrl.advance(timing.dt * (k - kp) as f64);
@@ -446,7 +552,13 @@ async fn realtime(
                 dropped.push(0);
             }
         }
-        let s = ctrl.step(&Inputs { x: &x, neighbours: &nbuf, active: &active, leader: &leader_x, leader_active });
+        let s = ctrl.step(&Inputs {
+            x: &x,
+            neighbours: &nbuf,
+            active: &active,
+            leader: &leader_x,
+            leader_active,
+        });
         p.outputs(k, timing.t(k), s, act, dropped, 0)?;
         stats.push(&[k as i64, latency, wall_ns() - started, max_age as i64]);
         prev = Some(k);
@@ -456,7 +568,9 @@ async fn realtime(
     }
     tracing::info!(last_step = ?prev, "follower done (real time)");
     if let Some(path) = stats_path {
-        stats.write(&path).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        stats
+            .write(&path)
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     }
     Ok(())
 }
@@ -466,7 +580,12 @@ mod tests {
     use super::*;
 
     fn state(step: u64, agent: u32, x: Vec<f64>) -> AgentState {
-        AgentState { stamp: Time::ZERO, step, agent, x }
+        AgentState {
+            stamp: Time::ZERO,
+            step,
+            agent,
+            x,
+        }
     }
 
     #[test]
@@ -474,7 +593,10 @@ mod tests {
         // follower 1 hears follower 2
         let mut ib = Inbox::new(0, 2, &[(1, 1.0)], false, 8, 1e6);
         assert!(ib.offer(Src::Neigh(0), state(0, 2, vec![0.6, -0.9])));
-        assert!(ib.offer(Src::Neigh(0), state(3, 2, vec![0.1, 0.2])), "early steps are buffered");
+        assert!(
+            ib.offer(Src::Neigh(0), state(3, 2, vec![0.1, 0.2])),
+            "early steps are buffered"
+        );
         assert!(!ib.offer(Src::Neigh(0), state(0, 2, vec![9.0, 9.0])), "duplicate");
         assert!(!ib.offer(Src::Neigh(0), state(1, 3, vec![0.0, 0.0])), "wrong agent id");
         assert!(!ib.offer(Src::Neigh(0), state(1, 2, vec![0.0])), "wrong length");
@@ -490,8 +612,20 @@ mod tests {
         let (v, fresh) = ib.neigh[0].take_or_hold(1);
         assert_eq!((v.map(|v| v.to_vec()), fresh), (Some(vec![0.6, -0.9]), false), "held");
         let c = ib.rejections.counts();
-        for reason in ["duplicate step", "unexpected agent id", "wrong length", "non-finite value", "value out of bounds", "step too far ahead", "stale step"] {
-            assert_eq!(c.get(&format!("/follower_2/state: {reason}")), Some(&1), "{reason}: {c:?}");
+        for reason in [
+            "duplicate step",
+            "unexpected agent id",
+            "wrong length",
+            "non-finite value",
+            "value out of bounds",
+            "step too far ahead",
+            "stale step",
+        ] {
+            assert_eq!(
+                c.get(&format!("/follower_2/state: {reason}")),
+                Some(&1),
+                "{reason}: {c:?}"
+            );
         }
     }
 

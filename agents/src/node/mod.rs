@@ -41,7 +41,10 @@ pub fn block_on(name: &str, fut: impl std::future::Future<Output = Result<(), St
 /// Wall-clock nanoseconds since the Unix epoch (what DDS source timestamps use), so latencies
 /// between processes on one machine can be measured.
 pub fn wall_ns() -> i64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as i64).unwrap_or(0)
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as i64)
+        .unwrap_or(0)
 }
 
 /// Latency of a received sample from its DDS source timestamp [ns].
@@ -61,7 +64,10 @@ impl Rejections {
         let key = format!("{topic}: {}", reason_kind(e));
         *self.counts.entry(key.clone()).or_insert(0) += 1;
         let now = Instant::now();
-        let due = self.last_log.get(&key).is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(1));
+        let due = self
+            .last_log
+            .get(&key)
+            .is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(1));
         if due {
             tracing::warn!(topic, count = self.counts[&key], "rejected: {e}");
             self.last_log.insert(key, now);
@@ -72,7 +78,11 @@ impl Rejections {
         let key = format!("{topic}: {reason}");
         *self.counts.entry(key.clone()).or_insert(0) += 1;
         let now = Instant::now();
-        if self.last_log.get(&key).is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(1)) {
+        if self
+            .last_log
+            .get(&key)
+            .is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(1))
+        {
             tracing::warn!(topic, count = self.counts[&key], "rejected: {reason}");
             self.last_log.insert(key, now);
         }
@@ -121,7 +131,10 @@ pub struct StepStats {
 impl StepStats {
     pub fn new(names: Vec<&'static str>, steps: u64) -> Self {
         let w = names.len();
-        StepStats { names, rows: Vec::with_capacity((steps as usize + 1).min(1 << 24) * w) }
+        StepStats {
+            names,
+            rows: Vec::with_capacity((steps as usize + 1).min(1 << 24) * w),
+        }
     }
 
     pub fn push(&mut self, values: &[i64]) {

@@ -49,7 +49,11 @@ impl Controls {
             let offer = self.bufs[j].offer(step, c.u);
             match offer.problem(step, &self.bufs[j]) {
                 None => Ok(()),
-                Some(problem) => Err(ValidationError { msg: MsgKind::Control, agent: j as u32 + 1, problem }),
+                Some(problem) => Err(ValidationError {
+                    msg: MsgKind::Control,
+                    agent: j as u32 + 1,
+                    problem,
+                }),
             }
         });
         match r {
@@ -94,7 +98,8 @@ pub async fn run(sc: Scenario, stats_path: Option<PathBuf>) -> Result<(), String
     let mut control_subs: Vec<Subscription<Control>> = Vec::new();
     for j in 0..nf as u32 {
         meas_pubs.push(create_publisher(&mut node, &topics::follower_measurement(j + 1), &profile).map_err(|x| e(&x))?);
-        control_subs.push(create_subscription(&mut node, &topics::follower_control(j + 1), &profile).map_err(|x| e(&x))?);
+        control_subs
+            .push(create_subscription(&mut node, &topics::follower_control(j + 1), &profile).map_err(|x| e(&x))?);
     }
     let clock_pub = create_publisher::<Clock>(&mut node, topics::CLOCK, &qos::clock()).map_err(|x| e(&x))?;
     let spinner = spawn_spinner(&mut node).map_err(|x| e(&x))?;
@@ -108,15 +113,23 @@ pub async fn run(sc: Scenario, stats_path: Option<PathBuf>) -> Result<(), String
         reqs.push(Requirement::new(&control_subs[j], topics::follower_control(j as u32 + 1), 1).peers([f]));
     }
     reqs.push(Requirement::new(&clock_pub, topics::CLOCK, 1).peers([topics::LEADER_NODE]));
-    wait_for_matches(&node, &reqs, timing.discovery_timeout()).await.map_err(|x| e(&x))?;
+    wait_for_matches(&node, &reqs, timing.discovery_timeout())
+        .await
+        .map_err(|x| e(&x))?;
     drop(reqs);
     tracing::info!(followers = nf, steps = timing.steps(), mode = ?timing.mode, "plant discovered its peers");
 
-    let streams: Vec<futures::stream::BoxStream<'_, Item>> =
-        control_subs.iter().enumerate().map(|(j, s)| s.async_stream().map(move |r| (j, r)).boxed()).collect();
+    let streams: Vec<futures::stream::BoxStream<'_, Item>> = control_subs
+        .iter()
+        .enumerate()
+        .map(|(j, s)| s.async_stream().map(move |r| (j, r)).boxed())
+        .collect();
     let mut merged = select_all(streams);
     let mut controls = Controls::new(nf, timing.depth as u64);
-    let io = PlantIo { meas: &meas_pubs, clock: &clock_pub };
+    let io = PlantIo {
+        meas: &meas_pubs,
+        clock: &clock_pub,
+    };
     let result = match timing.mode {
         Mode::Lockstep => lockstep(&sc, &io, &mut controls, &mut merged, stats_path).await,
         Mode::Realtime => realtime(&sc, &io, &mut controls, &mut merged, stats_path).await,
@@ -127,7 +140,10 @@ pub async fn run(sc: Scenario, stats_path: Option<PathBuf>) -> Result<(), String
     tokio::time::sleep(Duration::from_millis(300)).await;
     drop(merged);
     drop((meas_pubs, control_subs, clock_pub));
-    spinner.shutdown(node, Duration::from_secs(2)).await.map_err(|x| e(&x))?;
+    spinner
+        .shutdown(node, Duration::from_secs(2))
+        .await
+        .map_err(|x| e(&x))?;
     result
 }
 
@@ -142,11 +158,19 @@ impl PlantIo<'_> {
         let stamp = Time::from_secs_f64_clamped(t);
         let n = sc.n;
         for (j, p) in self.meas.iter().enumerate() {
-            let m = AgentState { stamp, step: k, agent: j as u32 + 1, x: x[j * n..j * n + n].to_vec() };
-            p.publish(m).map_err(|e| format!("publish {}: {e:?}", topics::follower_measurement(j as u32 + 1)))?;
+            let m = AgentState {
+                stamp,
+                step: k,
+                agent: j as u32 + 1,
+                x: x[j * n..j * n + n].to_vec(),
+            };
+            p.publish(m)
+                .map_err(|e| format!("publish {}: {e:?}", topics::follower_measurement(j as u32 + 1)))?;
         }
         if clock {
-            self.clock.publish(Clock { clock: stamp }).map_err(|e| format!("publish /clock: {e:?}"))?;
+            self.clock
+                .publish(Clock { clock: stamp })
+                .map_err(|e| format!("publish /clock: {e:?}"))?;
         }
         Ok(())
     }
@@ -192,9 +216,10 @@ async fn lockstep(
                 Ok(Some((j, Ok((c, _))))) => {
                     controls.offer(j, c);
                 }
-                Ok(Some((j, Err(err)))) => {
-                    controls.rejections.reject_other(&topics::follower_control(j as u32 + 1), &format!("undecodable sample: {err:?}"))
-                }
+                Ok(Some((j, Err(err)))) => controls.rejections.reject_other(
+                    &topics::follower_control(j as u32 + 1),
+                    &format!("undecodable sample: {err:?}"),
+                ),
                 Ok(None) => return Err("all control subscriptions closed".into()),
                 Err(_) => break,
             }
@@ -208,7 +233,12 @@ async fn lockstep(
                 None => {
                     misses[j] += 1;
                     u[j] = controls.held[j];
-                    tracing::warn!(step = k, follower = j + 1, u = u[j], "deadline: no control, holding the last one");
+                    tracing::warn!(
+                        step = k,
+                        follower = j + 1,
+                        u = u[j],
+                        "deadline: no control, holding the last one"
+                    );
                 }
             }
             controls.bufs[j].advance_to(k + 1);
@@ -221,7 +251,9 @@ async fn lockstep(
     }
     tracing::info!(steps = last + 1, deadline_misses = ?misses, "plant done");
     if let Some(path) = stats_path {
-        stats.write(&path).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        stats
+            .write(&path)
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     }
     Ok(())
 }
@@ -263,9 +295,10 @@ async fn realtime(
                         }
                     }
                 }
-                Err(err) => {
-                    controls.rejections.reject_other(&topics::follower_control(j as u32 + 1), &format!("undecodable sample: {err:?}"))
-                }
+                Err(err) => controls.rejections.reject_other(
+                    &topics::follower_control(j as u32 + 1),
+                    &format!("undecodable sample: {err:?}"),
+                ),
             }
         }
         check(sc, k, &x)?;
@@ -291,7 +324,8 @@ async fn realtime(
         for l in &latencies {
             s.push(&[*l]);
         }
-        s.write(&path).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        s.write(&path)
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
         let summary = serde_json::json!({
             "steps": last + 1,
             "wall_s": wall,
@@ -302,7 +336,8 @@ async fn realtime(
             "controls_received": latencies.len(),
         });
         let jpath = path.with_extension("json");
-        std::fs::write(&jpath, summary.to_string() + "\n").map_err(|e| format!("cannot write {}: {e}", jpath.display()))?;
+        std::fs::write(&jpath, summary.to_string() + "\n")
+            .map_err(|e| format!("cannot write {}: {e}", jpath.display()))?;
     }
     Ok(())
 }
@@ -312,7 +347,12 @@ mod tests {
     use super::*;
 
     fn c(step: u64, agent: u32, u: f64) -> Control {
-        Control { stamp: Time::ZERO, step, agent, u }
+        Control {
+            stamp: Time::ZERO,
+            step,
+            agent,
+            u,
+        }
     }
 
     #[test]

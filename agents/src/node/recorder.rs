@@ -109,13 +109,15 @@ impl Assembler {
     /// Marks (part, step) as received; false for an out-of-range step or a duplicate.
     fn claim(&mut self, p: Part, step: u64) -> bool {
         if step > self.last {
-            self.rejections.reject_other(&p.topic(), &format!("step {step} beyond the last step {}", self.last));
+            self.rejections
+                .reject_other(&p.topic(), &format!("step {step} beyond the last step {}", self.last));
             return false;
         }
         let s = self.slot(p);
         if self.seen[s][step as usize] {
             self.duplicates += 1;
-            self.rejections.reject_other(&p.topic(), "duplicate step (the first sample is kept)");
+            self.rejections
+                .reject_other(&p.topic(), "duplicate step (the first sample is kept)");
             return false;
         }
         self.seen[s][step as usize] = true;
@@ -161,7 +163,12 @@ impl Assembler {
     pub fn offer_controller_state(&mut self, j: usize, m: ControllerState) -> bool {
         let p = Part::ControllerState(j);
         let n = self.n;
-        let dims = ControllerDims { z: Some(n), alpha: Some(n - 1), zeta: Some(n - 1), chi_hat: Some(n) };
+        let dims = ControllerDims {
+            z: Some(n),
+            alpha: Some(n - 1),
+            zeta: Some(n - 1),
+            chi_hat: Some(n),
+        };
         if let Err(e) = validate_controller_state(&m, &Expect::new().agent(j as u32 + 1).max_abs(self.max_abs), &dims) {
             self.rejections.reject(&p.topic(), &e);
             return false;
@@ -184,7 +191,9 @@ impl Assembler {
     }
 
     pub fn complete(&self, k: u64) -> bool {
-        self.parts_in.get(k as usize).is_some_and(|c| *c == self.parts_per_row())
+        self.parts_in
+            .get(k as usize)
+            .is_some_and(|c| *c == self.parts_per_row())
     }
 
     pub fn all_complete(&self) -> bool {
@@ -223,7 +232,12 @@ impl Assembler {
                     Part::Measurement(j) | Part::ControllerState(j) => j as u32 + 1,
                 };
                 let count = ranges.iter().map(|(a, b)| b - a + 1).sum();
-                out.push(Missing { topic: p.topic(), agent, count, steps: ranges });
+                out.push(Missing {
+                    topic: p.topic(),
+                    agent,
+                    count,
+                    steps: ranges,
+                });
             }
         }
         out
@@ -292,7 +306,11 @@ impl CsvStream {
     pub fn create(path: &Path, columns: &[String]) -> std::io::Result<Self> {
         let mut w = std::io::BufWriter::with_capacity(1 << 16, std::fs::File::create(path)?);
         writeln!(w, "{}", columns.join(","))?;
-        Ok(CsvStream { w, next: 0, buf: ryu::Buffer::new() })
+        Ok(CsvStream {
+            w,
+            next: 0,
+            buf: ryu::Buffer::new(),
+        })
     }
 
     fn write_row(&mut self, row: &[f64]) -> std::io::Result<()> {
@@ -347,14 +365,18 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str) -> Result<(), String> {
     let timing = sc.timing.clone();
     let nf = sc.followers();
     let ctx = mas_msgs::domain::context_from_env().map_err(|x| e(&x))?;
-    let mut node = create_node(&ctx, &NodeSettings::new(topics::RECORDER_NODE).use_sim_time(true)).map_err(|x| e(&x))?;
+    let mut node =
+        create_node(&ctx, &NodeSettings::new(topics::RECORDER_NODE).use_sim_time(true)).map_err(|x| e(&x))?;
     let profile = timing.qos_kind().profile(timing.depth);
-    let leader_sub: Subscription<AgentState> = create_subscription(&mut node, topics::LEADER_STATE, &profile).map_err(|x| e(&x))?;
+    let leader_sub: Subscription<AgentState> =
+        create_subscription(&mut node, topics::LEADER_STATE, &profile).map_err(|x| e(&x))?;
     let mut meas: Vec<Subscription<AgentState>> = Vec::new();
     let mut cs: Vec<Subscription<ControllerState>> = Vec::new();
     for j in 0..nf as u32 {
         meas.push(create_subscription(&mut node, &topics::follower_measurement(j + 1), &profile).map_err(|x| e(&x))?);
-        cs.push(create_subscription(&mut node, &topics::follower_controller_state(j + 1), &profile).map_err(|x| e(&x))?);
+        cs.push(
+            create_subscription(&mut node, &topics::follower_controller_state(j + 1), &profile).map_err(|x| e(&x))?,
+        );
     }
     let spinner = spawn_spinner(&mut node).map_err(|x| e(&x))?;
     type S<'a> = futures::stream::BoxStream<'a, Msg>;
@@ -383,7 +405,8 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str) -> Result<(), String> {
     let mut merged = select_all(streams);
     let mut asm = Assembler::new(&sc);
     let csv_path = out.join("trajectories.csv");
-    let mut csv = CsvStream::create(&csv_path, &asm.columns).map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+    let mut csv =
+        CsvStream::create(&csv_path, &asm.columns).map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
     tracing::info!(out = %out.display(), steps = asm.last() + 1, "recorder listening");
     let first_wait = timing.discovery_timeout() + Duration::from_secs(5);
     let idle = Duration::from_secs_f64((timing.deadline_ms / 1e3 * 10.0).max(5.0));
@@ -411,12 +434,15 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str) -> Result<(), String> {
         };
         since_flush += 1;
         if since_flush >= 2 * nf + 1 {
-            csv.advance(&asm).map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+            csv.advance(&asm)
+                .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
             since_flush = 0;
         }
     }
-    csv.advance(&asm).map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
-    csv.finish(&asm).map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+    csv.advance(&asm)
+        .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+    csv.finish(&asm)
+        .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
     drop(merged);
     drop((leader_sub, meas, cs));
     let res = asm.result(&sc);
@@ -432,7 +458,9 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str) -> Result<(), String> {
     let summary_path = out.join("summary.json");
     let mut summary = output::Summary::new(&sc, &res, "zoh", what);
     summary.distributed = Some(distributed);
-    summary.write(&summary_path).map_err(|x| format!("cannot write {}: {x}", summary_path.display()))?;
+    summary
+        .write(&summary_path)
+        .map_err(|x| format!("cannot write {}: {x}", summary_path.display()))?;
     if res.row_count() > 1 {
         let shaded = asm.dropped_intervals(sc.dt);
         if let Err(x) = crate::report::plot_run_shaded(&out, &sc, &res, &shaded, what) {
@@ -444,11 +472,17 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str) -> Result<(), String> {
         println!("MISSING: {} samples of {} (steps {:?})", m.count, m.topic, m.steps);
     }
     println!("wrote {}", out.display());
-    spinner.shutdown(node, Duration::from_secs(2)).await.map_err(|x| e(&x))?;
+    spinner
+        .shutdown(node, Duration::from_secs(2))
+        .await
+        .map_err(|x| e(&x))?;
     if missing.is_empty() {
         Ok(())
     } else {
-        Err(format!("{} samples never arrived (see summary.json \"distributed.missing\")", missing.iter().map(|m| m.count).sum::<u64>()))
+        Err(format!(
+            "{} samples never arrived (see summary.json \"distributed.missing\")",
+            missing.iter().map(|m| m.count).sum::<u64>()
+        ))
     }
 }
 
@@ -462,7 +496,12 @@ mod tests {
     }
 
     fn st(step: u64, agent: u32, x: Vec<f64>) -> AgentState {
-        AgentState { stamp: Time::ZERO, step, agent, x }
+        AgentState {
+            stamp: Time::ZERO,
+            step,
+            agent,
+            x,
+        }
     }
 
     fn cs(step: u64, agent: u32) -> ControllerState {
@@ -503,10 +542,25 @@ mod tests {
         assert_eq!(a.row(1)[..4], [0.001, 1.0, 1.0, 2.0]);
         assert_eq!(a.row(1)[4..11], [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7]);
         let m = a.missing();
-        assert_eq!(m, vec![Missing { topic: "/follower_3/measurement".into(), agent: 3, count: 2, steps: vec![(2, 3)] }]);
+        assert_eq!(
+            m,
+            vec![Missing {
+                topic: "/follower_3/measurement".into(),
+                agent: 3,
+                count: 2,
+                steps: vec![(2, 3)]
+            }]
+        );
         assert_eq!(a.deadline_misses, vec![3, 3, 3, 3]);
         let sh = a.dropped_intervals(0.001);
-        assert_eq!(sh[0], vec![Interval { t0: 0.001, t1: 0.002, label: "link 2 dropped".into() }]);
+        assert_eq!(
+            sh[0],
+            vec![Interval {
+                t0: 0.001,
+                t1: 0.002,
+                label: "link 2 dropped".into()
+            }]
+        );
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("t.csv");
         let mut w = CsvStream::create(&p, &a.columns).unwrap();

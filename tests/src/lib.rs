@@ -1,0 +1,166 @@
+//! Helpers for the multi-process tests: the built binaries, unique `ROS_DOMAIN_ID`s, and
+//! process groups that are always killed.
+
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+/// Workspace root.
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_path_buf()
+}
+
+/// The release binaries (`tests/run.sh` builds them before running the tests).
+pub fn bin(name: &str) -> PathBuf {
+    let p = root().join("target/release").join(name);
+    assert!(
+        p.exists(),
+        "{} is missing: build with `cargo build --release --workspace --bins` (tests/run.sh does)",
+        p.display()
+    );
+    p
+}
+
+pub fn launch_script() -> PathBuf {
+    root().join("launch_scripts/launch.sh")
+}
+
+pub fn scenario(name: &str) -> PathBuf {
+    root().join("launch_scripts/scenarios").join(name)
+}
+
+static NEXT: AtomicU32 = AtomicU32::new(0);
+
+/// A domain id unique within this test binary: `base + counter`. Each test file passes its own
+/// base (ranges of 10 apart), so test binaries never share a domain.
+pub fn domain(base: u32) -> u32 {
+    let d = base + NEXT.fetch_add(1, Ordering::SeqCst);
+    assert!(d <= 232, "ROS_DOMAIN_ID {d} out of range");
+    d
+}
+
+/// A spawned process in its own process group; the whole group is killed on drop.
+pub struct Group {
+    pub child: Child,
+    pub name: String,
+}
+
+impl Group {
+    /// Spawns `cmd` in a new process group with `ROS_DOMAIN_ID = domain`.
+    pub fn spawn(name: &str, mut cmd: Command, domain: u32) -> Group {
+        cmd.env("ROS_DOMAIN_ID", domain.to_string()).process_group(0);
+        let child = cmd.spawn().unwrap_or_else(|e| panic!("spawn {name}: {e}"));
+        Group {
+            child,
+            name: name.to_string(),
+        }
+    }
+
+    /// Waits up to `limit`; on time-out kills the group and panics.
+    pub fn wait_timeout(&mut self, limit: Duration) -> ExitStatus {
+        let start = Instant::now();
+        loop {
+            if let Some(s) = self.child.try_wait().expect("try_wait") {
+                return s;
+            }
+            if start.elapsed() > limit {
+                self.kill();
+                panic!("{} did not finish within {limit:?}", self.name);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    pub fn kill(&mut self) {
+        let pid = self.child.id() as i32;
+        // SAFETY: kill(2) on our own process group id.
+        unsafe {
+            libc::kill(-pid, libc::SIGKILL);
+        }
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Group {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            self.kill();
+        } else {
+            // the leader of the group is gone; make sure nothing it started lingers
+            // SAFETY: as above.
+            unsafe {
+                libc::kill(-(self.child.id() as i32), libc::SIGKILL);
+            }
+        }
+    }
+}
+
+/// Result of a distributed run started with `launch.sh`.
+pub struct Launched {
+    pub status: ExitStatus,
+    pub out: PathBuf,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+/// Runs `launch.sh SCENARIO --out OUT --set ...` on `domain`, with a time limit.
+pub fn launch(scenario: &Path, out: &Path, sets: &[&str], domain: u32, limit: Duration) -> Launched {
+    let mut cmd = Command::new("bash");
+    cmd.arg(launch_script()).arg(scenario).arg("--out").arg(out);
+    for s in sets {
+        cmd.arg("--set").arg(s);
+    }
+    let so = out.with_extension("stdout");
+    let se = out.with_extension("stderr");
+    cmd.stdout(Stdio::from(std::fs::File::create(&so).unwrap()))
+        .stderr(Stdio::from(std::fs::File::create(&se).unwrap()));
+    let mut g = Group::spawn("launch.sh", cmd, domain);
+    let status = g.wait_timeout(limit);
+    Launched {
+        status,
+        out: out.to_path_buf(),
+        stdout: std::fs::read_to_string(&so).unwrap_or_default(),
+        stderr: std::fs::read_to_string(&se).unwrap_or_default(),
+    }
+}
+
+/// `mas simulate` of the same resolved scenario, into `out`.
+pub fn simulate(scenario: &Path, out: &Path) -> Output {
+    let o = Command::new(bin("mas"))
+        .args(["simulate", "--no-plots", "--scenario"])
+        .arg(scenario)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .expect("run mas");
+    assert!(
+        o.status.success(),
+        "mas simulate failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+/// Reads a CSV written by the simulator or the recorder: header and rows (empty cell = NaN).
+pub fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header: Vec<String> = lines.next().unwrap_or_default().split(',').map(String::from).collect();
+    let rows = lines
+        .map(|l| {
+            l.split(',')
+                .map(|v| if v.is_empty() { f64::NAN } else { v.parse().unwrap() })
+                .collect()
+        })
+        .collect();
+    (header, rows)
+}
+
+pub fn read_json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
+}

@@ -1,0 +1,200 @@
+//! The distributed system as separate processes over DDS (each test on its own
+//! ROS_DOMAIN_ID; every process spawned is killed at the end).
+
+use mas_msgs::domain::{create_context, DiscoveryRange, DomainConfig};
+use mas_msgs::node::{create_node, spawn_spinner, NodeSettings};
+use std::process::Command;
+use std::time::{Duration, Instant};
+use systest::*;
+
+const BASE: u32 = 100;
+
+fn lockstep_equals_in_process(scenario_file: &str, sets: &[&str], limit_s: u64) {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let run = launch(
+        &scenario(scenario_file),
+        &tmp.path().join("dist"),
+        sets,
+        d,
+        Duration::from_secs(limit_s),
+    );
+    assert!(
+        run.status.success(),
+        "launch.sh failed:\n{}\n{}",
+        run.stdout,
+        run.stderr
+    );
+    let sim = tmp.path().join("sim");
+    simulate(&run.out.join("scenario.toml"), &sim);
+    let a = std::fs::read(run.out.join("trajectories.csv")).unwrap();
+    let b = std::fs::read(sim.join("trajectories.csv")).unwrap();
+    let (ha, ra) = read_csv(&run.out.join("trajectories.csv"));
+    let (hb, rb) = read_csv(&sim.join("trajectories.csv"));
+    assert_eq!(ha, hb);
+    assert_eq!(ra.len(), rb.len(), "row count");
+    if a != b {
+        // locate the first difference for the message
+        for (k, (x, y)) in ra.iter().zip(&rb).enumerate() {
+            for (c, (p, q)) in x.iter().zip(y).enumerate() {
+                assert!(
+                    p.to_bits() == q.to_bits(),
+                    "first difference at step {k}, column {}: {p} vs {q}",
+                    ha[c]
+                );
+            }
+        }
+    }
+    assert_eq!(a, b, "trajectories.csv differ byte-wise");
+    let s = read_json(&run.out.join("summary.json"));
+    assert_eq!(s["run"], "distributed-lockstep");
+    assert_eq!(s["distributed"]["missing_samples"], 0);
+    assert_eq!(s["distributed"]["duplicates"], 0);
+    let sim_summary = read_json(&sim.join("summary.json"));
+    assert_eq!(s["followers"], sim_summary["followers"], "same settling figures");
+    for png in ["z1.png", "outputs.png", "control.png", "chi_hat.png", "filter.png"] {
+        assert!(run.out.join(png).exists(), "{png}");
+    }
+}
+
+#[test]
+fn lockstep_equals_in_process_on_the_paper_example() {
+    lockstep_equals_in_process("paper.toml", &[], 120);
+}
+
+#[test]
+fn lockstep_equals_in_process_on_six_third_order_followers_with_a_cycle() {
+    lockstep_equals_in_process("cycle6_n3.toml", &["timing.t_end=3"], 120);
+}
+
+#[test]
+fn a_real_time_run_tracks() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("rt");
+    let run = launch(
+        &scenario("paper.toml"),
+        &out,
+        &["timing.mode=\"realtime\"", "timing.t_end=4"],
+        d,
+        Duration::from_secs(60),
+    );
+    // a best-effort real-time run may lose samples; the recorder then says so (exit 1) but
+    // keeps everything it got
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["run"], "distributed-realtime");
+    let missing = s["distributed"]["missing_samples"].as_u64().unwrap();
+    let rows = read_csv(&out.join("trajectories.csv")).1;
+    assert_eq!(rows.len(), 4001);
+    assert!(
+        missing < 4001 * 9 / 20,
+        "lost too much: {missing} samples\n{}",
+        run.stderr
+    );
+    for f in s["followers"].as_array().unwrap() {
+        assert_eq!(f["settled_within_T"], true, "{f}");
+        assert!(f["max_abs_z1_after_T"].as_f64().unwrap() < 16.0 / 121.0, "{f}");
+    }
+}
+
+#[test]
+fn start_up_timeout_names_the_missing_nodes() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = tmp.path().join("s.toml");
+    let o = Command::new(bin("mas"))
+        .args(["resolve", "--set", "timing.discovery_timeout_s=2", "--out"])
+        .arg(&sc)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let mut cmd = Command::new(bin("follower"));
+    cmd.arg("--scenario").arg(&sc).args(["--index", "3"]);
+    cmd.stderr(std::process::Stdio::piped());
+    let mut g = Group::spawn("follower 3", cmd, d);
+    let status = g.wait_timeout(Duration::from_secs(30));
+    assert_eq!(status.code(), Some(1));
+    let mut err = String::new();
+    std::io::Read::read_to_string(g.child.stderr.as_mut().unwrap(), &mut err).unwrap();
+    assert!(err.contains("discovery timed out"), "{err}");
+    for missing in [
+        "/plant",
+        "/follower_2",
+        "/follower_4",
+        "/recorder",
+        "/follower_3/measurement",
+        "/follower_2/state",
+    ] {
+        assert!(err.contains(missing), "the error should name {missing}: {err}");
+    }
+}
+
+#[test]
+fn each_follower_subscribes_exactly_to_its_in_neighbours() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = tmp.path().join("s.toml");
+    let o = Command::new(bin("mas"))
+        .args(["resolve", "--scenario"])
+        .arg(scenario("cycle6_n3.toml"))
+        .args(["--set", "timing.discovery_timeout_s=60", "--out"])
+        .arg(&sc)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    // followers only: they create their endpoints and wait for the plant that never comes
+    let mut groups = Vec::new();
+    for j in 1..=6 {
+        let mut cmd = Command::new(bin("follower"));
+        cmd.arg("--scenario")
+            .arg(&sc)
+            .args(["--index", &j.to_string()])
+            .stderr(std::process::Stdio::null());
+        groups.push(Group::spawn(&format!("follower {j}"), cmd, d));
+    }
+    // who hears whom in cycle6_n3: 1<-3, 2<-1, 3<-2, 4<-3, 5<-4, 6<-2; leader -> 1, 5
+    let expect = [
+        ("/follower_1/state", 1),
+        ("/follower_2/state", 2),
+        ("/follower_3/state", 2),
+        ("/follower_4/state", 1),
+        ("/follower_5/state", 0),
+        ("/follower_6/state", 0),
+        ("/leader/state", 2),
+        ("/follower_1/measurement", 1),
+        ("/follower_6/measurement", 1),
+    ];
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let counts = rt.block_on(async {
+        let ctx = create_context(DomainConfig {
+            domain_id: d as u16,
+            range: DiscoveryRange::Localhost,
+        })
+        .unwrap();
+        let mut node = create_node(&ctx, &NodeSettings::new("/probe")).unwrap();
+        let spinner = spawn_spinner(&mut node).unwrap();
+        let read = |node: &ros2_client::Node| {
+            expect
+                .iter()
+                .map(|(t, _)| node.subscription_count(t))
+                .collect::<Vec<_>>()
+        };
+        let want: Vec<usize> = expect.iter().map(|(_, c)| *c).collect();
+        let start = Instant::now();
+        while read(&node) != want && start.elapsed() < Duration::from_secs(20) {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        // and nothing else shows up later
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let got = read(&node);
+        spinner.shutdown(node, Duration::from_secs(2)).await.unwrap();
+        got
+    });
+    for ((topic, want), got) in expect.iter().zip(&counts) {
+        assert_eq!(got, want, "subscribers of {topic}");
+    }
+    drop(groups);
+}
