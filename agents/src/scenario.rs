@@ -458,6 +458,42 @@ impl Scenario {
     }
 }
 
+/// A scenario with `nf` followers of the paper's model: 1 hears the leader, j hears j-1 (weight
+/// 1) and j-2 (weight 0.5); initial states spread evenly on [-1.5, 1.5] (for scale studies).
+pub fn generated_chain(nf: usize, t_end: f64) -> String {
+    let mut rows = Vec::new();
+    for j in 0..nf {
+        let row: Vec<String> = (0..nf)
+            .map(|k| {
+                if j >= 1 && k == j - 1 {
+                    "1"
+                } else if j >= 2 && k == j - 2 {
+                    "0.5"
+                } else {
+                    "0"
+                }
+                .to_string()
+            })
+            .collect();
+        rows.push(format!("  [{}],", row.join(", ")));
+    }
+    let b: Vec<&str> = (0..nf).map(|j| if j == 0 { "1" } else { "0" }).collect();
+    let x: Vec<String> = (0..nf)
+        .map(|j| {
+            let s = if nf > 1 { j as f64 / (nf - 1) as f64 } else { 0.5 };
+            format!("  [{:.3}, {:.3}],", -1.5 + 3.0 * s, 1.0 - 2.0 * s)
+        })
+        .collect();
+    format!(
+        "# generated: {nf} followers of (5.1) in a chain with skip links\nname = \"chain{nf}\"\n\n[graph]\nadjacency = [\n{}\n]\nleader = [{}]\n\n\
+         [plant]\nmodel = \"paper51\"\n\n[initial]\nx = [\n{}\n]\n\n[controller]\nT = 2.0\nnu = \"16/121\"\nomega = 0.01\nvarpi = 100.0\n\n\
+         [timing]\ndt = 1e-3\nt_end = {t_end}\n",
+        rows.join("\n"),
+        b.join(", "),
+        x.join("\n")
+    )
+}
+
 /// Applies one `key.path=value` to the raw table. The value is read as a TOML value
 /// (`2`, `1e-4`, `"x"`, `[1, 2]`), and as a plain string when it is not one (`8/121`).
 fn apply_set(table: &mut toml::Table, arg: &str) -> Result<(), ScenarioError> {

@@ -127,20 +127,20 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
         let stream = clock.async_stream();
         futures::pin_mut!(stream);
         while clock_step < last {
-            match tokio::time::timeout(idle, stream.next()).await {
+            // the plant may still be discovering its own peers before its first /clock
+            let wait = if clock_step == 0 {
+                idle + timing.discovery_timeout()
+            } else {
+                idle
+            };
+            match tokio::time::timeout(wait, stream.next()).await {
                 Ok(Some(Ok((c, _)))) => {
                     let t = c.clock.to_secs_f64();
                     clock_step = clock_step.max(timing.step_at(t));
                     match timing.mode {
                         Mode::Lockstep => publish_up_to(clock_step + window, &mut next)?,
-                        Mode::Realtime => {
-                            if clock_step >= next || next == 0 {
-                                publisher
-                                    .publish(state_message(&view.leader, timing, n, clock_step))
-                                    .map_err(|e| format!("publish /leader/state: {e:?}"))?;
-                                next = clock_step + 1;
-                            }
-                        }
+                        // every step up to the clock (a best-effort /clock may skip ticks)
+                        Mode::Realtime => publish_up_to(clock_step, &mut next)?,
                     }
                 }
                 Ok(Some(Err(e))) => tracing::warn!("bad /clock sample: {e:?}"),
@@ -149,7 +149,7 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
                     return Err(format!(
                         "no /clock from {} for {:.1} s (last sim time step {clock_step} of {last})",
                         topics::PLANT_NODE,
-                        idle.as_secs_f64()
+                        wait.as_secs_f64()
                     ))
                 }
             }

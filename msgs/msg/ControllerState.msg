@@ -8,19 +8,19 @@ builtin_interfaces/Time stamp
 uint64 step
 # Id of the follower (j >= 1).
 uint32 agent
-# Controller state vector z.
+# Consensus/backstepping errors z_{j,1..n} (paper (3.3), (3.4)).
 float64[] z
-# Adaptive gains / weights alpha.
+# Virtual controls alpha_{j,1..n-1} ((4.7), (4.23)).
 float64[] alpha
-# Auxiliary state zeta.
+# Command-filter outputs zeta_{j,1..n-1} ((3.5)), values used at this step.
 float64[] zeta
-# Estimate chi_hat (e.g. of the leader's state).
+# Adaptive estimates chi_hat_{j,1..n} ((4.9), (4.25), (4.34)), values used at this step.
 float64[] chi_hat
 # Control input u produced at this step (same value as the Control message).
 float64 u
-# Ids of the neighbor agents whose data was received and used at this step.
+# In-link sources (0 = leader, k = follower k) whose step message arrived in time.
 uint32[] active_links
-# Ids of the neighbor agents whose data was missing or rejected at this step.
+# In-link sources whose message was missing (held or left out per the link policy).
 uint32[] dropped_links
 # Cumulative number of deadline misses of this controller since start.
 uint64 deadline_misses

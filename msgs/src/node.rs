@@ -257,13 +257,16 @@ pub fn create_subscription<M: RosMessageType>(
 }
 
 /// Logging for a node process: `RUST_LOG` (default `info`; RustDDS's own log, which reports
-/// harmless multicast and type-name noise on loopback, is off unless asked for), to stderr.
+/// harmless multicast and type-name noise on loopback, is off unless asked for), to stderr,
+/// coloured only on a terminal.
 pub fn init_tracing(node: &str) {
+    use std::io::IsTerminal;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,rustdds=error,ros2_client=warn"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,rustdds=off,ros2_client=error"));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_target(false)
         .try_init();
     tracing::debug!(node, "logging ready");

@@ -1,4 +1,4 @@
-# Source this (bash/sh) after tests/ros2/setup.sh has run:
+# Source this (bash) after tests/ros2/setup.sh has run:
 #
 #   . tests/ros2/env.sh
 #   python3 -c "import rclpy; from mas_msgs.msg import AgentState"
@@ -52,12 +52,22 @@ unset -f _mas_prepend
 
 export ROS_VERSION=2
 export ROS_PYTHON_VERSION=3
-
 export RMW_IMPLEMENTATION=rmw_fastrtps_cpp
+# ROS_DISTRO is left unset on purpose: ros2-client 0.12 (built for jazzy)
+# logs an ERROR when ROS_DISTRO=kilted, although its wire format is the same.
 
 # DDS stays on this host, like the project's Rust nodes (whose default is
-# LOCALHOST): rmw_fastrtps then uses UDPv4 on 127.0.0.1 only (plus shared
-# memory between Fast DDS processes) and finds peers by unicast SPDP to the
-# well-known localhost ports, which RustDDS listens on and sends to.
-# Override by exporting another value before sourcing.
+# LOCALHOST too). With LOCALHOST, rmw_fastrtps joins no multicast and sends
+# SPDP by unicast to the well-known localhost ports 7410+250*domain+2*id
+# (ids 0..31), where RustDDS listens; the profile below binds Fast DDS's
+# UDPv4 to 127.0.0.1 only (else it listens on 0.0.0.0 and announces every
+# interface's address), plus shared memory between Fast DDS processes.
+# Export other values before sourcing to override.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+MAS_FASTDDS_PROFILE="$(cd "$(dirname "${BASH_SOURCE[0]:-$0}")" 2>/dev/null && pwd)/fastdds_localhost.xml"
+if [ -f "$MAS_FASTDDS_PROFILE" ]; then
+    export FASTDDS_DEFAULT_PROFILES_FILE="${FASTDDS_DEFAULT_PROFILES_FILE:-$MAS_FASTDDS_PROFILE}"
+else
+    echo "tests/ros2/env.sh: $MAS_FASTDDS_PROFILE not found (source env.sh with bash, by its path)" >&2
+fi
+unset MAS_FASTDDS_PROFILE

@@ -78,7 +78,12 @@ if [ -x "$VENV/bin/python3" ] && ! "$VENV/bin/python3" -c 'import sys' >/dev/nul
 fi
 if [ ! -x "$VENV/bin/python3" ]; then
     mkdir -p "$(dirname "$VENV")"
-    "$PY" -m venv "$VENV" || die "cannot create venv $VENV"
+    if ! "$PY" -m venv "$VENV"; then
+        # Debian's python3.11 needs python3.11-venv for ensurepip.
+        rm -rf "$VENV"
+        apt_install python3.11-venv && "$PY" -m venv "$VENV" \
+            || { rm -rf "$VENV"; die "cannot create venv $VENV (Debian: apt-get install python3.11-venv)"; }
+    fi
 fi
 # The wheels' .pth bootstrapper re-executes python to set LD_LIBRARY_PATH;
 # skip that inside this script (env.sh sets the paths itself).

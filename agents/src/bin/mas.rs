@@ -65,6 +65,16 @@ enum Cmd {
         #[arg(long, value_name = "FILE")]
         out: Option<PathBuf>,
     },
+    /// Write a generated scenario with N followers of the paper's model (5.1): follower 1 hears the
+    /// leader, follower j hears j-1 (and j-2 with weight 0.5), initial states spread on [-1.5, 1.5].
+    Generate {
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=200))]
+        followers: u32,
+        #[arg(long, default_value_t = 10.0)]
+        t_end: f64,
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+    },
     /// Print facts about a scenario as key=value lines (followers, order, mode, steps).
     Info {
         #[command(flatten)]
@@ -116,6 +126,7 @@ fn main() -> ExitCode {
         Cmd::Convergence { scenario, levels } => convergence(&scenario, levels),
         Cmd::Resolve { scenario, out } => resolve(&scenario, out),
         Cmd::Info { scenario } => info(&scenario),
+        Cmd::Generate { followers, t_end, out } => generate(followers as usize, t_end, &out),
         Cmd::Sweep {
             scenario,
             initial,
@@ -239,5 +250,16 @@ fn info(a: &ScenarioArgs) -> Result<ExitCode, ExitCode> {
         sc.dt,
         sc.t_end
     );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn generate(nf: usize, t_end: f64, out: &Path) -> Result<ExitCode, ExitCode> {
+    let text = agents::scenario::generated_chain(nf, t_end);
+    // the generated text must itself be a valid scenario
+    if let Err(e) = Scenario::from_toml("generated", &text, &[]) {
+        eprintln!("error: {e}");
+        return Err(ExitCode::from(2));
+    }
+    std::fs::write(out, text).map_err(|e| io_fail("scenario", out, e))?;
     Ok(ExitCode::SUCCESS)
 }

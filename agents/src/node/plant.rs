@@ -3,10 +3,9 @@
 //! value), integrates one RK4 step, repeats. Real time: steps at wall-clock rate 1/dt and
 //! applies the latest u_j it holds (zero-order hold).
 
-use super::{latency_ns, percentiles_us, wall_ns, Rejections, StepStats};
+use super::{percentiles_us, wall_ns, Rejections, StepStats};
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
-use futures::FutureExt;
 use mas_msgs::discovery::{wait_for_matches, Requirement};
 use mas_msgs::lockstep::StepBuffer;
 use mas_msgs::node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings};
@@ -272,52 +271,51 @@ async fn realtime(
     let mut newest = vec![None; nf];
     let mut published_at = vec![0i64; last as usize + 1];
     let mut latencies: Vec<i64> = Vec::with_capacity(nf * (last as usize + 1));
-    let mut dds_latencies: Vec<i64> = Vec::new();
+    let mut lateness: Vec<i64> = Vec::with_capacity(last as usize + 1);
     let mut ticker = tokio::time::interval(Duration::from_secs_f64(timing.dt));
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
+    ticker.tick().await;
     let start = std::time::Instant::now();
-    let mut late_ticks = 0u64;
-    for k in 0..=last {
-        let tick = ticker.tick().await;
-        if tick.elapsed() > Duration::from_secs_f64(timing.dt) {
-            late_ticks += 1;
-        }
-        // take whatever controls arrived since the last tick
-        while let Some(Some((j, r))) = merged.next().now_or_never() {
-            match r {
-                Ok((c, info)) => {
+    check(sc, 0, &x)?;
+    io.publish(sc, 0, &x, true)?;
+    published_at[0] = wall_ns();
+    let mut k = 0u64;
+    while k < last {
+        tokio::select! {
+            biased;
+            item = merged.next() => match item {
+                Some((j, Ok((c, _)))) => {
                     if let Some(s) = controls.offer_latest(j, c, &mut newest) {
                         if let Some(p) = published_at.get(s as usize).filter(|p| **p > 0) {
                             latencies.push(wall_ns() - p);
                         }
-                        if let Some(l) = latency_ns(&info) {
-                            dds_latencies.push(l);
-                        }
                     }
                 }
-                Err(err) => controls.rejections.reject_other(
-                    &topics::follower_control(j as u32 + 1),
-                    &format!("undecodable sample: {err:?}"),
-                ),
+                Some((j, Err(err))) => controls
+                    .rejections
+                    .reject_other(&topics::follower_control(j as u32 + 1), &format!("undecodable sample: {err:?}")),
+                None => return Err("all control subscriptions closed".into()),
+            },
+            tick = ticker.tick() => {
+                lateness.push(tick.elapsed().as_nanos() as i64);
+                // x(t_{k}) -> x(t_{k+1}) with the newest u_j held over the interval
+                sc.plant.rk4_step_all(timing.t(k), timing.dt, &mut x, &controls.held);
+                k += 1;
+                check(sc, k, &x)?;
+                io.publish(sc, k, &x, true)?;
+                published_at[k as usize] = wall_ns();
             }
         }
-        check(sc, k, &x)?;
-        io.publish(sc, k, &x, true)?;
-        published_at[k as usize] = wall_ns();
-        if k == last {
-            break;
-        }
-        sc.plant.rk4_step_all(timing.t(k), timing.dt, &mut x, &controls.held);
     }
     let wall = start.elapsed().as_secs_f64();
     let rate = last as f64 / wall;
     let p = percentiles_us(&mut latencies);
+    let late = percentiles_us(&mut lateness);
     tracing::info!(
         steps = last + 1,
         achieved_rate_hz = rate,
         target_rate_hz = 1.0 / timing.dt,
-        late_ticks,
-        "plant done (real time); measurement-to-control latency p50/p90/p99/max [us] = {p:?}"
+        "plant done (real time); measurement-to-control latency p50/p90/p99/max [us] = {p:?}; tick lateness {late:?}"
     );
     if let Some(path) = stats_path {
         let mut s = StepStats::new(vec!["meas_to_control_ns"], latencies.len() as u64);
@@ -326,14 +324,17 @@ async fn realtime(
         }
         s.write(&path)
             .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        let pj =
+            |p: Option<[f64; 4]>| p.map(|p| serde_json::json!({"p50": p[0], "p90": p[1], "p99": p[2], "max": p[3]}));
         let summary = serde_json::json!({
             "steps": last + 1,
             "wall_s": wall,
             "achieved_rate_hz": rate,
             "target_rate_hz": 1.0 / timing.dt,
-            "late_ticks": late_ticks,
-            "meas_to_control_us": p.map(|p| serde_json::json!({"p50": p[0], "p90": p[1], "p99": p[2], "max": p[3]})),
+            "meas_to_control_us": pj(p),
+            "tick_lateness_us": pj(late),
             "controls_received": latencies.len(),
+            "controls_expected": nf as u64 * (last + 1),
         });
         let jpath = path.with_extension("json");
         std::fs::write(&jpath, summary.to_string() + "\n")

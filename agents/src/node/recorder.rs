@@ -433,7 +433,7 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str) -> Result<(), String> {
             }
         };
         since_flush += 1;
-        if since_flush >= 2 * nf + 1 {
+        if since_flush > 2 * nf {
             csv.advance(&asm)
                 .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
             since_flush = 0;
@@ -469,7 +469,23 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str) -> Result<(), String> {
     }
     print!("{}", output::summary_table(&sc, &res));
     for m in &missing {
-        println!("MISSING: {} samples of {} (steps {:?})", m.count, m.topic, m.steps);
+        let shown: Vec<String> = m
+            .steps
+            .iter()
+            .take(8)
+            .map(|(a, b)| if a == b { a.to_string() } else { format!("{a}-{b}") })
+            .collect();
+        let more = if m.steps.len() > 8 {
+            format!(", ... ({} ranges in summary.json)", m.steps.len())
+        } else {
+            String::new()
+        };
+        println!(
+            "MISSING: {} samples of {} (steps {}{more})",
+            m.count,
+            m.topic,
+            shown.join(", ")
+        );
     }
     println!("wrote {}", out.display());
     spinner
