@@ -174,7 +174,7 @@ mod tests {
         let v = LeaderView::parse(text).unwrap();
         assert_eq!((v.order(), v.listeners(), v.timing.steps()), (2, 1, 10_000));
         let m = state_message(&v.leader, &v.timing, 2, 0);
-        assert_eq!(m.x, vec![-1.0, 0.0]);
+        assert_eq!(m.x, vec![-1.0, 0.5], "y0(0) = -1, y0'(0) = 1.5 sin 0 + 0.5 cos 0");
         assert_eq!((m.step, m.agent), (0, 0));
         let m = state_message(&v.leader, &v.timing, 2, 1500);
         let t = 1500.0 * 1e-3;
