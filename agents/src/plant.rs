@@ -66,6 +66,22 @@ impl PlantModel {
         }
     }
 
+    /// The disturbance amplitudes (empty for models without disturbance).
+    pub fn disturbance_amplitudes(&self) -> &[f64] {
+        match self {
+            PlantModel::Paper51 { disturbance, .. } | PlantModel::Strict3 { disturbance, .. } => disturbance,
+            PlantModel::Chain { .. } => &[],
+        }
+    }
+
+    /// Replaces the disturbance amplitudes (callers check the length).
+    pub fn set_disturbance_amplitudes(&mut self, d: &[f64]) {
+        if let PlantModel::Paper51 { disturbance, .. } | PlantModel::Strict3 { disturbance, .. } = self {
+            disturbance.clear();
+            disturbance.extend_from_slice(d);
+        }
+    }
+
     /// Name as written in scenarios.
     pub fn name(&self) -> &'static str {
         match self {

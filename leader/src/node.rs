@@ -73,7 +73,11 @@ pub fn state_message(tr: &Trajectory, timing: &TimingSpec, n: usize, k: u64) -> 
 /// Runs the leader node until the run ends.
 pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
     let ctx = mas_msgs::domain::context_from_env().map_err(|e| e.to_string())?;
-    let mut node = create_node(&ctx, &NodeSettings::new(node_name).use_sim_time(true)).map_err(|e| e.to_string())?;
+    let mut node = create_node(
+        &ctx,
+        &NodeSettings::new(node_name).parameter_services(true).use_sim_time(true),
+    )
+    .map_err(|e| e.to_string())?;
     let timing = &view.timing;
     let profile = timing.qos_kind().profile(timing.depth);
     let publisher =

@@ -40,6 +40,7 @@ pub mod lockstep;
 pub mod msg;
 pub mod node;
 pub mod qos;
+pub mod rosargs;
 pub mod timing;
 pub mod topics;
 pub mod validate;

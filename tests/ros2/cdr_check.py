@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
 """Checks CDR bytes produced by the Rust side against rosidl (rclpy, Fast CDR).
 
-usage: cdr_check.py [--lax-padding] CASES.json
+usage: cdr_check.py [--lax-padding] [--dump OUT.json] CASES.json
+
+--dump writes {name: hex} of rosidl's own serialization of every case (raw, padding as
+Fast CDR left it), so the Rust side can deserialize rosidl's bytes too.
 
 CASES.json is a list of
     {"name": str, "type": "AgentState" | "Control" | "ControllerState" | "Clock",
@@ -262,6 +265,7 @@ def check(case):
         raise RuntimeError(f"cdr_check's layout walker disagrees with rosidl for {tname}: "
                            f"walker={ref.hex()} rosidl={rosidl.hex()} (a bug in cdr_check.py)")
     rosidl = rosidl[:len(ref)]
+    DUMP[name] = rosidl.hex()
     shown = ref.hex()  # rosidl's bytes with padding zeroed (they equal ref there)
     if len(ours) != len(rosidl):
         return False, ours.hex(), shown, f"serialize: length {len(ours)} bytes, rosidl {len(rosidl)}"
@@ -287,12 +291,21 @@ def check(case):
 
 
 LAX_PADDING = False
+DUMP = {}
 
 
 def main(argv):
     global LAX_PADDING
     args = [a for a in argv[1:] if a != "--lax-padding"]
     LAX_PADDING = len(args) != len(argv) - 1
+    dump = None
+    if "--dump" in args:
+        i = args.index("--dump")
+        if i + 1 >= len(args):
+            print("cdr_check: --dump needs a file", file=sys.stderr)
+            return 2
+        dump = args[i + 1]
+        del args[i:i + 2]
     if len(args) != 1 or args[0] in ("-h", "--help"):
         print(__doc__.strip(), file=sys.stderr)
         return 2
@@ -323,6 +336,9 @@ def main(argv):
             print(f"MISMATCH {name}: ours={ours} rosidl={rosidl}")
             print(f"    {detail}")
     print(f"{passed} passed, {failed} failed")
+    if dump:
+        with open(dump, "w", encoding="utf-8") as f:
+            json.dump(DUMP, f, indent=1)
     return 1 if failed else 0
 
 

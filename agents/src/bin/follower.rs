@@ -25,7 +25,14 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
+    let (argv, ros) = match mas_msgs::rosargs::split(std::env::args()) {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let args = Args::parse_from(argv);
     mas_msgs::node::init_tracing("follower");
     let sc = match node::load_scenario(&args.scenario) {
         Ok(sc) => sc,
@@ -39,5 +46,8 @@ fn main() -> ExitCode {
         );
         return ExitCode::from(2);
     }
-    node::block_on("follower", node::follower::run(sc, args.index as usize - 1, args.stats))
+    node::block_on(
+        "follower",
+        node::follower::run(sc, args.index as usize - 1, args.stats, ros),
+    )
 }

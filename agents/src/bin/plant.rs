@@ -23,11 +23,18 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
+    let (argv, ros) = match mas_msgs::rosargs::split(std::env::args()) {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let args = Args::parse_from(argv);
     mas_msgs::node::init_tracing("plant");
     let sc = match node::load_scenario(&args.scenario) {
         Ok(sc) => sc,
         Err(code) => return code,
     };
-    node::block_on("plant", node::plant::run(sc, args.stats))
+    node::block_on("plant", node::plant::run(sc, args.stats, ros))
 }

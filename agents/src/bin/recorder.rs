@@ -23,7 +23,14 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
+    let (argv, ros) = match mas_msgs::rosargs::split(std::env::args()) {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let args = Args::parse_from(argv);
     mas_msgs::node::init_tracing("recorder");
     let sc = match node::load_scenario(&args.scenario) {
         Ok(sc) => sc,
@@ -33,5 +40,5 @@ fn main() -> ExitCode {
         agents::scenario::Mode::Lockstep => "distributed-lockstep",
         agents::scenario::Mode::Realtime => "distributed-realtime",
     };
-    node::block_on("recorder", node::recorder::run(sc, args.out, what))
+    node::block_on("recorder", node::recorder::run(sc, args.out, what, ros))
 }

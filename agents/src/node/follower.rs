@@ -2,13 +2,15 @@
 //! its out-neighbours, receives its in-neighbours' states (and the leader's if b_j > 0), runs
 //! [`FollowerController`] and publishes u_j and its internal signals.
 
+use super::params::{self, LinkPolicy};
 use super::{latency_ns, wall_ns, Rejections, StepStats};
 use crate::controller::{FollowerController, Inputs};
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
 use mas_msgs::discovery::{wait_for_matches, Requirement};
 use mas_msgs::lockstep::StepBuffer;
-use mas_msgs::node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings};
+use mas_msgs::node::{create_publisher, create_subscription, spawn_spinner};
+use mas_msgs::rosargs::RosArgs;
 use mas_msgs::validate::{validate_agent_state, Expect, MsgKind, ValidationError};
 use mas_msgs::{topics, AgentState, Control, ControllerState, Time};
 use ros2_client::{MessageInfo, Subscription};
@@ -133,8 +135,9 @@ impl Inbox {
     }
 
     /// Whether every input of step k (neighbours and leader) is buffered.
-    pub fn inputs_ready(&self, k: u64) -> bool {
-        self.neigh.iter().all(|c| c.buf.is_ready(k)) && self.leader.as_ref().is_none_or(|c| c.buf.is_ready(k))
+    pub fn inputs_ready(&self, k: u64, dropped: &std::collections::BTreeSet<u32>) -> bool {
+        let ok = |c: &Channel| dropped.contains(&c.agent) || c.buf.is_ready(k);
+        self.neigh.iter().all(ok) && self.leader.as_ref().is_none_or(ok)
     }
 
     /// Moves every buffer past step k.
@@ -165,18 +168,31 @@ impl Channel {
 type Item = (Src, ros2_client::ReadResult<(AgentState, MessageInfo)>);
 
 /// Runs follower j (0-based) until the run ends.
-pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>) -> Result<(), String> {
+pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>, ros: RosArgs) -> Result<(), String> {
     let e = |e: &dyn std::fmt::Display| e.to_string();
     let agent = j as u32 + 1;
     let name = topics::follower_node(agent);
     let timing = sc.timing.clone();
     let n = sc.n;
     let ctx = mas_msgs::domain::context_from_env().map_err(|x| e(&x))?;
-    let mut node = create_node(&ctx, &NodeSettings::new(&name).use_sim_time(true)).map_err(|x| e(&x))?;
-    let profile = timing.qos_kind().profile(timing.depth);
     let mut ctrl = FollowerController::new(sc.controller_config(j));
     let neighbours = ctrl.neighbours().to_vec();
     let hears_leader = sc.graph.b[j] > 0.0;
+    let in_links: Vec<u32> = neighbours
+        .iter()
+        .map(|(k, _)| *k as u32 + 1)
+        .chain(hears_leader.then_some(topics::LEADER_AGENT))
+        .collect();
+    let fqn = params::node_fqn(&name, &ros);
+    let (mut node, generation) = params::create_param_node(
+        &ctx,
+        &fqn,
+        params::follower_defaults(&sc),
+        &ros.params,
+        true,
+        move |n: &str, v: &ros2_client::ParameterValue| params::check_follower_param(&in_links, n, v),
+    )?;
+    let profile = timing.qos_kind().profile(timing.depth);
     let meas_sub: Subscription<AgentState> =
         create_subscription(&mut node, &topics::follower_measurement(agent), &profile).map_err(|x| e(&x))?;
     let mut neigh_subs: Vec<Subscription<AgentState>> = Vec::new();
@@ -254,10 +270,40 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>) -> Result<
         control: &control_pub,
         cs: &cs_pub,
     };
-    let result = match timing.mode {
-        Mode::Lockstep => lockstep(&sc, &mut ctrl, &mut inbox, &mut merged, &publishers, stats_path).await,
-        Mode::Realtime => realtime(&sc, &mut ctrl, &mut inbox, &mut merged, &publishers, stats_path).await,
+    let mut live = Live {
+        node: &node,
+        generation,
+        seen: u64::MAX,
+        links: Links::default(),
     };
+    live.refresh(&sc, &mut ctrl);
+    let result = match timing.mode {
+        Mode::Lockstep => {
+            lockstep(
+                &sc,
+                &mut ctrl,
+                &mut inbox,
+                &mut merged,
+                &publishers,
+                &mut live,
+                stats_path,
+            )
+            .await
+        }
+        Mode::Realtime => {
+            realtime(
+                &sc,
+                &mut ctrl,
+                &mut inbox,
+                &mut merged,
+                &publishers,
+                &mut live,
+                stats_path,
+            )
+            .await
+        }
+    };
+    drop(live);
     if inbox.rejections.total() > 0 {
         tracing::warn!(rejected = inbox.rejections.total(), counts = ?inbox.rejections.counts(), "messages rejected during the run");
     }
@@ -270,6 +316,199 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>) -> Result<
         .await
         .map_err(|x| e(&x))?;
     result
+}
+
+/// Link faults in force: sources to ignore and the policy for missing or ignored links.
+#[derive(Debug, Clone)]
+pub struct Links {
+    pub dropped: std::collections::BTreeSet<u32>,
+    pub policy: LinkPolicy,
+}
+
+impl Default for Links {
+    fn default() -> Self {
+        Links {
+            dropped: Default::default(),
+            policy: LinkPolicy::Hold,
+        }
+    }
+}
+
+impl Links {
+    /// What a link that did not deliver contributes: the held value under `hold`, nothing (the
+    /// edge leaves z_{j,1} and d_j) under `disconnect` or when nothing was ever received.
+    pub fn fallback<'a>(&self, held: Option<&'a [f64]>) -> Option<&'a [f64]> {
+        match self.policy {
+            LinkPolicy::Hold => held,
+            LinkPolicy::Disconnect => None,
+        }
+    }
+}
+
+/// Parameters that apply while the node runs (set through the rcl_interfaces services).
+struct Live<'a> {
+    node: &'a ros2_client::Node,
+    generation: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    seen: u64,
+    links: Links,
+}
+
+impl Live<'_> {
+    /// Re-reads the parameters if any was set since the last look (one atomic load otherwise).
+    fn refresh(&mut self, sc: &Scenario, ctrl: &mut FollowerController) {
+        let g = self.generation.load(std::sync::atomic::Ordering::SeqCst);
+        if g == self.seen {
+            return;
+        }
+        self.seen = g;
+        let c = &sc.file.controller;
+        let t = params::get_f64(self.node, "T").unwrap_or(c.t_pred);
+        let nu = params::get_string(self.node, "nu")
+            .and_then(|s| crate::scenario::NuFraction::parse(&s).ok())
+            .map_or(sc.law.nu, |f| f.value());
+        let omega = params::get_f64(self.node, "omega").unwrap_or(c.omega);
+        let varpi = params::get_f64(self.node, "varpi").unwrap_or(c.varpi);
+        let law = crate::law::LawParams::new(c.kind, t, nu, sc.n, omega, varpi, c.k2);
+        if law != ctrl.config.law {
+            tracing::info!(
+                T = t,
+                nu,
+                omega,
+                varpi,
+                "gains changed: mu1 = {}, mu2 = {}, mu3 = {}",
+                law.mu1,
+                law.mu2,
+                law.mu3
+            );
+            ctrl.config.law = law;
+        }
+        let dropped: std::collections::BTreeSet<u32> = match self.node.get_parameter("dropped_links") {
+            Some(ros2_client::ParameterValue::IntegerArray(v)) => v.iter().map(|k| *k as u32).collect(),
+            _ => Default::default(),
+        };
+        let policy = params::get_string(self.node, "link_policy")
+            .and_then(|s| LinkPolicy::parse(&s).ok())
+            .unwrap_or(LinkPolicy::Hold);
+        if dropped != self.links.dropped || policy != self.links.policy {
+            tracing::info!(dropped = ?dropped, policy = ?policy, "in-links changed");
+        }
+        self.links = Links { dropped, policy };
+    }
+}
+
+/// Lockstep: step k's in-neighbour and leader values into `nbuf` / `leader_x`, with `active`
+/// per link. A link that did not deliver in time counts a deadline miss and falls back per the
+/// policy; a dropped link is ignored without waiting. Returns (arrived, not arrived, leader
+/// active) with sources as agent ids.
+#[allow(clippy::too_many_arguments)]
+fn gather_inputs(
+    inbox: &mut Inbox,
+    links: &Links,
+    k: u64,
+    n: usize,
+    nbuf: &mut [f64],
+    active: &mut [bool],
+    leader_x: &mut [f64],
+    misses: &mut u64,
+) -> (Vec<u32>, Vec<u32>, bool) {
+    let (mut arrived, mut missing) = (Vec::new(), Vec::new());
+    let mut take = |ch: &mut Channel, missing: &mut Vec<u32>, arrived: &mut Vec<u32>| -> Option<Vec<f64>> {
+        let agent = ch.agent;
+        let ignored = links.dropped.contains(&agent);
+        let (v, fresh) = if ignored {
+            ch.buf.take(k);
+            (ch.held.as_ref().map(|(_, x)| x.as_slice()), false)
+        } else {
+            ch.take_or_hold(k)
+        };
+        if fresh {
+            arrived.push(agent);
+            return v.map(|v| v.to_vec());
+        }
+        missing.push(agent);
+        let v = links.fallback(v);
+        if !ignored {
+            *misses += 1;
+            tracing::warn!(
+                step = k,
+                from = agent,
+                "deadline: no state, {}",
+                if v.is_some() {
+                    "holding the last one"
+                } else {
+                    "link left out"
+                }
+            );
+        }
+        v.map(|v| v.to_vec())
+    };
+    for (m, ch) in inbox.neigh.iter_mut().enumerate() {
+        match take(ch, &mut missing, &mut arrived) {
+            Some(v) => {
+                nbuf[m * n..m * n + n].copy_from_slice(&v);
+                active[m] = true;
+            }
+            None => active[m] = false,
+        }
+    }
+    let mut leader_active = false;
+    if let Some(ch) = &mut inbox.leader {
+        if let Some(v) = take(ch, &mut missing, &mut arrived) {
+            leader_x[..n].copy_from_slice(&v);
+            leader_active = true;
+        }
+    }
+    (arrived, missing, leader_active)
+}
+
+/// Real time: the newest value of every in-link, or the policy's fallback for a dropped one.
+/// Returns (used, not used, leader active, oldest input age in steps).
+fn latest_inputs(
+    inbox: &Inbox,
+    links: &Links,
+    k: u64,
+    n: usize,
+    nbuf: &mut [f64],
+    active: &mut [bool],
+    leader_x: &mut [f64],
+) -> (Vec<u32>, Vec<u32>, bool, u64) {
+    let (mut used, mut unused, mut age) = (Vec::new(), Vec::new(), 0u64);
+    let mut pick = |ch: &Channel| -> Option<Vec<f64>> {
+        let held = ch.held.as_ref();
+        let v = if links.dropped.contains(&ch.agent) {
+            links.fallback(held.map(|(_, x)| x.as_slice()))
+        } else {
+            held.map(|(_, x)| x.as_slice())
+        };
+        match v {
+            Some(v) if !links.dropped.contains(&ch.agent) => {
+                used.push(ch.agent);
+                age = age.max(k.saturating_sub(held.map_or(k, |(s, _)| *s)));
+                Some(v.to_vec())
+            }
+            other => {
+                unused.push(ch.agent);
+                other.map(|v| v.to_vec())
+            }
+        }
+    };
+    for (m, ch) in inbox.neigh.iter().enumerate() {
+        match pick(ch) {
+            Some(v) => {
+                nbuf[m * n..m * n + n].copy_from_slice(&v);
+                active[m] = true;
+            }
+            None => active[m] = false,
+        }
+    }
+    let mut leader_active = false;
+    if let Some(ch) = &inbox.leader {
+        if let Some(v) = pick(ch) {
+            leader_x[..n].copy_from_slice(&v);
+            leader_active = true;
+        }
+    }
+    (used, unused, leader_active, age)
 }
 
 struct Publishers<'a> {
@@ -357,6 +596,7 @@ async fn lockstep(
     inbox: &mut Inbox,
     merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
     p: &Publishers<'_>,
+    live: &mut Live<'_>,
     stats_path: Option<PathBuf>,
 ) -> Result<(), String> {
     let timing = &sc.timing;
@@ -381,6 +621,7 @@ async fn lockstep(
     let x0 = sc.x0[j].clone();
     for k in 0..=last {
         let t = timing.t(k);
+        live.refresh(sc, ctrl);
         // 1. own measurement of step k
         let deadline = Instant::now() + timing.deadline();
         while !inbox.meas.buf.is_ready(k) {
@@ -403,7 +644,7 @@ async fn lockstep(
         let state_pub = wall_ns();
         // 2. in-neighbours and leader for step k
         let deadline = Instant::now() + timing.deadline();
-        while !inbox.inputs_ready(k) {
+        while !inbox.inputs_ready(k, &live.links.dropped) {
             match timeout_at(deadline, merged.next()).await {
                 Ok(Some(item)) => {
                     dispatch(inbox, item, false);
@@ -413,50 +654,16 @@ async fn lockstep(
             }
         }
         let inputs_ready = wall_ns();
-        let (mut act, mut dropped) = (Vec::new(), Vec::new());
-        for m in 0..m_count {
-            let ch = &mut inbox.neigh[m];
-            let agent = ch.agent;
-            let (v, fresh) = ch.take_or_hold(k);
-            match v {
-                Some(v) => {
-                    nbuf[m * n..m * n + n].copy_from_slice(v);
-                    active[m] = true;
-                }
-                None => active[m] = false,
-            }
-            if fresh {
-                act.push(agent);
-            } else {
-                misses += 1;
-                dropped.push(agent);
-                tracing::warn!(
-                    step = k,
-                    from = agent,
-                    "deadline: no state, {}",
-                    if active[m] {
-                        "holding the last one"
-                    } else {
-                        "link left out"
-                    }
-                );
-            }
-        }
-        let mut leader_active = false;
-        if let Some(ch) = &mut inbox.leader {
-            let (v, fresh) = ch.take_or_hold(k);
-            if let Some(v) = v {
-                leader_x[..n].copy_from_slice(v);
-                leader_active = true;
-            }
-            if fresh {
-                act.push(0);
-            } else {
-                misses += 1;
-                dropped.push(0);
-                tracing::warn!(step = k, "deadline: no leader state");
-            }
-        }
+        let (act, dropped, leader_active) = gather_inputs(
+            inbox,
+            &live.links,
+            k,
+            n,
+            &mut nbuf,
+            &mut active,
+            &mut leader_x,
+            &mut misses,
+        );
         let s = ctrl.step(&Inputs {
             x: &x,
             neighbours: &nbuf,
@@ -485,6 +692,7 @@ async fn realtime(
     inbox: &mut Inbox,
     merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
     p: &Publishers<'_>,
+    live: &mut Live<'_>,
     stats_path: Option<PathBuf>,
 ) -> Result<(), String> {
     let timing = &sc.timing;
@@ -525,33 +733,9 @@ async fn realtime(
         if let Some(kp) = prev {
             ctrl.advance(timing.dt * (k - kp) as f64);
         }
-        let (mut act, mut dropped, mut max_age) = (Vec::new(), Vec::new(), 0u64);
-        for m in 0..m_count {
-            let ch = &inbox.neigh[m];
-            match &ch.held {
-                Some((s, v)) => {
-                    nbuf[m * n..m * n + n].copy_from_slice(v);
-                    active[m] = true;
-                    max_age = max_age.max(k.saturating_sub(*s));
-                    act.push(ch.agent);
-                }
-                None => {
-                    active[m] = false;
-                    dropped.push(ch.agent);
-                }
-            }
-        }
-        let mut leader_active = false;
-        if let Some(ch) = &inbox.leader {
-            if let Some((s, v)) = &ch.held {
-                leader_x[..n].copy_from_slice(v);
-                leader_active = true;
-                max_age = max_age.max(k.saturating_sub(*s));
-                act.push(0);
-            } else {
-                dropped.push(0);
-            }
-        }
+        live.refresh(sc, ctrl);
+        let (act, dropped, leader_active, max_age) =
+            latest_inputs(inbox, &live.links, k, n, &mut nbuf, &mut active, &mut leader_x);
         let s = ctrl.step(&Inputs {
             x: &x,
             neighbours: &nbuf,
@@ -604,7 +788,7 @@ mod tests {
         assert!(!ib.offer(Src::Neigh(0), state(1, 2, vec![1e300, 0.0])), "out of bounds");
         assert!(!ib.offer(Src::Neigh(0), state(100, 2, vec![0.0, 0.0])), "too far ahead");
         assert!(!ib.offer(Src::Leader, state(0, 0, vec![0.0, 0.0])), "no leader link");
-        assert!(ib.inputs_ready(0));
+        assert!(ib.inputs_ready(0, &Default::default()));
         let (v, fresh) = ib.neigh[0].take_or_hold(0);
         assert_eq!((v.map(|v| v.to_vec()), fresh), (Some(vec![0.6, -0.9]), true));
         ib.advance_past(0);

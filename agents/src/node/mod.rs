@@ -2,6 +2,7 @@
 //! Every binary (follower, plant, recorder) runs one node in one current-thread tokio runtime.
 
 pub mod follower;
+pub mod params;
 pub mod plant;
 pub mod recorder;
 

@@ -3,12 +3,14 @@
 //! value), integrates one RK4 step, repeats. Real time: steps at wall-clock rate 1/dt and
 //! applies the latest u_j it holds (zero-order hold).
 
+use super::params;
 use super::{percentiles_us, wall_ns, Rejections, StepStats};
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
 use mas_msgs::discovery::{wait_for_matches, Requirement};
 use mas_msgs::lockstep::StepBuffer;
-use mas_msgs::node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings};
+use mas_msgs::node::{create_publisher, create_subscription, spawn_spinner};
+use mas_msgs::rosargs::RosArgs;
 use mas_msgs::validate::{validate_control, Expect, MsgKind, ValidationError};
 use mas_msgs::{qos, topics, AgentState, Clock, Control, Time};
 use ros2_client::{MessageInfo, Publisher, Subscription};
@@ -86,12 +88,20 @@ impl Controls {
 }
 
 /// Runs the plant until t_end.
-pub async fn run(sc: Scenario, stats_path: Option<PathBuf>) -> Result<(), String> {
+pub async fn run(sc: Scenario, stats_path: Option<PathBuf>, ros: RosArgs) -> Result<(), String> {
     let e = |e: &dyn std::fmt::Display| e.to_string();
     let timing = sc.timing.clone();
     let nf = sc.followers();
     let ctx = mas_msgs::domain::context_from_env().map_err(|x| e(&x))?;
-    let mut node = create_node(&ctx, &NodeSettings::new(topics::PLANT_NODE)).map_err(|x| e(&x))?;
+    let sc_check = sc.clone();
+    let (mut node, generation) = params::create_param_node(
+        &ctx,
+        &params::node_fqn(topics::PLANT_NODE, &ros),
+        params::plant_defaults(&sc),
+        &ros.params,
+        false,
+        move |n: &str, v: &ros2_client::ParameterValue| params::check_plant_param(&sc_check, n, v),
+    )?;
     let profile = timing.qos_kind().profile(timing.depth);
     let mut meas_pubs: Vec<Publisher<AgentState>> = Vec::new();
     let mut control_subs: Vec<Subscription<Control>> = Vec::new();
@@ -125,13 +135,20 @@ pub async fn run(sc: Scenario, stats_path: Option<PathBuf>) -> Result<(), String
         .collect();
     let mut merged = select_all(streams);
     let mut controls = Controls::new(nf, timing.depth as u64);
+    let mut live = PlantLive {
+        node: &node,
+        generation,
+        seen: 0,
+        model: sc.plant.clone(),
+    };
+    live.refresh();
     let io = PlantIo {
         meas: &meas_pubs,
         clock: &clock_pub,
     };
     let result = match timing.mode {
-        Mode::Lockstep => lockstep(&sc, &io, &mut controls, &mut merged, stats_path).await,
-        Mode::Realtime => realtime(&sc, &io, &mut controls, &mut merged, stats_path).await,
+        Mode::Lockstep => lockstep(&sc, &io, &mut controls, &mut merged, &mut live, stats_path).await,
+        Mode::Realtime => realtime(&sc, &io, &mut controls, &mut merged, &mut live, stats_path).await,
     };
     if controls.rejections.total() > 0 {
         tracing::warn!(rejected = controls.rejections.total(), counts = ?controls.rejections.counts(), "messages rejected during the run");
@@ -144,6 +161,30 @@ pub async fn run(sc: Scenario, stats_path: Option<PathBuf>) -> Result<(), String
         .await
         .map_err(|x| e(&x))?;
     result
+}
+
+/// The plant model with the parameters set while running (disturbance amplitudes).
+struct PlantLive<'a> {
+    node: &'a ros2_client::Node,
+    generation: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    seen: u64,
+    model: crate::plant::PlantModel,
+}
+
+impl PlantLive<'_> {
+    fn refresh(&mut self) {
+        let g = self.generation.load(std::sync::atomic::Ordering::SeqCst);
+        if g == self.seen {
+            return;
+        }
+        self.seen = g;
+        if let Some(ros2_client::ParameterValue::DoubleArray(d)) = self.node.get_parameter("disturbance") {
+            if d.as_slice() != self.model.disturbance_amplitudes() {
+                tracing::info!(disturbance = ?d, "disturbance amplitudes changed");
+                self.model.set_disturbance_amplitudes(&d);
+            }
+        }
+    }
 }
 
 struct PlantIo<'a> {
@@ -195,6 +236,7 @@ async fn lockstep(
     io: &PlantIo<'_>,
     controls: &mut Controls,
     merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
+    live: &mut PlantLive<'_>,
     stats_path: Option<PathBuf>,
 ) -> Result<(), String> {
     let timing = &sc.timing;
@@ -206,6 +248,7 @@ async fn lockstep(
     let mut misses = vec![0u64; nf];
     let mut stats = StepStats::new(vec!["step", "meas_pub_ns", "controls_done_ns"], last);
     for k in 0..=last {
+        live.refresh();
         check(sc, k, &x)?;
         io.publish(sc, k, &x, k % every == 0 || k == last)?;
         let published = wall_ns();
@@ -246,7 +289,7 @@ async fn lockstep(
         if k == last {
             break;
         }
-        sc.plant.rk4_step_all(timing.t(k), timing.dt, &mut x, &u);
+        live.model.rk4_step_all(timing.t(k), timing.dt, &mut x, &u);
     }
     tracing::info!(steps = last + 1, deadline_misses = ?misses, "plant done");
     if let Some(path) = stats_path {
@@ -262,6 +305,7 @@ async fn realtime(
     io: &PlantIo<'_>,
     controls: &mut Controls,
     merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
+    live: &mut PlantLive<'_>,
     stats_path: Option<PathBuf>,
 ) -> Result<(), String> {
     let timing = &sc.timing;
@@ -299,7 +343,8 @@ async fn realtime(
             tick = ticker.tick() => {
                 lateness.push(tick.elapsed().as_nanos() as i64);
                 // x(t_{k}) -> x(t_{k+1}) with the newest u_j held over the interval
-                sc.plant.rk4_step_all(timing.t(k), timing.dt, &mut x, &controls.held);
+                live.refresh();
+                live.model.rk4_step_all(timing.t(k), timing.dt, &mut x, &controls.held);
                 k += 1;
                 check(sc, k, &x)?;
                 io.publish(sc, k, &x, true)?;

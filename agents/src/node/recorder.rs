@@ -359,14 +359,19 @@ enum Msg {
 }
 
 /// Runs the recorder until every row is complete or the run has gone quiet.
-pub async fn run(sc: Scenario, out: PathBuf, what: &str) -> Result<(), String> {
+pub async fn run(sc: Scenario, out: PathBuf, what: &str, ros: mas_msgs::rosargs::RosArgs) -> Result<(), String> {
     let e = |e: &dyn std::fmt::Display| e.to_string();
     std::fs::create_dir_all(&out).map_err(|x| format!("cannot create {}: {x}", out.display()))?;
     let timing = sc.timing.clone();
     let nf = sc.followers();
     let ctx = mas_msgs::domain::context_from_env().map_err(|x| e(&x))?;
-    let mut node =
-        create_node(&ctx, &NodeSettings::new(topics::RECORDER_NODE).use_sim_time(true)).map_err(|x| e(&x))?;
+    let mut node = create_node(
+        &ctx,
+        &NodeSettings::new(super::params::node_fqn(topics::RECORDER_NODE, &ros))
+            .parameter_services(true)
+            .use_sim_time(true),
+    )
+    .map_err(|x| e(&x))?;
     let profile = timing.qos_kind().profile(timing.depth);
     let leader_sub: Subscription<AgentState> =
         create_subscription(&mut node, topics::LEADER_STATE, &profile).map_err(|x| e(&x))?;

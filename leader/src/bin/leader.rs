@@ -19,7 +19,14 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
+    let (argv, ros) = match mas_msgs::rosargs::split(std::env::args()) {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let args = Args::parse_from(argv);
     mas_msgs::node::init_tracing("leader");
     let text = match std::fs::read_to_string(&args.scenario) {
         Ok(t) => t,
@@ -42,7 +49,9 @@ fn main() -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    match rt.block_on(run(view, mas_msgs::topics::LEADER_NODE)) {
+    let ns = ros.namespace.clone().unwrap_or_default();
+    let name = ros.node_name.clone().unwrap_or_else(|| "leader".into());
+    match rt.block_on(run(view, &format!("{ns}/{name}"))) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: leader: {e}");

@@ -1,0 +1,248 @@
+//! ROS 2 parameters of our nodes (served through the standard `rcl_interfaces` services) and
+//! the ROS command-line conventions (`--ros-args -p name:=value -r __ns:=/ns -r __node:=name`).
+
+use crate::scenario::{NuFraction, Scenario};
+use mas_msgs::node::{create_node_with_options, NodeSettings};
+use mas_msgs::rosargs::RosArgs;
+use mas_msgs::topics::node_name;
+use ros2_client::{Context, Node, ParameterValue};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+/// What a follower does with an in-link whose message is missing or dropped (DESIGN §4).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LinkPolicy {
+    /// Use the last value received.
+    Hold,
+    /// Remove the edge from z_{j,1} and d_j until it returns.
+    Disconnect,
+}
+
+impl LinkPolicy {
+    pub fn parse(s: &str) -> Result<LinkPolicy, String> {
+        match s {
+            "hold" => Ok(LinkPolicy::Hold),
+            "disconnect" => Ok(LinkPolicy::Disconnect),
+            _ => Err(format!("link_policy must be \"hold\" or \"disconnect\", got \"{s}\"")),
+        }
+    }
+}
+
+/// The node's fully qualified name after `-r __ns:=` and `-r __node:=` (our topic names are
+/// absolute, so, as in ROS, a namespace moves the node and not the topics).
+pub fn node_fqn(default_fqn: &str, ros: &RosArgs) -> String {
+    let (ns, name) = default_fqn.rsplit_once('/').unwrap_or(("", default_fqn));
+    let ns = ros.namespace.clone().unwrap_or_else(|| ns.to_string());
+    let name = ros.node_name.clone().unwrap_or_else(|| name.to_string());
+    format!("{}/{name}", ns.trim_end_matches('/'))
+}
+
+/// Parameters of follower j (0-based) with their values from the scenario.
+pub fn follower_defaults(sc: &Scenario) -> Vec<(String, ParameterValue)> {
+    let c = &sc.file.controller;
+    vec![
+        ("T".into(), ParameterValue::Double(c.t_pred)),
+        ("nu".into(), ParameterValue::String(c.nu.clone())),
+        ("omega".into(), ParameterValue::Double(c.omega)),
+        ("varpi".into(), ParameterValue::Double(c.varpi)),
+        ("dropped_links".into(), ParameterValue::IntegerArray(vec![])),
+        ("link_policy".into(), ParameterValue::String("hold".into())),
+    ]
+}
+
+/// Descriptions of the follower parameters (logged at start-up and in `--help` of the README;
+/// ros2-client 0.12 has no way to attach them to the descriptor service).
+pub const FOLLOWER_PARAMS: &[(&str, &str)] = &[
+    ("T", "predefined time T [s] (> 0); the gains mu1..mu3 follow it live"),
+    (
+        "nu",
+        "band half-width nu as \"k1/k2\", k1 even, k2 odd, in (0, 1/e); gains follow it live",
+    ),
+    ("omega", "omega of the robust term tanh(z psi / omega) (> 0)"),
+    ("varpi", "command-filter bandwidth varpi (> 0)"),
+    (
+        "dropped_links",
+        "in-link sources to ignore (0 = leader, k = follower k), e.g. [2]",
+    ),
+    (
+        "link_policy",
+        "\"hold\" the last value of a missing/dropped link, or \"disconnect\" it from z_{j,1} and d_j",
+    ),
+];
+
+fn positive(name: &str, v: &ParameterValue) -> Result<f64, String> {
+    match v {
+        ParameterValue::Double(x) if x.is_finite() && *x > 0.0 => Ok(*x),
+        ParameterValue::Integer(i) if *i > 0 => Ok(*i as f64),
+        other => Err(format!("{name} must be a finite number > 0, got {other:?}")),
+    }
+}
+
+/// Checks one follower parameter; the error is the reason returned to the setter.
+pub fn check_follower_param(in_links: &[u32], name: &str, v: &ParameterValue) -> Result<(), String> {
+    match name {
+        "T" | "omega" | "varpi" => positive(name, v).map(|_| ()),
+        "nu" => match v {
+            ParameterValue::String(s) => NuFraction::parse(s)
+                .map(|_| ())
+                .map_err(|e| format!("nu: {}", e.message)),
+            other => Err(format!("nu must be a string \"k1/k2\", got {other:?}")),
+        },
+        "dropped_links" => match v {
+            ParameterValue::IntegerArray(ks) => {
+                for k in ks {
+                    if *k < 0 || !in_links.contains(&(*k as u32)) {
+                        return Err(format!(
+                            "dropped_links: {k} is not an in-link of this follower (in-links: {in_links:?})"
+                        ));
+                    }
+                }
+                Ok(())
+            }
+            other => Err(format!(
+                "dropped_links must be an integer array such as [2], got {other:?}"
+            )),
+        },
+        "link_policy" => match v {
+            ParameterValue::String(s) => LinkPolicy::parse(s).map(|_| ()),
+            other => Err(format!("link_policy must be a string, got {other:?}")),
+        },
+        "use_sim_time" => match v {
+            ParameterValue::Boolean(_) => Ok(()),
+            other => Err(format!("use_sim_time must be a boolean, got {other:?}")),
+        },
+        _ => Err(format!("{name} is not a parameter of this node")),
+    }
+}
+
+/// Plant parameters: the disturbance amplitudes of its model.
+pub fn plant_defaults(sc: &Scenario) -> Vec<(String, ParameterValue)> {
+    vec![(
+        "disturbance".into(),
+        ParameterValue::DoubleArray(sc.plant.disturbance_amplitudes().to_vec()),
+    )]
+}
+
+pub fn check_plant_param(sc: &Scenario, name: &str, v: &ParameterValue) -> Result<(), String> {
+    match (name, v) {
+        ("disturbance", ParameterValue::DoubleArray(d)) => {
+            let want = sc.plant.disturbance_amplitudes().len();
+            if d.len() != want {
+                Err(format!(
+                    "disturbance must have {want} amplitudes for plant model {}, got {}",
+                    sc.plant.name(),
+                    d.len()
+                ))
+            } else if let Some(x) = d.iter().find(|x| !x.is_finite()) {
+                Err(format!("disturbance amplitudes must be finite, got {x}"))
+            } else {
+                Ok(())
+            }
+        }
+        ("disturbance", other) => Err(format!("disturbance must be a double array, got {other:?}")),
+        ("use_sim_time", ParameterValue::Boolean(_)) => Ok(()),
+        _ => Err(format!("{name} is not a parameter of this node")),
+    }
+}
+
+/// A node with parameter services, the given parameters declared (command-line values applied
+/// and checked first), a validator, and a change counter the node's loop polls.
+pub fn create_param_node(
+    ctx: &Context,
+    fqn: &str,
+    mut params: Vec<(String, ParameterValue)>,
+    overrides: &[(String, ParameterValue)],
+    use_sim_time: bool,
+    check: impl Fn(&str, &ParameterValue) -> Result<(), String> + Send + Sync + Clone + 'static,
+) -> Result<(Node, Arc<AtomicU64>), String> {
+    for (name, v) in overrides {
+        if name == "use_sim_time" {
+            continue;
+        }
+        check(name, v).map_err(|e| format!("--ros-args -p {name}: {e}"))?;
+        match params.iter_mut().find(|(n, _)| n == name) {
+            Some(slot) => slot.1 = v.clone(),
+            None => return Err(format!("--ros-args -p {name}: not a parameter of this node")),
+        }
+    }
+    let mut settings = NodeSettings::new(fqn).parameter_services(true);
+    for (n, v) in &params {
+        settings = settings.declare_parameter(n.clone(), v.clone());
+    }
+    let generation = Arc::new(AtomicU64::new(0));
+    let g = generation.clone();
+    let c = check.clone();
+    let options = settings
+        .options()
+        .parameter_validator(Box::new(move |n: &str, v: &ParameterValue| c(n, v)))
+        .parameter_set_action(Box::new(move |_: &str, _: &ParameterValue| {
+            g.fetch_add(1, Ordering::SeqCst);
+            Ok(())
+        }));
+    let name = node_name(fqn).map_err(|e| e.to_string())?;
+    let node = create_node_with_options(ctx, name, options).map_err(|e| e.to_string())?;
+    let sim = overrides
+        .iter()
+        .find(|(n, _)| n == "use_sim_time")
+        .map(|(_, v)| matches!(v, ParameterValue::Boolean(true)))
+        .unwrap_or(use_sim_time);
+    node.set_parameter("use_sim_time", ParameterValue::Boolean(sim))
+        .map_err(|e| format!("use_sim_time: {e}"))?;
+    Ok((node, generation))
+}
+
+pub fn get_f64(node: &Node, name: &str) -> Option<f64> {
+    match node.get_parameter(name)? {
+        ParameterValue::Double(x) => Some(x),
+        ParameterValue::Integer(i) => Some(i as f64),
+        _ => None,
+    }
+}
+
+pub fn get_string(node: &Node, name: &str) -> Option<String> {
+    match node.get_parameter(name)? {
+        ParameterValue::String(s) => Some(s),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_and_checks() {
+        let mut ros = RosArgs::default();
+        assert_eq!(node_fqn("/follower_1", &ros), "/follower_1");
+        ros.namespace = Some("/fleet".into());
+        assert_eq!(node_fqn("/follower_1", &ros), "/fleet/follower_1");
+        ros.node_name = Some("f1".into());
+        assert_eq!(node_fqn("/follower_1", &ros), "/fleet/f1");
+        let links = [2u32];
+        assert_eq!(
+            check_follower_param(&links, "dropped_links", &ParameterValue::IntegerArray(vec![2])),
+            Ok(())
+        );
+        assert_eq!(
+            check_follower_param(&links, "dropped_links", &ParameterValue::IntegerArray(vec![3])),
+            Err("dropped_links: 3 is not an in-link of this follower (in-links: [2])".into())
+        );
+        assert!(
+            check_follower_param(&links, "nu", &ParameterValue::String("3/121".into()))
+                .unwrap_err()
+                .starts_with("nu: k1 must be even")
+        );
+        assert_eq!(
+            check_follower_param(&links, "T", &ParameterValue::Double(-1.0)),
+            Err("T must be a finite number > 0, got Double(-1.0)".into())
+        );
+        assert_eq!(
+            check_follower_param(&links, "link_policy", &ParameterValue::String("drop".into())),
+            Err("link_policy must be \"hold\" or \"disconnect\", got \"drop\"".into())
+        );
+        assert_eq!(
+            check_follower_param(&links, "gain", &ParameterValue::Double(1.0)),
+            Err("gain is not a parameter of this node".into())
+        );
+    }
+}
