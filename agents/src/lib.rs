@@ -6,6 +6,7 @@
 
 pub mod controller;
 pub mod error;
+pub mod faults;
 pub mod fuzzy;
 pub mod graph;
 pub mod law;

@@ -73,7 +73,41 @@ pub fn plot_run_shaded(
     plot::write_plots(dir, &input)
 }
 
-/// [`plot_run_shaded`] with no fault intervals.
+/// [`plot_run_shaded`] with the run's own dropped-link intervals.
 pub fn plot_run(dir: &Path, sc: &Scenario, res: &RunResult) -> Result<Vec<PathBuf>, PlotError> {
-    plot_run_shaded(dir, sc, res, &[], "in-process")
+    let shaded = dropped_intervals(&res.dropped, sc.followers(), sc.dt);
+    plot_run_shaded(dir, sc, res, &shaded, "in-process")
+}
+
+/// (step, follower, sources that delivered nothing) as shaded intervals per follower and link.
+pub fn dropped_intervals(dropped: &[(u64, usize, Vec<u32>)], followers: usize, dt: f64) -> Vec<Vec<Interval>> {
+    let mut per: Vec<std::collections::BTreeMap<u32, Vec<(u64, u64)>>> = vec![Default::default(); followers];
+    let mut sorted = dropped.to_vec();
+    sorted.sort();
+    for (k, j, links) in sorted {
+        for l in links {
+            let v = per[j].entry(l).or_default();
+            match v.last_mut() {
+                Some((_, b)) if *b + 1 == k => *b = k,
+                _ => v.push((k, k)),
+            }
+        }
+    }
+    per.into_iter()
+        .map(|m| {
+            m.into_iter()
+                .flat_map(|(l, rs)| {
+                    rs.into_iter().map(move |(a, b)| Interval {
+                        t0: a as f64 * dt,
+                        t1: (b + 1) as f64 * dt,
+                        label: if l == 0 {
+                            "link 0->j (leader) dropped".to_string()
+                        } else {
+                            format!("link {l}->j dropped")
+                        },
+                    })
+                })
+                .collect()
+        })
+        .collect()
 }

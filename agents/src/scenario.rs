@@ -3,6 +3,7 @@
 
 use crate::controller::ControllerConfig;
 use crate::error::FieldError;
+use crate::faults::{FaultPlan, FaultSpec, LinkPolicy};
 use crate::fuzzy::{FuzzyBasis, MAX_RULES};
 use crate::graph::Graph;
 use crate::law::{LawKind, LawParams};
@@ -34,6 +35,9 @@ pub struct ScenarioFile {
     pub timing: TimingSpec,
     #[serde(default)]
     pub simulation: SimulationSpec,
+    /// Scheduled link faults.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<FaultSpec>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -67,6 +71,9 @@ pub struct ControllerSpec {
     pub k2: Option<f64>,
     #[serde(default)]
     pub fuzzy: FuzzySpec,
+    /// What a follower does with an in-link that delivers nothing: "hold" or "disconnect".
+    #[serde(default)]
+    pub link_policy: LinkPolicy,
 }
 
 fn default_kind() -> LawKind {
@@ -241,6 +248,7 @@ pub struct Scenario {
     pub steps: u64,
     pub timing: TimingSpec,
     pub divergence_bound: f64,
+    pub faults: FaultPlan,
 }
 
 fn positive(field: &str, v: f64) -> Result<(), FieldError> {
@@ -359,6 +367,7 @@ impl Scenario {
         positive("simulation.divergence_bound", file.simulation.divergence_bound)?;
 
         let graph = Graph::from_rows(&file.graph.adjacency, &file.graph.leader)?;
+        let faults = FaultPlan::new(&file.faults, &graph)?;
         let nf = graph.len();
         file.leader
             .validate()
@@ -417,6 +426,7 @@ impl Scenario {
             steps: t.steps(),
             timing: t.clone(),
             divergence_bound: file.simulation.divergence_bound,
+            faults,
             file,
         })
     }

@@ -178,6 +178,8 @@ pub struct RunResult {
     pub divergence: Option<Divergence>,
     /// Steps computed (K + 1 on a complete run).
     pub steps_computed: u64,
+    /// (step, follower 0-based, in-link sources that delivered nothing) for every step with any.
+    pub dropped: Vec<(u64, usize, Vec<u32>)>,
 }
 
 impl RunResult {
@@ -274,8 +276,17 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
         .map(|j| FollowerController::new(sc.controller_config(j)))
         .collect();
     let mut nbuf: Vec<Vec<f64>> = ctrls.iter().map(|c| vec![0.0; c.neighbours().len() * n]).collect();
-    let active: Vec<Vec<bool>> = ctrls.iter().map(|c| vec![true; c.neighbours().len()]).collect();
+    let mut active: Vec<Vec<bool>> = ctrls.iter().map(|c| vec![true; c.neighbours().len()]).collect();
     let mut x: Vec<f64> = sc.x0.iter().flatten().copied().collect();
+    // scheduled link faults: the states of the last max_delay steps, and what each link held
+    let faulted = !sc.faults.is_empty();
+    let max_delay = (1..=nf as u32).map(|j| sc.faults.max_delay(j)).max().unwrap_or(0);
+    let mut hist: std::collections::VecDeque<Vec<f64>> = std::collections::VecDeque::new();
+    let mut links: Vec<FaultedLinks> = ctrls
+        .iter()
+        .map(|c| FaultedLinks::new(c.neighbours().len(), n))
+        .collect();
+    let mut dropped: Vec<(u64, usize, Vec<u32>)> = Vec::new();
     let mut u = vec![0.0; nf];
     let mut x0 = [0.0; MAX_ORDER];
     let mut divergence = None;
@@ -289,15 +300,38 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
             rec.row.push(t);
             rec.row.push(x0[0]);
         }
+        if faulted {
+            hist.push_back(x.clone());
+            if hist.len() > max_delay as usize + 1 {
+                hist.pop_front();
+            }
+        }
         for j in 0..nf {
-            gather(ctrls[j].neighbours(), &x, n, &mut nbuf[j]);
+            let leader_active = if faulted {
+                links[j].apply(
+                    sc,
+                    j,
+                    k,
+                    t,
+                    &hist,
+                    ctrls[j].neighbours(),
+                    n,
+                    &mut nbuf[j],
+                    &mut active[j],
+                    &mut dropped,
+                )
+            } else {
+                gather(ctrls[j].neighbours(), &x, n, &mut nbuf[j]);
+                true
+            };
+            let leader_x: &[f64] = if faulted { &links[j].leader_x } else { &x0 };
             let xj = &x[j * n..j * n + n];
             let s = ctrls[j].step(&Inputs {
                 x: xj,
                 neighbours: &nbuf[j],
                 active: &active[j],
-                leader: &x0,
-                leader_active: true,
+                leader: leader_x,
+                leader_active,
             });
             if divergence.is_none() {
                 if let Some(reason) = check(sc.divergence_bound, xj, s) {
@@ -335,7 +369,92 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
             c.advance(dt);
         }
     }
-    finish(cols, rec.rows, &metrics, divergence, computed)
+    let mut r = finish(cols, rec.rows, &metrics, divergence, computed);
+    r.dropped = dropped;
+    r
+}
+
+/// In-process link faults of one follower: the same [`crate::faults::FaultPlan`] and link
+/// policy the follower node applies to the messages it receives.
+struct FaultedLinks {
+    held: Vec<Option<Vec<f64>>>,
+    held_leader: Option<Vec<f64>>,
+    leader_x: Vec<f64>,
+}
+
+impl FaultedLinks {
+    fn new(m: usize, n: usize) -> Self {
+        FaultedLinks {
+            held: vec![None; m],
+            held_leader: None,
+            leader_x: vec![0.0; n.max(2)],
+        }
+    }
+
+    /// Fills follower j's inputs of step k; returns whether the leader link takes part.
+    #[allow(clippy::too_many_arguments)]
+    fn apply(
+        &mut self,
+        sc: &Scenario,
+        j: usize,
+        k: u64,
+        t: f64,
+        hist: &std::collections::VecDeque<Vec<f64>>,
+        neighbours: &[(usize, f64)],
+        n: usize,
+        nbuf: &mut [f64],
+        active: &mut [bool],
+        dropped: &mut Vec<(u64, usize, Vec<u32>)>,
+    ) -> bool {
+        use crate::faults::Fate;
+        let policy = sc.file.controller.link_policy;
+        let me = j as u32 + 1;
+        let mut lost = Vec::new();
+        for (m, &(src, _)) in neighbours.iter().enumerate() {
+            match sc.faults.fate(src as u32 + 1, me, k, t) {
+                Fate::Deliver(s) => {
+                    let xs = &hist[hist.len() - 1 - (k - s) as usize][src * n..src * n + n];
+                    nbuf[m * n..m * n + n].copy_from_slice(xs);
+                    self.held[m] = Some(xs.to_vec());
+                    active[m] = true;
+                }
+                Fate::Lost => {
+                    lost.push(src as u32 + 1);
+                    match policy.fallback(self.held[m].as_deref()) {
+                        Some(v) => {
+                            nbuf[m * n..m * n + n].copy_from_slice(v);
+                            active[m] = true;
+                        }
+                        None => active[m] = false,
+                    }
+                }
+            }
+        }
+        let mut leader_active = false;
+        if sc.graph.b[j] > 0.0 {
+            match sc.faults.fate(0, me, k, t) {
+                Fate::Deliver(s) => {
+                    // the leader node's message of step s: x_0(t_s), n values
+                    let mut v = vec![0.0; n];
+                    sc.leader.state(sc.timing.t(s), &mut v);
+                    self.leader_x[..n].copy_from_slice(&v);
+                    self.held_leader = Some(v);
+                    leader_active = true;
+                }
+                Fate::Lost => {
+                    lost.push(0);
+                    if let Some(v) = policy.fallback(self.held_leader.as_deref()) {
+                        self.leader_x[..n].copy_from_slice(v);
+                        leader_active = true;
+                    }
+                }
+            }
+        }
+        if !lost.is_empty() {
+            dropped.push((k, j, lost));
+        }
+        leader_active
+    }
 }
 
 fn finish(
@@ -352,6 +471,7 @@ fn finish(
         summary,
         divergence,
         steps_computed: computed,
+        dropped: Vec::new(),
     }
 }
 

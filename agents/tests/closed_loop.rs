@@ -207,3 +207,50 @@ fn sweep_reports_every_run() {
     );
     assert!(text.contains("by initial distance from consensus"), "{text}");
 }
+
+#[test]
+fn scheduled_link_faults_and_the_link_policy() {
+    let base = ["timing.t_end=4"];
+    let clean = run(&scenario(&base));
+    let drop = |policy: &str| {
+        run(&scenario(&[
+            "timing.t_end=4",
+            "faults=[{link=\"2->3\",from=1.0,until=2.5}]",
+            &format!("controller.link_policy=\"{policy}\""),
+        ]))
+    };
+    let (hold, disc) = (drop("hold"), drop("disconnect"));
+    // follower 3 loses its only in-link: under hold it tracks a frozen y_2 (its own z_{3,1} looks
+    // small), under disconnect z_{3,1} = 0 by definition; the true error shows when the link
+    // returns at t = 2.5
+    let z31 = |r: &RunResult, t: f64| r.row((t / 1e-3).round() as usize)[2 + 2 * 9 + 2];
+    assert_eq!(z31(&clean, 0.5), z31(&hold, 0.5), "identical before the fault");
+    assert!(z31(&hold, 2.4).abs() < 16.0 / 121.0, "hold: z31 = {}", z31(&hold, 2.4));
+    assert_eq!(z31(&disc, 2.0), 0.0, "disconnect removes the only edge");
+    for r in [&hold, &disc] {
+        assert!(
+            z31(r, 2.5).abs() > 16.0 / 121.0,
+            "the error appears when the link returns: {}",
+            z31(r, 2.5)
+        );
+    }
+    assert!(hold.summary[2].settling_time_s.unwrap() > 2.5 && disc.summary[2].settling_time_s.unwrap() > 2.5);
+    // followers upstream are untouched
+    assert_eq!(hold.summary[0], clean.summary[0]);
+    assert_eq!(hold.summary[1], clean.summary[1]);
+    // every faulted step is reported: 1500 steps on one link
+    let steps: usize = hold.dropped.iter().filter(|(_, j, l)| *j == 2 && l == &vec![2]).count();
+    assert_eq!(steps, 1500);
+    // seeded loss is reproducible and about the asked fraction
+    let lossy = |seed: u64| {
+        run(&scenario(&[
+            "timing.t_end=4",
+            &format!("faults=[{{link=\"0->2\",loss=0.2,seed={seed}}}]"),
+        ]))
+    };
+    let (a, b, c) = (lossy(7), lossy(7), lossy(8));
+    assert_eq!(a.rows, b.rows);
+    assert_ne!(a.rows, c.rows);
+    let lost = a.dropped.len() as f64 / 4001.0;
+    assert!((0.17..0.23).contains(&lost), "lost fraction {lost}");
+}

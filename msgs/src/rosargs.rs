@@ -83,9 +83,11 @@ pub fn split(argv: impl IntoIterator<Item = String>) -> Result<(Vec<String>, Ros
                 | "--enable-stdout-logs"
                 | "--disable-external-lib-logs"
                 | "--enable-external-lib-logs" => {}
-                other => return Err(RosArgsError(format!(
+                other => {
+                    return Err(RosArgsError(format!(
                     "unknown ROS argument '{other}' (understood: -r/--remap, -p/--param, --params-file, --log-level)"
-                ))),
+                )))
+                }
             }
         }
     }

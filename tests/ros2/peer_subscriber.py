@@ -186,6 +186,7 @@ def main() -> int:
                 first_rx[0] = round(time.monotonic() - t_ready, 3)
     except (KeyboardInterrupt, ExternalShutdownException):
         interrupted = True
+    interrupted = interrupted or not rclpy.ok()
     t_end = time.monotonic()
     complete = not pending
     try:
@@ -201,7 +202,7 @@ def main() -> int:
         "topics": topics,
         "clock_count": topics["/clock"]["count"],
         "complete": complete,
-        "timed_out": not complete,
+        "timed_out": not complete and not interrupted,
         "missing_last_step": sorted(pending),
         "steps": K,
         "followers": args.followers,
@@ -233,6 +234,9 @@ def main() -> int:
     summary["first_step"] = {t: (e["samples"][0][0] if e["samples"] else None) for t, e in topics.items()}
     summary["out"] = args.out
     print(json.dumps(summary), flush=True)
+    if interrupted and not complete:
+        print(f"peer_subscriber: interrupted; no step {K} yet on {sorted(pending)}", file=sys.stderr)
+        return 3
     if not complete:
         print(f"peer_subscriber: timeout after {args.timeout} s; no step {K} yet on {sorted(pending)}",
               file=sys.stderr)

@@ -170,11 +170,18 @@ pub fn read_json(path: &Path) -> serde_json::Value {
 pub fn ros2_env() {
     static DONE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
     let r = DONE.get_or_init(|| {
-        let o = Command::new("bash").arg(root().join("tests/ros2/setup.sh")).output().map_err(|e| e.to_string())?;
+        let o = Command::new("bash")
+            .arg(root().join("tests/ros2/setup.sh"))
+            .output()
+            .map_err(|e| e.to_string())?;
         if o.status.success() {
             Ok(())
         } else {
-            Err(format!("{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr)))
+            Err(format!(
+                "{}\n{}",
+                String::from_utf8_lossy(&o.stdout),
+                String::from_utf8_lossy(&o.stderr)
+            ))
         }
     });
     if let Err(e) = r {
@@ -187,7 +194,10 @@ pub fn ros2_python(script_and_args: &[&str]) -> Command {
     ros2_env();
     let mut cmd = Command::new("bash");
     cmd.arg("-c")
-        .arg(format!(". '{}' && exec python3 \"$@\"", root().join("tests/ros2/env.sh").display()))
+        .arg(format!(
+            ". '{}' && exec python3 \"$@\"",
+            root().join("tests/ros2/env.sh").display()
+        ))
         .arg("python3")
         .args(script_and_args)
         .current_dir(root());

@@ -50,6 +50,10 @@ fn lockstep_equals_in_process(scenario_file: &str, sets: &[&str], limit_s: u64) 
     assert_eq!(s["run"], "distributed-lockstep");
     assert_eq!(s["distributed"]["missing_samples"], 0);
     assert_eq!(s["distributed"]["duplicates"], 0);
+    assert_eq!(
+        s["distributed"]["deadline_misses"],
+        serde_json::json!(vec![0; s["followers"].as_array().unwrap().len()])
+    );
     let sim_summary = read_json(&sim.join("summary.json"));
     assert_eq!(s["followers"], sim_summary["followers"], "same settling figures");
     for png in ["z1.png", "outputs.png", "control.png", "chi_hat.png", "filter.png"] {
@@ -197,4 +201,18 @@ fn each_follower_subscribes_exactly_to_its_in_neighbours() {
         assert_eq!(got, want, "subscribers of {topic}");
     }
     drop(groups);
+}
+
+#[test]
+fn a_faulted_lockstep_run_equals_its_in_process_twin() {
+    // 2->3 dropped on [1, 2), 20 % loss on 0->2 (seeded), 3->4 delayed by 20 steps
+    lockstep_equals_in_process(
+        "paper.toml",
+        &[
+            "faults=[{link=\"2->3\",from=1.0,until=2.0},{link=\"0->2\",loss=0.2,seed=7},{link=\"3->4\",delay_steps=20}]",
+            "controller.link_policy=\"disconnect\"",
+            "timing.t_end=3",
+        ],
+        120,
+    );
 }

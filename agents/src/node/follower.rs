@@ -5,6 +5,7 @@
 use super::params::{self, LinkPolicy};
 use super::{latency_ns, wall_ns, Rejections, StepStats};
 use crate::controller::{FollowerController, Inputs};
+use crate::faults::{Fate, FaultPlan};
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
 use mas_msgs::discovery::{wait_for_matches, Requirement};
@@ -46,6 +47,8 @@ pub struct Inbox {
     pub neigh: Vec<Channel>,
     pub leader: Option<Channel>,
     pub rejections: Rejections,
+    /// Steps of in-link history kept for delayed links.
+    pub lag: u64,
 }
 
 impl Inbox {
@@ -73,6 +76,7 @@ impl Inbox {
                 .collect(),
             leader: hears_leader.then(|| ch(topics::LEADER_AGENT, topics::LEADER_STATE.to_string())),
             rejections: Rejections::default(),
+            lag: 0,
         }
     }
 
@@ -134,20 +138,50 @@ impl Inbox {
         }
     }
 
-    /// Whether every input of step k (neighbours and leader) is buffered.
-    pub fn inputs_ready(&self, k: u64, dropped: &std::collections::BTreeSet<u32>) -> bool {
-        let ok = |c: &Channel| dropped.contains(&c.agent) || c.buf.is_ready(k);
-        self.neigh.iter().all(ok) && self.leader.as_ref().is_none_or(ok)
+    /// What this follower uses from each in-link at step k (neighbours in order, then the
+    /// leader): Some(s) = the source's step-s state (s < k when the link is delayed), None = nothing
+    /// (a scheduled loss or drop, or `dropped_links`).
+    pub fn wants(
+        &self,
+        plan: &FaultPlan,
+        me: u32,
+        k: u64,
+        t: f64,
+        dropped: &std::collections::BTreeSet<u32>,
+    ) -> Vec<Option<u64>> {
+        self.neigh
+            .iter()
+            .chain(self.leader.as_ref())
+            .map(|c| {
+                if dropped.contains(&c.agent) {
+                    return None;
+                }
+                match plan.fate(c.agent, me, k, t) {
+                    Fate::Deliver(s) => Some(s),
+                    Fate::Lost => None,
+                }
+            })
+            .collect()
     }
 
-    /// Moves every buffer past step k.
+    /// Whether every input this step wants is buffered.
+    pub fn inputs_ready(&self, wants: &[Option<u64>]) -> bool {
+        self.neigh
+            .iter()
+            .chain(self.leader.as_ref())
+            .zip(wants)
+            .all(|(c, w)| w.is_none_or(|s| c.buf.is_ready(s)))
+    }
+
+    /// Moves every buffer past step k, keeping the last `lag` steps of in-links for delays.
     pub fn advance_past(&mut self, k: u64) {
         self.meas.buf.advance_to(k + 1);
+        let keep = (k + 1).saturating_sub(self.lag);
         for c in &mut self.neigh {
-            c.buf.advance_to(k + 1);
+            c.buf.advance_to(keep);
         }
         if let Some(c) = &mut self.leader {
-            c.buf.advance_to(k + 1);
+            c.buf.advance_to(keep);
         }
     }
 }
@@ -264,6 +298,7 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>, ros: RosAr
         timing.depth as u64,
         sc.divergence_bound,
     );
+    inbox.lag = sc.faults.max_delay(agent);
     let publishers = Publishers {
         agent,
         state: &state_pub,
@@ -397,13 +432,14 @@ impl Live<'_> {
 }
 
 /// Lockstep: step k's in-neighbour and leader values into `nbuf` / `leader_x`, with `active`
-/// per link. A link that did not deliver in time counts a deadline miss and falls back per the
-/// policy; a dropped link is ignored without waiting. Returns (arrived, not arrived, leader
-/// active) with sources as agent ids.
+/// per link, as `wants` says (see [`Inbox::wants`]). A wanted state that did not arrive in time
+/// counts a deadline miss; it and an unwanted link fall back per the policy. Returns (arrived,
+/// not arrived, leader active) with sources as agent ids.
 #[allow(clippy::too_many_arguments)]
 fn gather_inputs(
     inbox: &mut Inbox,
-    links: &Links,
+    wants: &[Option<u64>],
+    policy: LinkPolicy,
     k: u64,
     n: usize,
     nbuf: &mut [f64],
@@ -412,38 +448,39 @@ fn gather_inputs(
     misses: &mut u64,
 ) -> (Vec<u32>, Vec<u32>, bool) {
     let (mut arrived, mut missing) = (Vec::new(), Vec::new());
-    let mut take = |ch: &mut Channel, missing: &mut Vec<u32>, arrived: &mut Vec<u32>| -> Option<Vec<f64>> {
-        let agent = ch.agent;
-        let ignored = links.dropped.contains(&agent);
-        let (v, fresh) = if ignored {
-            ch.buf.take(k);
-            (ch.held.as_ref().map(|(_, x)| x.as_slice()), false)
-        } else {
-            ch.take_or_hold(k)
-        };
-        if fresh {
-            arrived.push(agent);
-            return v.map(|v| v.to_vec());
-        }
-        missing.push(agent);
-        let v = links.fallback(v);
-        if !ignored {
-            *misses += 1;
-            tracing::warn!(
-                step = k,
-                from = agent,
-                "deadline: no state, {}",
-                if v.is_some() {
-                    "holding the last one"
-                } else {
-                    "link left out"
+    let mut pick =
+        |ch: &mut Channel, want: Option<u64>, missing: &mut Vec<u32>, arrived: &mut Vec<u32>| -> Option<Vec<f64>> {
+            let agent = ch.agent;
+            if let Some(s) = want {
+                if let Some(v) = ch.buf.peek(s) {
+                    let v = v.clone();
+                    ch.held = Some((s, v.clone()));
+                    arrived.push(agent);
+                    return Some(v);
                 }
-            );
-        }
-        v.map(|v| v.to_vec())
-    };
+                *misses += 1;
+            }
+            missing.push(agent);
+            let v = policy
+                .fallback(ch.held.as_ref().map(|(_, x)| x.as_slice()))
+                .map(|v| v.to_vec());
+            if want.is_some() {
+                tracing::warn!(
+                    step = k,
+                    from = agent,
+                    "deadline: no state, {}",
+                    if v.is_some() {
+                        "holding the last one"
+                    } else {
+                        "link left out"
+                    }
+                );
+            }
+            v
+        };
+    let m_count = inbox.neigh.len();
     for (m, ch) in inbox.neigh.iter_mut().enumerate() {
-        match take(ch, &mut missing, &mut arrived) {
+        match pick(ch, wants[m], &mut missing, &mut arrived) {
             Some(v) => {
                 nbuf[m * n..m * n + n].copy_from_slice(&v);
                 active[m] = true;
@@ -453,7 +490,7 @@ fn gather_inputs(
     }
     let mut leader_active = false;
     if let Some(ch) = &mut inbox.leader {
-        if let Some(v) = take(ch, &mut missing, &mut arrived) {
+        if let Some(v) = pick(ch, wants[m_count], &mut missing, &mut arrived) {
             leader_x[..n].copy_from_slice(&v);
             leader_active = true;
         }
@@ -644,7 +681,8 @@ async fn lockstep(
         let state_pub = wall_ns();
         // 2. in-neighbours and leader for step k
         let deadline = Instant::now() + timing.deadline();
-        while !inbox.inputs_ready(k, &live.links.dropped) {
+        let wants = inbox.wants(&sc.faults, p.agent, k, t, &live.links.dropped);
+        while !inbox.inputs_ready(&wants) {
             match timeout_at(deadline, merged.next()).await {
                 Ok(Some(item)) => {
                     dispatch(inbox, item, false);
@@ -656,7 +694,8 @@ async fn lockstep(
         let inputs_ready = wall_ns();
         let (act, dropped, leader_active) = gather_inputs(
             inbox,
-            &live.links,
+            &wants,
+            live.links.policy,
             k,
             n,
             &mut nbuf,
@@ -788,7 +827,7 @@ mod tests {
         assert!(!ib.offer(Src::Neigh(0), state(1, 2, vec![1e300, 0.0])), "out of bounds");
         assert!(!ib.offer(Src::Neigh(0), state(100, 2, vec![0.0, 0.0])), "too far ahead");
         assert!(!ib.offer(Src::Leader, state(0, 0, vec![0.0, 0.0])), "no leader link");
-        assert!(ib.inputs_ready(0, &Default::default()));
+        assert!(ib.inputs_ready(&ib.wants(&FaultPlan::default(), 1, 0, 0.0, &Default::default())));
         let (v, fresh) = ib.neigh[0].take_or_hold(0);
         assert_eq!((v.map(|v| v.to_vec()), fresh), (Some(vec![0.6, -0.9]), true));
         ib.advance_past(0);

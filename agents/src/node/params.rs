@@ -9,24 +9,7 @@ use ros2_client::{Context, Node, ParameterValue};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
-/// What a follower does with an in-link whose message is missing or dropped (DESIGN §4).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum LinkPolicy {
-    /// Use the last value received.
-    Hold,
-    /// Remove the edge from z_{j,1} and d_j until it returns.
-    Disconnect,
-}
-
-impl LinkPolicy {
-    pub fn parse(s: &str) -> Result<LinkPolicy, String> {
-        match s {
-            "hold" => Ok(LinkPolicy::Hold),
-            "disconnect" => Ok(LinkPolicy::Disconnect),
-            _ => Err(format!("link_policy must be \"hold\" or \"disconnect\", got \"{s}\"")),
-        }
-    }
-}
+pub use crate::faults::LinkPolicy;
 
 /// The node's fully qualified name after `-r __ns:=` and `-r __node:=` (our topic names are
 /// absolute, so, as in ROS, a namespace moves the node and not the topics).
@@ -46,7 +29,10 @@ pub fn follower_defaults(sc: &Scenario) -> Vec<(String, ParameterValue)> {
         ("omega".into(), ParameterValue::Double(c.omega)),
         ("varpi".into(), ParameterValue::Double(c.varpi)),
         ("dropped_links".into(), ParameterValue::IntegerArray(vec![])),
-        ("link_policy".into(), ParameterValue::String("hold".into())),
+        (
+            "link_policy".into(),
+            ParameterValue::String(c.link_policy.name().into()),
+        ),
     ]
 }
 

@@ -5,7 +5,6 @@
 
 use super::Rejections;
 use crate::output;
-use crate::plot::Interval;
 use crate::scenario::Scenario;
 use crate::sim::{self, Metrics, RunResult};
 use futures::stream::{select_all, StreamExt};
@@ -262,36 +261,8 @@ impl Assembler {
             summary: m.summary(true),
             divergence: None,
             steps_computed: self.last + 1,
+            dropped: self.dropped.clone(),
         }
-    }
-
-    /// Steps where follower j's in-links were dropped, as shaded intervals per link.
-    pub fn dropped_intervals(&self, dt: f64) -> Vec<Vec<Interval>> {
-        let mut per: Vec<std::collections::BTreeMap<u32, Vec<(u64, u64)>>> = vec![Default::default(); self.nf];
-        let mut sorted = self.dropped.clone();
-        sorted.sort();
-        for (k, j, links) in sorted {
-            for l in links {
-                let v = per[j].entry(l).or_default();
-                match v.last_mut() {
-                    Some((_, b)) if *b + 1 == k => *b = k,
-                    _ => v.push((k, k)),
-                }
-            }
-        }
-        per.into_iter()
-            .map(|m| {
-                m.into_iter()
-                    .flat_map(|(l, rs)| {
-                        rs.into_iter().map(move |(a, b)| Interval {
-                            t0: a as f64 * dt,
-                            t1: (b + 1) as f64 * dt,
-                            label: format!("link {l} dropped"),
-                        })
-                    })
-                    .collect()
-            })
-            .collect()
     }
 }
 
@@ -467,7 +438,7 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str, ros: mas_msgs::rosargs:
         .write(&summary_path)
         .map_err(|x| format!("cannot write {}: {x}", summary_path.display()))?;
     if res.row_count() > 1 {
-        let shaded = asm.dropped_intervals(sc.dt);
+        let shaded = crate::report::dropped_intervals(&asm.dropped, sc.followers(), sc.dt);
         if let Err(x) = crate::report::plot_run_shaded(&out, &sc, &res, &shaded, what) {
             tracing::error!("plots: {x}");
         }
@@ -510,6 +481,7 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str, ros: mas_msgs::rosargs:
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::plot::Interval;
     use mas_msgs::Time;
 
     fn sc() -> Scenario {
