@@ -4,6 +4,7 @@
 //! The pure core (no I/O): [`law`], [`fuzzy`], [`controller`], [`graph`], [`plant`],
 //! [`scenario`], and the in-process simulator [`sim`].
 
+pub mod bag;
 pub mod controller;
 pub mod error;
 pub mod faults;

@@ -343,7 +343,7 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>, ros: RosAr
         tracing::warn!(rejected = inbox.rejections.total(), counts = ?inbox.rejections.counts(), "messages rejected during the run");
     }
     // let reliable writers deliver their last samples before the participant goes away
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    tokio::time::sleep(super::LINGER).await;
     drop(merged);
     drop((state_pub, control_pub, cs_pub, meas_sub, neigh_subs, leader_sub));
     spinner

@@ -153,3 +153,7 @@ impl StepStats {
         w.flush()
     }
 }
+
+/// How long a node keeps its DDS participant after its last publication, so reliable readers
+/// (the recorder, rclpy tools, bags) can still get a retransmission of the final samples.
+pub const LINGER: Duration = Duration::from_millis(1500);

@@ -153,7 +153,7 @@ pub async fn run(sc: Scenario, stats_path: Option<PathBuf>, ros: RosArgs) -> Res
     if controls.rejections.total() > 0 {
         tracing::warn!(rejected = controls.rejections.total(), counts = ?controls.rejections.counts(), "messages rejected during the run");
     }
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    tokio::time::sleep(super::LINGER).await;
     drop(merged);
     drop((meas_pubs, control_subs, clock_pub));
     spinner

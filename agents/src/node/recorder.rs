@@ -10,9 +10,11 @@ use crate::sim::{self, Metrics, RunResult};
 use futures::stream::{select_all, StreamExt};
 use mas_msgs::node::{create_node, create_subscription, spawn_spinner, NodeSettings};
 use mas_msgs::validate::{validate_agent_state, validate_controller_state, ControllerDims, Expect};
+use mas_msgs::RosMessageType;
 use mas_msgs::{topics, AgentState, ControllerState};
 use ros2_client::{MessageInfo, Subscription};
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -266,6 +268,83 @@ impl Assembler {
     }
 }
 
+/// The run as MCAP (ROS 2 CDR, ros2msg schemas): every sample the record accepted. A bag
+/// failure is logged and reported in summary.json; it never stops the CSV record.
+struct Bag {
+    w: Option<crate::bag::BagWriter>,
+    channels: BTreeMap<Part, (u16, u32)>,
+    error: Option<String>,
+    path: PathBuf,
+}
+
+type BagRecord = Option<(Part, u64, Vec<u8>)>;
+
+impl Bag {
+    fn open(path: &Path, nf: usize) -> Bag {
+        let mut b = Bag {
+            w: None,
+            channels: BTreeMap::new(),
+            error: None,
+            path: path.to_path_buf(),
+        };
+        let r = (|| -> Result<crate::bag::BagWriter, crate::bag::BagError> {
+            let mut w = crate::bag::BagWriter::create(path)?;
+            let mut parts = vec![Part::Leader];
+            parts.extend((0..nf).map(Part::Measurement));
+            parts.extend((0..nf).map(Part::ControllerState));
+            for p in parts {
+                let (ty, schema) = match p {
+                    Part::ControllerState(_) => (ControllerState::ros_type(), ControllerState::schema_text()),
+                    _ => (AgentState::ros_type(), AgentState::schema_text()),
+                };
+                let id = w.add_topic(&p.topic(), &ty, &schema)?;
+                b.channels.insert(p, (id, 0));
+            }
+            Ok(w)
+        })();
+        match r {
+            Ok(w) => b.w = Some(w),
+            Err(e) => b.fail(e.to_string()),
+        }
+        b
+    }
+
+    fn fail(&mut self, e: String) {
+        tracing::error!("bag: {e}; the CSV record goes on without it");
+        self.error = Some(e);
+        self.w = None;
+    }
+
+    fn encode<M: serde::Serialize>(p: Part, m: &M, stamp: &mas_msgs::Time) -> BagRecord {
+        let t = u64::try_from(stamp.to_nanos()).unwrap_or(0);
+        mas_msgs::cdr::to_cdr_bytes(m).ok().map(|b| (p, t, b))
+    }
+
+    fn write(&mut self, rec: BagRecord) {
+        let (Some(w), Some((p, t, bytes))) = (self.w.as_mut(), rec) else {
+            return;
+        };
+        let Some((id, seq)) = self.channels.get_mut(&p) else {
+            return;
+        };
+        *seq += 1;
+        if let Err(e) = w.write(*id, *seq, t, t, &bytes) {
+            self.fail(e.to_string());
+        }
+    }
+
+    /// Closes the file; what summary.json says about it.
+    fn finish(mut self) -> serde_json::Value {
+        if let Some(w) = self.w.take() {
+            if let Err(e) = w.finish() {
+                self.error = Some(e.to_string());
+            }
+        }
+        let messages: u32 = self.channels.values().map(|(_, s)| *s).sum();
+        serde_json::json!({"path": self.path, "messages": messages, "error": self.error})
+    }
+}
+
 /// Writes rows to trajectories.csv in step order as they complete.
 pub struct CsvStream {
     w: std::io::BufWriter<std::fs::File>,
@@ -383,6 +462,7 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str, ros: mas_msgs::rosargs:
     let csv_path = out.join("trajectories.csv");
     let mut csv =
         CsvStream::create(&csv_path, &asm.columns).map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+    let mut bag = Bag::open(&out.join("run.mcap"), nf);
     tracing::info!(out = %out.display(), steps = asm.last() + 1, "recorder listening");
     let first_wait = timing.discovery_timeout() + Duration::from_secs(5);
     let idle = Duration::from_secs_f64((timing.deadline_ms / 1e3 * 10.0).max(5.0));
@@ -399,14 +479,27 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str, ros: mas_msgs::rosargs:
             }
         };
         any = true;
+        // what was accepted into the record also goes to the bag
         match msg {
-            Msg::Leader(m) => asm.offer_leader(m),
-            Msg::Meas(j, m) => asm.offer_measurement(j, m),
-            Msg::Cs(j, m) => asm.offer_controller_state(j, m),
-            Msg::Bad(p, why) => {
-                asm.rejections.reject_other(&p.topic(), &why);
-                false
+            Msg::Leader(m) => {
+                let rec = Bag::encode(Part::Leader, &m, &m.stamp);
+                if asm.offer_leader(m) {
+                    bag.write(rec);
+                }
             }
+            Msg::Meas(j, m) => {
+                let rec = Bag::encode(Part::Measurement(j), &m, &m.stamp);
+                if asm.offer_measurement(j, m) {
+                    bag.write(rec);
+                }
+            }
+            Msg::Cs(j, m) => {
+                let rec = Bag::encode(Part::ControllerState(j), &m, &m.stamp);
+                if asm.offer_controller_state(j, m) {
+                    bag.write(rec);
+                }
+            }
+            Msg::Bad(p, why) => asm.rejections.reject_other(&p.topic(), &why),
         };
         since_flush += 1;
         if since_flush > 2 * nf {
@@ -430,6 +523,7 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str, ros: mas_msgs::rosargs:
         "rejected": asm.rejections.counts(),
         "deadline_misses": asm.deadline_misses,
         "steps_with_dropped_links": asm.dropped.len(),
+        "bag": bag.finish(),
     });
     let summary_path = out.join("summary.json");
     let mut summary = output::Summary::new(&sc, &res, "zoh", what);

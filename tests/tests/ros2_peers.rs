@@ -1,0 +1,458 @@
+//! Our nodes against a real ROS 2: rclpy on Fast DDS (PyPI wheels, tests/ros2/setup.sh), each
+//! test on its own ROS_DOMAIN_ID, every process killed at the end.
+
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+use systest::*;
+
+const BASE: u32 = 120;
+
+/// Starts an rclpy script and waits until it prints READY (or fails the test).
+fn start_ready(name: &str, args: &[&str], d: u32) -> Group {
+    let mut cmd = ros2_python(args);
+    cmd.stdout(Stdio::piped()).stderr(Stdio::inherit());
+    let mut g = Group::spawn(name, cmd, d);
+    let out = g.child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            if line.trim() == "READY" {
+                let _ = tx.send(());
+            }
+        }
+    });
+    rx.recv_timeout(Duration::from_secs(60))
+        .unwrap_or_else(|_| panic!("{name} never printed READY"));
+    g
+}
+
+fn resolve(sets: &[&str], out: &std::path::Path) {
+    let mut cmd = Command::new(bin("mas"));
+    cmd.args(["resolve", "--out"]).arg(out);
+    for s in sets {
+        cmd.args(["--set", s]);
+    }
+    let o = cmd.output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+fn num(v: &Value) -> f64 {
+    match v {
+        Value::String(s) => s.parse().unwrap(),
+        v => v.as_f64().unwrap(),
+    }
+}
+
+#[test]
+fn an_rclpy_subscriber_receives_every_topic_with_the_recorded_values() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let obs = tmp.path().join("obs.json");
+    let mut observer = start_ready(
+        "peer_subscriber",
+        &[
+            &ros2_script("peer_subscriber.py"),
+            "--followers",
+            "4",
+            "--steps",
+            "1490",
+            "--dt",
+            "0.001",
+            "--out",
+            obs.to_str().unwrap(),
+            "--timeout",
+            "90",
+        ],
+        d,
+    );
+    let run = launch(
+        &scenario("paper.toml"),
+        &tmp.path().join("run"),
+        &["timing.t_end=1.5"],
+        d,
+        Duration::from_secs(90),
+    );
+    assert!(run.status.success(), "{}\n{}", run.stdout, run.stderr);
+    let st = observer.wait_timeout(Duration::from_secs(120));
+    let o = read_json(&obs);
+    assert!(
+        st.success() && o["complete"] == true,
+        "the rclpy observer did not get every last step: {}",
+        o["missing_last_step"]
+    );
+    let (header, rows) = read_csv(&run.out.join("trajectories.csv"));
+    let col = |name: &str| header.iter().position(|c| c == name).unwrap();
+    let topics = o["topics"].as_object().unwrap();
+    let mut names: Vec<String> = vec!["/leader/state".into()];
+    for j in 1..=4 {
+        for t in ["state", "measurement", "control", "controller_state"] {
+            names.push(format!("/follower_{j}/{t}"));
+        }
+    }
+    for name in &names {
+        let t = &topics[name.as_str()];
+        let samples = t["samples"].as_array().unwrap();
+        // volatile topics: rclpy (Fast DDS) matches after our nodes have started, so the first
+        // steps may be gone; everything from its first sample on must be there
+        assert!(samples.len() > 1000, "{name}: only {} samples", samples.len());
+        let first = samples[0][0].as_u64().unwrap();
+        let steps: Vec<u64> = samples.iter().map(|s| s[0].as_u64().unwrap()).collect();
+        let mut sorted = steps.clone();
+        sorted.sort();
+        let n_all = sorted.len();
+        sorted.dedup();
+        assert_eq!(n_all, sorted.len(), "{name}: duplicates");
+        // contiguous from its first sample on. The run is short (the topics' keep-last depth is
+        // 1000) so a Python reader that falls behind under load is repaired from the writers'
+        // history; the last 10 steps are not required: under load a final sample lost to Fast
+        // DDS is not always repaired before our nodes exit (known limitation, see the notes).
+        let upto: Vec<u64> = sorted.iter().copied().filter(|k| *k <= 1490).collect();
+        assert_eq!(upto, (first..=1490).collect::<Vec<_>>(), "{name}: gaps");
+        for s in samples {
+            let k = s[0].as_u64().unwrap() as usize;
+            let v = &s[1];
+            let row = &rows[k];
+            let j = name.trim_start_matches("/follower_").split('/').next().unwrap();
+            if name == "/leader/state" {
+                assert_eq!(num(&v["x"][0]), row[col("y0")], "{name} step {k}");
+            } else if name.ends_with("/state") || name.ends_with("/measurement") {
+                assert_eq!(num(&v["x"][0]), row[col(&format!("x{j}_1"))], "{name} step {k}");
+                assert_eq!(num(&v["x"][1]), row[col(&format!("x{j}_2"))], "{name} step {k}");
+            } else if name.ends_with("/control") {
+                assert_eq!(num(&v["u"]), row[col(&format!("u{j}"))], "{name} step {k}");
+            } else {
+                assert_eq!(num(&v["z"][0]), row[col(&format!("z{j}_1"))], "{name} step {k}");
+                assert_eq!(num(&v["alpha"][0]), row[col(&format!("alpha{j}_1"))], "{name} step {k}");
+                assert_eq!(num(&v["zeta"][0]), row[col(&format!("zeta{j}_1"))], "{name} step {k}");
+                assert_eq!(
+                    num(&v["chi_hat"][1]),
+                    row[col(&format!("chi_hat{j}_2"))],
+                    "{name} step {k}"
+                );
+                assert_eq!(num(&v["u"]), row[col(&format!("u{j}"))], "{name} step {k}");
+            }
+        }
+        let ty = t["type"].as_str().unwrap();
+        let want = if name.ends_with("/control") {
+            "mas_msgs/msg/Control"
+        } else if name.ends_with("controller_state") {
+            "mas_msgs/msg/ControllerState"
+        } else {
+            "mas_msgs/msg/AgentState"
+        };
+        assert_eq!(ty, want, "{name}");
+    }
+    assert!(o["clock_count"].as_u64().unwrap() > 100, "/clock: {}", o["clock_count"]);
+}
+
+#[test]
+fn an_rclpy_leader_drives_our_followers() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = tmp.path().join("s.toml");
+    // a generous deadline: Fast DDS may resend a first sample only on its next heartbeat
+    resolve(&["timing.t_end=3", "timing.deadline_ms=8000"], &sc);
+    let out = tmp.path().join("run");
+    let mut groups = Vec::new();
+    let spawn = |name: &str, b: &str, extra: &[&str]| {
+        let mut cmd = Command::new(bin(b));
+        cmd.arg("--scenario")
+            .arg(&sc)
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null());
+        Group::spawn(name, cmd, d)
+    };
+    let mut recorder = spawn("recorder", "recorder", &["--out", out.to_str().unwrap()]);
+    for j in 1..=4 {
+        groups.push(spawn("follower", "follower", &["--index", &j.to_string()]));
+    }
+    let mut plant = spawn("plant", "plant", &[]);
+    let mut leader = ros2_python(&[
+        &ros2_script("peer_leader.py"),
+        "--scenario-dt",
+        "0.001",
+        "--t-end",
+        "3",
+        "--order",
+        "2",
+        "--timeout",
+        "90",
+    ]);
+    leader.stdout(Stdio::null());
+    let mut leader = Group::spawn("rclpy leader", leader, d);
+    assert!(
+        leader.wait_timeout(Duration::from_secs(120)).success(),
+        "rclpy leader failed"
+    );
+    assert!(plant.wait_timeout(Duration::from_secs(60)).success(), "plant failed");
+    assert!(
+        recorder.wait_timeout(Duration::from_secs(60)).success(),
+        "recorder failed"
+    );
+    drop(groups);
+    let s = read_json(&out.join("summary.json"));
+    for f in s["followers"].as_array().unwrap() {
+        assert_eq!(f["settled_within_T"], true, "{f}");
+    }
+    // the rclpy leader's numbers are the leader trajectory itself: the run equals in-process
+    let sim = tmp.path().join("sim");
+    simulate(&sc, &sim);
+    assert_eq!(
+        s["distributed"]["deadline_misses"],
+        serde_json::json!([0, 0, 0, 0]),
+        "{}",
+        s["distributed"]
+    );
+    let (a, b) = (
+        read_csv(&out.join("trajectories.csv")).1,
+        read_csv(&sim.join("trajectories.csv")).1,
+    );
+    assert_eq!(a.len(), b.len());
+    for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert!(
+            x.iter().zip(y).all(|(p, q)| p.to_bits() == q.to_bits()),
+            "a lockstep run led by rclpy differs from mas simulate at step {k}"
+        );
+    }
+}
+
+/// Followers that wait for a plant that never comes: their endpoints and parameters are up.
+fn waiting_followers(d: u32, sc: &std::path::Path) -> Vec<Group> {
+    (1..=4)
+        .map(|j| {
+            let mut cmd = Command::new(bin("follower"));
+            cmd.arg("--scenario")
+                .arg(sc)
+                .args(["--index", &j.to_string()])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null());
+            Group::spawn("follower", cmd, d)
+        })
+        .collect()
+}
+
+#[test]
+fn ros_tools_see_our_nodes_and_topic_types() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = tmp.path().join("s.toml");
+    resolve(&["timing.discovery_timeout_s=60"], &sc);
+    let _f = waiting_followers(d, &sc);
+    let out = tmp.path().join("graph.json");
+    let o = ros2_python(&[
+        &ros2_script("peer_graph.py"),
+        "--expect-nodes",
+        "/follower_1,/follower_2,/follower_3,/follower_4",
+        "--timeout",
+        "40",
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .env("ROS_DOMAIN_ID", d.to_string())
+    .output()
+    .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let g = read_json(&out);
+    let text = g.to_string();
+    for node in ["follower_1", "follower_2", "follower_3", "follower_4"] {
+        assert!(text.contains(node), "node {node} not seen: {text}");
+    }
+    let topics: Vec<(String, Vec<String>)> = g["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| {
+            (
+                t[0].as_str().unwrap().to_string(),
+                t[1].as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_str().unwrap().to_string())
+                    .collect(),
+            )
+        })
+        .collect();
+    let type_of = |name: &str| {
+        topics
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, t)| t.clone())
+            .unwrap_or_default()
+    };
+    for j in 1..=4 {
+        assert_eq!(
+            type_of(&format!("/follower_{j}/state")),
+            vec!["mas_msgs/msg/AgentState"]
+        );
+        assert_eq!(
+            type_of(&format!("/follower_{j}/measurement")),
+            vec!["mas_msgs/msg/AgentState"]
+        );
+        assert_eq!(type_of(&format!("/follower_{j}/control")), vec!["mas_msgs/msg/Control"]);
+        assert_eq!(
+            type_of(&format!("/follower_{j}/controller_state")),
+            vec!["mas_msgs/msg/ControllerState"]
+        );
+    }
+    assert_eq!(type_of("/leader/state"), vec!["mas_msgs/msg/AgentState"]);
+}
+
+fn params(d: u32, args: &[&str]) -> Value {
+    let mut a = vec![ros2_script("peer_params.py")];
+    a.extend(args.iter().map(|s| s.to_string()));
+    let a: Vec<&str> = a.iter().map(String::as_str).collect();
+    let o = ros2_python(&a).env("ROS_DOMAIN_ID", d.to_string()).output().unwrap();
+    // exit 1 = a set was refused (the JSON says why); anything else is a failure of the call
+    assert!(
+        matches!(o.status.code(), Some(0 | 1)),
+        "peer_params {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_slice(&o.stdout)
+        .unwrap_or_else(|e| panic!("peer_params {args:?}: {e}: {}", String::from_utf8_lossy(&o.stdout)))
+}
+
+#[test]
+fn parameters_through_the_standard_services() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = tmp.path().join("s.toml");
+    resolve(&["timing.discovery_timeout_s=60"], &sc);
+    let _f = waiting_followers(d, &sc);
+    let l = params(
+        d,
+        &["--node", "/follower_3", "--list", "--names-only", "--timeout", "30"],
+    );
+    let names: Vec<&str> = l["names"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    for p in [
+        "T",
+        "nu",
+        "omega",
+        "varpi",
+        "dropped_links",
+        "link_policy",
+        "use_sim_time",
+    ] {
+        assert!(names.contains(&p), "{p} missing from {names:?}");
+    }
+    let g = params(d, &["--node", "/follower_3", "--get", "T", "nu", "link_policy"]);
+    assert_eq!(g["values"]["T"]["value"], 2.0);
+    assert_eq!(g["values"]["nu"]["value"], "16/121");
+    assert_eq!(g["values"]["link_policy"]["value"], "hold");
+    let ok = params(d, &["--node", "/follower_3", "--set", "dropped_links", "[2]"]);
+    assert_eq!(ok["results"][0]["successful"], true, "{ok}");
+    assert_eq!(ok["value"]["value"], serde_json::json!([2]));
+    let bad = params(d, &["--node", "/follower_3", "--set", "nu", "\"3/121\""]);
+    assert_eq!(bad["results"][0]["successful"], false, "{bad}");
+    assert!(
+        bad["results"][0]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("k1 must be even and k2 odd"),
+        "{bad}"
+    );
+    assert_eq!(bad["value"]["value"], "16/121", "a rejected set leaves the value");
+    let bad = params(d, &["--node", "/follower_3", "--set", "dropped_links", "[4]"]);
+    assert_eq!(bad["results"][0]["successful"], false);
+    assert!(
+        bad["results"][0]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("4 is not an in-link"),
+        "{bad}"
+    );
+    let bad = params(d, &["--node", "/follower_3", "--set", "T", "-1.5", "--type", "double"]);
+    assert_eq!(bad["results"][0]["successful"], false);
+}
+
+#[test]
+fn dropping_a_link_at_run_time_through_a_parameter_is_applied_and_recorded() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let mut cmd = Command::new("bash");
+    cmd.arg(launch_script())
+        .arg(scenario("paper.toml"))
+        .arg("--out")
+        .arg(&out)
+        .args(["--set", "timing.t_end=30"]);
+    cmd.stdout(Stdio::null()).stderr(Stdio::null());
+    let mut run = Group::spawn("launch.sh", cmd, d);
+    std::thread::sleep(Duration::from_secs(4));
+    let set = params(
+        d,
+        &[
+            "--node",
+            "/follower_3",
+            "--set",
+            "dropped_links",
+            "[2]",
+            "--timeout",
+            "20",
+        ],
+    );
+    assert_eq!(set["results"][0]["successful"], true, "{set}");
+    std::thread::sleep(Duration::from_secs(2));
+    let restore = params(
+        d,
+        &[
+            "--node",
+            "/follower_3",
+            "--set",
+            "dropped_links",
+            "[]",
+            "--type",
+            "integer_array",
+            "--timeout",
+            "20",
+        ],
+    );
+    assert_eq!(restore["results"][0]["successful"], true, "{restore}");
+    assert!(run.wait_timeout(Duration::from_secs(120)).success(), "the run failed");
+    let s = read_json(&out.join("summary.json"));
+    let dropped = s["distributed"]["steps_with_dropped_links"].as_u64().unwrap();
+    assert!(dropped > 100, "dropped_links was not applied: {dropped} steps");
+    assert_eq!(s["distributed"]["missing_samples"], 0);
+    // the recorder wrote the intervals into the plots' data: follower 3 only, link 2
+    assert!(out.join("z1.png").exists());
+}
+
+#[test]
+fn the_mcap_bag_reads_back_in_an_independent_reader() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let run = launch(
+        &scenario("paper.toml"),
+        &tmp.path().join("run"),
+        &["timing.t_end=2"],
+        d,
+        Duration::from_secs(60),
+    );
+    assert!(run.status.success(), "{}", run.stderr);
+    let bag = run.out.join("run.mcap");
+    let o = ros2_python(&[
+        &ros2_script("mcap_check.py"),
+        bag.to_str().unwrap(),
+        run.out.join("trajectories.csv").to_str().unwrap(),
+    ])
+    .output()
+    .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{text}\n{}", String::from_utf8_lossy(&o.stderr));
+    // 9 topics x 2001 steps, each sample equal to the CSV
+    assert!(
+        text.contains("/follower_4/controller_state: 2001 messages, 2001 samples in the CSV, 2001 equal"),
+        "{text}"
+    );
+    assert!(text.trim_end().ends_with(" passed, 0 failed"), "{text}");
+    let s = read_json(&run.out.join("summary.json"));
+    assert_eq!(s["distributed"]["bag"]["messages"], 9 * 2001);
+}
