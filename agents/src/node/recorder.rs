@@ -639,13 +639,13 @@ mod tests {
             }]
         );
         assert_eq!(a.deadline_misses, vec![3, 3, 3, 3]);
-        let sh = a.dropped_intervals(0.001);
+        let sh = crate::report::dropped_intervals(&a.dropped, 4, 0.001);
         assert_eq!(
             sh[0],
             vec![Interval {
                 t0: 0.001,
                 t1: 0.002,
-                label: "link 2 dropped".into()
+                label: "link 2->j dropped".into()
             }]
         );
         let dir = tempfile::tempdir().unwrap();
