@@ -664,7 +664,7 @@ mod tests {
         let m = message(&["controller.gain=3"]);
         assert_eq!(
             m,
-            "scenario paper (built-in): controller.gain: unknown field `gain`, expected one of `kind`, `T`, `nu`, `omega`, `varpi`, `k2`, `fuzzy`"
+            "scenario paper (built-in): controller.gain: unknown field `gain`, expected one of `kind`, `T`, `nu`, `omega`, `varpi`, `k2`, `fuzzy`, `link_policy`"
         );
         let m = message(&["timng.dt=3"]);
         assert!(m.contains("unknown field `timng`"), "{m}");
