@@ -261,6 +261,19 @@ impl<'a> Recorder<'a> {
         }
     }
 
+    /// Keeps the row of step k (if recorded) and reports progress.
+    #[inline]
+    fn commit(&mut self, k: u64, record: bool) {
+        if record {
+            self.rows.extend_from_slice(&self.row);
+        }
+        if let Some(p) = self.progress {
+            if k.is_multiple_of(self.progress_every) {
+                p(k);
+            }
+        }
+    }
+
     #[inline]
     fn wants(&self, k: u64) -> bool {
         self.every != 0 && k.is_multiple_of(self.every)
@@ -353,14 +366,7 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
             break;
         }
         computed = k + 1;
-        if record {
-            rec.rows.extend_from_slice(&rec.row);
-        }
-        if let Some(p) = rec.progress {
-            if k % rec.progress_every == 0 {
-                p(k);
-            }
-        }
+        rec.commit(k, record);
         if k == sc.steps {
             break;
         }
@@ -601,14 +607,7 @@ fn run_coupled(sc: &Scenario, opts: &RunOptions) -> RunResult {
             break;
         }
         computed = k + 1;
-        if record {
-            rec.rows.extend_from_slice(&rec.row);
-        }
-        if let Some(p) = rec.progress {
-            if k % rec.progress_every == 0 {
-                p(k);
-            }
-        }
+        rec.commit(k, record);
         if k == sc.steps {
             break;
         }

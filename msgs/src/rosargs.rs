@@ -208,6 +208,15 @@ pub fn parse_params_file(text: &str) -> Result<Vec<(String, ParameterValue)>, St
     Ok(out)
 }
 
+/// [`split`] of this process's arguments; on a bad ROS argument prints it and exits with
+/// status 2 (the convention of every binary here).
+pub fn from_env_or_exit() -> (Vec<String>, RosArgs) {
+    split(std::env::args()).unwrap_or_else(|e| {
+        eprintln!("error: {e}");
+        std::process::exit(2)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -25,13 +25,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let (argv, ros) = match mas_msgs::rosargs::split(std::env::args()) {
-        Ok(v) => v,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::from(2);
-        }
-    };
+    let (argv, ros) = mas_msgs::rosargs::from_env_or_exit();
     let args = Args::parse_from(argv);
     mas_msgs::node::init_tracing("follower");
     let sc = match node::load_scenario(&args.scenario) {
