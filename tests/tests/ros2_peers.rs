@@ -489,3 +489,54 @@ fn the_mcap_bag_reads_back_in_an_independent_reader() {
     let s = read_json(&run.out.join("summary.json"));
     assert_eq!(s["distributed"]["bag"]["messages"], 9 * 2001);
 }
+
+#[test]
+fn our_leader_follows_a_clock_published_by_rclpy() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = tmp.path().join("s.toml");
+    resolve(&["timing.t_end=0.5"], &sc);
+    let mut cmd = Command::new(bin("leader"));
+    cmd.arg("--scenario")
+        .arg(&sc)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
+    let mut leader = Group::spawn("leader", cmd, d);
+    let out = tmp.path().join("clock.json");
+    let mut peer = ros2_python(&[
+        &ros2_script("peer_clock.py"),
+        "--dt",
+        "0.001",
+        "--steps",
+        "500",
+        "--timeout",
+        "60",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    peer.stdout(Stdio::null());
+    let mut peer = Group::spawn("rclpy clock", peer, d);
+    let st = peer.wait_timeout(Duration::from_secs(90));
+    assert!(
+        leader.wait_timeout(Duration::from_secs(60)).success(),
+        "our leader did not finish on the rclpy clock"
+    );
+    let o = read_json(&out);
+    assert!(st.success(), "step 500 never arrived: {}", o["complete"]);
+    let got = o["received"].as_object().unwrap();
+    assert!(got.len() >= 400, "only {} of 501 leader states", got.len());
+    // our leader never runs more than its window (2 clock periods + 2 = 22 steps) ahead
+    assert!(
+        o["ahead"].as_u64().unwrap() <= 22 + 10,
+        "ran {} steps ahead of the clock",
+        o["ahead"]
+    );
+    let tr = leader::Trajectory::default();
+    for (k, x) in got {
+        let k: u64 = k.parse().unwrap();
+        let mut want = [0.0; 2];
+        tr.state(k as f64 * 1e-3, &mut want);
+        assert_eq!(num(&x[0]), want[0], "y0 at step {k}");
+        assert_eq!(num(&x[1]), want[1], "y0' at step {k}");
+    }
+}
