@@ -354,30 +354,10 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>, ros: RosAr
 }
 
 /// Link faults in force: sources to ignore and the policy for missing or ignored links.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct Links {
     pub dropped: std::collections::BTreeSet<u32>,
     pub policy: LinkPolicy,
-}
-
-impl Default for Links {
-    fn default() -> Self {
-        Links {
-            dropped: Default::default(),
-            policy: LinkPolicy::Hold,
-        }
-    }
-}
-
-impl Links {
-    /// What a link that did not deliver contributes: the held value under `hold`, nothing (the
-    /// edge leaves z_{j,1} and d_j) under `disconnect` or when nothing was ever received.
-    pub fn fallback<'a>(&self, held: Option<&'a [f64]>) -> Option<&'a [f64]> {
-        match self.policy {
-            LinkPolicy::Hold => held,
-            LinkPolicy::Disconnect => None,
-        }
-    }
 }
 
 /// Parameters that apply while the node runs (set through the rcl_interfaces services).
@@ -513,7 +493,7 @@ fn latest_inputs(
     let mut pick = |ch: &Channel| -> Option<Vec<f64>> {
         let held = ch.held.as_ref();
         let v = if links.dropped.contains(&ch.agent) {
-            links.fallback(held.map(|(_, x)| x.as_slice()))
+            links.policy.fallback(held.map(|(_, x)| x.as_slice()))
         } else {
             held.map(|(_, x)| x.as_slice())
         };
@@ -717,12 +697,7 @@ async fn lockstep(
         stats.push(&[k as i64, meas_recv, state_pub, inputs_ready, control_pub]);
     }
     tracing::info!(steps = last + 1, deadline_misses = misses, "follower done");
-    if let Some(path) = stats_path {
-        stats
-            .write(&path)
-            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-    }
-    Ok(())
+    stats.write_to(stats_path.as_deref())
 }
 
 async fn realtime(
@@ -790,12 +765,7 @@ async fn realtime(
         }
     }
     tracing::info!(last_step = ?prev, "follower done (real time)");
-    if let Some(path) = stats_path {
-        stats
-            .write(&path)
-            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-    }
-    Ok(())
+    stats.write_to(stats_path.as_deref())
 }
 
 #[cfg(test)]

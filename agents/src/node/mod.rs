@@ -142,6 +142,14 @@ impl StepStats {
         self.rows.extend_from_slice(values);
     }
 
+    /// Writes to `path` if one was asked for (`--stats`); the error names the file.
+    pub fn write_to(&self, path: Option<&Path>) -> Result<(), String> {
+        match path {
+            Some(p) => self.write(p).map_err(|e| format!("cannot write {}: {e}", p.display())),
+            None => Ok(()),
+        }
+    }
+
     pub fn write(&self, path: &Path) -> std::io::Result<()> {
         use std::io::Write;
         let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);

@@ -292,12 +292,7 @@ async fn lockstep(
         live.model.rk4_step_all(timing.t(k), timing.dt, &mut x, &u);
     }
     tracing::info!(steps = last + 1, deadline_misses = ?misses, "plant done");
-    if let Some(path) = stats_path {
-        stats
-            .write(&path)
-            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
-    }
-    Ok(())
+    stats.write_to(stats_path.as_deref())
 }
 
 async fn realtime(
@@ -367,8 +362,7 @@ async fn realtime(
         for l in &latencies {
             s.push(&[*l]);
         }
-        s.write(&path)
-            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        s.write_to(Some(&path))?;
         let pj =
             |p: Option<[f64; 4]>| p.map(|p| serde_json::json!({"p50": p[0], "p90": p[1], "p99": p[2], "max": p[3]}));
         let summary = serde_json::json!({
