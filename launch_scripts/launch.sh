@@ -4,32 +4,44 @@
 # Stops all of them when any fails or on Ctrl-C; exits non-zero if a node failed.
 #
 # Usage: launch_scripts/launch.sh SCENARIO [--out DIR] [--set KEY=VALUE ...] [--stats]
+#                                 [--restart] [--restart-delay SECONDS]
 #   --out DIR    where the recorder writes the report (default results/<UTC timestamp>)
 #   --set K=V    scenario overrides, as for `mas simulate`
 #   --stats      nodes write per-step timing CSVs under DIR/stats (used by the benchmark)
-# Binaries come from $MAS_BIN (default target/release of this checkout; build them first with
-# `cargo build --release`).
+#   --restart    a leader, follower or recorder killed by a signal (kill -9, a crash) is started
+#                again after --restart-delay seconds (default 1), or, if DIR/run/NAME.hold
+#                exists, once it is removed (launch_scripts/kill_agent.sh). A restarted follower
+#                or leader joins at the current step; a restarted recorder resumes its record.
+#                The plant is the clock: if it dies the run ends.
+# DIR/run holds NAME.pid (current pid), step (the plant's step, every /clock period) and
+# events.log (starts, exits, restarts, with the step). Binaries come from $MAS_BIN (default
+# target/release of this checkout; build them first with `cargo build --release`).
 set -uo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 bin=${MAS_BIN:-$root/target/release}
-usage() { sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,19p' "$0" | sed 's/^# \{0,1\}//'; }
 [ $# -ge 1 ] || { usage >&2; exit 2; }
 case "$1" in -h|--help) usage; exit 0 ;; esac
 scenario=$1; shift
 out="results/$(date -u +%Y%m%d-%H%M%S)"
-sets=(); stats=0
+sets=(); stats=0; restart=0; delay=1
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) out="${2:?--out needs a directory}"; shift 2 ;;
     --set) sets+=(--set "${2:?--set needs KEY=VALUE}"); shift 2 ;;
     --stats) stats=1; shift ;;
+    --restart) restart=1; shift ;;
+    --restart-delay)
+      delay="${2:?--restart-delay needs seconds}"; shift 2
+      [[ "$delay" =~ ^[0-9]+([.][0-9]+)?$ ]] || { echo "launch.sh: --restart-delay: expected seconds >= 0, got '$delay'" >&2; exit 2; } ;;
     *) echo "launch.sh: unknown argument '$1'" >&2; usage >&2; exit 2 ;;
   esac
 done
 for b in mas leader follower plant recorder; do
   [ -x "$bin/$b" ] || { echo "launch.sh: $bin/$b not found: run 'cargo build --release' first" >&2; exit 2; }
 done
-mkdir -p "$out/logs" || exit 2
+mkdir -p "$out/logs" "$out/run" || exit 2
+rm -f "$out/run/"*.hold "$out/run/step"
 resolved="$out/scenario.toml"
 "$bin/mas" resolve --scenario "$scenario" "${sets[@]}" --out "$resolved" || exit 2
 followers=$("$bin/mas" info --scenario "$resolved" | sed -n 's/^followers=//p')
@@ -38,39 +50,67 @@ export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-0}
 [ "$stats" = 1 ] && mkdir -p "$out/stats"
 statarg() { [ "$stats" = 1 ] && echo "--stats=$out/stats/$1.csv"; }
 
-declare -A name_of=()
-pids=()
+declare -A name_of=() cmd_of=() pid_of=()
+step_now() { cat "$out/run/step" 2>/dev/null || echo "-"; }
+event() { echo "$(date -u +%H:%M:%S.%3N) step=$(step_now) $*" >>"$out/run/events.log"; }
 start() { # name, command...
   local name=$1; shift
-  "$@" >"$out/logs/$name.out" 2>"$out/logs/$name.log" &
-  pids+=($!); name_of[$!]=$name
+  cmd_of[$name]="$*"
+  "$@" >>"$out/logs/$name.out" 2>>"$out/logs/$name.log" &
+  local p=$!
+  name_of[$p]=$name; pid_of[$name]=$p
+  echo "$p" >"$out/run/$name.pid"
+  event "start $name pid=$p"
 }
 stop_all() {
-  for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null; done
+  for p in "${pid_of[@]}"; do kill -TERM "$p" 2>/dev/null; done
   sleep 0.5
-  for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null; done
+  for p in "${pid_of[@]}"; do kill -KILL "$p" 2>/dev/null; done
   wait 2>/dev/null
 }
 trap 'echo "launch.sh: interrupted, stopping all nodes" >&2; stop_all; exit 130' INT TERM
 
+: >"$out/run/events.log"
 start recorder "$bin/recorder" --scenario "$resolved" --out "$out"
 start leader "$bin/leader" --scenario "$resolved"
 for j in $(seq 1 "$followers"); do
   start "follower_$j" "$bin/follower" --scenario "$resolved" --index "$j" $(statarg "follower_$j")
 done
-start plant "$bin/plant" --scenario "$resolved" $(statarg plant)
+start plant "$bin/plant" --scenario "$resolved" --progress "$out/run/step" $(statarg plant)
 echo "launch.sh: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $((followers + 3)) processes, logs in $out/logs" >&2
 
 status=0
-left=${#pids[@]}
-while [ "$left" -gt 0 ]; do
+while [ "${#pid_of[@]}" -gt 0 ]; do
   wait -n -p done_pid; rc=$?
   [ -n "${done_pid:-}" ] || break
-  left=$((left - 1))
-  if [ "$rc" -ne 0 ]; then
-    echo "launch.sh: ${name_of[$done_pid]} failed (exit $rc), stopping the others; see $out/logs/${name_of[$done_pid]}.log:" >&2
-    tail -n 5 "$out/logs/${name_of[$done_pid]}.log" >&2
-    status=1
+  name=${name_of[$done_pid]}
+  unset "pid_of[$name]"
+  event "exit $name pid=$done_pid rc=$rc"
+  [ "$rc" -eq 0 ] && continue
+  # killed by a signal (rc > 128) or a Rust panic (101): restartable; 1-3 are the node's verdict
+  if [ "$restart" = 1 ] && [ "$name" != plant ] && { [ "$rc" -gt 128 ] || [ "$rc" -eq 101 ]; } &&
+     [ -n "${pid_of[plant]:-}" ]; then
+    echo "launch.sh: $name died (exit $rc) at step $(step_now); restarting it" >&2
+    if [ -e "$out/run/$name.hold" ]; then
+      event "hold $name"
+      while [ -e "$out/run/$name.hold" ] && [ -n "${pid_of[plant]:-}" ] && kill -0 "${pid_of[plant]}" 2>/dev/null; do
+        sleep 0.02
+      done
+    else
+      sleep "$delay"
+    fi
+    cmd=${cmd_of[$name]}
+    [ "$name" = recorder ] && cmd="$cmd --resume"
+    # shellcheck disable=SC2086 # the stored command is word-split on purpose (paths have no spaces)
+    start "$name" $cmd
+    event "restart $name"
+    continue
+  fi
+  echo "launch.sh: $name failed (exit $rc); see $out/logs/$name.log:" >&2
+  tail -n 5 "$out/logs/$name.log" >&2
+  status=1
+  if [ "$restart" = 0 ] || [ "$name" = plant ]; then
+    echo "launch.sh: stopping the others" >&2
     stop_all
     break
   fi

@@ -111,3 +111,91 @@ pub fn dropped_intervals(dropped: &[(u64, usize, Vec<u32>)], followers: usize, d
         })
         .collect()
 }
+
+/// One run of a comparison: its name and its summary.json.
+pub struct Case {
+    pub name: String,
+    pub summary: serde_json::Value,
+}
+
+/// A markdown table comparing runs (the fault study): settling, worst error after T, deadline
+/// misses, missing samples and rejections per case. Errors name the case and the field.
+pub fn compare_table(cases: &[Case]) -> Result<String, String> {
+    let mut out = String::from(
+        "| case | all settled within T | worst t_s [s] | t_s per follower [s] | max abs z1 on [T, t_end] (follower) \
+         | deadline misses per follower | missing samples | rejected messages |\n\
+         |---|---|---|---|---|---|---|---|\n",
+    );
+    for c in cases {
+        let s = &c.summary;
+        let field = |k: &str| s.get(k).ok_or_else(|| format!("case {}: summary.json has no \"{k}\"", c.name));
+        let followers = field("followers")?
+            .as_array()
+            .ok_or_else(|| format!("case {}: \"followers\" is not an array", c.name))?;
+        let num = |f: &serde_json::Value, k: &str| -> Option<f64> { f.get(k).and_then(|v| v.as_f64()) };
+        let ts: Vec<String> = followers
+            .iter()
+            .map(|f| num(f, "settling_time_s").map_or("never".into(), |v| format!("{v:.3}")))
+            .collect();
+        let (worst_z, worst_j) = followers
+            .iter()
+            .enumerate()
+            .filter_map(|(j, f)| num(f, "max_abs_z1_after_T").map(|v| (v, j + 1)))
+            .fold((f64::NAN, 0), |a, b| if a.0.is_nan() || b.0 > a.0 { b } else { a });
+        let all = field("all_settled_within_T")?.as_bool().unwrap_or(false);
+        let worst_ts = s
+            .get("worst_settling_time_s")
+            .and_then(|v| v.as_f64())
+            .map_or("never".into(), |v| format!("{v:.3}"));
+        let d = s.get("distributed").filter(|d| !d.is_null());
+        let misses = d
+            .and_then(|d| d.get("deadline_misses"))
+            .and_then(|v| v.as_array())
+            .map_or("-".into(), |a| {
+                a.iter().map(|v| v.as_u64().unwrap_or(0).to_string()).collect::<Vec<_>>().join(" / ")
+            });
+        let missing = d
+            .and_then(|d| d.get("missing_samples"))
+            .and_then(|v| v.as_u64())
+            .map_or("-".into(), |v| v.to_string());
+        let rejected = d
+            .and_then(|d| d.get("rejected"))
+            .and_then(|v| v.as_object())
+            .map_or("-".into(), |m| m.values().filter_map(|v| v.as_u64()).sum::<u64>().to_string());
+        out.push_str(&format!(
+            "| {} | {} | {worst_ts} | {} | {} | {misses} | {missing} | {rejected} |\n",
+            c.name,
+            if all { "yes" } else { "no" },
+            ts.join(" / "),
+            if worst_z.is_nan() { "-".to_string() } else { format!("{worst_z:.4} ({worst_j})") },
+        ));
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod compare_tests {
+    use super::*;
+
+    #[test]
+    fn the_table_has_one_row_per_case_with_the_numbers() {
+        let s = serde_json::json!({
+            "all_settled_within_T": false,
+            "worst_settling_time_s": 5.309,
+            "followers": [
+                {"settling_time_s": 0.16, "max_abs_z1_after_T": 0.0099},
+                {"settling_time_s": 5.309, "max_abs_z1_after_T": 0.405},
+                {"settling_time_s": null, "max_abs_z1_after_T": 0.2}
+            ],
+            "distributed": {"deadline_misses": [0, 3, 1], "missing_samples": 1216, "rejected": {"a": 2, "b": 5}}
+        });
+        let t = compare_table(&[Case { name: "crash3".into(), summary: s }]).unwrap();
+        let row = t.lines().nth(2).unwrap();
+        assert_eq!(
+            row,
+            "| crash3 | no | 5.309 | 0.160 / 5.309 / never | 0.4050 (2) | 0 / 3 / 1 | 1216 | 7 |"
+        );
+        let e = compare_table(&[Case { name: "x".into(), summary: serde_json::json!({}) }]).unwrap_err();
+        assert_eq!(e, "case x: summary.json has no \"followers\"");
+    }
+}

@@ -121,26 +121,35 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
         }
         Ok(())
     };
-    if timing.mode == Mode::Lockstep {
-        publish_up_to(window, &mut next)?;
-    }
     // Silence for this long means the plant is gone.
     let idle = Duration::from_secs_f64((timing.deadline_ms / 1e3 * 20.0).max(5.0));
     let mut clock_step = 0u64;
+    // A restarted leader joins where the run is: a first /clock beyond the window says so. A
+    // fresh run's plant waits at step 0 for us, so a first /clock (or none within `sniff`) at or
+    // before the window means: start at step 0.
+    let sniff = Duration::from_millis(100);
+    let mut started = false;
     {
         let stream = clock.async_stream();
         futures::pin_mut!(stream);
         while clock_step < last {
             // the plant may still be discovering its own peers before its first /clock
-            let wait = if clock_step == 0 {
-                idle + timing.discovery_timeout()
-            } else {
+            let wait = if started {
                 idle
+            } else {
+                sniff
             };
             match tokio::time::timeout(wait, stream.next()).await {
                 Ok(Some(Ok((c, _)))) => {
                     let t = c.clock.to_secs_f64();
                     clock_step = clock_step.max(timing.step_at(t));
+                    if !started {
+                        started = true;
+                        if clock_step > window {
+                            next = clock_step;
+                            tracing::warn!(step = clock_step, t, "joined the run at step {clock_step}");
+                        }
+                    }
                     match timing.mode {
                         Mode::Lockstep => publish_up_to(clock_step + window, &mut next)?,
                         // every step up to the clock (a best-effort /clock may skip ticks)
@@ -149,6 +158,31 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
                 }
                 Ok(Some(Err(e))) => tracing::warn!("bad /clock sample: {e:?}"),
                 Ok(None) => break,
+                Err(_) if !started => {
+                    started = true;
+                    if timing.mode == Mode::Lockstep {
+                        publish_up_to(window, &mut next)?;
+                    }
+                    // now wait for the plant's first /clock (it may still be discovering)
+                    match tokio::time::timeout(idle + timing.discovery_timeout(), stream.next()).await {
+                        Ok(Some(Ok((c, _)))) => {
+                            clock_step = clock_step.max(timing.step_at(c.clock.to_secs_f64()));
+                            match timing.mode {
+                                Mode::Lockstep => publish_up_to(clock_step + window, &mut next)?,
+                                Mode::Realtime => publish_up_to(clock_step, &mut next)?,
+                            }
+                        }
+                        Ok(Some(Err(e))) => tracing::warn!("bad /clock sample: {e:?}"),
+                        Ok(None) => break,
+                        Err(_) => {
+                            return Err(format!(
+                                "no /clock from {} for {:.1} s after start-up",
+                                topics::PLANT_NODE,
+                                (idle + timing.discovery_timeout()).as_secs_f64()
+                            ))
+                        }
+                    }
+                }
                 Err(_) => {
                     return Err(format!(
                         "no /clock from {} for {:.1} s (last sim time step {clock_step} of {last})",

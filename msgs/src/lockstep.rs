@@ -184,9 +184,87 @@ impl<T> StepBuffer<T> {
     }
 }
 
+/// Lockstep liveness of one source (DESIGN §4: never deadlock on a dead process). After
+/// `absent_after` deadline misses in a row the source is absent: the receiver stops waiting for
+/// it (it still takes what arrives) until any valid message from it arrives again.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Liveness {
+    absent_after: u32,
+    in_row: u32,
+    absent: bool,
+    /// Times the source went absent.
+    pub outages: u32,
+}
+
+/// What a [`Liveness`] update changed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Change {
+    None,
+    WentAbsent,
+    CameBack,
+}
+
+impl Liveness {
+    pub fn new(absent_after: u32) -> Self {
+        Liveness {
+            absent_after,
+            ..Default::default()
+        }
+    }
+
+    /// Whether a receiver should wait for this source.
+    pub fn wait_for(&self) -> bool {
+        !self.absent
+    }
+
+    pub fn is_absent(&self) -> bool {
+        self.absent
+    }
+
+    /// A valid message from the source arrived.
+    pub fn heard(&mut self) -> Change {
+        self.in_row = 0;
+        if std::mem::replace(&mut self.absent, false) {
+            Change::CameBack
+        } else {
+            Change::None
+        }
+    }
+
+    /// The source's message for the step did not come by the deadline (or at all, if absent).
+    pub fn missed(&mut self) -> Change {
+        self.in_row = self.in_row.saturating_add(1);
+        if !self.absent && self.absent_after > 0 && self.in_row >= self.absent_after {
+            self.absent = true;
+            self.outages += 1;
+            Change::WentAbsent
+        } else {
+            Change::None
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn liveness_goes_absent_after_misses_in_a_row_and_comes_back() {
+        let mut l = Liveness::new(3);
+        assert_eq!((l.missed(), l.missed()), (Change::None, Change::None));
+        assert_eq!(l.heard(), Change::None, "two misses then a hit: still present");
+        assert!(l.wait_for());
+        assert_eq!((l.missed(), l.missed(), l.missed()), (Change::None, Change::None, Change::WentAbsent));
+        assert!(!l.wait_for() && l.is_absent());
+        assert_eq!(l.missed(), Change::None, "stays absent");
+        assert_eq!(l.heard(), Change::CameBack);
+        assert_eq!((l.wait_for(), l.outages), (true, 1));
+        let mut never = Liveness::new(0);
+        for _ in 0..100 {
+            assert_eq!(never.missed(), Change::None);
+        }
+        assert!(never.wait_for(), "absent_after = 0: always wait");
+    }
 
     #[test]
     fn classification() {

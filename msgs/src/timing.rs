@@ -42,6 +42,11 @@ pub struct TimingSpec {
     /// `/clock` is published every this many seconds of sim time (lockstep) [s].
     #[serde(default = "default_clock_period")]
     pub clock_period_s: f64,
+    /// Lockstep: after this many deadline misses in a row a source is absent and nobody waits
+    /// for it until it sends again (a dead or paused process costs this many deadlines, not
+    /// one per step); 0 = always wait.
+    #[serde(default = "default_absent_after")]
+    pub absent_after: u32,
 }
 
 fn default_deadline_ms() -> f64 {
@@ -55,6 +60,9 @@ fn default_depth() -> usize {
 }
 fn default_clock_period() -> f64 {
     0.01
+}
+fn default_absent_after() -> u32 {
+    3
 }
 
 /// Most steps one run may take.
@@ -163,6 +171,7 @@ mod tests {
             qos: None,
             depth: 1000,
             clock_period_s: 0.01,
+            absent_after: 3,
         }
     }
 

@@ -80,6 +80,15 @@ enum Cmd {
         #[command(flatten)]
         scenario: ScenarioArgs,
     },
+    /// Compare finished runs (their summary.json) in one markdown table, e.g. the fault study.
+    Compare {
+        /// A run to compare: NAME=DIR (DIR holds summary.json). Repeat, in table order.
+        #[arg(long = "case", value_name = "NAME=DIR", required = true)]
+        cases: Vec<String>,
+        /// Write the table here (default: standard output).
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+    },
     /// Run many random initial conditions in parallel and report the settling-time distribution.
     Sweep {
         #[command(flatten)]
@@ -126,6 +135,7 @@ fn main() -> ExitCode {
         Cmd::Convergence { scenario, levels } => convergence(&scenario, levels),
         Cmd::Resolve { scenario, out } => resolve(&scenario, out),
         Cmd::Info { scenario } => info(&scenario),
+        Cmd::Compare { cases, out } => compare(&cases, out),
         Cmd::Generate { followers, t_end, out } => generate(followers as usize, t_end, &out),
         Cmd::Sweep {
             scenario,
@@ -250,6 +260,32 @@ fn info(a: &ScenarioArgs) -> Result<ExitCode, ExitCode> {
         sc.dt,
         sc.t_end
     );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn compare(cases: &[String], out: Option<PathBuf>) -> Result<ExitCode, ExitCode> {
+    let bad = |m: String| {
+        eprintln!("error: {m}");
+        ExitCode::from(2)
+    };
+    let mut loaded = Vec::new();
+    for c in cases {
+        let Some((name, dir)) = c.split_once('=').filter(|(n, d)| !n.is_empty() && !d.is_empty()) else {
+            return Err(bad(format!("--case: expected NAME=DIR, got '{c}'")));
+        };
+        let path = Path::new(dir).join("summary.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| bad(format!("--case {name}: cannot read {}: {e}", path.display())))?;
+        let summary = serde_json::from_str(&text).map_err(|e| bad(format!("--case {name}: {}: {e}", path.display())))?;
+        loaded.push(agents::report::Case {
+            name: name.to_string(),
+            summary,
+        });
+    }
+    let table = agents::report::compare_table(&loaded).map_err(bad)?;
+    match out {
+        Some(p) => std::fs::write(&p, table).map_err(|e| io_fail("table", &p, e))?,
+        None => print!("{table}"),
+    }
     Ok(ExitCode::SUCCESS)
 }
 

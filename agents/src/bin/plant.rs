@@ -20,6 +20,10 @@ struct Args {
     /// Write per-step event times (CSV, wall-clock ns) here.
     #[arg(long, value_name = "FILE")]
     stats: Option<PathBuf>,
+    /// Keep the current step in this file (rewritten atomically every /clock period), for
+    /// scripts that act at a sim time (e.g. `launch_scripts/fault_study.sh`).
+    #[arg(long, value_name = "FILE")]
+    progress: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
@@ -30,5 +34,5 @@ fn main() -> ExitCode {
         Ok(sc) => sc,
         Err(code) => return code,
     };
-    node::block_on("plant", node::plant::run(sc, args.stats, ros))
+    node::block_on("plant", node::plant::run(sc, args.stats, args.progress, ros))
 }

@@ -20,6 +20,10 @@ struct Args {
     /// Output directory.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
+    /// Continue the record an earlier recorder of this run left in DIR (after a crash): keep
+    /// its rows, append the rest, write the bag to the next free run.<i>.mcap.
+    #[arg(long)]
+    resume: bool,
 }
 
 fn main() -> ExitCode {
@@ -34,5 +38,5 @@ fn main() -> ExitCode {
         agents::scenario::Mode::Lockstep => "distributed-lockstep",
         agents::scenario::Mode::Realtime => "distributed-realtime",
     };
-    node::block_on("recorder", node::recorder::run(sc, args.out, what, ros))
+    node::block_on("recorder", node::recorder::run(sc, args.out, what, args.resume, ros))
 }

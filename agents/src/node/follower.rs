@@ -8,8 +8,9 @@ use crate::controller::{FollowerController, Inputs};
 use crate::faults::{Fate, FaultPlan};
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
+use futures::FutureExt;
 use mas_msgs::discovery::{wait_for_matches, Requirement};
-use mas_msgs::lockstep::StepBuffer;
+use mas_msgs::lockstep::{Change, Liveness, Offer, StepBuffer};
 use mas_msgs::node::{create_publisher, create_subscription, spawn_spinner};
 use mas_msgs::rosargs::RosArgs;
 use mas_msgs::validate::{validate_agent_state, Expect, MsgKind, ValidationError};
@@ -36,6 +37,11 @@ pub struct Channel {
     pub topic: String,
     pub buf: StepBuffer<Vec<f64>>,
     pub held: Option<(u64, Vec<f64>)>,
+    /// Lockstep: whether to wait for this source (absent after misses in a row).
+    pub alive: Liveness,
+    /// Whether a message was accepted yet: the first one may start the window anywhere (a node
+    /// that joins a run late).
+    pub synced: bool,
 }
 
 /// Everything follower j has received, validated and classified by step (pure, no I/O).
@@ -65,6 +71,8 @@ impl Inbox {
             topic,
             buf: StepBuffer::new(0, lookahead),
             held: None,
+            alive: Liveness::new(0),
+            synced: false,
         };
         Inbox {
             n,
@@ -88,7 +96,17 @@ impl Inbox {
         }
     }
 
-    /// Validates and files a message (lockstep). Returns false if it was rejected.
+    /// Sets how many deadline misses in a row make a neighbour or the leader absent (the
+    /// plant, the clock master, is always waited for).
+    pub fn set_absent_after(&mut self, misses: u32) {
+        for c in self.neigh.iter_mut().chain(self.leader.as_mut()) {
+            c.alive = Liveness::new(misses);
+        }
+    }
+
+    /// Validates and files a message (lockstep). Returns false if it was rejected. A source's
+    /// first message may start its window anywhere (joining a run late), and a measurement beyond
+    /// the window moves it (the plant, the clock master, has gone on without this follower).
     pub fn offer(&mut self, src: Src, msg: AgentState) -> bool {
         let (n, max_abs) = (self.n, self.max_abs);
         let Some(ch) = self.channel(src) else { return false };
@@ -96,7 +114,15 @@ impl Inbox {
         let topic = ch.topic.clone();
         let verdict = validate_agent_state(&msg, &expect).and_then(|()| {
             let step = msg.step;
+            // a valid message, even for a past step: the sender is alive
+            if ch.alive.heard() == Change::CameBack {
+                tracing::warn!(from = ch.agent, step, "source is back: waiting for it again");
+            }
+            if (src == Src::Meas || !ch.synced) && ch.buf.classify(step) == Offer::TooFarAhead {
+                ch.buf.advance_to(step);
+            }
             let offer = ch.buf.offer(step, msg.x);
+            ch.synced |= offer.is_stored();
             match offer.problem(step, &ch.buf) {
                 None => Ok(()),
                 Some(problem) => Err(ValidationError {
@@ -164,25 +190,32 @@ impl Inbox {
             .collect()
     }
 
-    /// Whether every input this step wants is buffered.
+    /// Whether every input this step wants from a present source is buffered.
     pub fn inputs_ready(&self, wants: &[Option<u64>]) -> bool {
         self.neigh
             .iter()
             .chain(self.leader.as_ref())
             .zip(wants)
-            .all(|(c, w)| w.is_none_or(|s| c.buf.is_ready(s)))
+            .all(|(c, w)| !c.alive.wait_for() || w.is_none_or(|s| c.buf.is_ready(s)))
     }
 
     /// Moves every buffer past step k, keeping the last `lag` steps of in-links for delays.
     pub fn advance_past(&mut self, k: u64) {
-        self.meas.buf.advance_to(k + 1);
-        let keep = (k + 1).saturating_sub(self.lag);
-        for c in &mut self.neigh {
+        self.advance_to(k + 1);
+    }
+
+    /// Moves every buffer to step k (in-links keep `lag` steps of history).
+    pub fn advance_to(&mut self, k: u64) {
+        self.meas.buf.advance_to(k);
+        let keep = k.saturating_sub(self.lag);
+        for c in self.neigh.iter_mut().chain(self.leader.as_mut()) {
             c.buf.advance_to(keep);
         }
-        if let Some(c) = &mut self.leader {
-            c.buf.advance_to(keep);
-        }
+    }
+
+    /// The newest measurement step buffered, if any.
+    pub fn newest_measurement(&self) -> Option<u64> {
+        self.meas.buf.ready_steps().last()
     }
 }
 
@@ -200,6 +233,10 @@ impl Channel {
 }
 
 type Item = (Src, ros2_client::ReadResult<(AgentState, MessageInfo)>);
+
+/// A follower this many steps behind the plant or less integrates over the gap; further behind
+/// it re-initialises its filter and estimates as a restarted one does.
+pub const MAX_CATCH_UP: u64 = 20;
 
 /// Runs follower j (0-based) until the run ends.
 pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>, ros: RosArgs) -> Result<(), String> {
@@ -439,12 +476,15 @@ fn gather_inputs(
                     return Some(v);
                 }
                 *misses += 1;
+                if ch.alive.missed() == Change::WentAbsent {
+                    tracing::warn!(step = k, from = agent, "source absent: not waiting for it until it sends again");
+                }
             }
             missing.push(agent);
             let v = policy
                 .fallback(ch.held.as_ref().map(|(_, x)| x.as_slice()))
                 .map(|v| v.to_vec());
-            if want.is_some() {
+            if want.is_some() && !ch.alive.is_absent() {
                 tracing::warn!(
                     step = k,
                     from = agent,
@@ -618,7 +658,6 @@ async fn lockstep(
 ) -> Result<(), String> {
     let timing = &sc.timing;
     let n = sc.n;
-    let j = (p.agent - 1) as usize;
     let last = timing.steps();
     let mut stats = StepStats::new(
         vec![
@@ -635,33 +674,72 @@ async fn lockstep(
     let mut active = vec![true; m_count];
     let mut leader_x = vec![0.0; n.max(2)];
     let mut misses = 0u64;
-    let x0 = sc.x0[j].clone();
-    for k in 0..=last {
-        let t = timing.t(k);
+    inbox.set_absent_after(timing.absent_after);
+    // Without the plant (the clock master) there is no step to compute: wait this long for it.
+    let gone = Duration::from_secs_f64((timing.deadline_ms / 1e3 * 20.0).max(10.0)) + timing.discovery_timeout();
+    let mut k: Option<u64> = None; // the step being computed; None until the first measurement
+    let mut steps_done = 0u64;
+    loop {
         live.refresh(sc, ctrl);
-        // 1. own measurement of step k
-        let deadline = Instant::now() + timing.deadline();
-        while !inbox.meas.buf.is_ready(k) {
+        // 1. own measurement of the next step: the first one (or one past it, if the plant went on
+        //    without us) says where we are
+        let want = k.map_or(0, |k| k + 1);
+        let mut waited = Duration::ZERO;
+        while inbox.newest_measurement().is_none_or(|s| s < want) {
+            let deadline = Instant::now() + timing.deadline();
             match timeout_at(deadline, merged.next()).await {
                 Ok(Some(item)) => {
                     dispatch(inbox, item, false);
                 }
                 Ok(None) => return Err("all subscriptions closed".into()),
-                Err(_) => break,
+                Err(_) => {
+                    waited += timing.deadline();
+                    if k.is_some() {
+                        misses += 1;
+                        tracing::warn!(step = want, "deadline: no measurement from /plant yet, waiting");
+                    }
+                    if waited >= gone {
+                        return Err(format!(
+                            "no measurement from {} for {:.1} s while waiting for step {want}: the plant is gone",
+                            topics::PLANT_NODE,
+                            waited.as_secs_f64()
+                        ));
+                    }
+                }
             }
         }
-        let meas_recv = wall_ns();
-        let (x, fresh) = inbox.meas.take_or_hold(k);
-        let x = x.map(|v| v.to_vec()).unwrap_or_else(|| x0.clone());
-        if !fresh {
-            misses += 1;
-            tracing::warn!(step = k, "deadline: no measurement from /plant, holding the last one");
+        // measurement s exists only once the plant has finished step s-1: if s > want, our
+        // output for `want` is of no use any more, so go to s
+        let s = inbox.newest_measurement().unwrap_or(want);
+        if k.is_none() && s > 0 || s > want + MAX_CATCH_UP {
+            // joined late (a restart) or left far behind (paused): start afresh at the plant's step
+            ctrl.reset();
+            inbox.advance_to(s);
+            tracing::warn!(
+                step = s,
+                behind = s - want,
+                "joined the run at step {s} (t = {} s): filter and estimates initialised here",
+                timing.t(s)
+            );
+        } else if s > want {
+            // a few steps behind (a slow step): integrate the filter and estimates over the gap
+            ctrl.advance(timing.dt * (s - want) as f64);
+            inbox.advance_to(s);
+            tracing::warn!(step = s, skipped = s - want, "the plant went on without us: catching up");
         }
-        p.state(k, t, &x)?;
+        let k_now = s;
+        k = Some(s);
+        let t = timing.t(k_now);
+        let meas_recv = wall_ns();
+        let Some(x) = inbox.meas.buf.take(k_now) else {
+            return Err(format!("internal: measurement of step {k_now} vanished from its buffer"));
+        };
+        inbox.meas.held = Some((k_now, x.clone()));
+        p.state(k_now, t, &x)?;
         let state_pub = wall_ns();
-        // 2. in-neighbours and leader for step k
+        // 2. in-neighbours and leader for step k (absent sources are not waited for)
         let deadline = Instant::now() + timing.deadline();
-        let wants = inbox.wants(&sc.faults, p.agent, k, t, &live.links.dropped);
+        let wants = inbox.wants(&sc.faults, p.agent, k_now, t, &live.links.dropped);
         while !inbox.inputs_ready(&wants) {
             match timeout_at(deadline, merged.next()).await {
                 Ok(Some(item)) => {
@@ -671,12 +749,15 @@ async fn lockstep(
                 Err(_) => break,
             }
         }
+        while let Some(Some(item)) = merged.next().now_or_never() {
+            dispatch(inbox, item, false);
+        }
         let inputs_ready = wall_ns();
         let (act, dropped, leader_active) = gather_inputs(
             inbox,
             &wants,
             live.links.policy,
-            k,
+            k_now,
             n,
             &mut nbuf,
             &mut active,
@@ -690,13 +771,17 @@ async fn lockstep(
             leader: &leader_x,
             leader_active,
         });
-        p.outputs(k, t, s, act, dropped, misses)?;
+        p.outputs(k_now, t, s, act, dropped, misses)?;
         let control_pub = wall_ns();
         ctrl.advance(timing.dt);
-        inbox.advance_past(k);
-        stats.push(&[k as i64, meas_recv, state_pub, inputs_ready, control_pub]);
+        inbox.advance_past(k_now);
+        stats.push(&[k_now as i64, meas_recv, state_pub, inputs_ready, control_pub]);
+        steps_done += 1;
+        if k_now >= last {
+            break;
+        }
     }
-    tracing::info!(steps = last + 1, deadline_misses = misses, "follower done");
+    tracing::info!(steps = steps_done, deadline_misses = misses, "follower done");
     stats.write_to(stats_path.as_deref())
 }
 

@@ -7,8 +7,9 @@ use super::params;
 use super::{percentiles_us, wall_ns, Rejections, StepStats};
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
+use futures::FutureExt;
 use mas_msgs::discovery::{wait_for_matches, Requirement};
-use mas_msgs::lockstep::StepBuffer;
+use mas_msgs::lockstep::{Change, Liveness, StepBuffer};
 use mas_msgs::node::{create_publisher, create_subscription, spawn_spinner};
 use mas_msgs::rosargs::RosArgs;
 use mas_msgs::validate::{validate_control, Expect, MsgKind, ValidationError};
@@ -42,11 +43,14 @@ impl Controls {
         }
     }
 
-    /// Lockstep: validates and buffers `c`, received on follower j's control topic.
+    /// Lockstep: validates and buffers `c`, received on follower j's control topic. Returns
+    /// whether it was a valid control (stored, or for a step already past: the sender is alive).
     pub fn offer(&mut self, j: usize, c: Control) -> bool {
         let expect = Expect::new().agent(j as u32 + 1).max_abs(MAX_ABS_U);
         let step = c.step;
+        let mut valid = false;
         let r = validate_control(&c, &expect).and_then(|()| {
+            valid = true;
             let offer = self.bufs[j].offer(step, c.u);
             match offer.problem(step, &self.bufs[j]) {
                 None => Ok(()),
@@ -57,12 +61,25 @@ impl Controls {
                 }),
             }
         });
+        if let Err(e) = r {
+            self.rejections.reject(&self.topics[j], &e);
+        }
+        valid
+    }
+
+    /// Lockstep: files one received item; a valid control marks its follower alive.
+    fn receive(&mut self, (j, r): Item, alive: &mut [Liveness], k: u64) {
         match r {
-            Ok(()) => true,
-            Err(e) => {
-                self.rejections.reject(&self.topics[j], &e);
-                false
+            Ok((c, _)) => {
+                let step = c.step;
+                if self.offer(j, c) && alive[j].heard() == Change::CameBack {
+                    tracing::warn!(step = k, follower = j + 1, from_step = step, "follower is back: waiting for it again");
+                }
             }
+            Err(err) => self.rejections.reject_other(
+                &topics::follower_control(j as u32 + 1),
+                &format!("undecodable sample: {err:?}"),
+            ),
         }
     }
 
@@ -88,7 +105,12 @@ impl Controls {
 }
 
 /// Runs the plant until t_end.
-pub async fn run(sc: Scenario, stats_path: Option<PathBuf>, ros: RosArgs) -> Result<(), String> {
+pub async fn run(
+    sc: Scenario,
+    stats_path: Option<PathBuf>,
+    progress: Option<PathBuf>,
+    ros: RosArgs,
+) -> Result<(), String> {
     let e = |e: &dyn std::fmt::Display| e.to_string();
     let timing = sc.timing.clone();
     let nf = sc.followers();
@@ -147,7 +169,9 @@ pub async fn run(sc: Scenario, stats_path: Option<PathBuf>, ros: RosArgs) -> Res
         clock: &clock_pub,
     };
     let result = match timing.mode {
-        Mode::Lockstep => lockstep(&sc, &io, &mut controls, &mut merged, &mut live, stats_path).await,
+        Mode::Lockstep => {
+            lockstep(&sc, &io, &mut controls, &mut merged, &mut live, stats_path, progress.as_deref()).await
+        }
         Mode::Realtime => realtime(&sc, &io, &mut controls, &mut merged, &mut live, stats_path).await,
     };
     if controls.rejections.total() > 0 {
@@ -216,6 +240,14 @@ impl PlantIo<'_> {
     }
 }
 
+/// Replaces `path` with "step\n" (write + rename, so a reader never sees half a file).
+fn write_progress(path: &std::path::Path, k: u64) {
+    let tmp = path.with_extension("tmp");
+    if let Err(e) = std::fs::write(&tmp, format!("{k}\n")).and_then(|()| std::fs::rename(&tmp, path)) {
+        tracing::warn!("progress file {}: {e}", path.display());
+    }
+}
+
 fn check(sc: &Scenario, k: u64, x: &[f64]) -> Result<(), String> {
     let n = sc.n;
     match x.iter().position(|v| !v.is_finite() || v.abs() > sc.divergence_bound) {
@@ -238,6 +270,7 @@ async fn lockstep(
     merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
     live: &mut PlantLive<'_>,
     stats_path: Option<PathBuf>,
+    progress: Option<&std::path::Path>,
 ) -> Result<(), String> {
     let timing = &sc.timing;
     let nf = sc.followers();
@@ -246,25 +279,30 @@ async fn lockstep(
     let mut x: Vec<f64> = sc.x0.iter().flatten().copied().collect();
     let mut u = vec![0.0; nf];
     let mut misses = vec![0u64; nf];
+    let mut alive: Vec<Liveness> = (0..nf).map(|_| Liveness::new(timing.absent_after)).collect();
     let mut stats = StepStats::new(vec!["step", "meas_pub_ns", "controls_done_ns"], last);
     for k in 0..=last {
         live.refresh();
         check(sc, k, &x)?;
         io.publish(sc, k, &x, k % every == 0 || k == last)?;
+        if let Some(p) = progress {
+            if k % every == 0 || k == last {
+                write_progress(p, k);
+            }
+        }
         let published = wall_ns();
         let deadline = Instant::now() + timing.deadline();
-        while !controls.bufs.iter().all(|b| b.is_ready(k)) {
+        // absent followers are not waited for, but what they send is taken
+        while !(0..nf).all(|j| !alive[j].wait_for() || controls.bufs[j].is_ready(k)) {
             match timeout_at(deadline, merged.next()).await {
-                Ok(Some((j, Ok((c, _))))) => {
-                    controls.offer(j, c);
-                }
-                Ok(Some((j, Err(err)))) => controls.rejections.reject_other(
-                    &topics::follower_control(j as u32 + 1),
-                    &format!("undecodable sample: {err:?}"),
-                ),
+                Ok(Some(item)) => controls.receive(item, &mut alive, k),
                 Ok(None) => return Err("all control subscriptions closed".into()),
                 Err(_) => break,
             }
+        }
+        // what has already arrived from anyone (absent ones included), without waiting
+        while let Some(Some(item)) = merged.next().now_or_never() {
+            controls.receive(item, &mut alive, k);
         }
         for j in 0..nf {
             match controls.bufs[j].take(k) {
@@ -274,13 +312,20 @@ async fn lockstep(
                 }
                 None => {
                     misses[j] += 1;
-                    u[j] = controls.held[j];
-                    tracing::warn!(
-                        step = k,
-                        follower = j + 1,
-                        u = u[j],
-                        "deadline: no control, holding the last one"
-                    );
+                    let was_absent = alive[j].is_absent();
+                    if alive[j].missed() == Change::WentAbsent {
+                        tracing::warn!(
+                            step = k,
+                            follower = j + 1,
+                            misses_in_row = timing.absent_after,
+                            "follower absent: not waiting for it, u = 0 until it is back"
+                        );
+                    }
+                    // hold through single misses; an absent follower's actuator is released
+                    u[j] = if alive[j].is_absent() { 0.0 } else { controls.held[j] };
+                    if !was_absent {
+                        tracing::warn!(step = k, follower = j + 1, u = u[j], "deadline: no control");
+                    }
                 }
             }
             controls.bufs[j].advance_to(k + 1);
@@ -291,7 +336,8 @@ async fn lockstep(
         }
         live.model.rk4_step_all(timing.t(k), timing.dt, &mut x, &u);
     }
-    tracing::info!(steps = last + 1, deadline_misses = ?misses, "plant done");
+    let outages: Vec<u32> = alive.iter().map(|l| l.outages).collect();
+    tracing::info!(steps = last + 1, deadline_misses = ?misses, outages = ?outages, "plant done");
     stats.write_to(stats_path.as_deref())
 }
 
@@ -399,7 +445,7 @@ mod tests {
     fn controls_are_validated_and_held() {
         let mut cs = Controls::new(2, 8);
         assert!(cs.offer(0, c(0, 1, 3.0)));
-        assert!(!cs.offer(0, c(0, 1, 4.0)), "duplicate");
+        assert!(cs.offer(0, c(0, 1, 4.0)), "a duplicate is rejected, but its sender is alive");
         assert!(!cs.offer(1, c(0, 1, 4.0)), "agent 1 on follower 2's topic");
         assert!(!cs.offer(1, c(0, 2, f64::INFINITY)));
         assert!(!cs.offer(1, c(0, 2, 1e300)));

@@ -191,6 +191,45 @@ impl Assembler {
         true
     }
 
+    /// Puts back row k as an earlier recorder wrote it (empty cells = None): every part whose
+    /// cells are all there counts as received.
+    pub fn restore_row(&mut self, k: u64, cells: &[Option<f64>]) -> Result<(), String> {
+        if k > self.last || cells.len() != self.width() {
+            return Err(format!(
+                "row {k}: expected step <= {} and {} cells, got {}",
+                self.last,
+                self.width(),
+                cells.len()
+            ));
+        }
+        let w = self.width();
+        for (i, c) in cells.iter().enumerate().skip(1) {
+            self.rows[k as usize * w + i] = c.unwrap_or(f64::NAN);
+        }
+        let fw = sim::follower_width(self.n);
+        let mut parts = Vec::new();
+        if cells[1].is_some() {
+            parts.push(Part::Leader);
+        }
+        for j in 0..self.nf {
+            let b = 2 + j * fw;
+            if cells[b..b + self.n].iter().all(|c| c.is_some()) {
+                parts.push(Part::Measurement(j));
+            }
+            if cells[b + self.n..b + fw].iter().all(|c| c.is_some()) {
+                parts.push(Part::ControllerState(j));
+            }
+        }
+        for p in parts {
+            let s = self.slot(p);
+            if !self.seen[s][k as usize] {
+                self.seen[s][k as usize] = true;
+                self.parts_in[k as usize] += 1;
+            }
+        }
+        Ok(())
+    }
+
     pub fn complete(&self, k: u64) -> bool {
         self.parts_in
             .get(k as usize)
@@ -345,22 +384,78 @@ impl Bag {
     }
 }
 
-/// Writes rows to trajectories.csv in step order as they complete.
+/// Writes rows to trajectories.csv in step order as they complete, or once the run is
+/// `horizon` measurement steps past them (a part that late is not coming: its cells stay
+/// empty), so a dead follower does not hold the file back.
 pub struct CsvStream {
     w: std::io::BufWriter<std::fs::File>,
     next: u64,
     buf: ryu::Buffer,
+    pub horizon: u64,
 }
 
 impl CsvStream {
     pub fn create(path: &Path, columns: &[String]) -> std::io::Result<Self> {
         let mut w = std::io::BufWriter::with_capacity(1 << 16, std::fs::File::create(path)?);
         writeln!(w, "{}", columns.join(","))?;
+        w.flush()?;
         Ok(CsvStream {
             w,
             next: 0,
             buf: ryu::Buffer::new(),
+            horizon: u64::MAX,
         })
+    }
+
+    /// Continues a file an earlier recorder of the same run wrote (it was killed): checks the
+    /// header, drops a torn last line, puts every row back into `a` and appends after it.
+    pub fn resume(path: &Path, a: &mut Assembler) -> Result<Self, String> {
+        let shown = path.display();
+        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {shown}: {e}"))?;
+        let whole = text.rfind('\n').map_or(0, |i| i + 1);
+        let mut lines = text[..whole].lines();
+        let header = lines.next().unwrap_or("");
+        if header != a.columns.join(",") {
+            return Err(format!(
+                "{shown}: header does not match this scenario's columns (a different run?)"
+            ));
+        }
+        let mut next = 0u64;
+        for (i, line) in lines.enumerate() {
+            let cells: Result<Vec<Option<f64>>, String> = line
+                .split(',')
+                .map(|c| {
+                    if c.is_empty() {
+                        Ok(None)
+                    } else {
+                        c.parse::<f64>()
+                            .map(Some)
+                            .map_err(|e| format!("{shown} line {}: '{c}': {e}", i + 2))
+                    }
+                })
+                .collect();
+            a.restore_row(i as u64, &cells?)
+                .map_err(|e| format!("{shown} line {}: {e}", i + 2))?;
+            next = i as u64 + 1;
+        }
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .and_then(|f| f.set_len(whole as u64).map(|()| f))
+            .map_err(|e| format!("cannot append to {shown}: {e}"))?;
+        let mut f = f;
+        std::io::Seek::seek(&mut f, std::io::SeekFrom::End(0)).map_err(|e| format!("cannot append to {shown}: {e}"))?;
+        Ok(CsvStream {
+            w: std::io::BufWriter::with_capacity(1 << 16, f),
+            next,
+            buf: ryu::Buffer::new(),
+            horizon: u64::MAX,
+        })
+    }
+
+    /// Rows written so far (steps 0..next).
+    pub fn written(&self) -> u64 {
+        self.next
     }
 
     fn write_row(&mut self, row: &[f64]) -> std::io::Result<()> {
@@ -376,10 +471,13 @@ impl CsvStream {
         self.w.write_all(b"\n")
     }
 
-    /// Writes every complete row from the next one on; flushes what it wrote.
-    pub fn advance(&mut self, a: &Assembler) -> std::io::Result<()> {
+    /// Writes every complete row from the next one on, and incomplete ones `horizon` steps
+    /// behind the newest measurement; flushes what it wrote.
+    pub fn advance(&mut self, a: &Assembler, newest: Option<u64>) -> std::io::Result<()> {
         let start = self.next;
-        while self.next <= a.last() && a.complete(self.next) {
+        let horizon = self.horizon;
+        let behind = |k: u64| newest.is_some_and(|s| s >= k.saturating_add(horizon));
+        while self.next <= a.last() && (a.complete(self.next) || behind(self.next)) {
             let row = a.row(self.next).to_vec();
             self.write_row(&row)?;
             self.next += 1;
@@ -409,7 +507,16 @@ enum Msg {
 }
 
 /// Runs the recorder until every row is complete or the run has gone quiet.
-pub async fn run(sc: Scenario, out: PathBuf, what: &str, ros: mas_msgs::rosargs::RosArgs) -> Result<(), String> {
+/// With `resume`, continues the record an earlier recorder of this run left in `out` (it was
+/// killed): its rows are kept and the new samples appended; the bag goes to the next free
+/// `run.<i>.mcap`.
+pub async fn run(
+    sc: Scenario,
+    out: PathBuf,
+    what: &str,
+    resume: bool,
+    ros: mas_msgs::rosargs::RosArgs,
+) -> Result<(), String> {
     let e = |e: &dyn std::fmt::Display| e.to_string();
     std::fs::create_dir_all(&out).map_err(|x| format!("cannot create {}: {x}", out.display()))?;
     let timing = sc.timing.clone();
@@ -460,9 +567,22 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str, ros: mas_msgs::rosargs:
     let mut merged = select_all(streams);
     let mut asm = Assembler::new(&sc);
     let csv_path = out.join("trajectories.csv");
-    let mut csv =
-        CsvStream::create(&csv_path, &asm.columns).map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
-    let mut bag = Bag::open(&out.join("run.mcap"), nf);
+    let mut csv = if resume && csv_path.exists() {
+        let c = CsvStream::resume(&csv_path, &mut asm)?;
+        tracing::warn!(rows = c.written(), "resuming the record of {}", csv_path.display());
+        c
+    } else {
+        CsvStream::create(&csv_path, &asm.columns).map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?
+    };
+    csv.horizon = timing.depth as u64;
+    let resumed_rows = csv.written();
+    let bag_path = (0..)
+        .map(|i| if i == 0 { out.join("run.mcap") } else { out.join(format!("run.{i}.mcap")) })
+        .find(|p| !resume || !p.exists())
+        .unwrap_or_else(|| out.join("run.mcap"));
+    let mut bag = Bag::open(&bag_path, nf);
+    let mut newest: Option<u64> = None;
+    let mut late = 0u64;
     tracing::info!(out = %out.display(), steps = asm.last() + 1, "recorder listening");
     let first_wait = timing.discovery_timeout() + Duration::from_secs(5);
     let idle = Duration::from_secs_f64((timing.deadline_ms / 1e3 * 10.0).max(5.0));
@@ -483,32 +603,39 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str, ros: mas_msgs::rosargs:
         match msg {
             Msg::Leader(m) => {
                 let rec = Bag::encode(Part::Leader, &m, &m.stamp);
+                let step = m.step;
                 if asm.offer_leader(m) {
                     bag.write(rec);
+                    late += u64::from(step < csv.written());
                 }
             }
             Msg::Meas(j, m) => {
                 let rec = Bag::encode(Part::Measurement(j), &m, &m.stamp);
+                let step = m.step;
                 if asm.offer_measurement(j, m) {
                     bag.write(rec);
+                    newest = newest.max(Some(step));
+                    late += u64::from(step < csv.written());
                 }
             }
             Msg::Cs(j, m) => {
                 let rec = Bag::encode(Part::ControllerState(j), &m, &m.stamp);
+                let step = m.step;
                 if asm.offer_controller_state(j, m) {
                     bag.write(rec);
+                    late += u64::from(step < csv.written());
                 }
             }
             Msg::Bad(p, why) => asm.rejections.reject_other(&p.topic(), &why),
         };
         since_flush += 1;
         if since_flush > 2 * nf {
-            csv.advance(&asm)
+            csv.advance(&asm, newest)
                 .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
             since_flush = 0;
         }
     }
-    csv.advance(&asm)
+    csv.advance(&asm, newest)
         .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
     csv.finish(&asm)
         .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
@@ -523,6 +650,9 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str, ros: mas_msgs::rosargs:
         "rejected": asm.rejections.counts(),
         "deadline_misses": asm.deadline_misses,
         "steps_with_dropped_links": asm.dropped.len(),
+        // samples that came after their row was written (they are in the bag, not the CSV)
+        "late_samples": late,
+        "resumed_rows": resumed_rows,
         "bag": bag.finish(),
     });
     let summary_path = out.join("summary.json");
@@ -532,7 +662,19 @@ pub async fn run(sc: Scenario, out: PathBuf, what: &str, ros: mas_msgs::rosargs:
         .write(&summary_path)
         .map_err(|x| format!("cannot write {}: {x}", summary_path.display()))?;
     if res.row_count() > 1 {
-        let shaded = crate::report::dropped_intervals(&asm.dropped, sc.followers(), sc.dt);
+        let mut shaded = crate::report::dropped_intervals(&asm.dropped, sc.followers(), sc.dt);
+        // a follower that sent no controller state (dead, restarting) is shaded too
+        for m in &missing {
+            if m.topic == topics::follower_controller_state(m.agent) {
+                for (a, b) in &m.steps {
+                    shaded[m.agent as usize - 1].push(crate::plot::Interval {
+                        t0: sc.timing.t(*a),
+                        t1: sc.timing.t(*b + 1),
+                        label: "no controller state".into(),
+                    });
+                }
+            }
+        }
         if let Err(x) = crate::report::plot_run_shaded(&out, &sc, &res, &shaded, what) {
             tracing::error!("plots: {x}");
         }
@@ -651,7 +793,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("t.csv");
         let mut w = CsvStream::create(&p, &a.columns).unwrap();
-        w.advance(&a).unwrap();
+        w.advance(&a, None).unwrap();
         w.finish(&a).unwrap();
         let text = std::fs::read_to_string(&p).unwrap();
         let lines: Vec<&str> = text.lines().collect();
