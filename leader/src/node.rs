@@ -70,6 +70,20 @@ pub fn state_message(tr: &Trajectory, timing: &TimingSpec, n: usize, k: u64) -> 
     }
 }
 
+/// Whether a /clock at step `s` is believable after `prev` (pure): within the run, not
+/// backwards, and (once started) not further ahead than `max_jump` steps.
+pub fn clock_check(s: u64, prev: u64, started: bool, last: u64, max_jump: u64) -> Result<(), String> {
+    if s > last {
+        Err(format!("clock step {s} beyond the run's last step"))
+    } else if started && s < prev {
+        Err("clock went backwards".into())
+    } else if started && s - prev > max_jump {
+        Err(format!("clock jumped ahead by more than {max_jump} steps"))
+    } else {
+        Ok(())
+    }
+}
+
 /// Runs the leader node until the run ends.
 pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
     let ctx = mas_msgs::domain::context_from_env().map_err(|e| e.to_string())?;
@@ -129,6 +143,12 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
     // before the window means: start at step 0.
     let sniff = Duration::from_millis(100);
     let mut started = false;
+    let mut rejections = mas_msgs::validate::Rejections::default();
+    // the plant's /clock advances clock_every steps per message; allow a few lost ones
+    let max_jump = match timing.mode {
+        Mode::Lockstep => 4 * timing.clock_every() + 2,
+        Mode::Realtime => u64::MAX,
+    };
     {
         let stream = clock.async_stream();
         futures::pin_mut!(stream);
@@ -142,7 +162,12 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
             match tokio::time::timeout(wait, stream.next()).await {
                 Ok(Some(Ok((c, _)))) => {
                     let t = c.clock.to_secs_f64();
-                    clock_step = clock_step.max(timing.step_at(t));
+                    let s = timing.step_at(t);
+                    if let Err(why) = clock_check(s, clock_step, started, last, max_jump) {
+                        rejections.reject_other(topics::CLOCK, &why);
+                        continue;
+                    }
+                    clock_step = s;
                     if !started {
                         started = true;
                         if clock_step > window {
@@ -166,7 +191,12 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
                     // now wait for the plant's first /clock (it may still be discovering)
                     match tokio::time::timeout(idle + timing.discovery_timeout(), stream.next()).await {
                         Ok(Some(Ok((c, _)))) => {
-                            clock_step = clock_step.max(timing.step_at(c.clock.to_secs_f64()));
+                            let s = timing.step_at(c.clock.to_secs_f64());
+                            if let Err(why) = clock_check(s, clock_step, true, last, u64::MAX) {
+                                rejections.reject_other(topics::CLOCK, &why);
+                                continue;
+                            }
+                            clock_step = s;
                             match timing.mode {
                                 Mode::Lockstep => publish_up_to(clock_step + window, &mut next)?,
                                 Mode::Realtime => publish_up_to(clock_step, &mut next)?,
@@ -193,6 +223,9 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
             }
         }
     }
+    if rejections.total() > 0 {
+        tracing::warn!(rejected = rejections.total(), counts = ?rejections.counts(), "messages rejected during the run");
+    }
     tracing::info!(published = next, "leader done");
     drop(clock);
     drop(publisher);
@@ -218,6 +251,16 @@ mod tests {
         let t = 1500.0 * 1e-3;
         assert_eq!(m.x[0], v.leader.output(t));
         assert_eq!(m.stamp, Time::new(1, 500_000_000));
+    }
+
+    #[test]
+    fn clocks_beyond_the_run_backwards_or_jumping_are_refused() {
+        assert_eq!(clock_check(5, 0, false, 100, 42), Ok(()), "a first clock may be anywhere in the run");
+        assert_eq!(clock_check(101, 0, false, 100, 42).unwrap_err(), "clock step 101 beyond the run's last step");
+        assert_eq!(clock_check(9, 10, true, 100, 42).unwrap_err(), "clock went backwards");
+        assert_eq!(clock_check(10, 10, true, 100, 42), Ok(()));
+        assert_eq!(clock_check(52, 10, true, 100, 42), Ok(()));
+        assert_eq!(clock_check(53, 10, true, 100, 42).unwrap_err(), "clock jumped ahead by more than 42 steps");
     }
 
     #[test]

@@ -9,7 +9,9 @@
 //! ([`validate_step`]) needs the receiver's lockstep position. The
 //! [`crate::lockstep::StepBuffer`] classifies steps the same way.
 
+use std::collections::BTreeMap;
 use std::fmt;
+use std::time::{Duration, Instant};
 
 use crate::msg::{AgentState, Control, ControllerState, Time, NANOS_PER_SEC};
 
@@ -339,6 +341,65 @@ pub fn check_step(step: u64, window: &StepWindow) -> Result<(), Problem> {
 /// [`check_step`] wrapped with message kind and agent for reporting.
 pub fn validate_step(msg: MsgKind, agent: u32, step: u64, window: &StepWindow) -> Result<(), ValidationError> {
     wrap(msg, agent, check_step(step, window))
+}
+
+/// Counts rejected messages by reason and logs them, at most once per second per reason.
+#[derive(Debug, Default)]
+pub struct Rejections {
+    counts: BTreeMap<String, u64>,
+    last_log: BTreeMap<String, Instant>,
+}
+
+impl Rejections {
+    pub fn reject(&mut self, topic: &str, e: &ValidationError) {
+        let key = format!("{topic}: {}", reason_kind(e));
+        *self.counts.entry(key.clone()).or_insert(0) += 1;
+        let now = Instant::now();
+        let due = self
+            .last_log
+            .get(&key)
+            .is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(1));
+        if due {
+            tracing::warn!(topic, count = self.counts[&key], "rejected: {e}");
+            self.last_log.insert(key, now);
+        }
+    }
+
+    pub fn reject_other(&mut self, topic: &str, reason: &str) {
+        let key = format!("{topic}: {reason}");
+        *self.counts.entry(key.clone()).or_insert(0) += 1;
+        let now = Instant::now();
+        if self
+            .last_log
+            .get(&key)
+            .is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(1))
+        {
+            tracing::warn!(topic, count = self.counts[&key], "rejected: {reason}");
+            self.last_log.insert(key, now);
+        }
+    }
+
+    pub fn total(&self) -> u64 {
+        self.counts.values().sum()
+    }
+
+    pub fn counts(&self) -> &BTreeMap<String, u64> {
+        &self.counts
+    }
+}
+
+fn reason_kind(e: &ValidationError) -> &'static str {
+    use Problem::*;
+    match e.problem {
+        NonFinite { .. } => "non-finite value",
+        OutOfBounds { .. } => "value out of bounds",
+        WrongLength { .. } => "wrong length",
+        UnexpectedAgent { .. } => "unexpected agent id",
+        BadStamp { .. } => "bad stamp",
+        StaleStep { .. } => "stale step",
+        DuplicateStep { .. } => "duplicate step",
+        TooFarAhead { .. } => "step too far ahead",
+    }
 }
 
 #[cfg(test)]

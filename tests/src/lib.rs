@@ -129,6 +129,43 @@ pub fn launch(scenario: &Path, out: &Path, sets: &[&str], domain: u32, limit: Du
     }
 }
 
+/// Starts `launch.sh SCENARIO --out OUT ARGS...` on `domain` in the background (stdout and
+/// stderr to OUT.stdout / OUT.stderr); the group is killed on drop.
+pub fn launch_bg(scenario: &Path, out: &Path, args: &[&str], domain: u32) -> Group {
+    let mut cmd = Command::new("bash");
+    cmd.arg(launch_script()).arg(scenario).arg("--out").arg(out).args(args);
+    cmd.stdout(Stdio::from(std::fs::File::create(out.with_extension("stdout")).unwrap()))
+        .stderr(Stdio::from(std::fs::File::create(out.with_extension("stderr")).unwrap()));
+    Group::spawn("launch.sh", cmd, domain)
+}
+
+/// Waits until the plant of the launch writing to `out` is at step `k` or later (its progress
+/// file `out/run/step`); panics after `limit` or if the launch ended first.
+pub fn wait_for_step(launch: &mut Group, out: &Path, k: u64, limit: Duration) -> u64 {
+    let start = Instant::now();
+    loop {
+        let s = std::fs::read_to_string(out.join("run/step"))
+            .ok()
+            .and_then(|t| t.trim().parse::<u64>().ok());
+        if let Some(s) = s.filter(|s| *s >= k) {
+            return s;
+        }
+        if let Some(st) = launch.child.try_wait().expect("try_wait") {
+            panic!("the launch ended ({st}) before step {k}");
+        }
+        assert!(start.elapsed() < limit, "step {k} not reached within {limit:?}");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// `launch_scripts/kill_agent.sh OUT NAME [MODE]`.
+pub fn kill_agent(out: &Path, name: &str, mode: Option<&str>) {
+    let mut cmd = Command::new("bash");
+    cmd.arg(root().join("launch_scripts/kill_agent.sh")).arg(out).arg(name).args(mode);
+    let o = cmd.output().expect("kill_agent.sh");
+    assert!(o.status.success(), "kill_agent.sh {name}: {}", String::from_utf8_lossy(&o.stderr));
+}
+
 /// `mas simulate` of the same resolved scenario, into `out`.
 pub fn simulate(scenario: &Path, out: &Path) -> Output {
     let o = Command::new(bin("mas"))

@@ -55,6 +55,12 @@ pub struct Inbox {
     pub rejections: Rejections,
     /// Steps of in-link history kept for delayed links.
     pub lag: u64,
+    /// The run's last step: anything beyond it is rejected.
+    pub last: u64,
+    /// How much longer than the fastest one seen the last measurement took to arrive (from
+    /// DDS source timestamps) [ns].
+    pub meas_age_ns: i64,
+    pub meas_fastest_ns: i64,
 }
 
 impl Inbox {
@@ -85,6 +91,9 @@ impl Inbox {
             leader: hears_leader.then(|| ch(topics::LEADER_AGENT, topics::LEADER_STATE.to_string())),
             rejections: Rejections::default(),
             lag: 0,
+            last: u64::MAX,
+            meas_age_ns: 0,
+            meas_fastest_ns: i64::MAX,
         }
     }
 
@@ -108,8 +117,13 @@ impl Inbox {
     /// first message may start its window anywhere (joining a run late), and a measurement beyond
     /// the window moves it (the plant, the clock master, has gone on without this follower).
     pub fn offer(&mut self, src: Src, msg: AgentState) -> bool {
-        let (n, max_abs) = (self.n, self.max_abs);
+        let (n, max_abs, last) = (self.n, self.max_abs, self.last);
         let Some(ch) = self.channel(src) else { return false };
+        if msg.step > last {
+            let topic = ch.topic.clone();
+            self.rejections.reject_other(&topic, "step beyond the run's last step");
+            return false;
+        }
         let expect = Expect::new().agent(ch.agent).dim(n).max_abs(max_abs);
         let topic = ch.topic.clone();
         let verdict = validate_agent_state(&msg, &expect).and_then(|()| {
@@ -336,6 +350,7 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>, ros: RosAr
         sc.divergence_bound,
     );
     inbox.lag = sc.faults.max_delay(agent);
+    inbox.last = timing.steps();
     let publishers = Publishers {
         agent,
         state: &state_pub,
@@ -629,7 +644,14 @@ impl Publishers<'_> {
 fn dispatch(inbox: &mut Inbox, item: Item, latest: bool) -> Option<Src> {
     let (src, r) = item;
     match r {
-        Ok((msg, _info)) => {
+        Ok((msg, info)) => {
+            if src == Src::Meas {
+                // relative to the fastest delivery seen, so a constant clock offset between
+                // hosts cancels
+                let age = latency_ns(&info).unwrap_or(0);
+                inbox.meas_fastest_ns = inbox.meas_fastest_ns.min(age);
+                inbox.meas_age_ns = age - inbox.meas_fastest_ns;
+            }
             let ok = if latest {
                 inbox.offer_latest(src, msg)
             } else {
@@ -677,13 +699,14 @@ async fn lockstep(
     inbox.set_absent_after(timing.absent_after);
     // Without the plant (the clock master) there is no step to compute: wait this long for it.
     let gone = Duration::from_secs_f64((timing.deadline_ms / 1e3 * 20.0).max(10.0)) + timing.discovery_timeout();
-    let mut k: Option<u64> = None; // the step being computed; None until the first measurement
+    let mut pos: Option<u64> = None; // the last measurement step consumed
+    let mut computed: Option<u64> = None; // the last step computed
+    let mut stale_skipped = 0u64;
     let mut steps_done = 0u64;
     loop {
         live.refresh(sc, ctrl);
-        // 1. own measurement of the next step: the first one (or one past it, if the plant went on
-        //    without us) says where we are
-        let want = k.map_or(0, |k| k + 1);
+        // 1. own measurement of the next step: the first one says where the run is
+        let want = pos.map_or(0, |k| k + 1);
         let mut waited = Duration::ZERO;
         while inbox.newest_measurement().is_none_or(|s| s < want) {
             let deadline = Instant::now() + timing.deadline();
@@ -694,7 +717,7 @@ async fn lockstep(
                 Ok(None) => return Err("all subscriptions closed".into()),
                 Err(_) => {
                     waited += timing.deadline();
-                    if k.is_some() {
+                    if pos.is_some() {
                         misses += 1;
                         tracing::warn!(step = want, "deadline: no measurement from /plant yet, waiting");
                     }
@@ -708,27 +731,46 @@ async fn lockstep(
                 }
             }
         }
-        // measurement s exists only once the plant has finished step s-1: if s > want, our
-        // output for `want` is of no use any more, so go to s
-        let s = inbox.newest_measurement().unwrap_or(want);
-        if k.is_none() && s > 0 || s > want + MAX_CATCH_UP {
-            // joined late (a restart) or left far behind (paused): start afresh at the plant's step
-            ctrl.reset();
-            inbox.advance_to(s);
-            tracing::warn!(
-                step = s,
-                behind = s - want,
-                "joined the run at step {s} (t = {} s): filter and estimates initialised here",
-                timing.t(s)
-            );
-        } else if s > want {
-            // a few steps behind (a slow step): integrate the filter and estimates over the gap
-            ctrl.advance(timing.dt * (s - want) as f64);
-            inbox.advance_to(s);
-            tracing::warn!(step = s, skipped = s - want, "the plant went on without us: catching up");
+        while let Some(Some(item)) = merged.next().now_or_never() {
+            dispatch(inbox, item, false);
         }
+        // measurement s exists only once the plant has finished step s-1, so the newest one is
+        // where the run is; and one that waited longer than the deadline to reach us is of no use
+        // (the plant has given up on that step): a stopped or starved follower skips its backlog
+        let s = inbox.newest_measurement().unwrap_or(want);
+        pos = Some(s);
+        if inbox.meas_age_ns > timing.deadline().as_nanos() as i64 && s < last {
+            stale_skipped += s + 1 - want;
+            inbox.advance_past(s);
+            continue;
+        }
+        if stale_skipped > 0 {
+            tracing::warn!(skipped = stale_skipped, step = s, "skipped measurements older than the deadline");
+            stale_skipped = 0;
+        }
+        match computed {
+            Some(c) if s <= c + 1 => {}
+            Some(c) if s <= c + 1 + MAX_CATCH_UP => {
+                // a few steps behind (a slow step): integrate the filter and estimates over the gap
+                ctrl.advance(timing.dt * (s - c - 1) as f64);
+                tracing::warn!(step = s, skipped = s - c - 1, "the plant went on without us: catching up");
+            }
+            None if s == 0 => {}
+            _ => {
+                // joined late (a restart) or left far behind (paused): start afresh at the plant's step
+                ctrl.reset();
+                tracing::warn!(
+                    step = s,
+                    behind = computed.map_or(s, |c| s - c - 1),
+                    "joined the run at step {s} (t = {} s): filter and estimates initialised here",
+                    timing.t(s)
+                );
+            }
+        }
+        inbox.advance_to(s);
+        computed = Some(s);
+
         let k_now = s;
-        k = Some(s);
         let t = timing.t(k_now);
         let meas_recv = wall_ns();
         let Some(x) = inbox.meas.buf.take(k_now) else {
@@ -881,6 +923,9 @@ mod tests {
         assert!(!ib.offer(Src::Neigh(0), state(1, 2, vec![f64::NAN, 0.0])), "NaN");
         assert!(!ib.offer(Src::Neigh(0), state(1, 2, vec![1e300, 0.0])), "out of bounds");
         assert!(!ib.offer(Src::Neigh(0), state(100, 2, vec![0.0, 0.0])), "too far ahead");
+        ib.last = 50;
+        assert!(!ib.offer(Src::Neigh(0), state(51, 2, vec![0.0, 0.0])), "beyond the last step");
+        assert!(!ib.offer(Src::Meas, state(51, 1, vec![0.0, 0.0])), "beyond the last step");
         assert!(!ib.offer(Src::Leader, state(0, 0, vec![0.0, 0.0])), "no leader link");
         assert!(ib.inputs_ready(&ib.wants(&FaultPlan::default(), 1, 0, 0.0, &Default::default())));
         let (v, fresh) = ib.neigh[0].take_or_hold(0);
@@ -898,6 +943,7 @@ mod tests {
             "value out of bounds",
             "step too far ahead",
             "stale step",
+            "step beyond the run's last step",
         ] {
             assert_eq!(
                 c.get(&format!("/follower_2/state: {reason}")),

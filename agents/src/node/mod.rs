@@ -7,11 +7,9 @@ pub mod plant;
 pub mod recorder;
 
 use crate::scenario::Scenario;
-use mas_msgs::validate::ValidationError;
-use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::ExitCode;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 /// Loads the scenario a node was given; prints the error and returns exit status 2 otherwise.
 pub fn load_scenario(path: &Path) -> Result<Scenario, ExitCode> {
@@ -53,64 +51,7 @@ pub fn latency_ns(info: &ros2_client::MessageInfo) -> Option<i64> {
     info.source_timestamp().map(|t| wall_ns() - t.to_nanos())
 }
 
-/// Counts rejected messages by reason and logs them, at most once per second per reason.
-#[derive(Debug, Default)]
-pub struct Rejections {
-    counts: BTreeMap<String, u64>,
-    last_log: BTreeMap<String, Instant>,
-}
-
-impl Rejections {
-    pub fn reject(&mut self, topic: &str, e: &ValidationError) {
-        let key = format!("{topic}: {}", reason_kind(e));
-        *self.counts.entry(key.clone()).or_insert(0) += 1;
-        let now = Instant::now();
-        let due = self
-            .last_log
-            .get(&key)
-            .is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(1));
-        if due {
-            tracing::warn!(topic, count = self.counts[&key], "rejected: {e}");
-            self.last_log.insert(key, now);
-        }
-    }
-
-    pub fn reject_other(&mut self, topic: &str, reason: &str) {
-        let key = format!("{topic}: {reason}");
-        *self.counts.entry(key.clone()).or_insert(0) += 1;
-        let now = Instant::now();
-        if self
-            .last_log
-            .get(&key)
-            .is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(1))
-        {
-            tracing::warn!(topic, count = self.counts[&key], "rejected: {reason}");
-            self.last_log.insert(key, now);
-        }
-    }
-
-    pub fn total(&self) -> u64 {
-        self.counts.values().sum()
-    }
-
-    pub fn counts(&self) -> &BTreeMap<String, u64> {
-        &self.counts
-    }
-}
-
-fn reason_kind(e: &ValidationError) -> &'static str {
-    use mas_msgs::validate::Problem::*;
-    match e.problem {
-        NonFinite { .. } => "non-finite value",
-        OutOfBounds { .. } => "value out of bounds",
-        WrongLength { .. } => "wrong length",
-        UnexpectedAgent { .. } => "unexpected agent id",
-        BadStamp { .. } => "bad stamp",
-        StaleStep { .. } => "stale step",
-        DuplicateStep { .. } => "duplicate step",
-        TooFarAhead { .. } => "step too far ahead",
-    }
-}
+pub use mas_msgs::validate::Rejections;
 
 /// Percentiles of a latency sample in microseconds: (p50, p90, p99, max).
 pub fn percentiles_us(ns: &mut [i64]) -> Option<[f64; 4]> {

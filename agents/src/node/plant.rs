@@ -31,6 +31,8 @@ pub struct Controls {
     pub held: Vec<f64>,
     pub rejections: Rejections,
     topics: Vec<String>,
+    /// The run's last step: controls beyond it are rejected.
+    pub last: u64,
 }
 
 impl Controls {
@@ -40,6 +42,7 @@ impl Controls {
             held: vec![0.0; followers],
             rejections: Rejections::default(),
             topics: (0..followers).map(|j| topics::follower_control(j as u32 + 1)).collect(),
+            last: u64::MAX,
         }
     }
 
@@ -48,6 +51,10 @@ impl Controls {
     pub fn offer(&mut self, j: usize, c: Control) -> bool {
         let expect = Expect::new().agent(j as u32 + 1).max_abs(MAX_ABS_U);
         let step = c.step;
+        if step > self.last {
+            self.rejections.reject_other(&self.topics[j], "step beyond the run's last step");
+            return false;
+        }
         let mut valid = false;
         let r = validate_control(&c, &expect).and_then(|()| {
             valid = true;
@@ -157,6 +164,7 @@ pub async fn run(
         .collect();
     let mut merged = select_all(streams);
     let mut controls = Controls::new(nf, timing.depth as u64);
+    controls.last = timing.steps();
     let mut live = PlantLive {
         node: &node,
         generation,

@@ -1,0 +1,183 @@
+#!/usr/bin/env python3
+"""Hostile rclpy publisher: floods every topic of a run with messages our nodes must reject.
+
+usage: peer_flood.py --followers N --order n --last-step K [--idle 3] [--max-s 120] --out FILE.json
+
+It listens to the run (every /follower_j/measurement, /follower_j/state, /leader/state,
+/follower_j/control, /follower_j/controller_state) to learn the current step, and once it has
+seen genuine traffic it publishes, on every one of those topics and on /clock, in a loop:
+
+  nan, +inf, 1e300          a value that is not finite or beyond every bound
+  short, long               a vector of the wrong length
+  wrong_agent, unknown_agent  agent id of another follower, and 99
+  stale                     a step 50 behind the newest genuine one
+  repeated                  a copy of a genuine message already sent, with changed values
+  beyond_last               step K+1 and 2^63 (after the run's last step)
+  bad_stamp                 stamp.nanosec >= 10^9 (with a genuine step number)
+  clock_*                   /clock beyond the run, backwards, and jumping 1 s ahead
+
+Nothing it sends is a well-formed message for a step still to come: such a message is
+indistinguishable from the genuine one without DDS Security (see README). It stops after
+--idle seconds without genuine traffic (once it had some) or after --max-s, and writes
+{"sent": {category: count}, "seen_steps": newest genuine step, "genuine": messages received}.
+Prints READY when its subscriptions exist. Exit 0 if it flooded, 3 if it never saw the run.
+"""
+
+import argparse
+import json
+import sys
+import time
+
+import rclpy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from builtin_interfaces.msg import Time
+from mas_msgs.msg import AgentState, Control, ControllerState
+from rosgraph_msgs.msg import Clock
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--followers", type=int, required=True)
+    ap.add_argument("--order", type=int, required=True)
+    ap.add_argument("--last-step", type=int, required=True)
+    ap.add_argument("--dt", type=float, default=1e-3)
+    ap.add_argument("--idle", type=float, default=3.0)
+    ap.add_argument("--max-s", type=float, default=120.0)
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args()
+    n, nf, last = a.order, a.followers, a.last_step
+
+    rclpy.init()
+    node = rclpy.create_node("flood")
+    qos = QoSProfile(
+        reliability=ReliabilityPolicy.RELIABLE,
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1000,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+    clock_qos = QoSProfile(
+        reliability=ReliabilityPolicy.BEST_EFFORT,
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+    newest = [-1]
+    genuine = [0]
+    last_genuine = [0.0]
+    copies = {}  # topic -> last genuine message
+
+    def heard(topic):
+        def cb(m):
+            genuine[0] += 1
+            last_genuine[0] = time.monotonic()
+            newest[0] = max(newest[0], int(m.step))
+            copies[topic] = m
+
+        return cb
+
+    # (topic, type, agent) of every topic we flood
+    targets = [("/leader/state", AgentState, 0)]
+    for j in range(1, nf + 1):
+        targets += [
+            (f"/follower_{j}/measurement", AgentState, j),
+            (f"/follower_{j}/state", AgentState, j),
+            (f"/follower_{j}/control", Control, j),
+            (f"/follower_{j}/controller_state", ControllerState, j),
+        ]
+    subs = [node.create_subscription(ty, topic, heard(topic), qos) for topic, ty, _ in targets]
+    pubs = {topic: node.create_publisher(ty, topic, qos) for topic, ty, _ in targets}
+    clock_pub = node.create_publisher(Clock, "/clock", clock_qos)
+    print("READY", flush=True)
+
+    sent = {}
+
+    def count(cat):
+        sent[cat] = sent.get(cat, 0) + 1
+
+    def stamp(step, nanosec=None):
+        t = step * a.dt
+        s = Time()
+        s.sec = int(t)
+        s.nanosec = int((t - int(t)) * 1e9) if nanosec is None else nanosec
+        return s
+
+    def make(ty, agent, step, vals, length=None, nanosec=None):
+        m = ty()
+        m.stamp = stamp(step, nanosec)
+        m.step = step
+        m.agent = agent
+        if ty is AgentState:
+            m.x = list(vals)[: length if length is not None else n] + [0.0] * max(0, (length or n) - len(vals))
+        elif ty is Control:
+            m.u = vals[0]
+        else:
+            k = length if length is not None else n
+            m.z = [vals[0]] + [0.0] * (k - 1)
+            m.alpha = [0.0] * (n - 1)
+            m.zeta = [0.0] * (n - 1)
+            m.chi_hat = [0.0] * n
+            m.u = vals[0]
+        return m
+
+    start = time.monotonic()
+    flooding = False
+    while rclpy.ok():
+        rclpy.spin_once(node, timeout_sec=0.0005)
+        now = time.monotonic()
+        if now - start > a.max_s:
+            break
+        if newest[0] < 0:
+            continue
+        if flooding and now - last_genuine[0] > a.idle:
+            break
+        flooding = True
+        k = newest[0]
+        for topic, ty, agent in targets:
+            p = pubs[topic]
+            for cat, vals in (("nan", [float("nan")] * n), ("inf", [float("inf")] * n), ("1e300", [1e300] * n)):
+                p.publish(make(ty, agent, k + 1, vals))
+                count(cat)
+            if ty is not Control:
+                p.publish(make(ty, agent, k + 1, [0.5] * n, length=n - 1))
+                count("short")
+                p.publish(make(ty, agent, k + 1, [0.5] * n, length=n + 1))
+                count("long")
+            other = 1 + (agent % nf) if agent != 0 else 1
+            p.publish(make(ty, other, k + 1, [0.5] * n))
+            count("wrong_agent")
+            p.publish(make(ty, 99, k + 1, [0.5] * n))
+            count("unknown_agent")
+            p.publish(make(ty, agent, max(0, k - 50), [0.5] * n))
+            count("stale")
+            for s in (last + 1, 2**63):
+                p.publish(make(ty, agent, s, [0.5] * n))
+                count("beyond_last")
+            p.publish(make(ty, agent, k + 1, [0.5] * n, nanosec=1_500_000_000))
+            count("bad_stamp")
+            c = copies.get(topic)
+            if c is not None:
+                if ty is Control:
+                    c.u = c.u + 1.0
+                elif ty is AgentState:
+                    c.x = [v + 1.0 for v in c.x]
+                else:
+                    c.u = c.u + 1.0
+                p.publish(c)
+                count("repeated")
+        for cat, t in (("clock_beyond", (last + 1000) * a.dt), ("clock_backwards", 0.0), ("clock_jump", k * a.dt + 1.0)):
+            m = Clock()
+            m.clock.sec = int(t)
+            m.clock.nanosec = int((t - int(t)) * 1e9)
+            clock_pub.publish(m)
+            count(cat)
+        time.sleep(0.002)
+    with open(a.out, "w") as f:
+        json.dump({"sent": sent, "seen_steps": newest[0], "genuine": genuine[0]}, f)
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0 if sent else 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())
