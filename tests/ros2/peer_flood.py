@@ -10,14 +10,17 @@ seen genuine traffic it publishes, on every one of those topics and on /clock, i
   nan, +inf, 1e300          a value that is not finite or beyond every bound
   short, long               a vector of the wrong length
   wrong_agent, unknown_agent  agent id of another follower, and 99
-  stale                     a step 50 behind the newest genuine one
-  repeated                  a copy of a genuine message already sent, with changed values
+  stale                     a genuine message of 50 or more steps ago, replayed
+  stale_forged              step 0 with made-up values (once the run is past step 1000)
+  repeated                  the newest genuine message of the topic, replayed
   beyond_last               step K+1 and 2^63 (after the run's last step)
   bad_stamp                 stamp.nanosec >= 10^9 (with a genuine step number)
   clock_*                   /clock beyond the run, backwards, and jumping 1 s ahead
 
-Nothing it sends is a well-formed message for a step still to come: such a message is
-indistinguishable from the genuine one without DDS Security (see README). It stops after
+Nothing it sends is a well-formed message with made-up values for a step that may still be
+to come: such a message is indistinguishable from the genuine one without DDS Security (see
+README). Its own messages come back to its subscriptions; only well-formed ones for steps up to
+the newest genuine one count as traffic, so it never runs ahead of the run. It stops after
 --idle seconds without genuine traffic (once it had some) or after --max-s, and writes
 {"sent": {category: count}, "seen_steps": newest genuine step, "genuine": messages received}.
 Prints READY when its subscriptions exist. Exit 0 if it flooded, 3 if it never saw the run.
@@ -65,14 +68,38 @@ def main() -> int:
     newest = [-1]
     genuine = [0]
     last_genuine = [0.0]
-    copies = {}  # topic -> last genuine message
+    copies = {}  # topic -> newest genuine message
+    history = {}  # topic -> {step: genuine message}, the last 200 steps
 
-    def heard(topic):
+    def well_formed(m, agent):
+        vals = list(m.x) if hasattr(m, "x") else [m.u]
+        if hasattr(m, "z"):
+            vals += list(m.z) + list(m.alpha) + list(m.zeta) + list(m.chi_hat)
+        ok_len = len(m.x) == n if hasattr(m, "x") else (len(m.z) == n if hasattr(m, "z") else True)
+        return (
+            int(m.agent) == agent
+            and ok_len
+            and int(m.step) <= last
+            and m.stamp.nanosec < 1_000_000_000
+            and all(v == v and abs(v) < 1e6 for v in vals)
+        )
+
+    def heard(topic, agent):
         def cb(m):
+            if not well_formed(m, agent):
+                return  # one of ours coming back
+            step = int(m.step)
+            h = history.setdefault(topic, {})
+            if step in h:
+                return  # a replay (ours) of a step already seen
+            h[step] = m
+            for old in [s for s in h if s < step - 200]:
+                del h[old]
             genuine[0] += 1
             last_genuine[0] = time.monotonic()
-            newest[0] = max(newest[0], int(m.step))
-            copies[topic] = m
+            newest[0] = max(newest[0], step)
+            if topic not in copies or int(copies[topic].step) < step:
+                copies[topic] = m
 
         return cb
 
@@ -85,7 +112,7 @@ def main() -> int:
             (f"/follower_{j}/control", Control, j),
             (f"/follower_{j}/controller_state", ControllerState, j),
         ]
-    subs = [node.create_subscription(ty, topic, heard(topic), qos) for topic, ty, _ in targets]
+    subs = [node.create_subscription(ty, topic, heard(topic, agent), qos) for topic, ty, agent in targets]
     pubs = {topic: node.create_publisher(ty, topic, qos) for topic, ty, _ in targets}
     clock_pub = node.create_publisher(Clock, "/clock", clock_qos)
     print("READY", flush=True)
@@ -122,60 +149,66 @@ def main() -> int:
 
     start = time.monotonic()
     flooding = False
-    while rclpy.ok():
-        rclpy.spin_once(node, timeout_sec=0.0005)
-        now = time.monotonic()
-        if now - start > a.max_s:
-            break
-        if newest[0] < 0:
-            continue
-        if flooding and now - last_genuine[0] > a.idle:
-            break
-        flooding = True
-        k = newest[0]
-        for topic, ty, agent in targets:
-            p = pubs[topic]
-            for cat, vals in (("nan", [float("nan")] * n), ("inf", [float("inf")] * n), ("1e300", [1e300] * n)):
-                p.publish(make(ty, agent, k + 1, vals))
+    try:
+        while rclpy.ok():
+            rclpy.spin_once(node, timeout_sec=0.0005)
+            now = time.monotonic()
+            if now - start > a.max_s:
+                break
+            if newest[0] < 0:
+                continue
+            if flooding and now - last_genuine[0] > a.idle:
+                break
+            flooding = True
+            k = newest[0]
+            for topic, ty, agent in targets:
+                p = pubs[topic]
+                for cat, vals in (("nan", [float("nan")] * n), ("inf", [float("inf")] * n), ("1e300", [1e300] * n)):
+                    p.publish(make(ty, agent, k + 1, vals))
+                    count(cat)
+                if ty is not Control:
+                    p.publish(make(ty, agent, k + 1, [0.5] * n, length=n - 1))
+                    count("short")
+                    p.publish(make(ty, agent, k + 1, [0.5] * n, length=n + 1))
+                    count("long")
+                other = 1 + (agent % nf) if agent != 0 else 1
+                p.publish(make(ty, other, k + 1, [0.5] * n))
+                count("wrong_agent")
+                p.publish(make(ty, 99, k + 1, [0.5] * n))
+                count("unknown_agent")
+                h = history.get(topic, {})
+                old = [s for s in h if s <= k - 50]
+                if old:
+                    p.publish(h[min(old)])
+                    count("stale")
+                if k > 1000:
+                    p.publish(make(ty, agent, 0, [0.5] * n))
+                    count("stale_forged")
+                for s in (last + 1, 2**63):
+                    p.publish(make(ty, agent, s, [0.5] * n))
+                    count("beyond_last")
+                p.publish(make(ty, agent, k + 1, [0.5] * n, nanosec=1_500_000_000))
+                count("bad_stamp")
+                c = copies.get(topic)
+                if c is not None:
+                    p.publish(c)
+                    count("repeated")
+            for cat, t in (("clock_beyond", (last + 1000) * a.dt), ("clock_backwards", 0.0), ("clock_jump", k * a.dt + 1.0)):
+                m = Clock()
+                m.clock.sec = int(t)
+                m.clock.nanosec = int((t - int(t)) * 1e9)
+                clock_pub.publish(m)
                 count(cat)
-            if ty is not Control:
-                p.publish(make(ty, agent, k + 1, [0.5] * n, length=n - 1))
-                count("short")
-                p.publish(make(ty, agent, k + 1, [0.5] * n, length=n + 1))
-                count("long")
-            other = 1 + (agent % nf) if agent != 0 else 1
-            p.publish(make(ty, other, k + 1, [0.5] * n))
-            count("wrong_agent")
-            p.publish(make(ty, 99, k + 1, [0.5] * n))
-            count("unknown_agent")
-            p.publish(make(ty, agent, max(0, k - 50), [0.5] * n))
-            count("stale")
-            for s in (last + 1, 2**63):
-                p.publish(make(ty, agent, s, [0.5] * n))
-                count("beyond_last")
-            p.publish(make(ty, agent, k + 1, [0.5] * n, nanosec=1_500_000_000))
-            count("bad_stamp")
-            c = copies.get(topic)
-            if c is not None:
-                if ty is Control:
-                    c.u = c.u + 1.0
-                elif ty is AgentState:
-                    c.x = [v + 1.0 for v in c.x]
-                else:
-                    c.u = c.u + 1.0
-                p.publish(c)
-                count("repeated")
-        for cat, t in (("clock_beyond", (last + 1000) * a.dt), ("clock_backwards", 0.0), ("clock_jump", k * a.dt + 1.0)):
-            m = Clock()
-            m.clock.sec = int(t)
-            m.clock.nanosec = int((t - int(t)) * 1e9)
-            clock_pub.publish(m)
-            count(cat)
-        time.sleep(0.002)
+            time.sleep(0.002)
+    except Exception as e:  # noqa: BLE001 - e.g. the context shut down by a signal: report anyway
+        print(f"flood stopped: {e!r}", file=sys.stderr)
     with open(a.out, "w") as f:
         json.dump({"sent": sent, "seen_steps": newest[0], "genuine": genuine[0]}, f)
-    node.destroy_node()
-    rclpy.shutdown()
+    try:
+        node.destroy_node()
+        rclpy.shutdown()
+    except Exception:  # noqa: BLE001
+        pass
     return 0 if sent else 3
 
 

@@ -540,3 +540,97 @@ fn our_leader_follows_a_clock_published_by_rclpy() {
         assert_eq!(num(&x[1]), want[1], "y0' at step {k}");
     }
 }
+
+#[test]
+fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
+    // peer_flood.py sends NaN, inf, 1e300, wrong lengths, wrong and unknown agent ids, replayed
+    // (repeated and stale) steps, steps beyond the run and bad stamps to every topic, and bad
+    // /clock values; the run must be the in-process computation, bit for bit. If Fast DDS never
+    // matched our readers (the known interop limitation), the run is repeated, at most 3 times.
+    let mut tries = Vec::new();
+    for _ in 0..3 {
+        let d = domain(BASE);
+        let tmp = tempfile::tempdir().unwrap();
+        let fj = tmp.path().join("flood.json");
+        let mut flood = start_ready(
+            "rclpy flood",
+            &[
+                &ros2_script("peer_flood.py"),
+                "--followers",
+                "4",
+                "--order",
+                "2",
+                "--last-step",
+                "6000",
+                "--idle",
+                "3",
+                "--out",
+                fj.to_str().unwrap(),
+            ],
+            d,
+        );
+        // a generous deadline: two cores shared with the flood
+        let run = launch(
+            &scenario("paper.toml"),
+            &tmp.path().join("dist"),
+            &["timing.t_end=6", "timing.deadline_ms=8000"],
+            d,
+            Duration::from_secs(240),
+        );
+        assert!(run.status.success(), "launch.sh failed:\n{}\n{}", run.stdout, run.stderr);
+        assert!(flood.wait_timeout(Duration::from_secs(60)).success(), "flood failed");
+        let sent = read_json(&fj);
+        let s = read_json(&run.out.join("summary.json"));
+        let rejected = s["distributed"]["rejected"].as_object().unwrap().clone();
+        let logs: Vec<String> = ["plant", "leader", "follower_1", "follower_2", "follower_3", "follower_4"]
+            .iter()
+            .map(|n| std::fs::read_to_string(run.out.join(format!("logs/{n}.log"))).unwrap())
+            .collect();
+        // every node rejected something: the flood reached it
+        let reached = logs.iter().all(|l| l.contains("messages rejected during the run")) && !rejected.is_empty();
+        tries.push(format!("sent {} rejected at the recorder {}", sent["sent"], rejected.len()));
+        if !reached {
+            continue;
+        }
+        // the trajectories are those of the in-process simulator, to the last bit
+        let sim = tmp.path().join("sim");
+        simulate(&run.out.join("scenario.toml"), &sim);
+        assert_eq!(
+            std::fs::read(run.out.join("trajectories.csv")).unwrap(),
+            std::fs::read(sim.join("trajectories.csv")).unwrap(),
+            "the flood changed the run"
+        );
+        assert_eq!(s["distributed"]["missing_samples"], 0);
+        // rejections are counted by reason (no unbounded keys) and logged at most once a second
+        // per reason
+        let reasons: std::collections::BTreeSet<&str> =
+            rejected.keys().map(|k| k.split_once(": ").unwrap().1).collect();
+        for r in ["non-finite value", "wrong length", "unexpected agent id", "bad stamp", "step beyond the run's last step"] {
+            assert!(reasons.contains(r), "recorder never rejected '{r}': {reasons:?}");
+        }
+        assert!(reasons.len() <= 10, "{reasons:?}");
+        let all = logs.join("\n");
+        for r in [
+            "non-finite value",
+            "value out of bounds",
+            "wrong length",
+            "unexpected agent id",
+            "step beyond the run's last step",
+            "clock went backwards",
+        ] {
+            assert!(all.contains(r), "no node reported '{r}'");
+        }
+        let plant = &logs[0];
+        let lines = plant.lines().filter(|l| l.contains("rejected:")).count();
+        let total: u64 = plant
+            .lines()
+            .find_map(|l| l.split("rejected=").nth(1))
+            .and_then(|t| t.split_whitespace().next())
+            .and_then(|t| t.parse().ok())
+            .expect("plant's rejection total");
+        assert!(total > 1000, "the plant rejected {total}");
+        assert!((lines as u64) < total / 10, "rate-limited: {lines} log lines for {total} rejections");
+        return;
+    }
+    panic!("the flood never reached every node in 3 runs: {tries:?}");
+}

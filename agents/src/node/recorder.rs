@@ -87,7 +87,8 @@ impl Assembler {
             rejections: Rejections::default(),
             dropped: Vec::new(),
             deadline_misses: vec![0; nf],
-            max_abs: f64::MAX,
+            // the plant's bound on u; states and signals of a run that did not diverge are far below
+            max_abs: sc.divergence_bound.max(super::plant::MAX_ABS_U),
         }
     }
 
@@ -110,8 +111,7 @@ impl Assembler {
     /// Marks (part, step) as received; false for an out-of-range step or a duplicate.
     fn claim(&mut self, p: Part, step: u64) -> bool {
         if step > self.last {
-            self.rejections
-                .reject_other(&p.topic(), &format!("step {step} beyond the last step {}", self.last));
+            self.rejections.reject_other(&p.topic(), "step beyond the run's last step");
             return false;
         }
         let s = self.slot(p);
