@@ -3,5 +3,11 @@
 # Multi-process tests spawn the real binaries, each on its own ROS_DOMAIN_ID.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# the several-hosts test (tests/tests/netns.rs) needs ip and nft; as root, install what is missing
+if [ "$(id -u)" = 0 ] && { ! command -v nft >/dev/null || ! command -v ip >/dev/null; }; then
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get install -y -q nftables iproute2 >/dev/null 2>&1 ||
+    { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q nftables iproute2 >/dev/null; }
+fi
 cargo build --release --workspace --bins
 cargo test --release --workspace --no-fail-fast "$@"
