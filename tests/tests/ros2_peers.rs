@@ -634,3 +634,100 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
     }
     panic!("the flood never reached every node in 3 runs: {tries:?}");
 }
+
+#[test]
+fn an_rclpy_follower_sends_state_control_and_controller_state_to_our_nodes() {
+    // rclpy plays follower 2 (it hears the leader; followers 1 and 3 hear it) from the
+    // in-process recording: its AgentState goes to our followers, its Control to our plant, its
+    // ControllerState to our recorder. The run must equal the recording bit for bit. A run in
+    // which the RustDDS recorder lost some of Fast DDS's samples for good (the interop
+    // limitation in the notes) is repeated, at most 3 times; every value that arrived must be
+    // exact in every run.
+    let mut tries = Vec::new();
+    for _ in 0..3 {
+        match rclpy_follower_run() {
+            Ok(()) => return,
+            Err(e) => tries.push(e),
+        }
+    }
+    panic!("3 runs lost samples: {tries:?}");
+}
+
+fn rclpy_follower_run() -> Result<(), String> {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = tmp.path().join("s.toml");
+    resolve(&["timing.t_end=2", "timing.deadline_ms=8000"], &sc);
+    let sim = tmp.path().join("sim");
+    simulate(&sc, &sim);
+    let csv = sim.join("trajectories.csv");
+    let out = tmp.path().join("run");
+    let spawn = |name: &str, b: &str, extra: &[&str]| {
+        let mut cmd = Command::new(bin(b));
+        cmd.arg("--scenario")
+            .arg(&sc)
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(tmp.path().join(format!("{name}.log"))).unwrap());
+        Group::spawn(name, cmd, d)
+    };
+    let mut recorder = spawn("recorder", "recorder", &["--out", out.to_str().unwrap()]);
+    let _leader = spawn("leader", "leader", &[]);
+    let _followers: Vec<Group> = [1, 3, 4]
+        .iter()
+        .map(|j| spawn(&format!("follower_{j}"), "follower", &["--index", &j.to_string()]))
+        .collect();
+    // the plant (step 0) only once rclpy's writers know their readers
+    let mut peer = start_ready(
+        "rclpy follower 2",
+        &[
+            &ros2_script("peer_follower.py"),
+            "--index",
+            "2",
+            "--order",
+            "2",
+            "--csv",
+            csv.to_str().unwrap(),
+            "--hears-leader",
+            "--readers",
+            "2",
+            "--timeout",
+            "150",
+        ],
+        d,
+    );
+    let mut plant = spawn("plant", "plant", &[]);
+    let log = |n: &str| std::fs::read_to_string(tmp.path().join(format!("{n}.log"))).unwrap_or_default();
+    assert!(plant.wait_timeout(Duration::from_secs(180)).success(), "plant: {}", log("plant"));
+    assert!(peer.wait_timeout(Duration::from_secs(60)).success(), "the rclpy follower did not see the last step");
+    let p = log("plant");
+    assert!(!p.contains("rejected"), "the plant rejected rclpy's controls: {p}");
+    assert!(p.contains("deadline_misses=[0, 0, 0, 0]"), "{p}");
+    // an incomplete record waits 10 deadlines (80 s) for late samples before it closes
+    let st = recorder.wait_timeout(Duration::from_secs(150));
+    let s = read_json(&out.join("summary.json"));
+    let (h, got) = read_csv(&out.join("trajectories.csv"));
+    let (_, want) = read_csv(&csv);
+    assert_eq!(got.len(), want.len());
+    for (k, (a, b)) in got.iter().zip(&want).enumerate() {
+        for c in 0..h.len() {
+            assert!(
+                a[c].is_nan() || a[c].to_bits() == b[c].to_bits(),
+                "step {k}, {}: {} recorded, {} in process",
+                h[c],
+                a[c],
+                b[c]
+            );
+        }
+    }
+    if !st.success() {
+        return Err(format!("recorder: {}", s["distributed"]["missing"]));
+    }
+    assert_eq!(s["distributed"]["missing_samples"], 0);
+    assert_eq!(
+        std::fs::read(out.join("trajectories.csv")).unwrap(),
+        std::fs::read(&csv).unwrap(),
+        "the run with an rclpy follower 2 differs from the recording"
+    );
+    Ok(())
+}
