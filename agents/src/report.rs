@@ -128,7 +128,10 @@ pub fn compare_table(cases: &[Case]) -> Result<String, String> {
     );
     for c in cases {
         let s = &c.summary;
-        let field = |k: &str| s.get(k).ok_or_else(|| format!("case {}: summary.json has no \"{k}\"", c.name));
+        let field = |k: &str| {
+            s.get(k)
+                .ok_or_else(|| format!("case {}: summary.json has no \"{k}\"", c.name))
+        };
         let followers = field("followers")?
             .as_array()
             .ok_or_else(|| format!("case {}: \"followers\" is not an array", c.name))?;
@@ -152,7 +155,10 @@ pub fn compare_table(cases: &[Case]) -> Result<String, String> {
             .and_then(|d| d.get("deadline_misses"))
             .and_then(|v| v.as_array())
             .map_or("-".into(), |a| {
-                a.iter().map(|v| v.as_u64().unwrap_or(0).to_string()).collect::<Vec<_>>().join(" / ")
+                a.iter()
+                    .map(|v| v.as_u64().unwrap_or(0).to_string())
+                    .collect::<Vec<_>>()
+                    .join(" / ")
             });
         let missing = d
             .and_then(|d| d.get("missing_samples"))
@@ -161,13 +167,19 @@ pub fn compare_table(cases: &[Case]) -> Result<String, String> {
         let rejected = d
             .and_then(|d| d.get("rejected"))
             .and_then(|v| v.as_object())
-            .map_or("-".into(), |m| m.values().filter_map(|v| v.as_u64()).sum::<u64>().to_string());
+            .map_or("-".into(), |m| {
+                m.values().filter_map(|v| v.as_u64()).sum::<u64>().to_string()
+            });
         out.push_str(&format!(
             "| {} | {} | {worst_ts} | {} | {} | {misses} | {missing} | {rejected} |\n",
             c.name,
             if all { "yes" } else { "no" },
             ts.join(" / "),
-            if worst_z.is_nan() { "-".to_string() } else { format!("{worst_z:.4} ({worst_j})") },
+            if worst_z.is_nan() {
+                "-".to_string()
+            } else {
+                format!("{worst_z:.4} ({worst_j})")
+            },
         ));
     }
     Ok(out)
@@ -189,13 +201,21 @@ mod compare_tests {
             ],
             "distributed": {"deadline_misses": [0, 3, 1], "missing_samples": 1216, "rejected": {"a": 2, "b": 5}}
         });
-        let t = compare_table(&[Case { name: "crash3".into(), summary: s }]).unwrap();
+        let t = compare_table(&[Case {
+            name: "crash3".into(),
+            summary: s,
+        }])
+        .unwrap();
         let row = t.lines().nth(2).unwrap();
         assert_eq!(
             row,
             "| crash3 | no | 5.309 | 0.160 / 5.309 / never | 0.4050 (2) | 0 / 3 / 1 | 1216 | 7 |"
         );
-        let e = compare_table(&[Case { name: "x".into(), summary: serde_json::json!({}) }]).unwrap_err();
+        let e = compare_table(&[Case {
+            name: "x".into(),
+            summary: serde_json::json!({}),
+        }])
+        .unwrap_err();
         assert_eq!(e, "case x: summary.json has no \"followers\"");
     }
 }

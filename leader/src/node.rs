@@ -142,7 +142,7 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
     // fresh run's plant waits at step 0 for us, so a first /clock (or none within `sniff`) at or
     // before the window means: start at step 0.
     let sniff = Duration::from_millis(100);
-    let mut started = false;
+    let (mut started, mut sniffed) = (false, false);
     let mut rejections = mas_msgs::validate::Rejections::default();
     // the plant's /clock advances clock_every steps per message; allow a few lost ones
     let max_jump = match timing.mode {
@@ -153,28 +153,25 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
         let stream = clock.async_stream();
         futures::pin_mut!(stream);
         while clock_step < last {
-            // the plant may still be discovering its own peers before its first /clock
-            let wait = if started {
-                idle
-            } else {
-                sniff
+            let wait = match (started, sniffed) {
+                (true, _) => idle,
+                (false, false) => sniff,
+                // the plant may still be discovering its own peers before its first /clock
+                (false, true) => idle + timing.discovery_timeout(),
             };
             match tokio::time::timeout(wait, stream.next()).await {
                 Ok(Some(Ok((c, _)))) => {
-                    let t = c.clock.to_secs_f64();
-                    let s = timing.step_at(t);
+                    let s = timing.step_at(c.clock.to_secs_f64());
                     if let Err(why) = clock_check(s, clock_step, started, last, max_jump) {
                         rejections.reject_other(topics::CLOCK, &why);
                         continue;
                     }
-                    clock_step = s;
-                    if !started {
-                        started = true;
-                        if clock_step > window {
-                            next = clock_step;
-                            tracing::warn!(step = clock_step, t, "joined the run at step {clock_step}");
-                        }
+                    if !started && s > window {
+                        next = next.max(s);
+                        tracing::warn!(step = s, "joined the run at step {s}");
                     }
+                    started = true;
+                    clock_step = s;
                     match timing.mode {
                         Mode::Lockstep => publish_up_to(clock_step + window, &mut next)?,
                         // every step up to the clock (a best-effort /clock may skip ticks)
@@ -183,34 +180,11 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
                 }
                 Ok(Some(Err(e))) => tracing::warn!("bad /clock sample: {e:?}"),
                 Ok(None) => break,
-                Err(_) if !started => {
-                    started = true;
+                Err(_) if !sniffed => {
+                    // no run under way: a fresh start, whose plant waits at step 0 for us
+                    sniffed = true;
                     if timing.mode == Mode::Lockstep {
                         publish_up_to(window, &mut next)?;
-                    }
-                    // now wait for the plant's first /clock (it may still be discovering)
-                    match tokio::time::timeout(idle + timing.discovery_timeout(), stream.next()).await {
-                        Ok(Some(Ok((c, _)))) => {
-                            let s = timing.step_at(c.clock.to_secs_f64());
-                            if let Err(why) = clock_check(s, clock_step, true, last, u64::MAX) {
-                                rejections.reject_other(topics::CLOCK, &why);
-                                continue;
-                            }
-                            clock_step = s;
-                            match timing.mode {
-                                Mode::Lockstep => publish_up_to(clock_step + window, &mut next)?,
-                                Mode::Realtime => publish_up_to(clock_step, &mut next)?,
-                            }
-                        }
-                        Ok(Some(Err(e))) => tracing::warn!("bad /clock sample: {e:?}"),
-                        Ok(None) => break,
-                        Err(_) => {
-                            return Err(format!(
-                                "no /clock from {} for {:.1} s after start-up",
-                                topics::PLANT_NODE,
-                                (idle + timing.discovery_timeout()).as_secs_f64()
-                            ))
-                        }
                     }
                 }
                 Err(_) => {
@@ -255,12 +229,22 @@ mod tests {
 
     #[test]
     fn clocks_beyond_the_run_backwards_or_jumping_are_refused() {
-        assert_eq!(clock_check(5, 0, false, 100, 42), Ok(()), "a first clock may be anywhere in the run");
-        assert_eq!(clock_check(101, 0, false, 100, 42).unwrap_err(), "clock step 101 beyond the run's last step");
+        assert_eq!(
+            clock_check(5, 0, false, 100, 42),
+            Ok(()),
+            "a first clock may be anywhere in the run"
+        );
+        assert_eq!(
+            clock_check(101, 0, false, 100, 42).unwrap_err(),
+            "clock step 101 beyond the run's last step"
+        );
         assert_eq!(clock_check(9, 10, true, 100, 42).unwrap_err(), "clock went backwards");
         assert_eq!(clock_check(10, 10, true, 100, 42), Ok(()));
         assert_eq!(clock_check(52, 10, true, 100, 42), Ok(()));
-        assert_eq!(clock_check(53, 10, true, 100, 42).unwrap_err(), "clock jumped ahead by more than 42 steps");
+        assert_eq!(
+            clock_check(53, 10, true, 100, 42).unwrap_err(),
+            "clock jumped ahead by more than 42 steps"
+        );
     }
 
     #[test]

@@ -254,7 +254,10 @@ mod tests {
         assert_eq!((l.missed(), l.missed()), (Change::None, Change::None));
         assert_eq!(l.heard(), Change::None, "two misses then a hit: still present");
         assert!(l.wait_for());
-        assert_eq!((l.missed(), l.missed(), l.missed()), (Change::None, Change::None, Change::WentAbsent));
+        assert_eq!(
+            (l.missed(), l.missed(), l.missed()),
+            (Change::None, Change::None, Change::WentAbsent)
+        );
         assert!(!l.wait_for() && l.is_absent());
         assert_eq!(l.missed(), Change::None, "stays absent");
         assert_eq!(l.heard(), Change::CameBack);

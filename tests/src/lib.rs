@@ -134,8 +134,12 @@ pub fn launch(scenario: &Path, out: &Path, sets: &[&str], domain: u32, limit: Du
 pub fn launch_bg(scenario: &Path, out: &Path, args: &[&str], domain: u32) -> Group {
     let mut cmd = Command::new("bash");
     cmd.arg(launch_script()).arg(scenario).arg("--out").arg(out).args(args);
-    cmd.stdout(Stdio::from(std::fs::File::create(out.with_extension("stdout")).unwrap()))
-        .stderr(Stdio::from(std::fs::File::create(out.with_extension("stderr")).unwrap()));
+    cmd.stdout(Stdio::from(
+        std::fs::File::create(out.with_extension("stdout")).unwrap(),
+    ))
+    .stderr(Stdio::from(
+        std::fs::File::create(out.with_extension("stderr")).unwrap(),
+    ));
     Group::spawn("launch.sh", cmd, domain)
 }
 
@@ -161,9 +165,16 @@ pub fn wait_for_step(launch: &mut Group, out: &Path, k: u64, limit: Duration) ->
 /// `launch_scripts/kill_agent.sh OUT NAME [MODE]`.
 pub fn kill_agent(out: &Path, name: &str, mode: Option<&str>) {
     let mut cmd = Command::new("bash");
-    cmd.arg(root().join("launch_scripts/kill_agent.sh")).arg(out).arg(name).args(mode);
+    cmd.arg(root().join("launch_scripts/kill_agent.sh"))
+        .arg(out)
+        .arg(name)
+        .args(mode);
     let o = cmd.output().expect("kill_agent.sh");
-    assert!(o.status.success(), "kill_agent.sh {name}: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "kill_agent.sh {name}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 /// `mas simulate` of the same resolved scenario, into `out`.

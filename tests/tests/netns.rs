@@ -22,7 +22,11 @@ impl Hosts {
         let h = Hosts(prefix.to_string());
         h.script(&["down", prefix]);
         let o = h.script(&["up", prefix, "4", &subnet.to_string()]);
-        assert!(o.status.success(), "hosts.sh up: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            o.status.success(),
+            "hosts.sh up: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         Some(h)
     }
     fn script(&self, args: &[&str]) -> std::process::Output {
@@ -35,10 +39,16 @@ impl Hosts {
     /// `cmd` as a process on host i.
     fn on(&self, i: u32, program: &Path, args: &[&str]) -> Command {
         let mut c = Command::new("ip");
-        c.args(["netns", "exec", &format!("{}-h{i}", self.0), "env", "ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET"])
-            .arg(program)
-            .args(args)
-            .stdout(std::process::Stdio::null());
+        c.args([
+            "netns",
+            "exec",
+            &format!("{}-h{i}", self.0),
+            "env",
+            "ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET",
+        ])
+        .arg(program)
+        .args(args)
+        .stdout(std::process::Stdio::null());
         c
     }
 }
@@ -55,7 +65,7 @@ fn run_across(h: &Hosts, sc: &Path, out: &Path, d: u32) {
     let s = sc.to_str().unwrap();
     let o = out.to_str().unwrap();
     let log = |name: &str| std::fs::File::create(out.with_extension(format!("{name}.log"))).unwrap();
-    let mut spawn = |name: &str, host: u32, b: &str, args: &[&str]| {
+    let spawn = |name: &str, host: u32, b: &str, args: &[&str]| {
         let mut c = h.on(host, &bin(b), args);
         c.stderr(log(name));
         Group::spawn(name, c, d)
@@ -63,7 +73,14 @@ fn run_across(h: &Hosts, sc: &Path, out: &Path, d: u32) {
     let mut recorder = spawn("recorder", 1, "recorder", &["--scenario", s, "--out", o]);
     let _leader = spawn("leader", 2, "leader", &["--scenario", s]);
     let _f: Vec<Group> = (1..=4)
-        .map(|j| spawn(&format!("follower_{j}"), if j <= 2 { 3 } else { 4 }, "follower", &["--scenario", s, "--index", &j.to_string()]))
+        .map(|j| {
+            spawn(
+                &format!("follower_{j}"),
+                if j <= 2 { 3 } else { 4 },
+                "follower",
+                &["--scenario", s, "--index", &j.to_string()],
+            )
+        })
         .collect();
     let mut plant = spawn("plant", 1, "plant", &["--scenario", s]);
     let read = |n: &str| std::fs::read_to_string(out.with_extension(format!("{n}.log"))).unwrap_or_default();
@@ -100,7 +117,11 @@ fn agents_on_four_hosts_with_a_lossy_link_still_compute_the_in_process_run() {
     // 1. clean links: discovery and every sample cross the bridge
     let clean = tmp.path().join("clean");
     run_across(&h, &sc, &clean, domain(BASE));
-    assert_eq!(std::fs::read(clean.join("trajectories.csv")).unwrap(), want, "clean network");
+    assert_eq!(
+        std::fs::read(clean.join("trajectories.csv")).unwrap(),
+        want,
+        "clean network"
+    );
 
     // 2. host 4 (followers 3 and 4) loses 3 % of its outgoing UDP and its link is shaped; netem
     //    where the kernel has it (delay), else nftables (loss) and tbf (rate)

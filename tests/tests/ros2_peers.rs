@@ -577,18 +577,34 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
             d,
             Duration::from_secs(240),
         );
-        assert!(run.status.success(), "launch.sh failed:\n{}\n{}", run.stdout, run.stderr);
+        assert!(
+            run.status.success(),
+            "launch.sh failed:\n{}\n{}",
+            run.stdout,
+            run.stderr
+        );
         assert!(flood.wait_timeout(Duration::from_secs(60)).success(), "flood failed");
         let sent = read_json(&fj);
         let s = read_json(&run.out.join("summary.json"));
         let rejected = s["distributed"]["rejected"].as_object().unwrap().clone();
-        let logs: Vec<String> = ["plant", "leader", "follower_1", "follower_2", "follower_3", "follower_4"]
-            .iter()
-            .map(|n| std::fs::read_to_string(run.out.join(format!("logs/{n}.log"))).unwrap())
-            .collect();
+        let logs: Vec<String> = [
+            "plant",
+            "leader",
+            "follower_1",
+            "follower_2",
+            "follower_3",
+            "follower_4",
+        ]
+        .iter()
+        .map(|n| std::fs::read_to_string(run.out.join(format!("logs/{n}.log"))).unwrap())
+        .collect();
         // every node rejected something: the flood reached it
         let reached = logs.iter().all(|l| l.contains("messages rejected during the run")) && !rejected.is_empty();
-        tries.push(format!("sent {} rejected at the recorder {}", sent["sent"], rejected.len()));
+        tries.push(format!(
+            "sent {} rejected at the recorder {}",
+            sent["sent"],
+            rejected.len()
+        ));
         if !reached {
             continue;
         }
@@ -605,7 +621,13 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
         // per reason
         let reasons: std::collections::BTreeSet<&str> =
             rejected.keys().map(|k| k.split_once(": ").unwrap().1).collect();
-        for r in ["non-finite value", "wrong length", "unexpected agent id", "bad stamp", "step beyond the run's last step"] {
+        for r in [
+            "non-finite value",
+            "wrong length",
+            "unexpected agent id",
+            "bad stamp",
+            "step beyond the run's last step",
+        ] {
             assert!(reasons.contains(r), "recorder never rejected '{r}': {reasons:?}");
         }
         assert!(reasons.len() <= 10, "{reasons:?}");
@@ -629,7 +651,10 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
             .and_then(|t| t.parse().ok())
             .expect("plant's rejection total");
         assert!(total > 1000, "the plant rejected {total}");
-        assert!((lines as u64) < total / 10, "rate-limited: {lines} log lines for {total} rejections");
+        assert!(
+            (lines as u64) < total / 10,
+            "rate-limited: {lines} log lines for {total} rejections"
+        );
         return;
     }
     panic!("the flood never reached every node in 3 runs: {tries:?}");
@@ -698,8 +723,15 @@ fn rclpy_follower_run() -> Result<(), String> {
     );
     let mut plant = spawn("plant", "plant", &[]);
     let log = |n: &str| std::fs::read_to_string(tmp.path().join(format!("{n}.log"))).unwrap_or_default();
-    assert!(plant.wait_timeout(Duration::from_secs(180)).success(), "plant: {}", log("plant"));
-    assert!(peer.wait_timeout(Duration::from_secs(60)).success(), "the rclpy follower did not see the last step");
+    assert!(
+        plant.wait_timeout(Duration::from_secs(180)).success(),
+        "plant: {}",
+        log("plant")
+    );
+    assert!(
+        peer.wait_timeout(Duration::from_secs(60)).success(),
+        "the rclpy follower did not see the last step"
+    );
     let p = log("plant");
     assert!(!p.contains("rejected"), "the plant rejected rclpy's controls: {p}");
     assert!(p.contains("deadline_misses=[0, 0, 0, 0]"), "{p}");

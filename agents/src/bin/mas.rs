@@ -274,8 +274,10 @@ fn compare(cases: &[String], out: Option<PathBuf>) -> Result<ExitCode, ExitCode>
             return Err(bad(format!("--case: expected NAME=DIR, got '{c}'")));
         };
         let path = Path::new(dir).join("summary.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| bad(format!("--case {name}: cannot read {}: {e}", path.display())))?;
-        let summary = serde_json::from_str(&text).map_err(|e| bad(format!("--case {name}: {}: {e}", path.display())))?;
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| bad(format!("--case {name}: cannot read {}: {e}", path.display())))?;
+        let summary =
+            serde_json::from_str(&text).map_err(|e| bad(format!("--case {name}: {}: {e}", path.display())))?;
         loaded.push(agents::report::Case {
             name: name.to_string(),
             summary,

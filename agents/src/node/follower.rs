@@ -252,6 +252,9 @@ type Item = (Src, ros2_client::ReadResult<(AgentState, MessageInfo)>);
 /// it re-initialises its filter and estimates as a restarted one does.
 pub const MAX_CATCH_UP: u64 = 20;
 
+/// How long a follower left far behind reads its backlog before it picks the current step.
+pub const RESYNC: Duration = Duration::from_millis(50);
+
 /// Runs follower j (0-based) until the run ends.
 pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>, ros: RosArgs) -> Result<(), String> {
     let e = |e: &dyn std::fmt::Display| e.to_string();
@@ -492,7 +495,11 @@ fn gather_inputs(
                 }
                 *misses += 1;
                 if ch.alive.missed() == Change::WentAbsent {
-                    tracing::warn!(step = k, from = agent, "source absent: not waiting for it until it sends again");
+                    tracing::warn!(
+                        step = k,
+                        from = agent,
+                        "source absent: not waiting for it until it sends again"
+                    );
                 }
             }
             missing.push(agent);
@@ -702,6 +709,7 @@ async fn lockstep(
     let mut pos: Option<u64> = None; // the last measurement step consumed
     let mut computed: Option<u64> = None; // the last step computed
     let mut stale_skipped = 0u64;
+    let mut resynced = false;
     let mut steps_done = 0u64;
     loop {
         live.refresh(sc, ctrl);
@@ -745,7 +753,11 @@ async fn lockstep(
             continue;
         }
         if stale_skipped > 0 {
-            tracing::warn!(skipped = stale_skipped, step = s, "skipped measurements older than the deadline");
+            tracing::warn!(
+                skipped = stale_skipped,
+                step = s,
+                "skipped measurements older than the deadline"
+            );
             stale_skipped = 0;
         }
         match computed {
@@ -753,9 +765,24 @@ async fn lockstep(
             Some(c) if s <= c + 1 + MAX_CATCH_UP => {
                 // a few steps behind (a slow step): integrate the filter and estimates over the gap
                 ctrl.advance(timing.dt * (s - c - 1) as f64);
-                tracing::warn!(step = s, skipped = s - c - 1, "the plant went on without us: catching up");
+                tracing::warn!(
+                    step = s,
+                    skipped = s - c - 1,
+                    "the plant went on without us: catching up"
+                );
             }
             None if s == 0 => {}
+            Some(_) if !resynced => {
+                // left far behind (stopped, starved): what arrives first is our own backlog; read
+                // it for a moment, then take the newest measurement
+                let until = Instant::now() + RESYNC;
+                while let Ok(Some(item)) = timeout_at(until, merged.next()).await {
+                    dispatch(inbox, item, false);
+                }
+                resynced = true;
+                inbox.advance_past(s);
+                continue;
+            }
             _ => {
                 // joined late (a restart) or left far behind (paused): start afresh at the plant's step
                 ctrl.reset();
@@ -769,12 +796,15 @@ async fn lockstep(
         }
         inbox.advance_to(s);
         computed = Some(s);
+        resynced = false;
 
         let k_now = s;
         let t = timing.t(k_now);
         let meas_recv = wall_ns();
         let Some(x) = inbox.meas.buf.take(k_now) else {
-            return Err(format!("internal: measurement of step {k_now} vanished from its buffer"));
+            return Err(format!(
+                "internal: measurement of step {k_now} vanished from its buffer"
+            ));
         };
         inbox.meas.held = Some((k_now, x.clone()));
         p.state(k_now, t, &x)?;
@@ -924,8 +954,14 @@ mod tests {
         assert!(!ib.offer(Src::Neigh(0), state(1, 2, vec![1e300, 0.0])), "out of bounds");
         assert!(!ib.offer(Src::Neigh(0), state(100, 2, vec![0.0, 0.0])), "too far ahead");
         ib.last = 50;
-        assert!(!ib.offer(Src::Neigh(0), state(51, 2, vec![0.0, 0.0])), "beyond the last step");
-        assert!(!ib.offer(Src::Meas, state(51, 1, vec![0.0, 0.0])), "beyond the last step");
+        assert!(
+            !ib.offer(Src::Neigh(0), state(51, 2, vec![0.0, 0.0])),
+            "beyond the last step"
+        );
+        assert!(
+            !ib.offer(Src::Meas, state(51, 1, vec![0.0, 0.0])),
+            "beyond the last step"
+        );
         assert!(!ib.offer(Src::Leader, state(0, 0, vec![0.0, 0.0])), "no leader link");
         assert!(ib.inputs_ready(&ib.wants(&FaultPlan::default(), 1, 0, 0.0, &Default::default())));
         let (v, fresh) = ib.neigh[0].take_or_hold(0);

@@ -52,7 +52,8 @@ impl Controls {
         let expect = Expect::new().agent(j as u32 + 1).max_abs(MAX_ABS_U);
         let step = c.step;
         if step > self.last {
-            self.rejections.reject_other(&self.topics[j], "step beyond the run's last step");
+            self.rejections
+                .reject_other(&self.topics[j], "step beyond the run's last step");
             return false;
         }
         let mut valid = false;
@@ -80,7 +81,12 @@ impl Controls {
             Ok((c, _)) => {
                 let step = c.step;
                 if self.offer(j, c) && alive[j].heard() == Change::CameBack {
-                    tracing::warn!(step = k, follower = j + 1, from_step = step, "follower is back: waiting for it again");
+                    tracing::warn!(
+                        step = k,
+                        follower = j + 1,
+                        from_step = step,
+                        "follower is back: waiting for it again"
+                    );
                 }
             }
             Err(err) => self.rejections.reject_other(
@@ -178,7 +184,16 @@ pub async fn run(
     };
     let result = match timing.mode {
         Mode::Lockstep => {
-            lockstep(&sc, &io, &mut controls, &mut merged, &mut live, stats_path, progress.as_deref()).await
+            lockstep(
+                &sc,
+                &io,
+                &mut controls,
+                &mut merged,
+                &mut live,
+                stats_path,
+                progress.as_deref(),
+            )
+            .await
         }
         Mode::Realtime => realtime(&sc, &io, &mut controls, &mut merged, &mut live, stats_path).await,
     };
@@ -453,7 +468,10 @@ mod tests {
     fn controls_are_validated_and_held() {
         let mut cs = Controls::new(2, 8);
         assert!(cs.offer(0, c(0, 1, 3.0)));
-        assert!(cs.offer(0, c(0, 1, 4.0)), "a duplicate is rejected, but its sender is alive");
+        assert!(
+            cs.offer(0, c(0, 1, 4.0)),
+            "a duplicate is rejected, but its sender is alive"
+        );
         assert!(!cs.offer(1, c(0, 1, 4.0)), "agent 1 on follower 2's topic");
         assert!(!cs.offer(1, c(0, 2, f64::INFINITY)));
         assert!(!cs.offer(1, c(0, 2, 1e300)));

@@ -111,7 +111,8 @@ impl Assembler {
     /// Marks (part, step) as received; false for an out-of-range step or a duplicate.
     fn claim(&mut self, p: Part, step: u64) -> bool {
         if step > self.last {
-            self.rejections.reject_other(&p.topic(), "step beyond the run's last step");
+            self.rejections
+                .reject_other(&p.topic(), "step beyond the run's last step");
             return false;
         }
         let s = self.slot(p);
@@ -577,7 +578,13 @@ pub async fn run(
     csv.horizon = timing.depth as u64;
     let resumed_rows = csv.written();
     let bag_path = (0..)
-        .map(|i| if i == 0 { out.join("run.mcap") } else { out.join(format!("run.{i}.mcap")) })
+        .map(|i| {
+            if i == 0 {
+                out.join("run.mcap")
+            } else {
+                out.join(format!("run.{i}.mcap"))
+            }
+        })
         .find(|p| !resume || !p.exists())
         .unwrap_or_else(|| out.join("run.mcap"));
     let mut bag = Bag::open(&bag_path, nf);
