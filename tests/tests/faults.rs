@@ -10,6 +10,9 @@ use systest::*;
 const BASE: u32 = 140;
 const LIMIT: Duration = Duration::from_secs(150);
 
+/// summary.json, the recorded rows, the in-process twin's rows, the header.
+type Finished = (Value, Vec<Vec<f64>>, Vec<Vec<f64>>, Vec<String>);
+
 /// The paper's example for 6 s, its in-process twin and the launch (in the background).
 struct Run {
     tmp: tempfile::TempDir,
@@ -27,7 +30,7 @@ impl Run {
     fn out(&self) -> std::path::PathBuf {
         self.tmp.path().join("dist")
     }
-    fn finish(&mut self) -> (Value, Vec<Vec<f64>>, Vec<Vec<f64>>, Vec<String>) {
+    fn finish(&mut self) -> Finished {
         let st = self.launch.wait_timeout(LIMIT);
         let out = self.out();
         let s = std::fs::read_to_string(out.join("summary.json")).unwrap_or_else(|_| {
@@ -122,7 +125,7 @@ fn a_killed_follower_is_restarted_and_rejoins_at_the_current_step() {
         a >= killed && a <= killed + 30,
         "outage starts at the kill ({killed}): {a}"
     );
-    assert!(b >= 3500 && b < 5000, "outage ends after the release (3500): {b}");
+    assert!((3500..5000).contains(&b), "outage ends after the release (3500): {b}");
     let l3 = log(&out, "follower_3");
     assert!(l3.contains(&format!("joined the run at step {}", b + 1)), "{l3}");
     let plant = log(&out, "plant");
@@ -136,9 +139,9 @@ fn a_killed_follower_is_restarted_and_rejoins_at_the_current_step() {
     // before the crash the run is the in-process computation, to the bit
     assert_rows_equal(&rows, &twin, a as usize, &h);
     // the plant kept integrating follower 3 (its measurement is complete) ...
-    for k in 0..rows.len() {
+    for (k, row) in rows.iter().enumerate() {
         for c in cols(&h, "x3_") {
-            assert!(rows[k][c].is_finite(), "x3 at step {k}");
+            assert!(row[c].is_finite(), "x3 at step {k}");
         }
     }
     // ... and the restarted controller keeps it (or brings it back) in the band
@@ -181,7 +184,7 @@ fn a_killed_leader_is_restarted_and_its_followers_go_on() {
         a >= killed && a <= killed + 300,
         "gap starts near the kill ({killed}): {a}"
     );
-    assert!(b >= 3500 && b < 5000, "{b}");
+    assert!((3500..5000).contains(&b), "{b}");
     assert!(
         log(&out, "leader").contains("joined the run at step"),
         "{}",
