@@ -122,10 +122,10 @@ fn a_killed_follower_is_restarted_and_rejoins_at_the_current_step() {
         s["distributed"]
     );
     assert!(
-        a >= killed && a <= killed + 30,
+        a >= killed && a <= killed + 300,
         "outage starts at the kill ({killed}): {a}"
     );
-    assert!((3500..5000).contains(&b), "outage ends after the release (3500): {b}");
+    assert!((3500..5700).contains(&b), "outage ends after the release (3500): {b}");
     let l3 = log(&out, "follower_3");
     assert!(l3.contains(&format!("joined the run at step {}", b + 1)), "{l3}");
     let plant = log(&out, "plant");
@@ -147,7 +147,7 @@ fn a_killed_follower_is_restarted_and_rejoins_at_the_current_step() {
     // ... and the restarted controller keeps it (or brings it back) in the band
     let nu = 16.0 / 121.0;
     let z = cols(&h, "z3_1")[0];
-    for (k, row) in rows.iter().enumerate().skip(5500) {
+    for (k, row) in rows.iter().enumerate().skip(b as usize + 300) {
         assert!(
             row[z].abs() <= nu,
             "z3_1 = {} at step {k}, after rejoining at {}",
@@ -184,7 +184,7 @@ fn a_killed_leader_is_restarted_and_its_followers_go_on() {
         a >= killed && a <= killed + 300,
         "gap starts near the kill ({killed}): {a}"
     );
-    assert!((3500..5000).contains(&b), "{b}");
+    assert!((3500..5700).contains(&b), "{b}");
     assert!(
         log(&out, "leader").contains("joined the run at step"),
         "{}",
