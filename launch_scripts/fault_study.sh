@@ -37,6 +37,7 @@ mkdir -p "$out" || exit 2
 dt=$("$bin/mas" info --scenario "$scenario" "${sets[@]}" | sed -n 's/^dt=//p')
 [ -n "$dt" ] || exit 2
 step_of() { awk -v t="$1" -v dt="$dt" 'BEGIN { printf "%d", t / dt + 0.5 }'; }
+t_of() { awk -v k="$1" -v dt="$dt" 'BEGIN { print k * dt }'; }
 
 failed=0
 run_case() { # name, domain offset, launch.sh arguments...
@@ -75,13 +76,13 @@ if at_step "$kill_at"; then
   if at_step "$back_at"; then
     "$root/launch_scripts/kill_agent.sh" "$crash_dir" follower_3 --release
     released=$(cat "$crash_dir/run/step")
-    crash_note="follower 3 killed at step $killed (t = $(awk -v k="$killed" -v dt="$dt" 'BEGIN{print k*dt}') s), restart released at step $released (t = $(awk -v k="$released" -v dt="$dt" 'BEGIN{print k*dt}') s)"
+    crash_note="follower 3 killed at step $killed (t = $(t_of "$killed") s), restart released at step $released (t = $(t_of "$released") s)"
   fi
 fi
 wait "$launch_pid"
 [ -f "$crash_dir/summary.json" ] || { echo "fault_study.sh: case crash3 wrote no summary; see $out/crash3.out" >&2; failed=1; }
 rejoined=$(grep -h "joined the run at step" "$crash_dir/logs/follower_3.log" 2>/dev/null | sed -n 's/.*joined the run at step \([0-9]*\).*/\1/p' | head -1)
-[ -n "$rejoined" ] && crash_note="$crash_note; it rejoined at step $rejoined (t = $(awk -v k="$rejoined" -v dt="$dt" 'BEGIN{print k*dt}') s) with filter and estimates re-initialised"
+[ -n "$rejoined" ] && crash_note="$crash_note; it rejoined at step $rejoined (t = $(t_of "$rejoined") s) with filter and estimates re-initialised"
 
 cases=()
 for c in nominal drop23_hold drop23_disconnect loss02_20 crash3; do

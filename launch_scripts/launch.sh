@@ -55,7 +55,7 @@ step_now() { cat "$out/run/step" 2>/dev/null || echo "-"; }
 event() { echo "$(date -u +%H:%M:%S.%3N) step=$(step_now) $*" >>"$out/run/events.log"; }
 start() { # name, command...
   local name=$1; shift
-  cmd_of[$name]="$*"
+  cmd_of[$name]=$(printf '%q ' "$@")   # quoted, so paths with spaces survive a restart
   "$@" >>"$out/logs/$name.out" 2>>"$out/logs/$name.log" &
   local p=$!
   name_of[$p]=$name; pid_of[$name]=$p
@@ -101,8 +101,7 @@ while [ "${#pid_of[@]}" -gt 0 ]; do
     fi
     cmd=${cmd_of[$name]}
     [ "$name" = recorder ] && cmd="$cmd --resume"
-    # shellcheck disable=SC2086 # the stored command is word-split on purpose (paths have no spaces)
-    start "$name" $cmd
+    eval "start \"\$name\" $cmd"
     event "restart $name"
     continue
   fi

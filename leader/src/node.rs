@@ -74,7 +74,8 @@ pub fn state_message(tr: &Trajectory, timing: &TimingSpec, n: usize, k: u64) -> 
 /// backwards, and (once started) not further ahead than `max_jump` steps.
 pub fn clock_check(s: u64, prev: u64, started: bool, last: u64, max_jump: u64) -> Result<(), String> {
     if s > last {
-        Err(format!("clock step {s} beyond the run's last step"))
+        // no step number: the text is a rejection key, one per reason
+        Err("clock beyond the run's last step".into())
     } else if started && s < prev {
         Err("clock went backwards".into())
     } else if started && s - prev > max_jump {
@@ -236,7 +237,7 @@ mod tests {
         );
         assert_eq!(
             clock_check(101, 0, false, 100, 42).unwrap_err(),
-            "clock step 101 beyond the run's last step"
+            "clock beyond the run's last step"
         );
         assert_eq!(clock_check(9, 10, true, 100, 42).unwrap_err(), "clock went backwards");
         assert_eq!(clock_check(10, 10, true, 100, 42), Ok(()));

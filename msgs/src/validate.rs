@@ -89,6 +89,8 @@ pub enum Problem {
     DuplicateStep { step: u64 },
     /// The step is beyond the lookahead window.
     TooFarAhead { step: u64, expected: u64, max_ahead: u64 },
+    /// The step is after the run's last step.
+    BeyondLastStep { step: u64, last: u64 },
 }
 
 fn describe_non_finite(v: f64) -> &'static str {
@@ -149,6 +151,10 @@ impl fmt::Display for Problem {
                 "step {step} is too far ahead, expected at most step {} (current step {expected} + lookahead {max_ahead})",
                 expected.saturating_add(*max_ahead)
             ),
+            Problem::BeyondLastStep { step, last } => write!(
+                f,
+                "step {step} is beyond the run's last step {last}"
+            ),
         }
     }
 }
@@ -173,6 +179,8 @@ pub struct Expect {
     pub dim: Option<usize>,
     /// Bound on `|value|` of every float field.
     pub max_abs: f64,
+    /// The run's last step; `u64::MAX` accepts any step.
+    pub last_step: u64,
 }
 
 impl Default for Expect {
@@ -181,6 +189,7 @@ impl Default for Expect {
             agent: None,
             dim: None,
             max_abs: DEFAULT_MAX_ABS,
+            last_step: u64::MAX,
         }
     }
 }
@@ -199,6 +208,10 @@ impl Expect {
     }
     pub fn max_abs(mut self, max_abs: f64) -> Expect {
         self.max_abs = max_abs;
+        self
+    }
+    pub fn last_step(mut self, last: u64) -> Expect {
+        self.last_step = last;
         self
     }
 }
@@ -254,32 +267,43 @@ fn check_stamp(stamp: &Time) -> Result<(), Problem> {
     }
 }
 
+fn check_in_run(step: u64, last: u64) -> Result<(), Problem> {
+    if step > last {
+        Err(Problem::BeyondLastStep { step, last })
+    } else {
+        Ok(())
+    }
+}
+
 fn wrap(msg: MsgKind, agent: u32, r: Result<(), Problem>) -> Result<(), ValidationError> {
     r.map_err(|problem| ValidationError { msg, agent, problem })
 }
 
-/// Checks agent id, stamp, `x` length, and that `x` is finite and bounded.
+/// Checks the step is in the run, agent id, stamp, `x` length, and that `x` is finite and
+/// bounded.
 pub fn validate_agent_state(m: &AgentState, expect: &Expect) -> Result<(), ValidationError> {
     wrap(MsgKind::AgentState, m.agent, {
-        check_agent(m.agent, expect.agent)
+        check_in_run(m.step, expect.last_step)
+            .and_then(|_| check_agent(m.agent, expect.agent))
             .and_then(|_| check_stamp(&m.stamp))
             .and_then(|_| check_len("x", m.x.len(), expect.dim))
             .and_then(|_| check_values("x", &m.x, expect.max_abs))
     })
 }
 
-/// Checks agent id, stamp, and that `u` is finite and bounded
+/// Checks the step is in the run, agent id, stamp, and that `u` is finite and bounded
 /// (`expect.dim` is not used).
 pub fn validate_control(m: &Control, expect: &Expect) -> Result<(), ValidationError> {
     wrap(MsgKind::Control, m.agent, {
-        check_agent(m.agent, expect.agent)
+        check_in_run(m.step, expect.last_step)
+            .and_then(|_| check_agent(m.agent, expect.agent))
             .and_then(|_| check_stamp(&m.stamp))
             .and_then(|_| check_value(Field::scalar("u"), m.u, expect.max_abs))
     })
 }
 
-/// Checks agent id, stamp, vector lengths (`dims`), and that every float is
-/// finite and bounded. `expect.dim` is not used (see `dims`).
+/// Checks the step is in the run, agent id, stamp, vector lengths (`dims`), and that every
+/// float is finite and bounded. `expect.dim` is not used (see `dims`).
 pub fn validate_controller_state(
     m: &ControllerState,
     expect: &Expect,
@@ -287,7 +311,8 @@ pub fn validate_controller_state(
 ) -> Result<(), ValidationError> {
     let max = expect.max_abs;
     wrap(MsgKind::ControllerState, m.agent, {
-        check_agent(m.agent, expect.agent)
+        check_in_run(m.step, expect.last_step)
+            .and_then(|_| check_agent(m.agent, expect.agent))
             .and_then(|_| check_stamp(&m.stamp))
             .and_then(|_| check_len("z", m.z.len(), dims.z))
             .and_then(|_| check_len("alpha", m.alpha.len(), dims.alpha))
@@ -352,29 +377,25 @@ pub struct Rejections {
 
 impl Rejections {
     pub fn reject(&mut self, topic: &str, e: &ValidationError) {
-        let key = format!("{topic}: {}", reason_kind(e));
-        *self.counts.entry(key.clone()).or_insert(0) += 1;
-        let now = Instant::now();
-        let due = self
-            .last_log
-            .get(&key)
-            .is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(1));
-        if due {
-            tracing::warn!(topic, count = self.counts[&key], "rejected: {e}");
-            self.last_log.insert(key, now);
-        }
+        self.count(format!("{topic}: {}", reason_kind(e)), topic, e);
     }
 
     pub fn reject_other(&mut self, topic: &str, reason: &str) {
-        let key = format!("{topic}: {reason}");
-        *self.counts.entry(key.clone()).or_insert(0) += 1;
+        self.count(format!("{topic}: {reason}"), topic, &reason);
+    }
+
+    /// Counts one rejection under `key`; logs `why` at most once a second per key.
+    fn count(&mut self, key: String, topic: &str, why: &dyn fmt::Display) {
+        let n = self.counts.entry(key.clone()).or_insert(0);
+        *n += 1;
+        let n = *n;
         let now = Instant::now();
         if self
             .last_log
             .get(&key)
             .is_none_or(|t| now.duration_since(*t) >= Duration::from_secs(1))
         {
-            tracing::warn!(topic, count = self.counts[&key], "rejected: {reason}");
+            tracing::warn!(topic, count = n, "rejected: {why}");
             self.last_log.insert(key, now);
         }
     }
@@ -399,6 +420,7 @@ fn reason_kind(e: &ValidationError) -> &'static str {
         StaleStep { .. } => "stale step",
         DuplicateStep { .. } => "duplicate step",
         TooFarAhead { .. } => "step too far ahead",
+        BeyondLastStep { .. } => "step beyond the run's last step",
     }
 }
 

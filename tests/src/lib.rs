@@ -177,6 +177,18 @@ pub fn kill_agent(out: &Path, name: &str, mode: Option<&str>) {
     );
 }
 
+/// `mas resolve --set ... --out OUT` of the paper's example: the scenario file every node of a
+/// hand-started run reads.
+pub fn resolve(sets: &[&str], out: &Path) {
+    let mut cmd = Command::new(bin("mas"));
+    cmd.args(["resolve", "--out"]).arg(out);
+    for s in sets {
+        cmd.args(["--set", s]);
+    }
+    let o = cmd.output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
 /// `mas simulate` of the same resolved scenario, into `out`.
 pub fn simulate(scenario: &Path, out: &Path) -> Output {
     let o = Command::new(bin("mas"))

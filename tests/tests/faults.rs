@@ -27,6 +27,18 @@ impl Run {
         let launch = launch_bg(&scenario("paper.toml"), &tmp.path().join("dist"), &all, domain(BASE));
         Run { tmp, launch }
     }
+    /// Kills `name` (kill -9) once the plant is at step 2500, keeps it down until step 3500,
+    /// lets `launch.sh --restart` bring it back, and waits for the end. Returns the step seen
+    /// just before the kill.
+    fn crash_and_restart(&mut self, name: &str) -> (u64, Finished) {
+        let out = self.out();
+        let killed = wait_for_step(&mut self.launch, &out, 2500, LIMIT);
+        kill_agent(&out, name, Some("--hold"));
+        wait_for_step(&mut self.launch, &out, 3500, LIMIT);
+        kill_agent(&out, name, Some("--release"));
+        (killed, self.finish())
+    }
+
     fn out(&self) -> std::path::PathBuf {
         self.tmp.path().join("dist")
     }
@@ -79,6 +91,28 @@ fn outage(s: &Value, topic: &str, catch_up: u64) -> (u64, u64) {
     (a, b)
 }
 
+/// The outage of `topic` after a [`Run::crash_and_restart`] at `killed`: the only topic with
+/// missing samples, starting at the kill (within the kill's latency) and ending after the
+/// release at step 3500.
+fn crash_outage(s: &Value, topic: &str, catch_up: u64, killed: u64) -> (u64, u64) {
+    let (a, b) = outage(s, topic, catch_up);
+    assert_eq!(
+        s["distributed"]["missing"].as_array().unwrap().len(),
+        1,
+        "{}",
+        s["distributed"]
+    );
+    assert!(
+        a >= killed && a <= killed + 300,
+        "{topic}: outage starts at the kill ({killed}): {a}"
+    );
+    assert!(
+        (3500..5700).contains(&b),
+        "{topic}: outage ends after the release (3500): {b}"
+    );
+    (a, b)
+}
+
 /// Columns of `name` prefix (e.g. "f3_") in the header.
 fn cols(h: &[String], prefix: &str) -> Vec<usize> {
     h.iter()
@@ -107,25 +141,9 @@ fn assert_rows_equal(rows: &[Vec<f64>], twin: &[Vec<f64>], upto: usize, h: &[Str
 fn a_killed_follower_is_restarted_and_rejoins_at_the_current_step() {
     let mut run = Run::start(&["--restart"]);
     let out = run.out();
-    let killed = wait_for_step(&mut run.launch, &out, 2500, LIMIT);
-    kill_agent(&out, "follower_3", Some("--hold"));
-    wait_for_step(&mut run.launch, &out, 3500, LIMIT);
-    kill_agent(&out, "follower_3", Some("--release"));
-    let (s, rows, twin, h) = run.finish();
-
+    let (killed, (s, rows, twin, h)) = run.crash_and_restart("follower_3");
     // exactly follower 3's controller states of its outage are missing, nothing else
-    let (a, b) = outage(&s, "/follower_3/controller_state", 60);
-    assert_eq!(
-        s["distributed"]["missing"].as_array().unwrap().len(),
-        1,
-        "{}",
-        s["distributed"]
-    );
-    assert!(
-        a >= killed && a <= killed + 300,
-        "outage starts at the kill ({killed}): {a}"
-    );
-    assert!((3500..5700).contains(&b), "outage ends after the release (3500): {b}");
+    let (a, b) = crash_outage(&s, "/follower_3/controller_state", 60, killed);
     let l3 = log(&out, "follower_3");
     assert!(l3.contains(&format!("joined the run at step {}", b + 1)), "{l3}");
     let plant = log(&out, "plant");
@@ -167,24 +185,9 @@ fn a_killed_follower_is_restarted_and_rejoins_at_the_current_step() {
 fn a_killed_leader_is_restarted_and_its_followers_go_on() {
     let mut run = Run::start(&["--restart"]);
     let out = run.out();
-    let killed = wait_for_step(&mut run.launch, &out, 2500, LIMIT);
-    kill_agent(&out, "leader", Some("--hold"));
-    wait_for_step(&mut run.launch, &out, 3500, LIMIT);
-    kill_agent(&out, "leader", Some("--release"));
-    let (s, rows, twin, h) = run.finish();
-    let (a, b) = outage(&s, "/leader/state", 0);
-    assert_eq!(
-        s["distributed"]["missing"].as_array().unwrap().len(),
-        1,
-        "{}",
-        s["distributed"]
-    );
+    let (killed, (s, rows, twin, h)) = run.crash_and_restart("leader");
     // the leader publishes up to 22 steps ahead of the clock, so the gap starts after the kill
-    assert!(
-        a >= killed && a <= killed + 300,
-        "gap starts near the kill ({killed}): {a}"
-    );
-    assert!((3500..5700).contains(&b), "{b}");
+    let (a, b) = crash_outage(&s, "/leader/state", 0, killed);
     assert!(
         log(&out, "leader").contains("joined the run at step"),
         "{}",

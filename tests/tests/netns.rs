@@ -90,16 +90,6 @@ fn run_across(h: &Hosts, sc: &Path, out: &Path, d: u32) {
     assert!(st.success(), "recorder failed: {}", read("recorder"));
 }
 
-fn resolve(sets: &[&str], out: &Path) {
-    let mut cmd = Command::new(bin("mas"));
-    cmd.args(["resolve", "--out"]).arg(out);
-    for s in sets {
-        cmd.args(["--set", s]);
-    }
-    let o = cmd.output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-}
-
 #[test]
 fn agents_on_four_hosts_with_a_lossy_link_still_compute_the_in_process_run() {
     let Some(h) = Hosts::up(&format!("m{}", std::process::id() % 100_000), 77) else {

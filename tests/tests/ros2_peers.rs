@@ -28,16 +28,6 @@ fn start_ready(name: &str, args: &[&str], d: u32) -> Group {
     g
 }
 
-fn resolve(sets: &[&str], out: &std::path::Path) {
-    let mut cmd = Command::new(bin("mas"));
-    cmd.args(["resolve", "--out"]).arg(out);
-    for s in sets {
-        cmd.args(["--set", s]);
-    }
-    let o = cmd.output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-}
-
 fn num(v: &Value) -> f64 {
     match v {
         Value::String(s) => s.parse().unwrap(),
@@ -585,6 +575,10 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
         );
         assert!(flood.wait_timeout(Duration::from_secs(60)).success(), "flood failed");
         let sent = read_json(&fj);
+        let total: u64 = sent["sent"]
+            .as_object()
+            .map_or(0, |m| m.values().filter_map(|v| v.as_u64()).sum());
+        eprintln!("the flood sent {total} messages: {}", sent["sent"]);
         let s = read_json(&run.out.join("summary.json"));
         let rejected = s["distributed"]["rejected"].as_object().unwrap().clone();
         let logs: Vec<String> = [

@@ -119,12 +119,7 @@ impl Inbox {
     pub fn offer(&mut self, src: Src, msg: AgentState) -> bool {
         let (n, max_abs, last) = (self.n, self.max_abs, self.last);
         let Some(ch) = self.channel(src) else { return false };
-        if msg.step > last {
-            let topic = ch.topic.clone();
-            self.rejections.reject_other(&topic, "step beyond the run's last step");
-            return false;
-        }
-        let expect = Expect::new().agent(ch.agent).dim(n).max_abs(max_abs);
+        let expect = Expect::new().agent(ch.agent).dim(n).max_abs(max_abs).last_step(last);
         let topic = ch.topic.clone();
         let verdict = validate_agent_state(&msg, &expect).and_then(|()| {
             let step = msg.step;

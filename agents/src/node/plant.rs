@@ -49,13 +49,11 @@ impl Controls {
     /// Lockstep: validates and buffers `c`, received on follower j's control topic. Returns
     /// whether it was a valid control (stored, or for a step already past: the sender is alive).
     pub fn offer(&mut self, j: usize, c: Control) -> bool {
-        let expect = Expect::new().agent(j as u32 + 1).max_abs(MAX_ABS_U);
+        let expect = Expect::new()
+            .agent(j as u32 + 1)
+            .max_abs(MAX_ABS_U)
+            .last_step(self.last);
         let step = c.step;
-        if step > self.last {
-            self.rejections
-                .reject_other(&self.topics[j], "step beyond the run's last step");
-            return false;
-        }
         let mut valid = false;
         let r = validate_control(&c, &expect).and_then(|()| {
             valid = true;

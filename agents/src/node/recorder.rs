@@ -108,13 +108,9 @@ impl Assembler {
         }
     }
 
-    /// Marks (part, step) as received; false for an out-of-range step or a duplicate.
+    /// Marks (part, step) as received; false for a duplicate. `step` was validated to be in
+    /// the run ([`Self::expect`]).
     fn claim(&mut self, p: Part, step: u64) -> bool {
-        if step > self.last {
-            self.rejections
-                .reject_other(&p.topic(), "step beyond the run's last step");
-            return false;
-        }
         let s = self.slot(p);
         if self.seen[s][step as usize] {
             self.duplicates += 1;
@@ -127,12 +123,17 @@ impl Assembler {
         true
     }
 
+    /// What every message must satisfy: agent `agent`, values bounded, step in the run.
+    fn expect(&self, agent: u32) -> Expect {
+        Expect::new().agent(agent).max_abs(self.max_abs).last_step(self.last)
+    }
+
     fn base(&self, k: u64, j: usize) -> usize {
         k as usize * self.width() + 2 + j * sim::follower_width(self.n)
     }
 
     pub fn offer_leader(&mut self, m: AgentState) -> bool {
-        if let Err(e) = validate_agent_state(&m, &Expect::new().agent(0).max_abs(self.max_abs)) {
+        if let Err(e) = validate_agent_state(&m, &self.expect(0)) {
             self.rejections.reject(topics::LEADER_STATE, &e);
             return false;
         }
@@ -150,7 +151,7 @@ impl Assembler {
 
     pub fn offer_measurement(&mut self, j: usize, m: AgentState) -> bool {
         let p = Part::Measurement(j);
-        if let Err(e) = validate_agent_state(&m, &Expect::new().agent(j as u32 + 1).dim(self.n).max_abs(self.max_abs)) {
+        if let Err(e) = validate_agent_state(&m, &self.expect(j as u32 + 1).dim(self.n)) {
             self.rejections.reject(&p.topic(), &e);
             return false;
         }
@@ -171,7 +172,7 @@ impl Assembler {
             zeta: Some(n - 1),
             chi_hat: Some(n),
         };
-        if let Err(e) = validate_controller_state(&m, &Expect::new().agent(j as u32 + 1).max_abs(self.max_abs), &dims) {
+        if let Err(e) = validate_controller_state(&m, &self.expect(j as u32 + 1), &dims) {
             self.rejections.reject(&p.topic(), &e);
             return false;
         }
@@ -607,34 +608,34 @@ pub async fn run(
         };
         any = true;
         // what was accepted into the record also goes to the bag
-        match msg {
+        let accepted = match msg {
             Msg::Leader(m) => {
                 let rec = Bag::encode(Part::Leader, &m, &m.stamp);
                 let step = m.step;
-                if asm.offer_leader(m) {
-                    bag.write(rec);
-                    late += u64::from(step < csv.written());
-                }
+                asm.offer_leader(m).then_some((rec, step, false))
             }
             Msg::Meas(j, m) => {
                 let rec = Bag::encode(Part::Measurement(j), &m, &m.stamp);
                 let step = m.step;
-                if asm.offer_measurement(j, m) {
-                    bag.write(rec);
-                    newest = newest.max(Some(step));
-                    late += u64::from(step < csv.written());
-                }
+                asm.offer_measurement(j, m).then_some((rec, step, true))
             }
             Msg::Cs(j, m) => {
                 let rec = Bag::encode(Part::ControllerState(j), &m, &m.stamp);
                 let step = m.step;
-                if asm.offer_controller_state(j, m) {
-                    bag.write(rec);
-                    late += u64::from(step < csv.written());
-                }
+                asm.offer_controller_state(j, m).then_some((rec, step, false))
             }
-            Msg::Bad(p, why) => asm.rejections.reject_other(&p.topic(), &why),
+            Msg::Bad(p, why) => {
+                asm.rejections.reject_other(&p.topic(), &why);
+                None
+            }
         };
+        if let Some((rec, step, measurement)) = accepted {
+            bag.write(rec);
+            late += u64::from(step < csv.written());
+            if measurement {
+                newest = newest.max(Some(step));
+            }
+        }
         since_flush += 1;
         if since_flush > 2 * nf {
             csv.advance(&asm, newest)
