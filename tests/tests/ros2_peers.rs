@@ -594,9 +594,21 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
         .collect();
         // every node rejected something: the flood reached it
         let reached = logs.iter().all(|l| l.contains("messages rejected during the run")) && !rejected.is_empty();
+        let quiet: Vec<&str> = [
+            "plant",
+            "leader",
+            "follower_1",
+            "follower_2",
+            "follower_3",
+            "follower_4",
+        ]
+        .iter()
+        .zip(&logs)
+        .filter(|(_, l)| !l.contains("messages rejected during the run"))
+        .map(|(n, _)| *n)
+        .collect();
         tries.push(format!(
-            "sent {} rejected at the recorder {}",
-            sent["sent"],
+            "sent {total}; nodes that rejected nothing: {quiet:?}; reasons at the recorder: {}",
             rejected.len()
         ));
         if !reached {
