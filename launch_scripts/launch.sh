@@ -8,18 +8,20 @@
 #   --out DIR    where the recorder writes the report (default results/<UTC timestamp>)
 #   --set K=V    scenario overrides, as for `mas simulate`
 #   --stats      nodes write per-step timing CSVs under DIR/stats (used by the benchmark)
-#   --restart    a leader, follower or recorder killed by a signal (kill -9, a crash) is started
-#                again after --restart-delay seconds (default 1), or, if DIR/run/NAME.hold
-#                exists, once it is removed (launch_scripts/kill_agent.sh). A restarted follower
-#                or leader joins at the current step; a restarted recorder resumes its record.
-#                The plant is the clock: if it dies the run ends.
-# DIR/run holds NAME.pid (current pid), step (the plant's step, every /clock period) and
-# events.log (starts, exits, restarts, with the step). Binaries come from $MAS_BIN (default
-# target/release of this checkout; build them first with `cargo build --release`).
+#   --restart    any node killed by a signal (kill -9, a crash) is started again after
+#                --restart-delay seconds (default 1), or, if DIR/run/NAME.hold exists, once it
+#                is removed (launch_scripts/kill_agent.sh). A restarted follower or leader joins
+#                at the current step; a restarted recorder resumes its record; the plant
+#                checkpoints every step (DIR/run/plant.checkpoint.json) and a restarted plant
+#                resumes from its checkpoint.
+# DIR/run holds NAME.pid (current pid), step (the plant's step, every /clock period),
+# events.log (starts, exits, restarts, with the step) and the nodes' end-of-run reports
+# (NAME.report.jsonl, via MAS_RUN_DIR), folded into summary.json at the end. Binaries come
+# from $MAS_BIN (default target/release of this checkout; build them with `cargo build --release`).
 set -uo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 bin=${MAS_BIN:-$root/target/release}
-usage() { sed -n '2,19p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; }
 [ $# -ge 1 ] || { usage >&2; exit 2; }
 case "$1" in -h|--help) usage; exit 0 ;; esac
 scenario=$1; shift
@@ -41,7 +43,8 @@ for b in mas leader follower plant recorder; do
   [ -x "$bin/$b" ] || { echo "launch.sh: $bin/$b not found: run 'cargo build --release' first" >&2; exit 2; }
 done
 mkdir -p "$out/logs" "$out/run" || exit 2
-rm -f "$out/run/"*.hold "$out/run/step"
+rm -f "$out/run/"*.hold "$out/run/step" "$out/run/"*.report.jsonl "$out/run/plant.checkpoint.json"
+export MAS_RUN_DIR="$out/run"
 resolved="$out/scenario.toml"
 "$bin/mas" resolve --scenario "$scenario" "${sets[@]}" --out "$resolved" || exit 2
 followers=$("$bin/mas" info --scenario "$resolved" | sed -n 's/^followers=//p')
@@ -76,24 +79,28 @@ start leader "$bin/leader" --scenario "$resolved"
 for j in $(seq 1 "$followers"); do
   start "follower_$j" "$bin/follower" --scenario "$resolved" --index "$j" $(statarg "follower_$j")
 done
-start plant "$bin/plant" --scenario "$resolved" --progress "$out/run/step" $(statarg plant)
+ckpt=(); [ "$restart" = 1 ] && ckpt=(--checkpoint "$out/run/plant.checkpoint.json")
+start plant "$bin/plant" --scenario "$resolved" --progress "$out/run/step" "${ckpt[@]}" $(statarg plant)
 echo "launch.sh: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $((followers + 3)) processes, logs in $out/logs" >&2
 
 status=0
+plant_done=0
 while [ "${#pid_of[@]}" -gt 0 ]; do
   wait -n -p done_pid; rc=$?
   [ -n "${done_pid:-}" ] || break
   name=${name_of[$done_pid]}
   unset "pid_of[$name]"
   event "exit $name pid=$done_pid rc=$rc"
-  [ "$rc" -eq 0 ] && continue
+  if [ "$rc" -eq 0 ]; then
+    [ "$name" = plant ] && plant_done=1
+    continue
+  fi
   # killed by a signal (rc > 128) or a Rust panic (101): restartable; 1-3 are the node's verdict
-  if [ "$restart" = 1 ] && [ "$name" != plant ] && { [ "$rc" -gt 128 ] || [ "$rc" -eq 101 ]; } &&
-     [ -n "${pid_of[plant]:-}" ]; then
+  if [ "$restart" = 1 ] && [ "$plant_done" = 0 ] && { [ "$rc" -gt 128 ] || [ "$rc" -eq 101 ]; }; then
     echo "launch.sh: $name died (exit $rc) at step $(step_now); restarting it" >&2
     if [ -e "$out/run/$name.hold" ]; then
       event "hold $name"
-      while [ -e "$out/run/$name.hold" ] && [ -n "${pid_of[plant]:-}" ] && kill -0 "${pid_of[plant]}" 2>/dev/null; do
+      while [ -e "$out/run/$name.hold" ] && [ "${#pid_of[@]}" -gt 0 ]; do
         sleep 0.02
       done
     else
@@ -101,6 +108,8 @@ while [ "${#pid_of[@]}" -gt 0 ]; do
     fi
     cmd=${cmd_of[$name]}
     [ "$name" = recorder ] && cmd="$cmd --resume"
+    # the first start of the plant checkpointed; later ones resume from the checkpoint
+    [ "$name" = plant ] && [[ "$cmd" != *--resume* ]] && cmd="$cmd --resume"
     eval "start \"\$name\" $cmd"
     event "restart $name"
     continue
@@ -114,5 +123,8 @@ while [ "${#pid_of[@]}" -gt 0 ]; do
     break
   fi
 done
+if [ -f "$out/summary.json" ]; then
+  "$bin/mas" node-reports --run "$out" || status=1
+fi
 cat "$out/logs/recorder.out"
 exit $status

@@ -96,8 +96,9 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
     let timing = &view.timing;
     let profile = timing.qos_kind().profile(timing.depth);
     let publisher =
-        create_publisher::<AgentState>(&mut node, topics::LEADER_STATE, &profile).map_err(|e| e.to_string())?;
-    let clock = create_subscription::<Clock>(&mut node, topics::CLOCK, &qos::clock()).map_err(|e| e.to_string())?;
+        create_publisher::<AgentState>(&ctx, &mut node, topics::LEADER_STATE, &profile).map_err(|e| e.to_string())?;
+    let clock =
+        create_subscription::<Clock>(&ctx, &mut node, topics::CLOCK, &qos::clock()).map_err(|e| e.to_string())?;
     let spinner = spawn_spinner(&mut node).map_err(|e| e.to_string())?;
     let listeners: Vec<String> = view
         .graph
@@ -127,17 +128,25 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
         Mode::Realtime => 0,
     };
     let mut next = 0u64; // next step to publish
-    let publish_up_to = |upto: u64, next: &mut u64| -> Result<(), String> {
+    let mut outlet = mas_msgs::publish::Outlet::default();
+    let on_full = match timing.mode {
+        Mode::Lockstep => mas_msgs::publish::OnFull::Retry(timing.absent_timeout()),
+        Mode::Realtime => mas_msgs::publish::OnFull::Drop,
+    };
+    let mut publish_up_to = |upto: u64, next: &mut u64| -> Result<(), String> {
         while *next <= upto.min(last) {
-            publisher
-                .publish(state_message(&view.leader, timing, n, *next))
-                .map_err(|e| format!("publish /leader/state: {e:?}"))?;
+            outlet.publish(
+                &publisher,
+                topics::LEADER_STATE,
+                state_message(&view.leader, timing, n, *next),
+                on_full,
+            )?;
             *next += 1;
         }
         Ok(())
     };
     // Silence for this long means the plant is gone.
-    let idle = Duration::from_secs_f64((timing.deadline_ms / 1e3 * 20.0).max(5.0));
+    let idle = timing.silence_limit(Duration::from_secs_f64((timing.deadline_ms / 1e3 * 20.0).max(5.0)));
     let mut clock_step = 0u64;
     // A restarted leader joins where the run is: a first /clock beyond the window says so. A
     // fresh run's plant waits at step 0 for us, so a first /clock (or none within `sniff`) at or

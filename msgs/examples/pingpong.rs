@@ -135,8 +135,8 @@ async fn run(args: Args) -> Result<(), String> {
     let peer = if args.role == Role::Ping { "/pong" } else { "/ping" };
     let mut node = create_node(&ctx, &NodeSettings::new(name).enable_rosout(false)).map_err(|e| e.to_string())?;
     let q = qos::lockstep(qos::LOCKSTEP_DEFAULT_DEPTH);
-    let publisher = create_publisher::<Control>(&mut node, out_topic, &q).map_err(|e| e.to_string())?;
-    let sub = create_subscription::<Control>(&mut node, in_topic, &q).map_err(|e| e.to_string())?;
+    let publisher = create_publisher::<Control>(&ctx, &mut node, out_topic, &q).map_err(|e| e.to_string())?;
+    let sub = create_subscription::<Control>(&ctx, &mut node, in_topic, &q).map_err(|e| e.to_string())?;
     let spinner = spawn_spinner(&mut node).map_err(|e| e.to_string())?;
     eprintln!(
         "{name}: domain {} ({}), waiting for {peer} ...",

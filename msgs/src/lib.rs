@@ -21,7 +21,7 @@
 //! let ctx = domain::context_from_env()?;
 //! let mut n = node::create_node(&ctx, &node::NodeSettings::new("/follower_1"))?;
 //! let sub = node::create_subscription::<AgentState>(
-//!     &mut n, topics::LEADER_STATE, &qos::lockstep(qos::LOCKSTEP_DEFAULT_DEPTH))?;
+//!     &ctx, &mut n, topics::LEADER_STATE, &qos::lockstep(qos::LOCKSTEP_DEFAULT_DEPTH))?;
 //! let spinner = node::spawn_spinner(&mut n)?;
 //! discovery::wait_for_matches(
 //!     &n,
@@ -39,7 +39,9 @@ pub mod domain;
 pub mod lockstep;
 pub mod msg;
 pub mod node;
+pub mod publish;
 pub mod qos;
+pub mod report;
 pub mod rosargs;
 pub mod timing;
 pub mod topics;

@@ -190,6 +190,8 @@ impl<T> StepBuffer<T> {
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Liveness {
     absent_after: u32,
+    /// Wait for it even while absent (`timing.on_absent = "wait"`).
+    wait: bool,
     in_row: u32,
     absent: bool,
     /// Times the source went absent.
@@ -212,9 +214,18 @@ impl Liveness {
         }
     }
 
+    /// A source that is waited for even while absent (its outages are still counted).
+    pub fn always_waited(absent_after: u32) -> Self {
+        Liveness {
+            absent_after,
+            wait: true,
+            ..Default::default()
+        }
+    }
+
     /// Whether a receiver should wait for this source.
     pub fn wait_for(&self) -> bool {
-        !self.absent
+        self.wait || !self.absent
     }
 
     pub fn is_absent(&self) -> bool {
@@ -267,6 +278,13 @@ mod tests {
             assert_eq!(never.missed(), Change::None);
         }
         assert!(never.wait_for(), "absent_after = 0: always wait");
+        let mut w = Liveness::always_waited(2);
+        assert_eq!((w.missed(), w.missed()), (Change::None, Change::WentAbsent));
+        assert!(
+            w.is_absent() && w.wait_for(),
+            "on_absent = wait: absent, still waited for"
+        );
+        assert_eq!((w.heard(), w.outages), (Change::CameBack, 1));
     }
 
     #[test]

@@ -222,36 +222,57 @@ fn entity_error<M: RosMessageType>(
     }
 }
 
+/// The topic, created on `ctx`'s participant with `qos` plus
+/// [`crate::qos::WRITER_WINDOW`] as `ResourceLimits.max_samples`: RustDDS 0.15 takes a
+/// reliable writer's send window from the writer's ResourceLimits (default 8192), which a
+/// writer inherits from its topic; ros2-client's `QosProfile` cannot carry it.
 fn make_topic<M: RosMessageType>(
+    ctx: &Context,
     node: &Node,
     topic: &str,
     qos: &QosProfile,
     what: &'static str,
 ) -> Result<ros2_client::dds::rustdds::Topic, NodeError> {
+    use ros2_client::dds::rustdds::{policy::ResourceLimits, QosPolicies, TopicKind};
     let name: Name = topic_name(topic)?;
-    node.create_topic(&name, M::type_name(), qos)
-        .map_err(entity_error::<M>(what, topic, node))
+    let dds_name = name.to_dds_name("rt", &node_name(&node.fully_qualified_name())?, "");
+    let window = crate::qos::WRITER_WINDOW as i32;
+    let policies = QosPolicies::from(qos).modify_by(
+        &ros2_client::dds::rustdds::QosPolicyBuilder::new()
+            .resource_limits(ResourceLimits {
+                max_samples: window,
+                max_instances: 1,
+                max_samples_per_instance: window,
+            })
+            .build(),
+    );
+    ctx.domain_participant()
+        .create_topic(dds_name, M::type_name().dds_msg_type(), &policies, TopicKind::NoKey)
+        .map_err(|e| entity_error::<M>(what, topic, node)(e.into()))
 }
 
-/// Creates a publisher of `M` on `topic` (fully qualified name) with `qos`.
+/// Creates a publisher of `M` on `topic` (fully qualified name) with `qos`, on `node` of
+/// `ctx`. Its reliable send window is [`crate::qos::WRITER_WINDOW`] samples.
 pub fn create_publisher<M: RosMessageType>(
+    ctx: &Context,
     node: &mut Node,
     topic: &str,
     qos: &QosProfile,
 ) -> Result<Publisher<M>, NodeError> {
-    let t = make_topic::<M>(node, topic, qos, "publisher")?;
+    let t = make_topic::<M>(ctx, node, topic, qos, "publisher")?;
     let err = entity_error::<M>("publisher", topic, node);
     node.create_publisher::<M>(&t, Some(qos.clone())).map_err(err)
 }
 
 /// Creates a subscription to `M` on `topic` (fully qualified name) with
-/// `qos`.
+/// `qos`, on `node` of `ctx`.
 pub fn create_subscription<M: RosMessageType>(
+    ctx: &Context,
     node: &mut Node,
     topic: &str,
     qos: &QosProfile,
 ) -> Result<Subscription<M>, NodeError> {
-    let t = make_topic::<M>(node, topic, qos, "subscription")?;
+    let t = make_topic::<M>(ctx, node, topic, qos, "subscription")?;
     let err = entity_error::<M>("subscription", topic, node);
     node.create_subscription::<M>(&t, Some(qos.clone())).map_err(err)
 }

@@ -17,6 +17,32 @@ pub enum Mode {
     Realtime,
 }
 
+/// Lockstep: what a receiver does while a source it waits for is late or absent.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OnAbsent {
+    /// Keep waiting: simulated time stops until the source is back (its outage becomes a pause
+    /// and the run stays the in-process computation); misses are still counted per deadline.
+    /// The run ends with an error after `timing.absent_timeout_s` without it.
+    #[default]
+    Wait,
+    /// After `timing.absent_after` misses, go on without it: the plant keeps the follower's
+    /// last control, followers use their link policy.
+    Hold,
+    /// As `hold`, but the plant applies u_j = 0 to an absent follower (actuator released).
+    Zero,
+}
+
+impl OnAbsent {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            OnAbsent::Wait => "wait",
+            OnAbsent::Hold => "hold",
+            OnAbsent::Zero => "zero",
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TimingSpec {
@@ -47,6 +73,13 @@ pub struct TimingSpec {
     /// one per step); 0 = always wait.
     #[serde(default = "default_absent_after")]
     pub absent_after: u32,
+    /// Lockstep: wait for an absent source, or go on without it (see [`OnAbsent`]).
+    #[serde(default)]
+    pub on_absent: OnAbsent,
+    /// Lockstep with `on_absent = "wait"`: how long a node waits for one missing message (of a
+    /// source that is dead, stopped or cut off) before the run ends with an error naming it [s].
+    #[serde(default = "default_absent_timeout")]
+    pub absent_timeout_s: f64,
 }
 
 fn default_deadline_ms() -> f64 {
@@ -63,6 +96,9 @@ fn default_clock_period() -> f64 {
 }
 fn default_absent_after() -> u32 {
     3
+}
+fn default_absent_timeout() -> f64 {
+    120.0
 }
 
 /// Most steps one run may take.
@@ -89,6 +125,7 @@ impl TimingSpec {
         positive("deadline_ms", self.deadline_ms)?;
         positive("discovery_timeout_s", self.discovery_timeout_s)?;
         positive("clock_period_s", self.clock_period_s)?;
+        positive("absent_timeout_s", self.absent_timeout_s)?;
         if self.dt > self.t_end {
             return Err((
                 "timing.dt".into(),
@@ -124,6 +161,27 @@ impl TimingSpec {
 
     pub fn deadline(&self) -> Duration {
         Duration::from_secs_f64(self.deadline_ms / 1e3)
+    }
+
+    /// Lockstep: whether receivers wait for absent sources (`on_absent = "wait"`).
+    pub fn waits_for_absent(&self) -> bool {
+        self.mode == Mode::Lockstep && self.on_absent == OnAbsent::Wait
+    }
+
+    pub fn absent_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.absent_timeout_s)
+    }
+
+    /// How long a node may hear nothing of the run before it concludes the run is gone:
+    /// `usual`, or, when lockstep waits for absent sources (simulated time stands still while
+    /// one is away, and a restarted plant needs its discovery time), the absent time-out plus
+    /// the discovery time-out plus 10 s, whichever is longer.
+    pub fn silence_limit(&self, usual: Duration) -> Duration {
+        if self.waits_for_absent() {
+            usual.max(self.absent_timeout() + self.discovery_timeout() + Duration::from_secs(10))
+        } else {
+            usual
+        }
     }
 
     pub fn discovery_timeout(&self) -> Duration {
@@ -172,6 +230,8 @@ mod tests {
             depth: 1000,
             clock_period_s: 0.01,
             absent_after: 3,
+            on_absent: OnAbsent::Wait,
+            absent_timeout_s: 120.0,
         }
     }
 

@@ -77,14 +77,14 @@ async fn pubsub_body() -> Result<(), String> {
     let clock_t = topics::CLOCK;
 
     let e = |e: mas_msgs::node::NodeError| e.to_string();
-    let p_state = create_publisher::<AgentState>(&mut pn, state_t, &lock).map_err(e)?;
-    let p_control = create_publisher::<Control>(&mut pn, &control_t, &lock).map_err(e)?;
-    let p_cs = create_publisher::<ControllerState>(&mut pn, &cs_t, &lock).map_err(e)?;
-    let p_clock = create_publisher::<Clock>(&mut pn, clock_t, &qos::clock()).map_err(e)?;
-    let s_state = create_subscription::<AgentState>(&mut sn, state_t, &lock).map_err(e)?;
-    let s_control = create_subscription::<Control>(&mut sn, &control_t, &lock).map_err(e)?;
-    let s_cs = create_subscription::<ControllerState>(&mut sn, &cs_t, &lock).map_err(e)?;
-    let s_clock = create_subscription::<Clock>(&mut sn, clock_t, &qos::clock()).map_err(e)?;
+    let p_state = create_publisher::<AgentState>(&ctx_pub, &mut pn, state_t, &lock).map_err(e)?;
+    let p_control = create_publisher::<Control>(&ctx_pub, &mut pn, &control_t, &lock).map_err(e)?;
+    let p_cs = create_publisher::<ControllerState>(&ctx_pub, &mut pn, &cs_t, &lock).map_err(e)?;
+    let p_clock = create_publisher::<Clock>(&ctx_pub, &mut pn, clock_t, &qos::clock()).map_err(e)?;
+    let s_state = create_subscription::<AgentState>(&ctx_sub, &mut sn, state_t, &lock).map_err(e)?;
+    let s_control = create_subscription::<Control>(&ctx_sub, &mut sn, &control_t, &lock).map_err(e)?;
+    let s_cs = create_subscription::<ControllerState>(&ctx_sub, &mut sn, &cs_t, &lock).map_err(e)?;
+    let s_clock = create_subscription::<Clock>(&ctx_sub, &mut sn, clock_t, &qos::clock()).map_err(e)?;
 
     let spin_p = spawn_spinner(&mut pn).map_err(e)?;
     let spin_s = spawn_spinner(&mut sn).map_err(e)?;
@@ -182,7 +182,7 @@ async fn publishes_and_receives_every_message_type() {
 async fn timeout_body() {
     let ctx = create_context(cfg(152)).expect("context");
     let mut n = create_node(&ctx, &NodeSettings::new("/lonely")).expect("node");
-    let p = create_publisher::<Control>(&mut n, "/nobody/listens", &qos::lockstep(4)).expect("publisher");
+    let p = create_publisher::<Control>(&ctx, &mut n, "/nobody/listens", &qos::lockstep(4)).expect("publisher");
 
     // Without a spinner the wait fails at once.
     let err = discovery::wait_for_subscribers(&n, &p, "/nobody/listens", 1, Duration::from_secs(5))
@@ -251,7 +251,8 @@ async fn sim_time_body() -> Result<(), String> {
     let mut plant = create_node(&ctx_a, &NodeSettings::new("/plant")).map_err(|e| e.to_string())?;
     let mut follower =
         create_node(&ctx_b, &NodeSettings::new("/follower_1").use_sim_time(true)).map_err(|e| e.to_string())?;
-    let clock_pub = create_publisher::<Clock>(&mut plant, topics::CLOCK, &qos::clock()).map_err(|e| e.to_string())?;
+    let clock_pub =
+        create_publisher::<Clock>(&ctx_a, &mut plant, topics::CLOCK, &qos::clock()).map_err(|e| e.to_string())?;
     let spin_a = spawn_spinner(&mut plant).map_err(|e| e.to_string())?;
     let spin_b = spawn_spinner(&mut follower).map_err(|e| e.to_string())?;
     discovery::wait_for_subscribers(&plant, &clock_pub, topics::CLOCK, 1, Duration::from_secs(20))

@@ -89,6 +89,13 @@ enum Cmd {
         #[arg(long, value_name = "FILE")]
         out: Option<PathBuf>,
     },
+    /// Fold the nodes' end-of-run reports (RUN/run/*.report.jsonl: refused writes, outages,
+    /// resumes) into RUN/summary.json under "distributed.nodes" (launch.sh does this).
+    NodeReports {
+        /// The run directory (holds summary.json and run/).
+        #[arg(long, value_name = "DIR")]
+        run: PathBuf,
+    },
     /// Run many random initial conditions in parallel and report the settling-time distribution.
     Sweep {
         #[command(flatten)]
@@ -136,6 +143,7 @@ fn main() -> ExitCode {
         Cmd::Resolve { scenario, out } => resolve(&scenario, out),
         Cmd::Info { scenario } => info(&scenario),
         Cmd::Compare { cases, out } => compare(&cases, out),
+        Cmd::NodeReports { run } => node_reports(&run),
         Cmd::Generate { followers, t_end, out } => generate(followers as usize, t_end, &out),
         Cmd::Sweep {
             scenario,
@@ -288,6 +296,43 @@ fn compare(cases: &[String], out: Option<PathBuf>) -> Result<ExitCode, ExitCode>
         Some(p) => std::fs::write(&p, table).map_err(|e| io_fail("table", &p, e))?,
         None => print!("{table}"),
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn node_reports(run: &Path) -> Result<ExitCode, ExitCode> {
+    let bad = |m: String| {
+        eprintln!("error: {m}");
+        ExitCode::from(2)
+    };
+    let path = run.join("summary.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| bad(format!("cannot read {}: {e}", path.display())))?;
+    let mut summary: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| bad(format!("{}: {e}", path.display())))?;
+    let mut reports = Vec::new();
+    if let Ok(dir) = std::fs::read_dir(run.join("run")) {
+        let mut files: Vec<PathBuf> = dir
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.to_string_lossy().ends_with(".report.jsonl"))
+            .collect();
+        files.sort();
+        for f in files {
+            let name = f
+                .file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .replace(".report.jsonl", "");
+            let text = std::fs::read_to_string(&f).map_err(|e| bad(format!("cannot read {}: {e}", f.display())))?;
+            let mut lines = Vec::new();
+            for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+                lines
+                    .push(serde_json::from_str(line).map_err(|e| bad(format!("{} line {}: {e}", f.display(), i + 1)))?);
+            }
+            reports.push((name, lines));
+        }
+    }
+    agents::report::fold_node_reports(&mut summary, &reports).map_err(bad)?;
+    let text = serde_json::to_string_pretty(&summary).unwrap_or_default() + "\n";
+    std::fs::write(&path, text).map_err(|e| io_fail("summary", &path, e))?;
     Ok(ExitCode::SUCCESS)
 }
 

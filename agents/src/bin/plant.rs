@@ -24,6 +24,13 @@ struct Args {
     /// scripts that act at a sim time (e.g. `launch_scripts/fault_study.sh`).
     #[arg(long, value_name = "FILE")]
     progress: Option<PathBuf>,
+    /// Checkpoint the plant's state here before every step (atomically), so that a restarted
+    /// plant can resume (lockstep).
+    #[arg(long, value_name = "FILE")]
+    checkpoint: Option<PathBuf>,
+    /// Start from the checkpoint (`--checkpoint`) instead of step 0: a restarted plant.
+    #[arg(long, requires = "checkpoint")]
+    resume: bool,
 }
 
 fn main() -> ExitCode {
@@ -34,5 +41,12 @@ fn main() -> ExitCode {
         Ok(sc) => sc,
         Err(code) => return code,
     };
-    node::block_on("plant", node::plant::run(sc, args.stats, args.progress, ros))
+    let checkpoint = args.checkpoint.map(|path| node::plant::Checkpointing {
+        path,
+        resume: args.resume,
+    });
+    node::block_on(
+        "plant",
+        node::plant::run(sc, args.stats, args.progress, checkpoint, ros),
+    )
 }

@@ -42,6 +42,11 @@ pub struct Channel {
     /// Whether a message was accepted yet: the first one may start the window anywhere (a node
     /// that joins a run late).
     pub synced: bool,
+    /// Real time: the newest states received (step, x), oldest first, at most `lag + 1`: what
+    /// a delayed link delivers.
+    pub recent: std::collections::VecDeque<(u64, Vec<f64>)>,
+    /// Real time: the value a `hold` link uses while it is down, frozen when it went down.
+    pub frozen: Option<Option<Vec<f64>>>,
 }
 
 /// Everything follower j has received, validated and classified by step (pure, no I/O).
@@ -57,6 +62,8 @@ pub struct Inbox {
     pub lag: u64,
     /// The run's last step: anything beyond it is rejected.
     pub last: u64,
+    /// A valid measurement for a step already passed (a restarted plant repeats its step).
+    pub meas_repeat: Option<u64>,
     /// How much longer than the fastest one seen the last measurement took to arrive (from
     /// DDS source timestamps) [ns].
     pub meas_age_ns: i64,
@@ -79,6 +86,8 @@ impl Inbox {
             held: None,
             alive: Liveness::new(0),
             synced: false,
+            recent: std::collections::VecDeque::new(),
+            frozen: None,
         };
         Inbox {
             n,
@@ -92,6 +101,7 @@ impl Inbox {
             rejections: Rejections::default(),
             lag: 0,
             last: u64::MAX,
+            meas_repeat: None,
             meas_age_ns: 0,
             meas_fastest_ns: i64::MAX,
         }
@@ -106,11 +116,33 @@ impl Inbox {
     }
 
     /// Sets how many deadline misses in a row make a neighbour or the leader absent (the
-    /// plant, the clock master, is always waited for).
-    pub fn set_absent_after(&mut self, misses: u32) {
+    /// plant, the clock master, is always waited for), and whether an absent one is still
+    /// waited for (`timing.on_absent = "wait"`).
+    pub fn set_absent_after(&mut self, misses: u32, wait: bool) {
         for c in self.neigh.iter_mut().chain(self.leader.as_mut()) {
-            c.alive = Liveness::new(misses);
+            c.alive = if wait {
+                Liveness::always_waited(misses)
+            } else {
+                Liveness::new(misses)
+            };
         }
+    }
+
+    /// Lockstep, `on_absent = "wait"`: a deadline passed before every wanted input of step k
+    /// came; counts a miss for each late source and returns their agent ids.
+    pub fn note_deadline(&mut self, wants: &[Option<u64>], k: u64) -> Vec<u32> {
+        let mut late = Vec::new();
+        for (c, w) in self.neigh.iter_mut().chain(self.leader.as_mut()).zip(wants) {
+            if w.is_some_and(|s| !c.buf.is_ready(s)) {
+                late.push(c.agent);
+                if c.alive.missed() == Change::WentAbsent {
+                    tracing::warn!(step = k, from = c.agent, "source absent: simulated time waits for it");
+                } else if !c.alive.is_absent() {
+                    tracing::warn!(step = k, from = c.agent, "deadline: no state yet, waiting");
+                }
+            }
+        }
+        late
     }
 
     /// Validates and files a message (lockstep). Returns false if it was rejected. A source's
@@ -121,6 +153,7 @@ impl Inbox {
         let Some(ch) = self.channel(src) else { return false };
         let expect = Expect::new().agent(ch.agent).dim(n).max_abs(max_abs).last_step(last);
         let topic = ch.topic.clone();
+        let mut repeat = None;
         let verdict = validate_agent_state(&msg, &expect).and_then(|()| {
             let step = msg.step;
             // a valid message, even for a past step: the sender is alive
@@ -132,6 +165,9 @@ impl Inbox {
             }
             let offer = ch.buf.offer(step, msg.x);
             ch.synced |= offer.is_stored();
+            if src == Src::Meas && matches!(offer, Offer::Stale | Offer::Duplicate) {
+                repeat = Some(step);
+            }
             match offer.problem(step, &ch.buf) {
                 None => Ok(()),
                 Some(problem) => Err(ValidationError {
@@ -141,6 +177,9 @@ impl Inbox {
                 }),
             }
         });
+        if repeat.is_some() {
+            self.meas_repeat = repeat;
+        }
         match verdict {
             Ok(()) => true,
             Err(e) => {
@@ -152,11 +191,17 @@ impl Inbox {
 
     /// Real time: keeps the newest valid value of each source.
     pub fn offer_latest(&mut self, src: Src, msg: AgentState) -> bool {
-        let (n, max_abs) = (self.n, self.max_abs);
+        let (n, max_abs, lag) = (self.n, self.max_abs, self.lag);
         let Some(ch) = self.channel(src) else { return false };
         let expect = Expect::new().agent(ch.agent).dim(n).max_abs(max_abs);
         match validate_agent_state(&msg, &expect) {
             Ok(()) if ch.held.as_ref().is_none_or(|(s, _)| msg.step > *s) => {
+                if src != Src::Meas {
+                    ch.recent.push_back((msg.step, msg.x.clone()));
+                    while ch.recent.len() as u64 > lag + 1 {
+                        ch.recent.pop_front();
+                    }
+                }
                 ch.held = Some((msg.step, msg.x));
                 true
             }
@@ -277,23 +322,26 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>, ros: RosAr
     )?;
     let profile = timing.qos_kind().profile(timing.depth);
     let meas_sub: Subscription<AgentState> =
-        create_subscription(&mut node, &topics::follower_measurement(agent), &profile).map_err(|x| e(&x))?;
+        create_subscription(&ctx, &mut node, &topics::follower_measurement(agent), &profile).map_err(|x| e(&x))?;
     let mut neigh_subs: Vec<Subscription<AgentState>> = Vec::new();
     for (k, _) in &neighbours {
-        neigh_subs
-            .push(create_subscription(&mut node, &topics::follower_state(*k as u32 + 1), &profile).map_err(|x| e(&x))?);
+        neigh_subs.push(
+            create_subscription(&ctx, &mut node, &topics::follower_state(*k as u32 + 1), &profile)
+                .map_err(|x| e(&x))?,
+        );
     }
     let leader_sub: Option<Subscription<AgentState>> = if hears_leader {
-        Some(create_subscription(&mut node, topics::LEADER_STATE, &profile).map_err(|x| e(&x))?)
+        Some(create_subscription(&ctx, &mut node, topics::LEADER_STATE, &profile).map_err(|x| e(&x))?)
     } else {
         None
     };
     let state_pub =
-        create_publisher::<AgentState>(&mut node, &topics::follower_state(agent), &profile).map_err(|x| e(&x))?;
+        create_publisher::<AgentState>(&ctx, &mut node, &topics::follower_state(agent), &profile).map_err(|x| e(&x))?;
     let control_pub =
-        create_publisher::<Control>(&mut node, &topics::follower_control(agent), &profile).map_err(|x| e(&x))?;
-    let cs_pub = create_publisher::<ControllerState>(&mut node, &topics::follower_controller_state(agent), &profile)
-        .map_err(|x| e(&x))?;
+        create_publisher::<Control>(&ctx, &mut node, &topics::follower_control(agent), &profile).map_err(|x| e(&x))?;
+    let cs_pub =
+        create_publisher::<ControllerState>(&ctx, &mut node, &topics::follower_controller_state(agent), &profile)
+            .map_err(|x| e(&x))?;
     let spinner = spawn_spinner(&mut node).map_err(|x| e(&x))?;
 
     // who listens to us: followers k with a_kj > 0
@@ -349,11 +397,17 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>, ros: RosAr
     );
     inbox.lag = sc.faults.max_delay(agent);
     inbox.last = timing.steps();
-    let publishers = Publishers {
+    let mut publishers = Publishers {
         agent,
         state: &state_pub,
         control: &control_pub,
         cs: &cs_pub,
+        outlet: mas_msgs::publish::Outlet::default(),
+        on_full: match timing.mode {
+            Mode::Lockstep => mas_msgs::publish::OnFull::Retry(timing.absent_timeout()),
+            Mode::Realtime => mas_msgs::publish::OnFull::Drop,
+        },
+        last_control: None,
     };
     let mut live = Live {
         node: &node,
@@ -369,7 +423,7 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>, ros: RosAr
                 &mut ctrl,
                 &mut inbox,
                 &mut merged,
-                &publishers,
+                &mut publishers,
                 &mut live,
                 stats_path,
             )
@@ -381,7 +435,7 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>, ros: RosAr
                 &mut ctrl,
                 &mut inbox,
                 &mut merged,
-                &publishers,
+                &mut publishers,
                 &mut live,
                 stats_path,
             )
@@ -389,6 +443,13 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>, ros: RosAr
         }
     };
     drop(live);
+    if publishers.outlet.total() > 0 {
+        tracing::warn!(refusals = ?publishers.outlet.would_block, dropped = ?publishers.outlet.dropped, "writes refused by a full send window");
+    }
+    mas_msgs::report::append(
+        name.trim_start_matches('/'),
+        &serde_json::json!({"publish": publishers.outlet.to_json(), "rejected": inbox.rejections.total()}),
+    );
     if inbox.rejections.total() > 0 {
         tracing::warn!(rejected = inbox.rejections.total(), counts = ?inbox.rejections.counts(), "messages rejected during the run");
     }
@@ -535,38 +596,56 @@ fn gather_inputs(
     (arrived, missing, leader_active)
 }
 
-/// Real time: the newest value of every in-link, or the policy's fallback for a dropped one.
+/// Real time: what follower `me` uses from every in-link at its measurement step k (time t):
+/// the newest state received, or for a link delayed by m steps the newest one of step <= k - m;
+/// a link that is down (run-time `dropped_links`, or a scheduled drop or loss) falls back per the
+/// policy on the value frozen when it went down, so what still arrives on it changes nothing.
 /// Returns (used, not used, leader active, oldest input age in steps).
+#[allow(clippy::too_many_arguments)]
 fn latest_inputs(
-    inbox: &Inbox,
+    inbox: &mut Inbox,
+    plan: &FaultPlan,
+    me: u32,
     links: &Links,
     k: u64,
+    t: f64,
     n: usize,
     nbuf: &mut [f64],
     active: &mut [bool],
     leader_x: &mut [f64],
 ) -> (Vec<u32>, Vec<u32>, bool, u64) {
     let (mut used, mut unused, mut age) = (Vec::new(), Vec::new(), 0u64);
-    let mut pick = |ch: &Channel| -> Option<Vec<f64>> {
-        let held = ch.held.as_ref();
-        let v = if links.dropped.contains(&ch.agent) {
-            links.policy.fallback(held.map(|(_, x)| x.as_slice()))
+    let mut pick = |ch: &mut Channel| -> Option<Vec<f64>> {
+        let fate = if links.dropped.contains(&ch.agent) {
+            Fate::Lost
         } else {
-            held.map(|(_, x)| x.as_slice())
+            plan.fate(ch.agent, me, k, t)
         };
-        match v {
-            Some(v) if !links.dropped.contains(&ch.agent) => {
+        match fate {
+            Fate::Deliver(s) => {
+                ch.frozen = None;
+                let v = if s >= k {
+                    ch.held.as_ref()
+                } else {
+                    ch.recent.iter().rev().find(|(st, _)| *st <= s).or(ch.recent.front())
+                };
+                let Some((st, x)) = v else {
+                    unused.push(ch.agent);
+                    return None;
+                };
                 used.push(ch.agent);
-                age = age.max(k.saturating_sub(held.map_or(k, |(s, _)| *s)));
-                Some(v.to_vec())
+                age = age.max(k.saturating_sub(*st));
+                Some(x.clone())
             }
-            other => {
+            Fate::Lost => {
                 unused.push(ch.agent);
-                other.map(|v| v.to_vec())
+                let held = &ch.held;
+                let frozen = ch.frozen.get_or_insert_with(|| held.as_ref().map(|(_, x)| x.clone()));
+                links.policy.fallback(frozen.as_deref()).map(|v| v.to_vec())
             }
         }
     };
-    for (m, ch) in inbox.neigh.iter().enumerate() {
+    for (m, ch) in inbox.neigh.iter_mut().enumerate() {
         match pick(ch) {
             Some(v) => {
                 nbuf[m * n..m * n + n].copy_from_slice(&v);
@@ -576,7 +655,7 @@ fn latest_inputs(
         }
     }
     let mut leader_active = false;
-    if let Some(ch) = &inbox.leader {
+    if let Some(ch) = &mut inbox.leader {
         if let Some(v) = pick(ch) {
             leader_x[..n].copy_from_slice(&v);
             leader_active = true;
@@ -590,23 +669,28 @@ struct Publishers<'a> {
     state: &'a ros2_client::Publisher<AgentState>,
     control: &'a ros2_client::Publisher<Control>,
     cs: &'a ros2_client::Publisher<ControllerState>,
+    outlet: mas_msgs::publish::Outlet,
+    on_full: mas_msgs::publish::OnFull,
+    /// The last control published (a restarted plant asks for it again).
+    last_control: Option<Control>,
 }
 
 impl Publishers<'_> {
-    fn state(&self, k: u64, t: f64, x: &[f64]) -> Result<(), String> {
+    fn state(&mut self, k: u64, t: f64, x: &[f64]) -> Result<(), String> {
         let m = AgentState {
             stamp: Time::from_secs_f64_clamped(t),
             step: k,
             agent: self.agent,
             x: x.to_vec(),
         };
-        self.state
-            .publish(m)
-            .map_err(|e| format!("publish {}: {e:?}", topics::follower_state(self.agent)))
+        self.outlet
+            .publish(self.state, &topics::follower_state(self.agent), m, self.on_full)
+            .map(drop)
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn outputs(
-        &self,
+        &mut self,
         k: u64,
         t: f64,
         s: &crate::controller::Signals,
@@ -615,14 +699,15 @@ impl Publishers<'_> {
         misses: u64,
     ) -> Result<(), String> {
         let stamp = Time::from_secs_f64_clamped(t);
-        self.control
-            .publish(Control {
-                stamp,
-                step: k,
-                agent: self.agent,
-                u: s.u,
-            })
-            .map_err(|e| format!("publish {}: {e:?}", topics::follower_control(self.agent)))?;
+        let c = Control {
+            stamp,
+            step: k,
+            agent: self.agent,
+            u: s.u,
+        };
+        self.last_control = Some(c.clone());
+        self.outlet
+            .publish(self.control, &topics::follower_control(self.agent), c, self.on_full)?;
         let cs = ControllerState {
             stamp,
             step: k,
@@ -636,9 +721,28 @@ impl Publishers<'_> {
             dropped_links: dropped,
             deadline_misses: misses,
         };
-        self.cs
-            .publish(cs)
-            .map_err(|e| format!("publish {}: {e:?}", topics::follower_controller_state(self.agent)))
+        self.outlet
+            .publish(
+                self.cs,
+                &topics::follower_controller_state(self.agent),
+                cs,
+                self.on_full,
+            )
+            .map(drop)
+    }
+
+    /// A restarted plant repeats the measurement of step k, which we have answered: send that
+    /// answer again (the plant drops a duplicate).
+    fn repeat_control(&mut self, k: u64) -> Result<(), String> {
+        match self.last_control.clone() {
+            Some(c) if c.step == k => {
+                tracing::warn!(step = k, "the plant repeated step {k}: sending its control again");
+                self.outlet
+                    .publish(self.control, &topics::follower_control(self.agent), c, self.on_full)
+                    .map(drop)
+            }
+            _ => Ok(()),
+        }
     }
 }
 
@@ -676,7 +780,7 @@ async fn lockstep(
     ctrl: &mut FollowerController,
     inbox: &mut Inbox,
     merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
-    p: &Publishers<'_>,
+    p: &mut Publishers<'_>,
     live: &mut Live<'_>,
     stats_path: Option<PathBuf>,
 ) -> Result<(), String> {
@@ -698,9 +802,12 @@ async fn lockstep(
     let mut active = vec![true; m_count];
     let mut leader_x = vec![0.0; n.max(2)];
     let mut misses = 0u64;
-    inbox.set_absent_after(timing.absent_after);
+    let waits = timing.waits_for_absent();
+    inbox.set_absent_after(timing.absent_after, waits);
     // Without the plant (the clock master) there is no step to compute: wait this long for it.
-    let gone = Duration::from_secs_f64((timing.deadline_ms / 1e3 * 20.0).max(10.0)) + timing.discovery_timeout();
+    let gone = timing.silence_limit(
+        Duration::from_secs_f64((timing.deadline_ms / 1e3 * 20.0).max(10.0)) + timing.discovery_timeout(),
+    );
     let mut pos: Option<u64> = None; // the last measurement step consumed
     let mut computed: Option<u64> = None; // the last step computed
     let mut stale_skipped = 0u64;
@@ -716,6 +823,11 @@ async fn lockstep(
             match timeout_at(deadline, merged.next()).await {
                 Ok(Some(item)) => {
                     dispatch(inbox, item, false);
+                    if let Some(r) = inbox.meas_repeat.take() {
+                        if Some(r) == computed {
+                            p.repeat_control(r)?;
+                        }
+                    }
                 }
                 Ok(None) => return Err("all subscriptions closed".into()),
                 Err(_) => {
@@ -742,7 +854,8 @@ async fn lockstep(
         // (the plant has given up on that step): a stopped or starved follower skips its backlog
         let s = inbox.newest_measurement().unwrap_or(want);
         pos = Some(s);
-        if inbox.meas_age_ns > timing.deadline().as_nanos() as i64 && s < last {
+        // (under on_absent = "wait" the plant waits for us: nothing is ever skipped)
+        if !waits && inbox.meas_age_ns > timing.deadline().as_nanos() as i64 && s < last {
             stale_skipped += s + 1 - want;
             inbox.advance_past(s);
             continue;
@@ -805,7 +918,8 @@ async fn lockstep(
         p.state(k_now, t, &x)?;
         let state_pub = wall_ns();
         // 2. in-neighbours and leader for step k (absent sources are not waited for)
-        let deadline = Instant::now() + timing.deadline();
+        let began = Instant::now();
+        let mut deadline = began + timing.deadline();
         let wants = inbox.wants(&sc.faults, p.agent, k_now, t, &live.links.dropped);
         while !inbox.inputs_ready(&wants) {
             match timeout_at(deadline, merged.next()).await {
@@ -813,7 +927,20 @@ async fn lockstep(
                     dispatch(inbox, item, false);
                 }
                 Ok(None) => return Err("all subscriptions closed".into()),
-                Err(_) => break,
+                Err(_) if !waits => break,
+                Err(_) => {
+                    // on_absent = "wait": count the miss, keep waiting up to the absent time-out
+                    let late = inbox.note_deadline(&wants, k_now);
+                    misses += late.len() as u64;
+                    if began.elapsed() >= timing.absent_timeout() {
+                        return Err(format!(
+                            "no state from agent(s) {late:?} for step {k_now} within timing.absent_timeout_s = {} s \
+                             (timing.on_absent = \"wait\"): giving up",
+                            timing.absent_timeout_s
+                        ));
+                    }
+                    deadline += timing.deadline();
+                }
             }
         }
         while let Some(Some(item)) = merged.next().now_or_never() {
@@ -857,7 +984,7 @@ async fn realtime(
     ctrl: &mut FollowerController,
     inbox: &mut Inbox,
     merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
-    p: &Publishers<'_>,
+    p: &mut Publishers<'_>,
     live: &mut Live<'_>,
     stats_path: Option<PathBuf>,
 ) -> Result<(), String> {
@@ -900,8 +1027,18 @@ async fn realtime(
             ctrl.advance(timing.dt * (k - kp) as f64);
         }
         live.refresh(sc, ctrl);
-        let (act, dropped, leader_active, max_age) =
-            latest_inputs(inbox, &live.links, k, n, &mut nbuf, &mut active, &mut leader_x);
+        let (act, dropped, leader_active, max_age) = latest_inputs(
+            inbox,
+            &sc.faults,
+            p.agent,
+            &live.links,
+            k,
+            timing.t(k),
+            n,
+            &mut nbuf,
+            &mut active,
+            &mut leader_x,
+        );
         let s = ctrl.step(&Inputs {
             x: &x,
             neighbours: &nbuf,

@@ -73,24 +73,25 @@ impl Controls {
         valid
     }
 
-    /// Lockstep: files one received item; a valid control marks its follower alive.
-    fn receive(&mut self, (j, r): Item, alive: &mut [Liveness], k: u64) {
+    /// Lockstep: files one received item; a valid control marks its follower alive. Returns
+    /// the follower that came back, if this did it.
+    fn receive(&mut self, (j, r): Item, alive: &mut [Liveness], k: u64) -> Option<usize> {
         match r {
             Ok((c, _)) => {
                 let step = c.step;
                 if self.offer(j, c) && alive[j].heard() == Change::CameBack {
-                    tracing::warn!(
-                        step = k,
-                        follower = j + 1,
-                        from_step = step,
-                        "follower is back: waiting for it again"
-                    );
+                    tracing::warn!(step = k, follower = j + 1, from_step = step, "follower is back");
+                    return Some(j);
                 }
+                None
             }
-            Err(err) => self.rejections.reject_other(
-                &topics::follower_control(j as u32 + 1),
-                &format!("undecodable sample: {err:?}"),
-            ),
+            Err(err) => {
+                self.rejections.reject_other(
+                    &topics::follower_control(j as u32 + 1),
+                    &format!("undecodable sample: {err:?}"),
+                );
+                None
+            }
         }
     }
 
@@ -120,6 +121,7 @@ pub async fn run(
     sc: Scenario,
     stats_path: Option<PathBuf>,
     progress: Option<PathBuf>,
+    checkpoint: Option<Checkpointing>,
     ros: RosArgs,
 ) -> Result<(), String> {
     let e = |e: &dyn std::fmt::Display| e.to_string();
@@ -139,11 +141,13 @@ pub async fn run(
     let mut meas_pubs: Vec<Publisher<AgentState>> = Vec::new();
     let mut control_subs: Vec<Subscription<Control>> = Vec::new();
     for j in 0..nf as u32 {
-        meas_pubs.push(create_publisher(&mut node, &topics::follower_measurement(j + 1), &profile).map_err(|x| e(&x))?);
+        meas_pubs.push(
+            create_publisher(&ctx, &mut node, &topics::follower_measurement(j + 1), &profile).map_err(|x| e(&x))?,
+        );
         control_subs
-            .push(create_subscription(&mut node, &topics::follower_control(j + 1), &profile).map_err(|x| e(&x))?);
+            .push(create_subscription(&ctx, &mut node, &topics::follower_control(j + 1), &profile).map_err(|x| e(&x))?);
     }
-    let clock_pub = create_publisher::<Clock>(&mut node, topics::CLOCK, &qos::clock()).map_err(|x| e(&x))?;
+    let clock_pub = create_publisher::<Clock>(&ctx, &mut node, topics::CLOCK, &qos::clock()).map_err(|x| e(&x))?;
     let spinner = spawn_spinner(&mut node).map_err(|x| e(&x))?;
     let mut reqs = Vec::new();
     for j in 0..nf {
@@ -176,25 +180,34 @@ pub async fn run(
         model: sc.plant.clone(),
     };
     live.refresh();
-    let io = PlantIo {
+    let mut io = PlantIo {
         meas: &meas_pubs,
         clock: &clock_pub,
+        outlet: mas_msgs::publish::Outlet::default(),
+        on_full: match timing.mode {
+            Mode::Lockstep => mas_msgs::publish::OnFull::Retry(timing.absent_timeout()),
+            Mode::Realtime => mas_msgs::publish::OnFull::Drop,
+        },
     };
     let result = match timing.mode {
         Mode::Lockstep => {
             lockstep(
                 &sc,
-                &io,
+                &mut io,
                 &mut controls,
                 &mut merged,
                 &mut live,
                 stats_path,
                 progress.as_deref(),
+                checkpoint.as_ref(),
             )
             .await
         }
-        Mode::Realtime => realtime(&sc, &io, &mut controls, &mut merged, &mut live, stats_path).await,
+        Mode::Realtime => realtime(&sc, &mut io, &mut controls, &mut merged, &mut live, stats_path).await,
     };
+    if io.outlet.total() > 0 {
+        tracing::warn!(refusals = ?io.outlet.would_block, dropped = ?io.outlet.dropped, "writes refused by a full send window");
+    }
     if controls.rejections.total() > 0 {
         tracing::warn!(rejected = controls.rejections.total(), counts = ?controls.rejections.counts(), "messages rejected during the run");
     }
@@ -235,10 +248,12 @@ impl PlantLive<'_> {
 struct PlantIo<'a> {
     meas: &'a [Publisher<AgentState>],
     clock: &'a Publisher<Clock>,
+    outlet: mas_msgs::publish::Outlet,
+    on_full: mas_msgs::publish::OnFull,
 }
 
 impl PlantIo<'_> {
-    fn publish(&self, sc: &Scenario, k: u64, x: &[f64], clock: bool) -> Result<(), String> {
+    fn publish(&mut self, sc: &Scenario, k: u64, x: &[f64], clock: bool) -> Result<(), String> {
         let t = sc.timing.t(k);
         let stamp = Time::from_secs_f64_clamped(t);
         let n = sc.n;
@@ -249,15 +264,69 @@ impl PlantIo<'_> {
                 agent: j as u32 + 1,
                 x: x[j * n..j * n + n].to_vec(),
             };
-            p.publish(m)
-                .map_err(|e| format!("publish {}: {e:?}", topics::follower_measurement(j as u32 + 1)))?;
+            self.outlet
+                .publish(p, &topics::follower_measurement(j as u32 + 1), m, self.on_full)?;
         }
         if clock {
-            self.clock
-                .publish(Clock { clock: stamp })
-                .map_err(|e| format!("publish /clock: {e:?}"))?;
+            self.outlet
+                .publish(self.clock, topics::CLOCK, Clock { clock: stamp }, self.on_full)?;
         }
         Ok(())
+    }
+}
+
+/// The plant at the start of step `step`, before that step's measurements go out: what a
+/// restarted plant resumes from (`plant --checkpoint FILE --resume`). Floats round-trip exactly
+/// through JSON, so a resumed run is the same computation.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Checkpoint {
+    pub step: u64,
+    /// x_{j,i}, follower by follower.
+    pub x: Vec<f64>,
+    /// The last control received from each follower.
+    pub held: Vec<f64>,
+    /// Disturbance amplitudes in force (a run-time parameter).
+    pub disturbance: Vec<f64>,
+    pub deadline_misses: Vec<u64>,
+}
+
+/// Where the plant checkpoints, and whether it starts from the checkpoint there.
+#[derive(Debug, Clone)]
+pub struct Checkpointing {
+    pub path: PathBuf,
+    pub resume: bool,
+}
+
+impl Checkpoint {
+    /// Replaces the file atomically (write, then rename).
+    pub fn write(&self, path: &std::path::Path) -> Result<(), String> {
+        let tmp = path.with_extension("tmp");
+        let text = serde_json::to_string(self).map_err(|e| format!("checkpoint: {e}"))?;
+        std::fs::write(&tmp, text)
+            .and_then(|()| std::fs::rename(&tmp, path))
+            .map_err(|e| format!("cannot write the checkpoint {}: {e}", path.display()))
+    }
+
+    /// Reads a checkpoint and checks it against the scenario; errors name the file and field.
+    pub fn read(path: &std::path::Path, sc: &Scenario) -> Result<Checkpoint, String> {
+        let text =
+            std::fs::read_to_string(path).map_err(|e| format!("cannot read the checkpoint {}: {e}", path.display()))?;
+        let c: Checkpoint = serde_json::from_str(&text).map_err(|e| format!("checkpoint {}: {e}", path.display()))?;
+        let nf = sc.followers();
+        let bad = |field: &str, want: String| Err(format!("checkpoint {}: {field}: expected {want}", path.display()));
+        if c.step > sc.timing.steps() {
+            return bad(
+                "step",
+                format!("a step of the run (0..={}), got {}", sc.timing.steps(), c.step),
+            );
+        }
+        if c.x.len() != nf * sc.n || c.x.iter().any(|v| !v.is_finite()) {
+            return bad("x", format!("{} finite values", nf * sc.n));
+        }
+        if c.held.len() != nf || c.deadline_misses.len() != nf {
+            return bad("held / deadline_misses", format!("{nf} values each"));
+        }
+        Ok(c)
     }
 }
 
@@ -284,46 +353,159 @@ fn check(sc: &Scenario, k: u64, x: &[f64]) -> Result<(), String> {
     }
 }
 
+/// A follower's outage as the plant saw it: from the step it went absent, for how long.
+#[derive(Debug)]
+struct Outage {
+    follower: usize,
+    step: u64,
+    since: std::time::Instant,
+    end_step: Option<u64>,
+    seconds: Option<f64>,
+}
+
+#[allow(clippy::too_many_arguments)]
 async fn lockstep(
     sc: &Scenario,
-    io: &PlantIo<'_>,
+    io: &mut PlantIo<'_>,
     controls: &mut Controls,
     merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
     live: &mut PlantLive<'_>,
     stats_path: Option<PathBuf>,
     progress: Option<&std::path::Path>,
+    checkpoint: Option<&Checkpointing>,
 ) -> Result<(), String> {
+    use mas_msgs::timing::OnAbsent;
     let timing = &sc.timing;
     let nf = sc.followers();
     let last = timing.steps();
     let every = timing.clock_every();
+    let waits = timing.waits_for_absent();
     let mut x: Vec<f64> = sc.x0.iter().flatten().copied().collect();
     let mut u = vec![0.0; nf];
     let mut misses = vec![0u64; nf];
-    let mut alive: Vec<Liveness> = (0..nf).map(|_| Liveness::new(timing.absent_after)).collect();
+    let mut first = 0u64;
+    if let Some(c) = checkpoint.filter(|c| c.resume) {
+        let cp = Checkpoint::read(&c.path, sc)?;
+        tracing::warn!(
+            step = cp.step,
+            "resuming the run from the checkpoint {}",
+            c.path.display()
+        );
+        first = cp.step;
+        x = cp.x;
+        controls.held = cp.held;
+        misses = cp.deadline_misses;
+        if cp.disturbance.as_slice() != live.model.disturbance_amplitudes() {
+            live.model.set_disturbance_amplitudes(&cp.disturbance);
+        }
+        for j in 0..nf {
+            controls.bufs[j].advance_to(first);
+        }
+    }
+    let mut alive: Vec<Liveness> = (0..nf)
+        .map(|_| {
+            if waits {
+                Liveness::always_waited(timing.absent_after)
+            } else {
+                Liveness::new(timing.absent_after)
+            }
+        })
+        .collect();
+    let mut outages: Vec<Outage> = Vec::new();
+    let came_back = |outages: &mut Vec<Outage>, j: usize, k: u64| {
+        if let Some(o) = outages
+            .iter_mut()
+            .rev()
+            .find(|o| o.follower == j && o.end_step.is_none())
+        {
+            o.end_step = Some(k);
+            o.seconds = Some(o.since.elapsed().as_secs_f64());
+        }
+    };
+    let went_absent = |outages: &mut Vec<Outage>, j: usize, k: u64| {
+        outages.push(Outage {
+            follower: j,
+            step: k,
+            since: std::time::Instant::now(),
+            end_step: None,
+            seconds: None,
+        });
+        tracing::warn!(
+            step = k,
+            follower = j + 1,
+            misses_in_row = timing.absent_after,
+            "follower absent: {}",
+            match timing.on_absent {
+                OnAbsent::Wait => "simulated time stops until it is back",
+                OnAbsent::Hold => "not waiting for it, its last control held until it is back",
+                OnAbsent::Zero => "not waiting for it, u = 0 until it is back",
+            }
+        );
+    };
     let mut stats = StepStats::new(vec!["step", "meas_pub_ns", "controls_done_ns"], last);
-    for k in 0..=last {
+    for k in first..=last {
         live.refresh();
         check(sc, k, &x)?;
-        io.publish(sc, k, &x, k % every == 0 || k == last)?;
+        if let Some(c) = checkpoint {
+            Checkpoint {
+                step: k,
+                x: x.clone(),
+                held: controls.held.clone(),
+                disturbance: live.model.disturbance_amplitudes().to_vec(),
+                deadline_misses: misses.clone(),
+            }
+            .write(&c.path)?;
+        }
+        io.publish(sc, k, &x, k % every == 0 || k == last || k == first)?;
         if let Some(p) = progress {
             if k % every == 0 || k == last {
                 write_progress(p, k);
             }
         }
         let published = wall_ns();
-        let deadline = Instant::now() + timing.deadline();
-        // absent followers are not waited for, but what they send is taken
+        let began = Instant::now();
+        let mut deadline = began + timing.deadline();
+        // absent followers are not waited for (unless on_absent = "wait"), but what they send is
+        // taken
         while !(0..nf).all(|j| !alive[j].wait_for() || controls.bufs[j].is_ready(k)) {
             match timeout_at(deadline, merged.next()).await {
-                Ok(Some(item)) => controls.receive(item, &mut alive, k),
+                Ok(Some(item)) => {
+                    if let Some(j) = controls.receive(item, &mut alive, k) {
+                        came_back(&mut outages, j, k);
+                    }
+                }
                 Ok(None) => return Err("all control subscriptions closed".into()),
-                Err(_) => break,
+                Err(_) if !waits => break,
+                Err(_) => {
+                    // on_absent = "wait": a deadline without the control counts a miss; time
+                    // stands still until it comes or the absent time-out ends the run
+                    let late: Vec<usize> = (0..nf).filter(|&j| !controls.bufs[j].is_ready(k)).collect();
+                    for &j in &late {
+                        misses[j] += 1;
+                        if alive[j].missed() == Change::WentAbsent {
+                            went_absent(&mut outages, j, k);
+                        } else if !alive[j].is_absent() {
+                            tracing::warn!(step = k, follower = j + 1, "deadline: no control yet, waiting");
+                        }
+                    }
+                    if began.elapsed() >= timing.absent_timeout() {
+                        let who: Vec<String> = late.iter().map(|j| topics::follower_node(*j as u32 + 1)).collect();
+                        return Err(format!(
+                            "no control from {} for step {k} within timing.absent_timeout_s = {} s \
+                             (timing.on_absent = \"wait\"): giving up",
+                            who.join(", "),
+                            timing.absent_timeout_s
+                        ));
+                    }
+                    deadline += timing.deadline();
+                }
             }
         }
         // what has already arrived from anyone (absent ones included), without waiting
         while let Some(Some(item)) = merged.next().now_or_never() {
-            controls.receive(item, &mut alive, k);
+            if let Some(j) = controls.receive(item, &mut alive, k) {
+                came_back(&mut outages, j, k);
+            }
         }
         for j in 0..nf {
             match controls.bufs[j].take(k) {
@@ -335,15 +517,15 @@ async fn lockstep(
                     misses[j] += 1;
                     let was_absent = alive[j].is_absent();
                     if alive[j].missed() == Change::WentAbsent {
-                        tracing::warn!(
-                            step = k,
-                            follower = j + 1,
-                            misses_in_row = timing.absent_after,
-                            "follower absent: not waiting for it, u = 0 until it is back"
-                        );
+                        went_absent(&mut outages, j, k);
                     }
-                    // hold through single misses; an absent follower's actuator is released
-                    u[j] = if alive[j].is_absent() { 0.0 } else { controls.held[j] };
+                    // hold through single misses; an absent follower's actuator is released under
+                    // on_absent = "zero"
+                    u[j] = if alive[j].is_absent() && timing.on_absent == OnAbsent::Zero {
+                        0.0
+                    } else {
+                        controls.held[j]
+                    };
                     if !was_absent {
                         tracing::warn!(step = k, follower = j + 1, u = u[j], "deadline: no control");
                     }
@@ -357,14 +539,35 @@ async fn lockstep(
         }
         live.model.rk4_step_all(timing.t(k), timing.dt, &mut x, &u);
     }
-    let outages: Vec<u32> = alive.iter().map(|l| l.outages).collect();
-    tracing::info!(steps = last + 1, deadline_misses = ?misses, outages = ?outages, "plant done");
+    let counts: Vec<u32> = alive.iter().map(|l| l.outages).collect();
+    tracing::info!(steps = last + 1, deadline_misses = ?misses, outages = ?counts, on_absent = timing.on_absent.as_str(), "plant done");
+    let outages: Vec<serde_json::Value> = outages
+        .iter()
+        .map(|o| {
+            serde_json::json!({
+                "follower": o.follower + 1,
+                "from_step": o.step,
+                "back_at_step": o.end_step,
+                "seconds": o.seconds.unwrap_or_else(|| o.since.elapsed().as_secs_f64()),
+            })
+        })
+        .collect();
+    mas_msgs::report::append(
+        topics::PLANT_NODE.trim_start_matches('/'),
+        &serde_json::json!({
+            "on_absent": timing.on_absent.as_str(),
+            "resumed_from_step": checkpoint.filter(|c| c.resume).map(|_| first),
+            "deadline_misses": misses,
+            "outages": outages,
+            "publish": io.outlet.to_json(),
+        }),
+    );
     stats.write_to(stats_path.as_deref())
 }
 
 async fn realtime(
     sc: &Scenario,
-    io: &PlantIo<'_>,
+    io: &mut PlantIo<'_>,
     controls: &mut Controls,
     merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
     live: &mut PlantLive<'_>,
@@ -416,6 +619,10 @@ async fn realtime(
     }
     let wall = start.elapsed().as_secs_f64();
     let rate = last as f64 / wall;
+    mas_msgs::report::append(
+        topics::PLANT_NODE.trim_start_matches('/'),
+        &serde_json::json!({"publish": io.outlet.to_json()}),
+    );
     let p = percentiles_us(&mut latencies);
     let late = percentiles_us(&mut lateness);
     tracing::info!(

@@ -533,13 +533,16 @@ pub async fn run(
     .map_err(|x| e(&x))?;
     let profile = timing.qos_kind().profile(timing.depth);
     let leader_sub: Subscription<AgentState> =
-        create_subscription(&mut node, topics::LEADER_STATE, &profile).map_err(|x| e(&x))?;
+        create_subscription(&ctx, &mut node, topics::LEADER_STATE, &profile).map_err(|x| e(&x))?;
     let mut meas: Vec<Subscription<AgentState>> = Vec::new();
     let mut cs: Vec<Subscription<ControllerState>> = Vec::new();
     for j in 0..nf as u32 {
-        meas.push(create_subscription(&mut node, &topics::follower_measurement(j + 1), &profile).map_err(|x| e(&x))?);
+        meas.push(
+            create_subscription(&ctx, &mut node, &topics::follower_measurement(j + 1), &profile).map_err(|x| e(&x))?,
+        );
         cs.push(
-            create_subscription(&mut node, &topics::follower_controller_state(j + 1), &profile).map_err(|x| e(&x))?,
+            create_subscription(&ctx, &mut node, &topics::follower_controller_state(j + 1), &profile)
+                .map_err(|x| e(&x))?,
         );
     }
     let spinner = spawn_spinner(&mut node).map_err(|x| e(&x))?;
@@ -593,7 +596,7 @@ pub async fn run(
     let mut late = 0u64;
     tracing::info!(out = %out.display(), steps = asm.last() + 1, "recorder listening");
     let first_wait = timing.discovery_timeout() + Duration::from_secs(5);
-    let idle = Duration::from_secs_f64((timing.deadline_ms / 1e3 * 10.0).max(5.0));
+    let idle = timing.silence_limit(Duration::from_secs_f64((timing.deadline_ms / 1e3 * 10.0).max(5.0)));
     let mut any = false;
     let mut since_flush = 0usize;
     while !asm.all_complete() {
