@@ -154,6 +154,7 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
     let sniff = Duration::from_millis(100);
     let (mut started, mut sniffed) = (false, false);
     let mut rejections = mas_msgs::validate::Rejections::default();
+    let mut last_repeat: Option<std::time::Instant> = None;
     // the plant's /clock advances clock_every steps per message; allow a few lost ones
     let max_jump = match timing.mode {
         Mode::Lockstep => 4 * timing.clock_every() + 2,
@@ -179,6 +180,17 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
                     if !started && s > window {
                         next = next.max(s);
                         tracing::warn!(step = s, "joined the run at step {s}");
+                    }
+                    // the same clock again: the plant waits at step s (for a restarted node, or
+                    // it was restarted itself): say our steps from s on again, at most every
+                    // 100 ms (receivers drop duplicates)
+                    if started && s == clock_step && s < next && timing.mode == Mode::Lockstep {
+                        if last_repeat.is_none_or(|t: std::time::Instant| t.elapsed() >= Duration::from_millis(100)) {
+                            last_repeat = Some(std::time::Instant::now());
+                            let mut again = s;
+                            publish_up_to(next - 1, &mut again)?;
+                        }
+                        continue;
                     }
                     started = true;
                     clock_step = s;

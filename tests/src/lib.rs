@@ -267,3 +267,61 @@ pub fn ros2_python(script_and_args: &[&str]) -> Command {
 pub fn ros2_script(name: &str) -> String {
     root().join("tests/ros2").join(name).display().to_string()
 }
+
+/// Asserts that two `trajectories.csv` files hold the same numbers to the bit; on failure names
+/// the first differing row (its step) and column with both values, and `context` (e.g. the
+/// deadline misses of the run), never a dump.
+pub fn assert_same_record(run: &Path, reference: &Path, context: &str) {
+    let (h, a) = read_csv(run);
+    let (h2, b) = read_csv(reference);
+    assert_eq!(h, h2, "the two records have different columns; {context}");
+    for (k, (ra, rb)) in a.iter().zip(&b).enumerate() {
+        for c in 0..h.len() {
+            if ra[c].to_bits() != rb[c].to_bits() {
+                panic!(
+                    "first difference at row {k} (t = {}), column {}: {} vs {} in {}; {context}",
+                    ra[0],
+                    h[c],
+                    ra[c],
+                    rb[c],
+                    reference.display()
+                );
+            }
+        }
+    }
+    assert_eq!(
+        a.len(),
+        b.len(),
+        "{} has {} rows, {} has {}; {context}",
+        run.display(),
+        a.len(),
+        reference.display(),
+        b.len()
+    );
+}
+
+/// The deadline misses and node reports of a distributed run's summary.json, for messages.
+pub fn misses_context(summary: &Path) -> String {
+    match std::fs::read_to_string(summary)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    {
+        Some(s) => format!(
+            "deadline misses {} (plant {}), missing samples {}",
+            s["distributed"]["deadline_misses"],
+            s["distributed"]["nodes"]["plant"]
+                .as_array()
+                .and_then(|v| v.last())
+                .map_or(serde_json::Value::Null, |p| p["deadline_misses"].clone()),
+            s["distributed"]["missing_samples"]
+        ),
+        None => format!("no readable {}", summary.display()),
+    }
+}
+
+/// Column index of `name` in a header.
+pub fn col(h: &[String], name: &str) -> usize {
+    h.iter()
+        .position(|c| c == name)
+        .unwrap_or_else(|| panic!("no column {name} in {h:?}"))
+}

@@ -27,25 +27,16 @@ fn lockstep_equals_in_process(scenario_file: &str, sets: &[&str], limit_s: u64) 
     );
     let sim = tmp.path().join("sim");
     simulate(&run.out.join("scenario.toml"), &sim);
-    let a = std::fs::read(run.out.join("trajectories.csv")).unwrap();
-    let b = std::fs::read(sim.join("trajectories.csv")).unwrap();
-    let (ha, ra) = read_csv(&run.out.join("trajectories.csv"));
-    let (hb, rb) = read_csv(&sim.join("trajectories.csv"));
-    assert_eq!(ha, hb);
-    assert_eq!(ra.len(), rb.len(), "row count");
-    if a != b {
-        // locate the first difference for the message
-        for (k, (x, y)) in ra.iter().zip(&rb).enumerate() {
-            for (c, (p, q)) in x.iter().zip(y).enumerate() {
-                assert!(
-                    p.to_bits() == q.to_bits(),
-                    "first difference at step {k}, column {}: {p} vs {q}",
-                    ha[c]
-                );
-            }
-        }
-    }
-    assert_eq!(a, b, "trajectories.csv differ byte-wise");
+    assert_same_record(
+        &run.out.join("trajectories.csv"),
+        &sim.join("trajectories.csv"),
+        &misses_context(&run.out.join("summary.json")),
+    );
+    let bytes = |p: std::path::PathBuf| std::fs::read(p).unwrap();
+    assert!(
+        bytes(run.out.join("trajectories.csv")) == bytes(sim.join("trajectories.csv")),
+        "trajectories.csv: the same numbers but not the same bytes"
+    );
     let s = read_json(&run.out.join("summary.json"));
     assert_eq!(s["run"], "distributed-lockstep");
     assert_eq!(s["distributed"]["missing_samples"], 0);
@@ -83,8 +74,9 @@ fn a_real_time_run_tracks() {
         d,
         Duration::from_secs(60),
     );
-    // a best-effort real-time run may lose samples; the recorder then says so (exit 1) but
-    // keeps everything it got
+    // a best-effort real-time run may lose samples; the recorder then says so in summary.json
+    // and keeps everything it got
+    assert!(run.status.success(), "launch.sh failed:\n{}", run.stderr);
     let s = read_json(&out.join("summary.json"));
     assert_eq!(s["run"], "distributed-realtime");
     let missing = s["distributed"]["missing_samples"].as_u64().unwrap();

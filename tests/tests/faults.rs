@@ -17,15 +17,24 @@ type Finished = (Value, Vec<Vec<f64>>, Vec<Vec<f64>>, Vec<String>);
 struct Run {
     tmp: tempfile::TempDir,
     launch: Group,
+    rows: usize,
 }
 
 impl Run {
     fn start(args: &[&str]) -> Run {
+        Run::start_for(6, args)
+    }
+    fn start_for(t_end: u32, args: &[&str]) -> Run {
         let tmp = tempfile::tempdir().unwrap();
-        let mut all = vec!["--set", "timing.t_end=6"];
+        let t = format!("timing.t_end={t_end}");
+        let mut all = vec!["--set", t.as_str()];
         all.extend_from_slice(args);
         let launch = launch_bg(&scenario("paper.toml"), &tmp.path().join("dist"), &all, domain(BASE));
-        Run { tmp, launch }
+        Run {
+            tmp,
+            launch,
+            rows: t_end as usize * 1000 + 1,
+        }
     }
     /// Kills `name` (kill -9) once the plant is at step 2500, keeps it down until step 3500,
     /// lets `launch.sh --restart` bring it back, and waits for the end. Returns the step seen
@@ -52,11 +61,16 @@ impl Run {
                 std::fs::read_to_string(out.with_extension("stderr")).unwrap_or_default()
             )
         });
+        assert!(
+            st.success(),
+            "launch.sh {st}:\n{}",
+            std::fs::read_to_string(out.with_extension("stderr")).unwrap_or_default()
+        );
         let sim = self.tmp.path().join("sim");
         simulate(&out.join("scenario.toml"), &sim);
         let (h, rows) = read_csv(&out.join("trajectories.csv"));
         let (_, twin) = read_csv(&sim.join("trajectories.csv"));
-        assert_eq!(rows.len(), 6001, "every step has a row, missing cells empty");
+        assert_eq!(rows.len(), self.rows, "every step has a row, missing cells empty");
         (serde_json::from_str(&s).unwrap(), rows, twin, h)
     }
 }
@@ -122,6 +136,22 @@ fn cols(h: &[String], prefix: &str) -> Vec<usize> {
         .collect()
 }
 
+/// Every follower's z_{j,1} inside [-nu, nu] on rows `from..` (nu of the paper's example).
+fn assert_in_band(rows: &[Vec<f64>], h: &[String], from: usize, why: &str) {
+    let nu = 16.0 / 121.0;
+    assert!(rows.len() > from + 100, "{why}: the window {from}.. has too few rows");
+    for j in 1..=4 {
+        let z = col(h, &format!("z{j}_1"));
+        for (k, row) in rows.iter().enumerate().skip(from) {
+            assert!(
+                row[z].abs() <= nu,
+                "{why}: z{j}_1 = {} at step {k}, outside the band",
+                row[z]
+            );
+        }
+    }
+}
+
 fn assert_rows_equal(rows: &[Vec<f64>], twin: &[Vec<f64>], upto: usize, h: &[String]) {
     for k in 0..upto {
         for c in 0..h.len() {
@@ -139,7 +169,8 @@ fn assert_rows_equal(rows: &[Vec<f64>], twin: &[Vec<f64>], upto: usize, h: &[Str
 
 #[test]
 fn a_killed_follower_is_restarted_and_rejoins_at_the_current_step() {
-    let mut run = Run::start(&["--restart"]);
+    // on_absent = "zero": the plant goes on without it (actuator released)
+    let mut run = Run::start(&["--restart", "--set", "timing.on_absent=\"zero\""]);
     let out = run.out();
     let (killed, (s, rows, twin, h)) = run.crash_and_restart("follower_3");
     // exactly follower 3's controller states of its outage are missing, nothing else
@@ -165,6 +196,7 @@ fn a_killed_follower_is_restarted_and_rejoins_at_the_current_step() {
     // ... and the restarted controller keeps it (or brings it back) in the band
     let nu = 16.0 / 121.0;
     let z = cols(&h, "z3_1")[0];
+    assert!(rows.len() > b as usize + 1300, "a window of 1 s after the rejoin");
     for (k, row) in rows.iter().enumerate().skip(b as usize + 300) {
         assert!(
             row[z].abs() <= nu,
@@ -183,7 +215,7 @@ fn a_killed_follower_is_restarted_and_rejoins_at_the_current_step() {
 
 #[test]
 fn a_killed_leader_is_restarted_and_its_followers_go_on() {
-    let mut run = Run::start(&["--restart"]);
+    let mut run = Run::start(&["--restart", "--set", "timing.on_absent=\"hold\""]);
     let out = run.out();
     let (killed, (s, rows, twin, h)) = run.crash_and_restart("leader");
     // the leader publishes up to 22 steps ahead of the clock, so the gap starts after the kill
@@ -203,12 +235,8 @@ fn a_killed_leader_is_restarted_and_its_followers_go_on() {
         s["distributed"]
     );
     assert_rows_equal(&rows, &twin, a as usize, &h);
-    for f in s["followers"].as_array().unwrap() {
-        assert!(
-            f["settling_time_s"].as_f64().unwrap() < 6.0,
-            "back in the band by the end: {f}"
-        );
-    }
+    // every follower is back in the band from 0.5 s after the leader's return to the end
+    assert_in_band(&rows, &h, b as usize + 500, "after the leader came back");
 }
 
 #[test]
@@ -245,29 +273,31 @@ fn a_killed_recorder_resumes_and_keeps_every_row_it_wrote() {
 }
 
 #[test]
-fn a_paused_follower_does_not_stall_the_run() {
-    let mut run = Run::start(&[]);
+fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
+    // on_absent = "hold": the plant goes on with follower 2's last control; a pause shorter than
+    // the writers' history (timing.depth = 1000 steps)
+    let mut run = Run::start(&["--set", "timing.on_absent=\"hold\""]);
     let out = run.out();
     wait_for_step(&mut run.launch, &out, 2000, LIMIT);
-    let pid: i32 = std::fs::read_to_string(out.join("run/follower_2.pid"))
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap();
+    let pid = pid_of(&out, "follower_2");
     // SAFETY: signals to a process this test started.
     unsafe { libc::kill(pid, libc::SIGSTOP) };
     let t0 = std::time::Instant::now();
     // the others go on without it: absent after 3 deadlines (1.5 s), then at full speed
-    let k = wait_for_step(&mut run.launch, &out, 3000, Duration::from_secs(30));
+    let k = wait_for_step(&mut run.launch, &out, 2600, Duration::from_secs(30));
     let paused_for = t0.elapsed();
     unsafe { libc::kill(pid, libc::SIGCONT) };
     let (s, rows, twin, h) = run.finish();
-    assert!(k >= 3000 && paused_for < Duration::from_secs(20), "{paused_for:?}");
+    assert!(k >= 2600 && paused_for < Duration::from_secs(20), "{paused_for:?}");
     let plant = log(&out, "plant");
-    assert!(plant.contains("follower absent"), "{plant}");
-    // its controller states from the pause on are missing (and reported), the rest is complete
+    assert!(
+        plant.contains("follower absent") && plant.contains("follower is back"),
+        "{plant}"
+    );
+    // its controller states of the pause are missing (and reported), then it is back
     let r = missing_ranges(&s, "/follower_2/controller_state");
-    assert!(r[0].0 >= 2000 && r[0].1 >= 2900, "{r:?}");
+    let end = r.last().unwrap().1;
+    assert!(r[0].0 >= 2000 && end >= 2500 && end < 3600, "{r:?}");
     for m in s["distributed"]["missing"].as_array().unwrap() {
         assert_eq!(m["topic"], "/follower_2/controller_state", "{m}");
     }
@@ -281,4 +311,135 @@ fn a_paused_follower_does_not_stall_the_run() {
     let m = &s["distributed"]["deadline_misses"];
     assert!(m[0].as_u64().unwrap() > 0 && m[2].as_u64().unwrap() > 0, "{m}");
     assert_rows_equal(&rows, &twin, 2000, &h);
+    assert_in_band(&rows, &h, end as usize + 1000, "1 s after follower 2 came back");
+}
+
+fn pid_of(out: &Path, name: &str) -> i32 {
+    std::fs::read_to_string(out.join(format!("run/{name}.pid")))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap()
+}
+
+/// The plant's report (its last incarnation) in summary.json.
+fn plant_report(s: &Value) -> Value {
+    s["distributed"]["nodes"]["plant"]
+        .as_array()
+        .and_then(|v| v.last().cloned())
+        .unwrap_or_else(|| panic!("no plant report: {}", s["distributed"]))
+}
+
+#[test]
+fn under_wait_a_paused_follower_is_a_pause_and_the_run_stays_exact() {
+    // the default on_absent = "wait": simulated time stops while follower 2 is stopped
+    let mut run = Run::start(&[]);
+    let out = run.out();
+    wait_for_step(&mut run.launch, &out, 2000, LIMIT);
+    let pid = pid_of(&out, "follower_2");
+    // SAFETY: signals to a process this test started.
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_secs(3));
+    let during = std::fs::read_to_string(out.join("run/step")).unwrap();
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    let (s, rows, twin, h) = run.finish();
+    let during: u64 = during.trim().parse().unwrap();
+    assert!(
+        during < 2200,
+        "simulated time went on while follower 2 was stopped: step {during}"
+    );
+    assert_rows_equal(&rows, &twin, rows.len(), &h);
+    assert_eq!(
+        s["distributed"]["missing_samples"], 0,
+        "{}",
+        s["distributed"]["missing"]
+    );
+    let p = plant_report(&s);
+    assert_eq!(p["on_absent"], "wait");
+    // follower 2 stopped; 1 and 3 (which hear it) waited for it: the plant saw all three late
+    let o = p["outages"].as_array().unwrap();
+    let two: Vec<&Value> = o.iter().filter(|o| o["follower"] == 2).collect();
+    assert!(
+        two.len() == 1 && two[0]["seconds"].as_f64().unwrap() > 1.0,
+        "one outage of follower 2 reported: {p}"
+    );
+    assert!(
+        o.iter().all(|o| [1, 2, 3].contains(&o["follower"].as_u64().unwrap())),
+        "{p}"
+    );
+    assert!(p["deadline_misses"][1].as_u64().unwrap() >= 3, "{p}");
+}
+
+#[test]
+fn under_wait_a_killed_plant_resumes_from_its_checkpoint_and_the_run_stays_exact() {
+    let mut run = Run::start(&["--restart"]);
+    let out = run.out();
+    wait_for_step(&mut run.launch, &out, 2500, LIMIT);
+    kill_agent(&out, "plant", Some("--hold"));
+    // down for longer than a deadline and the followers' discovery of a new plant
+    std::thread::sleep(Duration::from_secs(3));
+    kill_agent(&out, "plant", Some("--release"));
+    let (s, rows, twin, h) = run.finish();
+    assert_rows_equal(&rows, &twin, rows.len(), &h);
+    assert_eq!(
+        s["distributed"]["missing_samples"], 0,
+        "{}",
+        s["distributed"]["missing"]
+    );
+    assert_eq!(s["distributed"]["plant_resumes"], 1, "{}", s["distributed"]["nodes"]);
+    let resumed = plant_report(&s)["resumed_from_step"].as_u64().unwrap();
+    assert!((2500..2700).contains(&resumed), "resumed at {resumed}");
+    let plant = log(&out, "plant");
+    assert!(plant.contains("resuming the run from the checkpoint"), "{plant}");
+}
+
+#[test]
+fn a_recorder_dead_for_longer_than_rustdds_send_window_stalls_no_writer() {
+    // A killed participant's readers stay matched for its 50 s lease; RustDDS's default send
+    // window (8192 unacknowledged samples) used to fill about 8200 steps after the kill and end
+    // the run with WouldBlock. The recorder reads every topic: down for 11 000 steps.
+    let mut run = Run::start_for(15, &["--restart"]);
+    let out = run.out();
+    wait_for_step(&mut run.launch, &out, 2000, LIMIT);
+    kill_agent(&out, "recorder", Some("--hold"));
+    wait_for_step(&mut run.launch, &out, 13000, LIMIT);
+    kill_agent(&out, "recorder", Some("--release"));
+    let (s, rows, twin, h) = run.finish();
+    assert_eq!(s["distributed"]["would_block"], 0, "{}", s["distributed"]["nodes"]);
+    // every cell that was recorded is the in-process value: no writer was held up
+    for k in 0..rows.len() {
+        for c in 0..h.len() {
+            if !rows[k][c].is_nan() {
+                assert_eq!(rows[k][c].to_bits(), twin[k][c].to_bits(), "step {k}, {}", h[c]);
+            }
+        }
+    }
+    let ev = std::fs::read_to_string(out.join("run/events.log")).unwrap();
+    assert!(ev.contains("restart recorder"), "{ev}");
+}
+
+#[test]
+fn under_wait_a_killed_follower_rejoins_and_the_run_completes() {
+    let mut run = Run::start(&["--restart"]);
+    let out = run.out();
+    let killed = wait_for_step(&mut run.launch, &out, 2500, LIMIT);
+    kill_agent(&out, "follower_3", None);
+    let (s, rows, twin, h) = run.finish();
+    let l3 = log(&out, "follower_3");
+    let joined: u64 = l3
+        .split("joined the run at step ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("follower 3 never rejoined:\n{l3}"));
+    // simulated time waited for it: it rejoined within a few steps of the kill
+    assert!(
+        (killed..killed + 40).contains(&joined),
+        "killed at {killed}, joined at {joined}"
+    );
+    assert_rows_equal(&rows, &twin, killed as usize, &h);
+    assert_in_band(&rows, &h, joined as usize + 500, "0.5 s after follower 3 rejoined");
+    // follower 3 was late, and follower 4 (which hears it) with it
+    let o = plant_report(&s)["outages"].clone();
+    assert!(o.as_array().unwrap().iter().any(|o| o["follower"] == 3), "{o}");
 }

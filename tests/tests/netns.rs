@@ -102,15 +102,15 @@ fn agents_on_four_hosts_with_a_lossy_link_still_compute_the_in_process_run() {
     resolve(&["timing.t_end=0.8", "timing.deadline_ms=8000"], &sc);
     let sim = tmp.path().join("sim");
     simulate(&sc, &sim);
-    let want = std::fs::read(sim.join("trajectories.csv")).unwrap();
+    let want = sim.join("trajectories.csv");
 
     // 1. clean links: discovery and every sample cross the bridge
     let clean = tmp.path().join("clean");
     run_across(&h, &sc, &clean, domain(BASE));
-    assert_eq!(
-        std::fs::read(clean.join("trajectories.csv")).unwrap(),
-        want,
-        "clean network"
+    assert_same_record(
+        &clean.join("trajectories.csv"),
+        &want,
+        &format!("clean network; {}", misses_context(&clean.join("summary.json"))),
     );
 
     // 2. host 4 (followers 3 and 4) loses 3 % of its outgoing UDP and its link is shaped; netem
@@ -129,10 +129,13 @@ fn agents_on_four_hosts_with_a_lossy_link_still_compute_the_in_process_run() {
     run_across(&h, &sc, &lossy, domain(BASE));
     let s = read_json(&lossy.join("summary.json"));
     assert_eq!(s["distributed"]["missing_samples"], 0, "{how}: {}", s["distributed"]);
-    assert_eq!(
-        std::fs::read(lossy.join("trajectories.csv")).unwrap(),
-        want,
-        "{how}: every lost sample was repaired in time, so the run is the in-process one"
+    assert_same_record(
+        &lossy.join("trajectories.csv"),
+        &want,
+        &format!(
+            "{how}: every lost sample was repaired in time, so the run is the in-process one; {}",
+            misses_context(&lossy.join("summary.json"))
+        ),
     );
     if !netem.status.success() {
         // the loss really happened

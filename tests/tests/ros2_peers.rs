@@ -617,10 +617,13 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
         // the trajectories are those of the in-process simulator, to the last bit
         let sim = tmp.path().join("sim");
         simulate(&run.out.join("scenario.toml"), &sim);
-        assert_eq!(
-            std::fs::read(run.out.join("trajectories.csv")).unwrap(),
-            std::fs::read(sim.join("trajectories.csv")).unwrap(),
-            "the flood changed the run"
+        assert_same_record(
+            &run.out.join("trajectories.csv"),
+            &sim.join("trajectories.csv"),
+            &format!(
+                "the flood changed the run; {}",
+                misses_context(&run.out.join("summary.json"))
+            ),
         );
         assert_eq!(s["distributed"]["missing_samples"], 0);
         // rejections are counted by reason (no unbounded keys) and logged at most once a second
@@ -762,10 +765,13 @@ fn rclpy_follower_run() -> Result<(), String> {
         return Err(format!("recorder: {}", s["distributed"]["missing"]));
     }
     assert_eq!(s["distributed"]["missing_samples"], 0);
-    assert_eq!(
-        std::fs::read(out.join("trajectories.csv")).unwrap(),
-        std::fs::read(&csv).unwrap(),
-        "the run with an rclpy follower 2 differs from the recording"
+    assert_same_record(
+        &out.join("trajectories.csv"),
+        &csv,
+        &format!(
+            "the run with an rclpy follower 2 differs from the recording; {}",
+            misses_context(&out.join("summary.json"))
+        ),
     );
     Ok(())
 }

@@ -408,6 +408,8 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>, ros: RosAr
             Mode::Realtime => mas_msgs::publish::OnFull::Drop,
         },
         last_control: None,
+        last_state: None,
+        last_repeat: None,
     };
     let mut live = Live {
         node: &node,
@@ -671,8 +673,10 @@ struct Publishers<'a> {
     cs: &'a ros2_client::Publisher<ControllerState>,
     outlet: mas_msgs::publish::Outlet,
     on_full: mas_msgs::publish::OnFull,
-    /// The last control published (a restarted plant asks for it again).
+    /// The last state and control published (the plant may ask for them again).
     last_control: Option<Control>,
+    last_state: Option<AgentState>,
+    last_repeat: Option<std::time::Instant>,
 }
 
 impl Publishers<'_> {
@@ -683,6 +687,7 @@ impl Publishers<'_> {
             agent: self.agent,
             x: x.to_vec(),
         };
+        self.last_state = Some(m.clone());
         self.outlet
             .publish(self.state, &topics::follower_state(self.agent), m, self.on_full)
             .map(drop)
@@ -731,18 +736,32 @@ impl Publishers<'_> {
             .map(drop)
     }
 
-    /// A restarted plant repeats the measurement of step k, which we have answered: send that
-    /// answer again (the plant drops a duplicate).
-    fn repeat_control(&mut self, k: u64) -> Result<(), String> {
-        match self.last_control.clone() {
-            Some(c) if c.step == k => {
-                tracing::warn!(step = k, "the plant repeated step {k}: sending its control again");
-                self.outlet
-                    .publish(self.control, &topics::follower_control(self.agent), c, self.on_full)
-                    .map(drop)
-            }
-            _ => Ok(()),
+    /// The plant repeats the measurement of step k, which we have answered (it was restarted,
+    /// or it waits for a follower that was): send our state and control of step k again, for a
+    /// restarted node that missed them (receivers drop duplicates). At most every 100 ms.
+    fn repeat_step(&mut self, k: u64) -> Result<(), String> {
+        if self
+            .last_repeat
+            .is_some_and(|t| t.elapsed() < Duration::from_millis(100))
+        {
+            return Ok(());
         }
+        let (Some(c), Some(st)) = (self.last_control.clone(), self.last_state.clone()) else {
+            return Ok(());
+        };
+        if c.step != k || st.step != k {
+            return Ok(());
+        }
+        self.last_repeat = Some(std::time::Instant::now());
+        tracing::info!(
+            step = k,
+            "the plant repeated step {k}: sending our state and control of it again"
+        );
+        self.outlet
+            .publish(self.state, &topics::follower_state(self.agent), st, self.on_full)?;
+        self.outlet
+            .publish(self.control, &topics::follower_control(self.agent), c, self.on_full)
+            .map(drop)
     }
 }
 
@@ -825,7 +844,7 @@ async fn lockstep(
                     dispatch(inbox, item, false);
                     if let Some(r) = inbox.meas_repeat.take() {
                         if Some(r) == computed {
-                            p.repeat_control(r)?;
+                            p.repeat_step(r)?;
                         }
                     }
                 }

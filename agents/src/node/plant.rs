@@ -488,6 +488,9 @@ async fn lockstep(
                             tracing::warn!(step = k, follower = j + 1, "deadline: no control yet, waiting");
                         }
                     }
+                    // a restarted follower (or the neighbours it needs) missed this step's
+                    // messages: say the step again (who has answered it answers again)
+                    io.publish(sc, k, &x, true)?;
                     if began.elapsed() >= timing.absent_timeout() {
                         let who: Vec<String> = late.iter().map(|j| topics::follower_node(*j as u32 + 1)).collect();
                         return Err(format!(

@@ -596,11 +596,18 @@ pub async fn run(
     let mut late = 0u64;
     tracing::info!(out = %out.display(), steps = asm.last() + 1, "recorder listening");
     let first_wait = timing.discovery_timeout() + Duration::from_secs(5);
-    let idle = timing.silence_limit(Duration::from_secs_f64((timing.deadline_ms / 1e3 * 10.0).max(5.0)));
+    // once the plant's last step is in, only stragglers can come; before that, simulated time
+    // may stand still while a node is away (on_absent = "wait")
+    let straggle = Duration::from_secs_f64((timing.deadline_ms / 1e3 * 10.0).max(5.0));
+    let idle = timing.silence_limit(straggle);
     let mut any = false;
     let mut since_flush = 0usize;
     while !asm.all_complete() {
-        let wait = if any { idle } else { first_wait };
+        let wait = match (any, newest) {
+            (_, Some(k)) if k >= asm.last() => straggle,
+            (true, _) => idle,
+            (false, _) => first_wait,
+        };
         let msg = match tokio::time::timeout(wait, merged.next()).await {
             Ok(Some(m)) => m,
             Ok(None) => break,
@@ -715,14 +722,15 @@ pub async fn run(
         .shutdown(node, Duration::from_secs(2))
         .await
         .map_err(|x| e(&x))?;
-    if missing.is_empty() {
-        Ok(())
-    } else {
-        Err(format!(
+    // what never arrived is a fact of the run (reported above and in summary.json), not a
+    // failure of the recorder
+    if !missing.is_empty() {
+        tracing::warn!(
             "{} samples never arrived (see summary.json \"distributed.missing\")",
             missing.iter().map(|m| m.count).sum::<u64>()
-        ))
+        );
     }
+    Ok(())
 }
 
 #[cfg(test)]
