@@ -208,3 +208,81 @@ fn a_faulted_lockstep_run_equals_its_in_process_twin() {
         120,
     );
 }
+
+/// Follower 3 hears only follower 2 (a_32 = 1, b_3 = 0), so z_{3,1} = y_2 - y_3: the value of
+/// y_2 follower 3 used at step k is z3_1 + x3_1 of row k.
+fn y2_used_by_3(h: &[String], row: &[f64]) -> f64 {
+    row[col(h, "z3_1")] + row[col(h, "x3_1")]
+}
+
+/// A real-time run of the paper's example with the link 2 -> 3 dropped on [1, 2) s by policy.
+fn real_time_drop(policy: &str) -> (Vec<String>, Vec<Vec<f64>>) {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("rt");
+    let p = format!("controller.link_policy=\"{policy}\"");
+    let run = launch(
+        &scenario("paper.toml"),
+        &out,
+        &[
+            "timing.mode=\"realtime\"",
+            "timing.t_end=3",
+            &p,
+            "faults=[{link=\"2->3\",from=1.0,until=2.0}]",
+        ],
+        d,
+        Duration::from_secs(60),
+    );
+    assert!(run.status.success(), "launch.sh failed:\n{}", run.stderr);
+    let (h, rows) = read_csv(&out.join("trajectories.csv"));
+    assert_eq!(rows.len(), 3001);
+    (h, rows)
+}
+
+/// Rows of steps `a..b` where every cell needed is recorded.
+fn complete(h: &[String], rows: &[Vec<f64>], a: usize, b: usize) -> Vec<(usize, Vec<f64>)> {
+    let need = [col(h, "z3_1"), col(h, "x3_1"), col(h, "x2_1")];
+    (a..b)
+        .filter(|&k| need.iter().all(|&c| rows[k][c].is_finite()))
+        .map(|k| (k, rows[k].clone()))
+        .collect()
+}
+
+#[test]
+fn in_real_time_a_held_link_freezes_the_neighbour_value_until_it_is_restored() {
+    let (h, rows) = real_time_drop("hold");
+    // down on [1, 2): every step uses the same y_2 (frozen when the link went down), although
+    // follower 2 keeps publishing and y_2 keeps moving
+    let down = complete(&h, &rows, 1010, 1995);
+    assert!(down.len() > 500, "too few complete rows while the link was down");
+    let frozen = y2_used_by_3(&h, &down[0].1);
+    for (k, r) in &down {
+        let y = y2_used_by_3(&h, r);
+        assert!((y - frozen).abs() < 1e-9, "step {k}: follower 3 used y_2 = {y}, frozen value {frozen}");
+    }
+    let moved = (down.last().unwrap().1[col(&h, "x2_1")] - down[0].1[col(&h, "x2_1")]).abs();
+    assert!(moved > 1e-3, "y_2 itself moved while the link was down ({moved})");
+    // up again after 2 s: follower 3 uses a y_2 that follower 2 really had within 0.2 s
+    // (real time: the newest one received; two busy cores may delay it) and no longer the frozen
+    let x2 = col(&h, "x2_1");
+    for (k, r) in complete(&h, &rows, 2100, 3000) {
+        let y = y2_used_by_3(&h, &r);
+        let near = (k.saturating_sub(200)..(k + 200).min(rows.len())).any(|s| rows[s][x2].is_finite() && (rows[s][x2] - y).abs() < 1e-9);
+        assert!(near, "step {k}: follower 3 used y_2 = {y}, not a y_2 of steps k-200..k+200 (it may be behind its own measurements)");
+        assert!((y - frozen).abs() > 1e-6, "step {k}: still the frozen value");
+    }
+}
+
+#[test]
+fn in_real_time_a_disconnected_link_leaves_the_edge_out_until_it_is_restored() {
+    let (h, rows) = real_time_drop("disconnect");
+    let z = col(&h, "z3_1");
+    // follower 3 has no other in-link and b_3 = 0: without the edge, z_{3,1} = 0
+    let down = complete(&h, &rows, 1010, 1995);
+    assert!(down.len() > 500);
+    for (k, r) in &down {
+        assert_eq!(r[z], 0.0, "step {k}: z3_1 with the edge left out");
+    }
+    let up = complete(&h, &rows, 2100, 3000);
+    assert!(up.iter().any(|(_, r)| r[z] != 0.0), "the edge came back");
+}
