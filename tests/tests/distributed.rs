@@ -258,7 +258,10 @@ fn in_real_time_a_held_link_freezes_the_neighbour_value_until_it_is_restored() {
     let frozen = y2_used_by_3(&h, &down[0].1);
     for (k, r) in &down {
         let y = y2_used_by_3(&h, r);
-        assert!((y - frozen).abs() < 1e-9, "step {k}: follower 3 used y_2 = {y}, frozen value {frozen}");
+        assert!(
+            (y - frozen).abs() < 1e-9,
+            "step {k}: follower 3 used y_2 = {y}, frozen value {frozen}"
+        );
     }
     let moved = (down.last().unwrap().1[col(&h, "x2_1")] - down[0].1[col(&h, "x2_1")]).abs();
     assert!(moved > 1e-3, "y_2 itself moved while the link was down ({moved})");
@@ -267,7 +270,8 @@ fn in_real_time_a_held_link_freezes_the_neighbour_value_until_it_is_restored() {
     let x2 = col(&h, "x2_1");
     for (k, r) in complete(&h, &rows, 2100, 3000) {
         let y = y2_used_by_3(&h, &r);
-        let near = (k.saturating_sub(200)..(k + 200).min(rows.len())).any(|s| rows[s][x2].is_finite() && (rows[s][x2] - y).abs() < 1e-9);
+        let near = (k.saturating_sub(200)..(k + 200).min(rows.len()))
+            .any(|s| rows[s][x2].is_finite() && (rows[s][x2] - y).abs() < 1e-9);
         assert!(near, "step {k}: follower 3 used y_2 = {y}, not a y_2 of steps k-200..k+200 (it may be behind its own measurements)");
         assert!((y - frozen).abs() > 1e-6, "step {k}: still the frozen value");
     }

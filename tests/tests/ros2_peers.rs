@@ -444,6 +444,32 @@ fn dropping_a_link_at_run_time_through_a_parameter_is_applied_and_recorded() {
     let dropped = s["distributed"]["steps_with_dropped_links"].as_u64().unwrap();
     assert!(dropped > 100, "dropped_links was not applied: {dropped} steps");
     assert_eq!(s["distributed"]["missing_samples"], 0);
+    // follower 3 hears only 2 (a_32 = 1, b_3 = 0): z3_1 + x3_1 is the y_2 it used (to rounding).
+    // Lockstep: while the link is down that value is frozen at the last y_2 before the drop;
+    // otherwise it is y_2 of the same step.
+    let (h, rows) = read_csv(&out.join("trajectories.csv"));
+    let (z3, x3, x2) = (col(&h, "z3_1"), col(&h, "x3_1"), col(&h, "x2_1"));
+    let used: Vec<f64> = rows.iter().map(|r| r[z3] + r[x3]).collect();
+    let live = |k: usize| (used[k] - rows[k][x2]).abs() <= 1e-12 * rows[k][x2].abs().max(1.0);
+    let down: Vec<usize> = (0..rows.len()).filter(|&k| !live(k)).collect();
+    assert!(
+        down.len() as u64 + 2 >= dropped,
+        "{} steps not live, {dropped} dropped",
+        down.len()
+    );
+    let (a, b) = (down[0], *down.last().unwrap());
+    assert_eq!(b - a + 1, down.len(), "one contiguous drop: {a}..{b}");
+    for k in a..=b {
+        let frozen = rows[a - 1][x2];
+        assert!(
+            (used[k] - frozen).abs() <= 1e-12 * frozen.abs().max(1.0),
+            "step {k}: y_2 used {} should stay frozen at step {}'s {frozen}",
+            used[k],
+            a - 1
+        );
+    }
+    assert!((rows[b][x2] - rows[a][x2]).abs() > 1e-3, "y_2 itself moved meanwhile");
+    assert!(b + 1000 < rows.len(), "restored well before the end (down {a}..{b})");
     // the recorder wrote the intervals into the plots' data: follower 3 only, link 2
     assert!(out.join("z1.png").exists());
 }
