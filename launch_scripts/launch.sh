@@ -10,15 +10,18 @@
 #   --stats      nodes write per-step timing CSVs under DIR/stats (used by the benchmark)
 #   --restart    any node killed by a signal (kill -9, a crash) is started again after
 #                --restart-delay seconds (default 1), or, if DIR/run/NAME.hold exists, once it
-#                is removed (launch_scripts/kill_agent.sh). A restarted follower or leader joins
-#                at the current step; a restarted recorder resumes its record; the plant
-#                checkpoints every step (DIR/run/plant.checkpoint.json) and a restarted plant
-#                resumes from its checkpoint.
+#                is removed (launch_scripts/kill_agent.sh). A restarted leader joins at the
+#                current step; a restarted recorder resumes its record; the plant and
+#                the followers checkpoint every step (DIR/run/NAME.checkpoint.json) and a
+#                restarted one resumes from its checkpoint.
 # DIR/run holds NAME.pid (current pid), step (the plant's step, every /clock period),
 # events.log (starts, exits, restarts, with the step) and the nodes' end-of-run reports
 # (NAME.report.jsonl, via MAS_RUN_DIR), folded into summary.json at the end. Binaries come
 # from $MAS_BIN (default target/release of this checkout; build them with `cargo build --release`).
 set -uo pipefail
+# the whole script is one compound command, read before it runs: editing this file during a run
+# cannot break the run
+{
 root=$(cd "$(dirname "$0")/.." && pwd)
 bin=${MAS_BIN:-$root/target/release}
 usage() { sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; }
@@ -43,7 +46,7 @@ for b in mas leader follower plant recorder; do
   [ -x "$bin/$b" ] || { echo "launch.sh: $bin/$b not found: run 'cargo build --release' first" >&2; exit 2; }
 done
 mkdir -p "$out/logs" "$out/run" || exit 2
-rm -f "$out/run/"*.hold "$out/run/step" "$out/run/"*.report.jsonl "$out/run/plant.checkpoint.json"
+rm -f "$out/run/"*.hold "$out/run/step" "$out/run/"*.report.jsonl "$out/run/"*.checkpoint.json
 export MAS_RUN_DIR="$out/run"
 resolved="$out/scenario.toml"
 "$bin/mas" resolve --scenario "$scenario" "${sets[@]}" --out "$resolved" || exit 2
@@ -77,7 +80,8 @@ trap 'echo "launch.sh: interrupted, stopping all nodes" >&2; stop_all; exit 130'
 start recorder "$bin/recorder" --scenario "$resolved" --out "$out"
 start leader "$bin/leader" --scenario "$resolved"
 for j in $(seq 1 "$followers"); do
-  start "follower_$j" "$bin/follower" --scenario "$resolved" --index "$j" $(statarg "follower_$j")
+  fck=(); [ "$restart" = 1 ] && fck=(--checkpoint "$out/run/follower_$j.checkpoint.json")
+  start "follower_$j" "$bin/follower" --scenario "$resolved" --index "$j" "${fck[@]}" $(statarg "follower_$j")
 done
 ckpt=(); [ "$restart" = 1 ] && ckpt=(--checkpoint "$out/run/plant.checkpoint.json")
 start plant "$bin/plant" --scenario "$resolved" --progress "$out/run/step" "${ckpt[@]}" $(statarg plant)
@@ -95,21 +99,26 @@ while [ "${#pid_of[@]}" -gt 0 ]; do
     [ "$name" = plant ] && plant_done=1
     continue
   fi
-  # killed by a signal (rc > 128) or a Rust panic (101): restartable; 1-3 are the node's verdict
-  if [ "$restart" = 1 ] && [ "$plant_done" = 0 ] && { [ "$rc" -gt 128 ] || [ "$rc" -eq 101 ]; }; then
+  # killed by a signal (rc > 128), a Rust panic (101), or continued after a stop (75, see
+  # mas_msgs::node::block_on): restartable; 1-3 are the node's verdict
+  if [ "$restart" = 1 ] && [ "$plant_done" = 0 ] && { [ "$rc" -gt 128 ] || [ "$rc" -eq 101 ] || [ "$rc" -eq 75 ]; }; then
     echo "launch.sh: $name died (exit $rc) at step $(step_now); restarting it" >&2
     if [ -e "$out/run/$name.hold" ]; then
       event "hold $name"
       while [ -e "$out/run/$name.hold" ] && [ "${#pid_of[@]}" -gt 0 ]; do
         sleep 0.02
       done
-    else
+    elif [ "$rc" -ne 75 ]; then
       sleep "$delay"
     fi
     cmd=${cmd_of[$name]}
     [ "$name" = recorder ] && cmd="$cmd --resume"
-    # the first start of the plant checkpointed; later ones resume from the checkpoint
-    [ "$name" = plant ] && [[ "$cmd" != *--resume* ]] && cmd="$cmd --resume"
+    # the plant and the followers checkpointed: a restarted one resumes from its checkpoint
+    # (if it got as far as writing one)
+    if [[ "$name" =~ ^(plant|follower_[0-9]+)$ ]] && [[ "$cmd" != *--resume* ]] &&
+       [ -f "$out/run/$name.checkpoint.json" ]; then
+      cmd="$cmd --resume"
+    fi
     eval "start \"\$name\" $cmd"
     event "restart $name"
     continue
@@ -128,3 +137,4 @@ if [ -f "$out/summary.json" ]; then
 fi
 cat "$out/logs/recorder.out"
 exit $status
+}

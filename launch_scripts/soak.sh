@@ -2,28 +2,30 @@
 # Soak test: ONE distributed lockstep run of the paper's example (launch.sh --restart) with one
 # fault of every kind injected in turn, at seeded random steps, each once the previous one has
 # recovered (the node is back and the plant has gone on for 300 steps):
-#   kill -9 the recorder, the leader, one follower and the plant (launch.sh restarts them),
-#   SIGSTOP one follower for 5 s (wall clock, --stop-seconds) then SIGCONT, and drop one in-link of the graph
-#   through the follower parameter dropped_links (drop_link.sh), restored 1-2 s (wall) later.
-# Faults are scheduled within [10 %, 75 %] of the run (a fault is late when the one before took
-# longer than its slot); none is injected after 85 %. Prints and
-# writes DIR/soak.md: the faults (step, wall time to recover), outages per node, rows recorded,
-# missing cells and the fault each belongs to, max |z1| after the last fault's recovery and
-# whether every follower is in the band |z1| <= nu over the last 10 % of the run.
+#   drop one in-link of the graph through the follower parameter dropped_links (drop_link.sh)
+#   and restore it 1-2 s (wall) after the drop took effect; kill -9 the recorder, the leader,
+#   one follower and the plant (launch.sh restarts them); SIGSTOP one follower for 5 s (wall)
+#   then SIGCONT. Seeded: the follower killed, the follower stopped, the link, the order.
+# Faults are scheduled within [10 %, 75 %] of the run (one is late if the one before took longer
+# than its slot); none is injected after 85 %. Prints and writes DIR/soak.md: the faults (steps,
+# wall time to recover), outages per node, rows recorded, missing cells and the fault each
+# belongs to, max |z1| after the last recovery, and whether every follower is in the band
+# |z1| <= nu over the last 10 % of the run. Progress lines on stderr.
 #
 # Usage: launch_scripts/soak.sh [--seed S] [--t-end T] [--out DIR] [--stop-seconds S]
 #   --seed S          seed of the fault steps and targets (default 1)
 #   --t-end T         simulated seconds, timing.t_end (default 60)
-#   --out DIR         the run's directory, must not hold a run yet (default results/soak-<UTC time>)
-#   --stop-seconds S  how long the follower stays SIGSTOPped (default 5)
+#   --out DIR         the run's directory, must not hold a run yet (default results/soak-<UTC>)
+#   --stop-seconds S  how long the follower stays stopped (default 5)
 # ROS_DOMAIN_ID from the environment (default 90); binaries from $MAS_BIN as for launch.sh;
-# RUST_LOG default info,rustdds=error,ros2_client=error (the nodes' logs show RustDDS errors).
-# Exit status: 0 the run completed (launch.sh rc 0), every fault was injected and recovered,
-# every row was recorded and every follower is back in the band; 1 otherwise (reasons
-# printed); 2 bad usage.
+# RUST_LOG default info,rustdds=error,ros2_client=error (RustDDS errors go to the node logs).
+# Exit status 0: the run completed (launch.sh rc 0, or rc 1 only for the recorder's verdict that
+# samples are missing, when every missing cell belongs to a fault), every fault was injected and
+# recovered, every row was recorded and every follower is back in the band. 1 otherwise, with
+# the reasons; 2 bad usage.
 set -uo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
-usage() { sed -n '2,23p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,25p' "$0" | sed 's/^# \{0,1\}//'; }
 seed=1 t_end=60 out="results/soak-$(date -u +%Y%m%d-%H%M%S)" stop_s=5
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -113,7 +115,7 @@ now() { date +%s.%N; }
 since() { awk -v a="$1" -v b="$(now)" 'BEGIN { printf "%.2f", b - a }'; }
 step() { local s; s=$(cat "$run/step" 2>/dev/null); [[ "$s" =~ ^[0-9]+$ ]] && echo "$s" || echo 0; }
 running() { kill -0 "$launch_pid" 2>/dev/null; }
-count() { local c; c=$(grep -c -- "$2" "$1" 2>/dev/null); echo "${c:-0}"; }
+count() { local c; c=$(grep -cE -- "$2" "$1" 2>/dev/null); echo "${c:-0}"; }   # FILE REGEX
 wait_step() { # K: until the plant is at step >= K; fails if the run ended or stalled
   local k=$1 s seen=-1 moved=$SECONDS
   while s=$(step); [ "$s" -lt "$k" ]; do
@@ -130,11 +132,12 @@ wait_count() { # FILE PATTERN N [LIMIT]: until PATTERN occurs N times in FILE
     sleep 0.02
   done
 }
-back_line() { # what NAME logs when it is back after a restart
+back_line() { # what NAME logs when it is back after a restart (a regex)
   case "$1" in
     recorder) echo "resuming the record of" ;;
     plant) echo "resuming the run from the checkpoint" ;;
-    *) echo "joined the run at step" ;;
+    leader) echo "joined the run at step" ;;
+    *) echo "joined the run at step|resuming from the checkpoint" ;;
   esac
 }
 

@@ -10,4 +10,11 @@ if [ "$(id -u)" = 0 ] && { ! command -v nft >/dev/null || ! command -v ip >/dev/
     { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q nftables iproute2 >/dev/null; }
 fi
 cargo build --release --workspace --bins
-cargo test --release --workspace --no-fail-fast "$@"
+# retried and skipped tests note themselves here (systest::note); printed at the end
+mkdir -p target && : >target/test-notes.txt
+status=0
+cargo test --release --workspace --no-fail-fast "$@" || status=$?
+echo
+echo "== tests that were retried or skipped (target/test-notes.txt) =="
+if [ -s target/test-notes.txt ]; then cat target/test-notes.txt; else echo "(none)"; fi
+exit $status

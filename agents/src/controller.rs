@@ -145,7 +145,43 @@ pub struct FollowerController {
     signals: Signals,
 }
 
+/// What a step leaves behind for the next one (command filters and adaptive estimates): all a
+/// restarted follower needs to go on with the same computation.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ControllerMemory {
+    pub zeta: Vec<f64>,
+    pub chi_hat: Vec<f64>,
+    pub initialised: bool,
+}
+
 impl FollowerController {
+    /// The filter and estimate states (after [`FollowerController::advance`]).
+    pub fn memory(&self) -> ControllerMemory {
+        let n = self.config.n;
+        ControllerMemory {
+            zeta: self.zeta[..n - 1].to_vec(),
+            chi_hat: self.chi_hat[..n].to_vec(),
+            initialised: self.initialised,
+        }
+    }
+
+    /// Restores [`FollowerController::memory`]; errors name the field that does not fit.
+    pub fn restore(&mut self, m: &ControllerMemory) -> Result<(), String> {
+        let n = self.config.n;
+        if m.zeta.len() != n - 1 || m.zeta.iter().any(|v| !v.is_finite()) {
+            return Err(format!("zeta: expected {} finite values, got {:?}", n - 1, m.zeta));
+        }
+        if m.chi_hat.len() != n || m.chi_hat.iter().any(|v| !v.is_finite()) {
+            return Err(format!("chi_hat: expected {n} finite values, got {:?}", m.chi_hat));
+        }
+        self.zeta = [0.0; MAX_ORDER];
+        self.chi_hat = [0.0; MAX_ORDER];
+        self.zeta[..n - 1].copy_from_slice(&m.zeta);
+        self.chi_hat[..n].copy_from_slice(&m.chi_hat);
+        self.initialised = m.initialised;
+        Ok(())
+    }
+
     pub fn new(config: ControllerConfig) -> Self {
         let n = config.n;
         let mut c = FollowerController {

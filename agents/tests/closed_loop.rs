@@ -254,3 +254,55 @@ fn scheduled_link_faults_and_the_link_policy() {
     let lost = a.dropped.len() as f64 / 4001.0;
     assert!((0.17..0.23).contains(&lost), "lost fraction {lost}");
 }
+
+/// The figures README gives for the comparison law (5.2) and the smaller bands.
+#[test]
+fn the_comparison_law_and_smaller_nu_values_settle_inside_their_bands() {
+    for (sets, nu, ts_range) in [
+        (vec!["controller.kind=\"baseline\""], 16.0 / 121.0, (0.19, 0.32)),
+        (vec!["controller.nu=\"12/121\""], 12.0 / 121.0, (0.14, 0.25)),
+        (vec!["controller.nu=\"8/121\""], 8.0 / 121.0, (0.14, 0.25)),
+    ] {
+        let res = run(&scenario(&sets));
+        assert!(res.divergence.is_none(), "{sets:?}");
+        for (j, f) in res.summary.iter().enumerate() {
+            let ts = f
+                .settling_time_s
+                .unwrap_or_else(|| panic!("{sets:?}: follower {} never settles", j + 1));
+            assert!(f.settled_within_t, "{sets:?}: follower {}", j + 1);
+            assert!(
+                ts >= ts_range.0 && ts <= ts_range.1,
+                "{sets:?}: follower {}: t_s = {ts} outside README's {ts_range:?}",
+                j + 1
+            );
+            let m = f.max_abs_z1_after_t.unwrap();
+            assert!(
+                m < nu,
+                "{sets:?}: follower {}: max |z1| after T = {m} >= nu = {nu}",
+                j + 1
+            );
+        }
+    }
+}
+
+/// README: `mas sweep --initial uniform:-5:5 --runs 200 --seed 1` settles 195 runs within T and
+/// 5 diverge in finite time (also at dt = 1e-5, so the continuous loop, not the step).
+#[test]
+fn the_sweep_of_readme_finds_five_diverging_runs_of_two_hundred() {
+    let sc = scenario(&[]);
+    let rep = study::sweep(&sc, &study::InitialDist { lo: -5.0, hi: 5.0 }, 200, 1, &|| {});
+    let diverged: Vec<u64> = rep.diverged().map(|r| r.run).collect();
+    assert_eq!(diverged.len(), 5, "diverging runs: {diverged:?}");
+    let settled = rep
+        .runs
+        .iter()
+        .filter(|r| r.divergence.is_none() && r.worst_settling_time_s.is_some_and(|t| t <= 2.0))
+        .count();
+    assert_eq!(settled, 195);
+    // the same initial state at dt = 1e-5 diverges too
+    let first = rep.runs.iter().find(|r| r.divergence.is_some()).unwrap();
+    let fine = scenario(&["timing.dt=1e-5", "timing.t_end=3"])
+        .with_initial(first.x0.clone())
+        .unwrap();
+    assert!(run(&fine).divergence.is_some(), "run {} at dt = 1e-5", first.run);
+}

@@ -325,3 +325,24 @@ pub fn col(h: &[String], name: &str) -> usize {
         .position(|c| c == name)
         .unwrap_or_else(|| panic!("no column {name} in {h:?}"))
 }
+
+/// The file tests/run.sh prints at the end: one line per retried or skipped test.
+pub fn notes_path() -> PathBuf {
+    root().join("target/test-notes.txt")
+}
+
+/// Records, for the summary tests/run.sh prints, that `test` needed `tries` runs (each retry
+/// for the cause named in `causes`) or was skipped (`kind` = "SKIPPED", `tries` = 0). Also
+/// printed at once.
+pub fn note(kind: &str, test: &str, tries: usize, causes: &[String]) {
+    use std::io::Write;
+    let line = match kind {
+        "SKIPPED" => format!("SKIPPED {test}: {}", causes.join("; ")),
+        _ if tries <= 1 => format!("TRIES {test}: passed at the first try"),
+        _ => format!("TRIES {test}: {tries} tries; retried because: {}", causes.join("; ")),
+    };
+    eprintln!("{line}");
+    if let Ok(mut f) = std::fs::OpenOptions::new().create(true).append(true).open(notes_path()) {
+        let _ = writeln!(f, "{line}");
+    }
+}

@@ -419,27 +419,104 @@ fn a_recorder_dead_for_longer_than_rustdds_send_window_stalls_no_writer() {
 }
 
 #[test]
-fn under_wait_a_killed_follower_rejoins_and_the_run_completes() {
+fn under_wait_a_killed_follower_resumes_from_its_checkpoint_and_the_run_stays_exact() {
     let mut run = Run::start(&["--restart"]);
     let out = run.out();
     let killed = wait_for_step(&mut run.launch, &out, 2500, LIMIT);
     kill_agent(&out, "follower_3", None);
     let (s, rows, twin, h) = run.finish();
     let l3 = log(&out, "follower_3");
-    let joined: u64 = l3
-        .split("joined the run at step ")
+    let resumed: u64 = l3
+        .split("resuming from the checkpoint ")
         .nth(1)
+        .and_then(|t| t.split(": step ").nth(1))
         .and_then(|t| t.split_whitespace().next())
         .and_then(|t| t.parse().ok())
-        .unwrap_or_else(|| panic!("follower 3 never rejoined:\n{l3}"));
-    // simulated time waited for it: it rejoined within a few steps of the kill
+        .unwrap_or_else(|| panic!("follower 3 never resumed:\n{l3}"));
+    // simulated time waited for it: it resumed within a few steps of the kill ...
     assert!(
-        (killed..killed + 40).contains(&joined),
-        "killed at {killed}, joined at {joined}"
+        (killed..killed + 40).contains(&resumed),
+        "killed at {killed}, resumed after {resumed}"
     );
-    assert_rows_equal(&rows, &twin, killed as usize, &h);
-    assert_in_band(&rows, &h, joined as usize + 500, "0.5 s after follower 3 rejoined");
-    // follower 3 was late, and follower 4 (which hears it) with it
+    // ... with its filters and estimates: the run is the in-process computation, to the bit
+    assert_rows_equal(&rows, &twin, rows.len(), &h);
+    assert_eq!(
+        s["distributed"]["missing_samples"], 0,
+        "{}",
+        s["distributed"]["missing"]
+    );
     let o = plant_report(&s)["outages"].clone();
     assert!(o.as_array().unwrap().iter().any(|o| o["follower"] == 3), "{o}");
+}
+
+#[test]
+fn under_zero_the_plant_applies_u_0_to_an_absent_follower() {
+    // README: on_absent = "zero" releases an absent follower's actuator. Check it on the record:
+    // while follower 2 is absent, x(k+1) is one RK4 step of the plant model from x(k) with
+    // u_2 = 0 and the other followers' recorded controls, to the bit.
+    let mut run = Run::start(&["--set", "timing.on_absent=\"zero\""]);
+    let out = run.out();
+    wait_for_step(&mut run.launch, &out, 2000, LIMIT);
+    let pid = pid_of(&out, "follower_2");
+    // SAFETY: signals to a process this test started.
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    wait_for_step(&mut run.launch, &out, 2300, Duration::from_secs(30));
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    let (s, rows, _, h) = run.finish();
+    let p = plant_report(&s);
+    let o = p["outages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["follower"] == 2)
+        .unwrap_or_else(|| panic!("no outage of follower 2: {p}"))
+        .clone();
+    let (a, b) = (
+        o["from_step"].as_u64().unwrap() as usize,
+        o["back_at_step"].as_u64().unwrap() as usize,
+    );
+    assert!(b > a + 100, "outage {a}..{b}");
+    let sc = agents::scenario::Scenario::load(Some(&out.join("scenario.toml")), &[]).unwrap();
+    let xc: Vec<usize> = (1..=4)
+        .flat_map(|j| (1..=2).map(move |i| (j, i)))
+        .map(|(j, i)| col(&h, &format!("x{j}_{i}")))
+        .collect();
+    let uc: Vec<usize> = (1..=4).map(|j| col(&h, &format!("u{j}"))).collect();
+    // other followers late at the plant (1 and 3 wait for 2 until it is absent for them too)
+    let others: Vec<(usize, usize)> = p["outages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|o| o["follower"] != 2)
+        .map(|o| {
+            (
+                o["from_step"].as_u64().unwrap() as usize,
+                o["back_at_step"].as_u64().unwrap_or(u64::MAX) as usize,
+            )
+        })
+        .collect();
+    let mut checked = 0;
+    for k in a + 10..b - 1 {
+        if others.iter().any(|&(f, t)| (f..=t + 1).contains(&k)) {
+            continue;
+        }
+        let mut u: Vec<f64> = uc.iter().map(|&c| rows[k][c]).collect();
+        if u.iter().enumerate().any(|(j, v)| j != 1 && !v.is_finite()) {
+            continue; // a control of another follower not recorded
+        }
+        u[1] = 0.0;
+        let mut x: Vec<f64> = xc.iter().map(|&c| rows[k][c]).collect();
+        sc.plant.rk4_step_all(sc.timing.t(k as u64), sc.timing.dt, &mut x, &u);
+        for (i, &c) in xc.iter().enumerate() {
+            assert_eq!(
+                x[i].to_bits(),
+                rows[k + 1][c].to_bits(),
+                "step {}: {} with u_2 = 0",
+                k + 1,
+                h[c]
+            );
+        }
+        checked += 1;
+    }
+    assert!(checked > 100, "only {checked} steps checked");
 }

@@ -16,7 +16,12 @@ struct Hosts(String);
 impl Hosts {
     fn up(prefix: &str, subnet: u8) -> Option<Hosts> {
         if unsafe { libc::geteuid() } != 0 {
-            eprintln!("SKIPPED: network namespaces need root");
+            note(
+                "SKIPPED",
+                "netns::agents_on_four_hosts_with_a_lossy_link_still_compute_the_in_process_run",
+                0,
+                &["network namespaces need root".into()],
+            );
             return None;
         }
         let h = Hosts(prefix.to_string());

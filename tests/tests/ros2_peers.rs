@@ -52,6 +52,16 @@ fn an_rclpy_subscriber_receives_every_topic_with_the_recorded_values() {
             && (1..=4).any(|j| got(&format!("/follower_{j}/controller_state")))
             && o["clock_count"].as_u64().unwrap_or(0) > 0;
         if every_type {
+            let causes: Vec<String> = tries
+                .iter()
+                .map(|n| format!("the Fast DDS observer matched only {n} of 17 topics"))
+                .collect();
+            note(
+                "TRIES",
+                "ros2_peers::an_rclpy_subscriber_receives_every_topic_with_the_recorded_values",
+                tries.len() + 1,
+                &causes,
+            );
             return check_observed(&run, &o, tmp);
         }
         tries.push(n);
@@ -410,35 +420,26 @@ fn dropping_a_link_at_run_time_through_a_parameter_is_applied_and_recorded() {
     cmd.stdout(Stdio::null()).stderr(Stdio::null());
     let mut run = Group::spawn("launch.sh", cmd, d);
     std::thread::sleep(Duration::from_secs(4));
-    let set = params(
-        d,
-        &[
-            "--node",
-            "/follower_3",
-            "--set",
-            "dropped_links",
-            "[2]",
-            "--timeout",
-            "20",
-        ],
-    );
-    assert_eq!(set["results"][0]["successful"], true, "{set}");
+    // README: launch_scripts/drop_link.sh FROM TO [--restore] (sets dropped_links of /follower_TO)
+    let drop_link = |args: &[&str]| {
+        let o = Command::new("bash")
+            .arg(root().join("launch_scripts/drop_link.sh"))
+            .args(args)
+            .env("ROS_DOMAIN_ID", d.to_string())
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&o.stdout).to_string();
+        assert!(
+            o.status.success(),
+            "drop_link.sh {args:?}: {text}{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let v: Value = serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text}"));
+        assert_eq!(v["results"][0]["successful"], true, "{v}");
+    };
+    drop_link(&["2", "3"]);
     std::thread::sleep(Duration::from_secs(2));
-    let restore = params(
-        d,
-        &[
-            "--node",
-            "/follower_3",
-            "--set",
-            "dropped_links",
-            "[]",
-            "--type",
-            "integer_array",
-            "--timeout",
-            "20",
-        ],
-    );
-    assert_eq!(restore["results"][0]["successful"], true, "{restore}");
+    drop_link(&["2", "3", "--restore"]);
     assert!(run.wait_timeout(Duration::from_secs(120)).success(), "the run failed");
     let s = read_json(&out.join("summary.json"));
     let dropped = s["distributed"]["steps_with_dropped_links"].as_u64().unwrap();
@@ -472,6 +473,113 @@ fn dropping_a_link_at_run_time_through_a_parameter_is_applied_and_recorded() {
     assert!(b + 1000 < rows.len(), "restored well before the end (down {a}..{b})");
     // the recorder wrote the intervals into the plots' data: follower 3 only, link 2
     assert!(out.join("z1.png").exists());
+}
+
+#[test]
+fn gains_and_the_disturbance_follow_ros2_param_set_live() {
+    // README: `ros2 param set /follower_3 nu "'8/121'"` (gains follow live) and
+    // `ros2 param set /plant disturbance "[0.5, 0.5]"`: the run is the in-process one until the
+    // set, and differs after it.
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let mut run = launch_bg(&scenario("paper.toml"), &out, &["--set", "timing.t_end=8"], d);
+    wait_for_step(&mut run, &out, 1500, Duration::from_secs(60));
+    let nu = params(
+        d,
+        &["--node", "/follower_3", "--set", "nu", "\"8/121\"", "--timeout", "20"],
+    );
+    assert_eq!(nu["results"][0]["successful"], true, "{nu}");
+    let dist = params(
+        d,
+        &[
+            "--node",
+            "/plant",
+            "--set",
+            "disturbance",
+            "[0.5, 0.5]",
+            "--timeout",
+            "20",
+        ],
+    );
+    assert_eq!(dist["results"][0]["successful"], true, "{dist}");
+    let set_at = std::fs::read_to_string(out.join("run/step"))
+        .unwrap()
+        .trim()
+        .parse::<usize>()
+        .unwrap();
+    assert!(run.wait_timeout(Duration::from_secs(120)).success(), "the run failed");
+    let log = |n: &str| std::fs::read_to_string(out.join(format!("logs/{n}.log"))).unwrap();
+    assert!(log("follower_3").contains("gains changed"), "{}", log("follower_3"));
+    assert!(
+        log("plant").contains("disturbance amplitudes changed"),
+        "{}",
+        log("plant")
+    );
+    let sim = tmp.path().join("sim");
+    simulate(&out.join("scenario.toml"), &sim);
+    let (h, a) = read_csv(&out.join("trajectories.csv"));
+    let (_, b) = read_csv(&sim.join("trajectories.csv"));
+    let first = (0..a.len()).find(|&k| (0..h.len()).any(|c| a[k][c].to_bits() != b[k][c].to_bits()));
+    let first = first.expect("the sets changed nothing");
+    assert!(
+        first >= 1400 && first <= set_at + 50,
+        "first difference at step {first}, sets around {set_at}"
+    );
+    // the gains of nu = 8/121 are larger: follower 3's |u| right after the set is not the twin's
+    let u3 = col(&h, "u3");
+    assert!(a[first..]
+        .iter()
+        .zip(&b[first..])
+        .any(|(x, y)| (x[u3] - y[u3]).abs() > 1e-6));
+}
+
+#[test]
+fn the_launch_file_starts_the_same_processes_as_launch_sh() {
+    // `ros2 launch` is not installable here (no PyPI wheel); check what it would run: one
+    // executable per node of the paper's example, each with --scenario and its node name
+    let script = r#"
+import sys, xml.etree.ElementTree as ET
+root = ET.parse(sys.argv[1]).getroot()
+for e in root.findall("executable"):
+    print(e.get("name"), e.get("cmd"))
+"#;
+    let o = Command::new("python3")
+        .args(["-c", script])
+        .arg(root().join("launch_scripts/mas.launch.xml"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    let names: Vec<&str> = text.lines().filter_map(|l| l.split_whitespace().next()).collect();
+    assert_eq!(
+        names,
+        [
+            "recorder",
+            "leader",
+            "follower_1",
+            "follower_2",
+            "follower_3",
+            "follower_4",
+            "plant"
+        ]
+    );
+    for l in text.lines() {
+        let (name, cmd) = l.split_once(' ').unwrap();
+        let exe = if name.starts_with("follower_") {
+            "follower"
+        } else {
+            name
+        };
+        assert!(
+            cmd.starts_with(&format!("$(var bin)/{exe} --scenario $(var scenario)")),
+            "{l}"
+        );
+        assert!(cmd.ends_with(&format!("--ros-args -r __node:={name}")), "{l}");
+        if let Some(j) = name.strip_prefix("follower_") {
+            assert!(cmd.contains(&format!("--index {j} ")), "{l}");
+        }
+    }
 }
 
 #[test]
@@ -638,8 +746,19 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
             rejected.len()
         ));
         if !reached {
+            eprintln!("retrying: {}", tries.last().unwrap());
             continue;
         }
+        let causes: Vec<String> = tries[..tries.len() - 1]
+            .iter()
+            .map(|t| format!("the flood's Fast DDS writers did not reach every node ({t})"))
+            .collect();
+        note(
+            "TRIES",
+            "ros2_peers::a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing",
+            tries.len(),
+            &causes,
+        );
         // the trajectories are those of the in-process simulator, to the last bit
         let sim = tmp.path().join("sim");
         simulate(&run.out.join("scenario.toml"), &sim);
@@ -706,8 +825,19 @@ fn an_rclpy_follower_sends_state_control_and_controller_state_to_our_nodes() {
     let mut tries = Vec::new();
     for _ in 0..3 {
         match rclpy_follower_run() {
-            Ok(()) => return,
-            Err(e) => tries.push(e),
+            Ok(()) => {
+                note(
+                    "TRIES",
+                    "ros2_peers::an_rclpy_follower_sends_state_control_and_controller_state_to_our_nodes",
+                    tries.len() + 1,
+                    &tries,
+                );
+                return;
+            }
+            Err(e) => {
+                eprintln!("retrying: {e}");
+                tries.push(e)
+            }
         }
     }
     panic!("3 runs lost samples: {tries:?}");

@@ -296,7 +296,13 @@ pub const MAX_CATCH_UP: u64 = 20;
 pub const RESYNC: Duration = Duration::from_millis(50);
 
 /// Runs follower j (0-based) until the run ends.
-pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>, ros: RosArgs) -> Result<(), String> {
+pub async fn run(
+    sc: Scenario,
+    j: usize,
+    stats_path: Option<PathBuf>,
+    checkpoint: Option<super::Checkpointing>,
+    ros: RosArgs,
+) -> Result<(), String> {
     let e = |e: &dyn std::fmt::Display| e.to_string();
     let agent = j as u32 + 1;
     let name = topics::follower_node(agent);
@@ -428,6 +434,7 @@ pub async fn run(sc: Scenario, j: usize, stats_path: Option<PathBuf>, ros: RosAr
                 &mut publishers,
                 &mut live,
                 stats_path,
+                checkpoint.as_ref(),
             )
             .await
         }
@@ -794,6 +801,20 @@ fn dispatch(inbox: &mut Inbox, item: Item, latest: bool) -> Option<Src> {
     }
 }
 
+/// Follower j after answering step `step`: what a restarted follower resumes from
+/// (`follower --checkpoint FILE --resume`), written before its control of that step goes out.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FollowerCheckpoint {
+    pub step: u64,
+    pub memory: crate::controller::ControllerMemory,
+    /// The last value of each in-link (neighbours in order, then the leader): what `hold` uses.
+    pub held: Vec<Option<(u64, Vec<f64>)>>,
+    pub deadline_misses: u64,
+    pub state: AgentState,
+    pub control: Control,
+}
+
+#[allow(clippy::too_many_arguments)]
 async fn lockstep(
     sc: &Scenario,
     ctrl: &mut FollowerController,
@@ -802,6 +823,7 @@ async fn lockstep(
     p: &mut Publishers<'_>,
     live: &mut Live<'_>,
     stats_path: Option<PathBuf>,
+    checkpoint: Option<&super::Checkpointing>,
 ) -> Result<(), String> {
     let timing = &sc.timing;
     let n = sc.n;
@@ -832,6 +854,30 @@ async fn lockstep(
     let mut stale_skipped = 0u64;
     let mut resynced = false;
     let mut steps_done = 0u64;
+    if let Some(c) = checkpoint.filter(|c| c.resume) {
+        let cp: FollowerCheckpoint = super::read_checkpoint(&c.path)?;
+        let bad = |e: String| format!("checkpoint {}: {e}", c.path.display());
+        ctrl.restore(&cp.memory).map_err(bad)?;
+        let links = inbox.neigh.len() + usize::from(inbox.leader.is_some());
+        if cp.held.len() != links || cp.state.agent != p.agent || cp.control.agent != p.agent {
+            return Err(bad(format!("held: expected {links} in-links of follower {}", p.agent)));
+        }
+        for (ch, h) in inbox.neigh.iter_mut().chain(inbox.leader.as_mut()).zip(cp.held) {
+            ch.held = h;
+        }
+        misses = cp.deadline_misses;
+        pos = Some(cp.step);
+        computed = Some(cp.step);
+        inbox.advance_past(cp.step);
+        p.last_state = Some(cp.state);
+        p.last_control = Some(cp.control);
+        tracing::warn!(
+            step = cp.step,
+            "resuming from the checkpoint {}: step {} was answered",
+            c.path.display(),
+            cp.step
+        );
+    }
     loop {
         live.refresh(sc, ctrl);
         // 1. own measurement of the next step: the first one says where the run is
@@ -984,9 +1030,35 @@ async fn lockstep(
             leader: &leader_x,
             leader_active,
         });
-        p.outputs(k_now, t, s, act, dropped, misses)?;
-        let control_pub = wall_ns();
+        let u = s.u;
+        // advance changes the filters and estimates only, not the signals just computed
         ctrl.advance(timing.dt);
+        if let Some(c) = checkpoint {
+            let st = p.last_state.clone().filter(|m| m.step == k_now);
+            super::write_checkpoint(
+                &c.path,
+                &FollowerCheckpoint {
+                    step: k_now,
+                    memory: ctrl.memory(),
+                    held: inbox
+                        .neigh
+                        .iter()
+                        .chain(inbox.leader.as_ref())
+                        .map(|ch| ch.held.clone())
+                        .collect(),
+                    deadline_misses: misses,
+                    state: st.ok_or("internal: no state message of this step")?,
+                    control: Control {
+                        stamp: Time::from_secs_f64_clamped(t),
+                        step: k_now,
+                        agent: p.agent,
+                        u,
+                    },
+                },
+            )?;
+        }
+        p.outputs(k_now, t, ctrl.signals(), act, dropped, misses)?;
+        let control_pub = wall_ns();
         inbox.advance_past(k_now);
         stats.push(&[k_now as i64, meas_recv, state_pub, inputs_ready, control_pub]);
         steps_done += 1;

@@ -7,7 +7,7 @@ pub mod plant;
 pub mod recorder;
 
 use crate::scenario::Scenario;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
@@ -19,23 +19,7 @@ pub fn load_scenario(path: &Path) -> Result<Scenario, ExitCode> {
     })
 }
 
-/// Runs a node's future on a current-thread runtime; errors exit with status 1.
-pub fn block_on(name: &str, fut: impl std::future::Future<Output = Result<(), String>>) -> ExitCode {
-    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("error: {name}: cannot start the async runtime: {e}");
-            return ExitCode::from(1);
-        }
-    };
-    match rt.block_on(fut) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {name}: {e}");
-            ExitCode::from(1)
-        }
-    }
-}
+pub use mas_msgs::node::block_on;
 
 /// Wall-clock nanoseconds since the Unix epoch (what DDS source timestamps use), so latencies
 /// between processes on one machine can be measured.
@@ -106,3 +90,28 @@ impl StepStats {
 /// How long a node keeps its DDS participant after its last publication, so reliable readers
 /// (the recorder, rclpy tools, bags) can still get a retransmission of the final samples.
 pub const LINGER: Duration = Duration::from_millis(1500);
+
+/// Where a node checkpoints its state each step, and whether it starts from the checkpoint
+/// there (a restarted node: `--checkpoint FILE --resume`).
+#[derive(Debug, Clone)]
+pub struct Checkpointing {
+    pub path: PathBuf,
+    pub resume: bool,
+}
+
+/// Replaces `path` with `value` as JSON atomically (write, then rename): a reader never sees
+/// half a checkpoint. Floats round-trip exactly.
+pub fn write_checkpoint<T: serde::Serialize>(path: &Path, value: &T) -> Result<(), String> {
+    let tmp = path.with_extension("tmp");
+    let text = serde_json::to_string(value).map_err(|e| format!("checkpoint: {e}"))?;
+    std::fs::write(&tmp, text)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| format!("cannot write the checkpoint {}: {e}", path.display()))
+}
+
+/// Reads a checkpoint written by [`write_checkpoint`]; errors name the file.
+pub fn read_checkpoint<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, String> {
+    let text =
+        std::fs::read_to_string(path).map_err(|e| format!("cannot read the checkpoint {}: {e}", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("checkpoint {}: {e}", path.display()))
+}

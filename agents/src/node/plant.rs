@@ -290,12 +290,7 @@ pub struct Checkpoint {
     pub deadline_misses: Vec<u64>,
 }
 
-/// Where the plant checkpoints, and whether it starts from the checkpoint there.
-#[derive(Debug, Clone)]
-pub struct Checkpointing {
-    pub path: PathBuf,
-    pub resume: bool,
-}
+pub use super::Checkpointing;
 
 impl Checkpoint {
     /// Replaces the file atomically (write, then rename).

@@ -36,20 +36,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("error: cannot start the async runtime: {e}");
-            return ExitCode::from(1);
-        }
-    };
     let ns = ros.namespace.clone().unwrap_or_default();
     let name = ros.node_name.clone().unwrap_or_else(|| "leader".into());
-    match rt.block_on(run(view, &format!("{ns}/{name}"))) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: leader: {e}");
-            ExitCode::from(1)
-        }
-    }
+    mas_msgs::node::block_on("leader", run(view, &format!("{ns}/{name}")))
 }
