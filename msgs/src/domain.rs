@@ -10,8 +10,9 @@
 //!   `SUBNET`). All nodes of this project run on one host, and the
 //!   development sandbox must not send DDS multicast off the machine.
 //!
-//! `SUBNET` builds the context exactly as
-//! `Context::with_options(ContextOptions::new().domain_id(id))`. `LOCALHOST`
+//! `SUBNET` builds the participant with `DomainParticipantBuilder::new(id)`
+//! (what `Context::with_options(ContextOptions::new().domain_id(id))` does
+//! without security). `LOCALHOST`
 //! builds the RustDDS participant with
 //! `DomainParticipantBuilder::new(id).with_only_networks([127.0.0.1])`
 //! (ContextOptions has no interface filter) and wraps it with
@@ -21,7 +22,9 @@
 
 use std::{fmt, net::Ipv4Addr};
 
-use ros2_client::{dds::rustdds::DomainParticipantBuilder, Context, ContextOptions, CreateError};
+use ros2_client::{dds::rustdds::DomainParticipantBuilder, Context, CreateError};
+
+use crate::settle::{self, SettleLimits};
 
 /// Name of the domain id variable.
 pub const ROS_DOMAIN_ID: &str = "ROS_DOMAIN_ID";
@@ -165,6 +168,11 @@ impl DomainConfig {
 
 /// Creates a ros2-client [`Context`] (one DDS participant) for `cfg`.
 ///
+/// Before the Context (and so any endpoint) exists, it waits until the
+/// non-RustDDS participants already on the domain have processed ours
+/// ([`settle::wait_for_known_peers`], at most 1.5 s): endpoints announced
+/// earlier can be missed for good by Fast DDS peers.
+///
 /// Use one Context per process and normally one Node per Context: RustDDS
 /// has a single participant-wide status channel, and each Node's Spinner
 /// consumes from it, so two spinning Nodes on one Context each see only part
@@ -179,15 +187,33 @@ pub fn create_context(cfg: DomainConfig) -> Result<Context, ContextError> {
         source,
     };
     match cfg.range {
-        DiscoveryRange::Subnet => Context::with_options(ContextOptions::new().domain_id(cfg.domain_id)).map_err(wrap),
+        DiscoveryRange::Subnet => {
+            let participant = DomainParticipantBuilder::new(cfg.domain_id)
+                .build()
+                .map_err(|e| wrap(e.into()))?;
+            joined(cfg, settle::wait_for_known_peers(&participant, SettleLimits::default()));
+            Context::from_domain_participant(participant).map_err(wrap)
+        }
         DiscoveryRange::Localhost => {
             let participant = DomainParticipantBuilder::new(cfg.domain_id)
                 .with_only_networks([Ipv4Addr::LOCALHOST])
                 .build()
                 .map_err(|e| wrap(e.into()))?;
+            joined(cfg, settle::wait_for_known_peers(&participant, SettleLimits::default()));
             Context::from_domain_participant(participant).map_err(wrap)
         }
     }
+}
+
+fn joined(cfg: DomainConfig, s: settle::Settled) {
+    tracing::info!(
+        domain_id = cfg.domain_id,
+        range = %cfg.range,
+        waited_ms = s.waited.as_millis() as u64,
+        peers = s.peers,
+        answered = s.answered,
+        "joined the DDS domain; creating endpoints"
+    );
 }
 
 /// [`create_context`] with [`DomainConfig::from_env`].

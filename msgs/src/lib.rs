@@ -41,6 +41,7 @@ pub mod msg;
 pub mod node;
 pub mod qos;
 pub mod rosargs;
+pub mod settle;
 pub mod timing;
 pub mod topics;
 pub mod validate;
