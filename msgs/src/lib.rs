@@ -43,6 +43,7 @@ pub mod publish;
 pub mod qos;
 pub mod report;
 pub mod rosargs;
+pub mod settle;
 pub mod timing;
 pub mod topics;
 pub mod validate;
