@@ -45,7 +45,7 @@ pub struct SettleLimits {
 impl Default for SettleLimits {
     fn default() -> Self {
         SettleLimits {
-            listen: Duration::from_millis(150),
+            listen: Duration::from_millis(500),
             max: Duration::from_millis(1500),
         }
     }
