@@ -19,10 +19,9 @@
 #   --stop-seconds S  how long the follower stays stopped (default 5)
 # ROS_DOMAIN_ID from the environment (default 90); binaries from $MAS_BIN as for launch.sh;
 # RUST_LOG default info,rustdds=error,ros2_client=error (RustDDS errors go to the node logs).
-# Exit status 0: the run completed (launch.sh rc 0, or rc 1 only for the recorder's verdict that
-# samples are missing, when every missing cell belongs to a fault), every fault was injected and
-# recovered, every row was recorded and every follower is back in the band. 1 otherwise, with
-# the reasons; 2 bad usage.
+# Exit status 0: the run completed (launch.sh rc 0), every fault was injected and recovered,
+# every missing cell belongs to a fault, every row was recorded and every follower is back in
+# the band. 1 otherwise, with the reasons; 2 bad usage.
 set -uo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 usage() { sed -n '2,25p' "$0" | sed 's/^# \{0,1\}//'; }
@@ -396,18 +395,11 @@ for name in sorted(os.listdir(logs)) if os.path.isdir(logs) else []:
 if not found:
     p("(none)")
 p("")
-# launch.sh exits 1 when a node gave a failing verdict. The recorder's "samples never arrived"
-# is what a recorder kill must cause: accepted when it is the only one and every missing cell
-# belongs to a fault (checked above).
+# launch.sh exits 1 when a node failed (its verdict, not a kill: those are restarted)
 launch_log = open(f"{out}/launch.log", errors="replace").read() if os.path.exists(f"{out}/launch.log") else ""
 failed = set(re.findall(r"^launch.sh: (\S+) failed \(exit (\d+)\)", launch_log, re.M))
-rec_log = open(f"{logs}/recorder.log", errors="replace").read() if os.path.exists(f"{logs}/recorder.log") else ""
-verdict = re.findall(r"^error: recorder: (.*samples never arrived.*)$", rec_log, re.M)
 if rc == 0:
     p("The run completed: launch.sh exit status 0.")
-elif rc == 1 and summary is not None and failed == {("recorder", "1")} and verdict:
-    p(f"The run completed: launch.sh exit status 1 only for the recorder's verdict \"{verdict[-1]}\" "
-      "(the cells missing above, each belonging to a fault).")
 else:
     p(f"The run did not complete: launch.sh exit status {rc}; failed nodes: "
       f"{', '.join(f'{n} (exit {c})' for n, c in sorted(failed)) or 'none named'}.")

@@ -12,9 +12,8 @@ use std::time::{Duration, Instant};
 use systest::*;
 
 const BASE: u32 = 170;
-/// 12 s of simulated time take ~40 s of wall time; the faults ~40 s more; a restarted recorder
-/// closes its record only after its silence limit (absent_timeout_s + discovery_timeout_s +
-/// 10 s = 160 s after the plant's last step).
+/// 12 s of simulated time take ~40 s of wall time, the faults (restarts, the 5 s stop, the
+/// rclpy parameter calls of drop_link.sh) ~60 s more, under load several times that.
 const LIMIT: Duration = Duration::from_secs(480);
 
 fn read(p: &Path) -> String {
