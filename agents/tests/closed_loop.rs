@@ -258,10 +258,10 @@ fn scheduled_link_faults_and_the_link_policy() {
 /// The figures README gives for the comparison law (5.2) and the smaller bands.
 #[test]
 fn the_comparison_law_and_smaller_nu_values_settle_inside_their_bands() {
-    for (sets, nu, ts_range) in [
-        (vec!["controller.kind=\"baseline\""], 16.0 / 121.0, (0.19, 0.32)),
-        (vec!["controller.nu=\"12/121\""], 12.0 / 121.0, (0.14, 0.25)),
-        (vec!["controller.nu=\"8/121\""], 8.0 / 121.0, (0.14, 0.25)),
+    for (sets, nu, ts_range, max_u) in [
+        (vec!["controller.kind=\"baseline\""], 16.0 / 121.0, (0.19, 0.32), 768.44),
+        (vec!["controller.nu=\"12/121\""], 12.0 / 121.0, (0.12, 0.19), 2380.96),
+        (vec!["controller.nu=\"8/121\""], 8.0 / 121.0, (0.09, 0.13), 5178.43),
     ] {
         let res = run(&scenario(&sets));
         assert!(res.divergence.is_none(), "{sets:?}");
