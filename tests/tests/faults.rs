@@ -276,7 +276,9 @@ fn a_killed_recorder_resumes_and_keeps_every_row_it_wrote() {
 fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
     // on_absent = "hold": the plant goes on with follower 2's last control; a pause shorter than
     // the writers' history (timing.depth = 1000 steps)
-    let mut run = Run::start(&["--set", "timing.on_absent=\"hold\""]);
+    // --restart: a node continued after a stop exits 75 to be restarted (RustDDS cannot go on
+    // after the EINTR a stop causes) and resumes from its checkpoint
+    let mut run = Run::start(&["--restart", "--set", "timing.on_absent=\"hold\""]);
     let out = run.out();
     wait_for_step(&mut run.launch, &out, 2000, LIMIT);
     let pid = pid_of(&out, "follower_2");
@@ -332,8 +334,9 @@ fn plant_report(s: &Value) -> Value {
 
 #[test]
 fn under_wait_a_paused_follower_is_a_pause_and_the_run_stays_exact() {
-    // the default on_absent = "wait": simulated time stops while follower 2 is stopped
-    let mut run = Run::start(&[]);
+    // the default on_absent = "wait": simulated time stops while follower 2 is stopped; on
+    // SIGCONT it exits 75 and launch.sh --restart brings it back from its checkpoint
+    let mut run = Run::start(&["--restart"]);
     let out = run.out();
     wait_for_step(&mut run.launch, &out, 2000, LIMIT);
     let pid = pid_of(&out, "follower_2");
@@ -368,6 +371,12 @@ fn under_wait_a_paused_follower_is_a_pause_and_the_run_stays_exact() {
         "{p}"
     );
     assert!(p["deadline_misses"][1].as_u64().unwrap() >= 3, "{p}");
+    let ev = std::fs::read_to_string(out.join("run/events.log")).unwrap();
+    assert!(
+        ev.contains("exit follower_2") && ev.contains("rc=75") && ev.contains("restart follower_2"),
+        "continued, it restarted itself: {ev}"
+    );
+    assert!(log(&out, "follower_2").contains("resuming from the checkpoint"));
 }
 
 #[test]
@@ -454,7 +463,7 @@ fn under_zero_the_plant_applies_u_0_to_an_absent_follower() {
     // README: on_absent = "zero" releases an absent follower's actuator. Check it on the record:
     // while follower 2 is absent, x(k+1) is one RK4 step of the plant model from x(k) with
     // u_2 = 0 and the other followers' recorded controls, to the bit.
-    let mut run = Run::start(&["--set", "timing.on_absent=\"zero\""]);
+    let mut run = Run::start(&["--restart", "--set", "timing.on_absent=\"zero\""]);
     let out = run.out();
     wait_for_step(&mut run.launch, &out, 2000, LIMIT);
     let pid = pid_of(&out, "follower_2");

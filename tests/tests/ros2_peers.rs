@@ -476,6 +476,73 @@ fn dropping_a_link_at_run_time_through_a_parameter_is_applied_and_recorded() {
 }
 
 #[test]
+fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it() {
+    // the run-time drop in real time: while 2 -> 3 is dropped (drop_link.sh), the y_2 follower 3
+    // uses (z3_1 + x3_1, a_32 = 1, b_3 = 0) stays frozen; after the restore it moves again
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("rt");
+    let mut run = launch_bg(
+        &scenario("paper.toml"),
+        &out,
+        &["--set", "timing.mode=\"realtime\"", "--set", "timing.t_end=20"],
+        d,
+    );
+    wait_for_step(&mut run, &out, 2000, Duration::from_secs(60));
+    let drop_link = |args: &[&str]| {
+        let o = Command::new("bash")
+            .arg(root().join("launch_scripts/drop_link.sh"))
+            .args(args)
+            .env("ROS_DOMAIN_ID", d.to_string())
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "drop_link.sh {args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    };
+    drop_link(&["2", "3"]);
+    std::thread::sleep(Duration::from_secs(2));
+    drop_link(&["2", "3", "--restore"]);
+    let restored = std::fs::read_to_string(out.join("run/step"))
+        .unwrap()
+        .trim()
+        .parse::<usize>()
+        .unwrap();
+    assert!(run.wait_timeout(Duration::from_secs(120)).success(), "the run failed");
+    let (h, rows) = read_csv(&out.join("trajectories.csv"));
+    let (z3, x3, x2) = (col(&h, "z3_1"), col(&h, "x3_1"), col(&h, "x2_1"));
+    let used: Vec<Option<f64>> = rows
+        .iter()
+        .map(|r| (r[z3].is_finite() && r[x3].is_finite()).then(|| r[z3] + r[x3]))
+        .collect();
+    // the longest run of steps with the same y_2 (to rounding): the drop
+    let (mut best, mut start) = ((0, 0), 0);
+    for k in 1..used.len() {
+        let same = matches!((used[k], used[k - 1]), (Some(a), Some(b)) if (a - b).abs() <= 1e-12 * a.abs().max(1.0));
+        if !same {
+            start = k;
+        } else if k - start > best.1 - best.0 {
+            best = (start, k);
+        }
+    }
+    let (a, b) = best;
+    assert!(b - a > 1000, "no frozen y_2 for 1 s or more (longest {a}..{b})");
+    assert!(
+        (rows[b][x2] - rows[a][x2]).abs() > 1e-3,
+        "y_2 itself moved while it was frozen"
+    );
+    assert!(b <= restored + 200, "frozen until {b}, restored at about {restored}");
+    // live again: the value used moves with y_2 after the restore
+    let after: Vec<f64> = used[b + 200..].iter().flatten().copied().collect();
+    assert!(
+        after.windows(2).filter(|w| w[0] != w[1]).count() > after.len() / 2,
+        "y_2 live again"
+    );
+}
+
+#[test]
 fn gains_and_the_disturbance_follow_ros2_param_set_live() {
     // README: `ros2 param set /follower_3 nu "'8/121'"` (gains follow live) and
     // `ros2 param set /plant disturbance "[0.5, 0.5]"`: the run is the in-process one until the
