@@ -185,6 +185,36 @@ pub fn compare_table(cases: &[Case]) -> Result<String, String> {
     Ok(out)
 }
 
+/// Adds the nodes' end-of-run reports (one list of incarnations per node name) to a run's
+/// summary: `distributed.nodes`, and the totals `distributed.would_block` (writes refused by a
+/// full send window) and `distributed.plant_restarts`.
+pub fn fold_node_reports(
+    summary: &mut serde_json::Value,
+    reports: &[(String, Vec<serde_json::Value>)],
+) -> Result<(), String> {
+    let dist = summary
+        .get_mut("distributed")
+        .and_then(|d| d.as_object_mut())
+        .ok_or("summary.json has no \"distributed\" object (not a distributed run)")?;
+    let mut nodes = serde_json::Map::new();
+    let mut would_block = 0u64;
+    for (name, incarnations) in reports {
+        for r in incarnations {
+            if let Some(m) = r.pointer("/publish/would_block").and_then(|w| w.as_object()) {
+                would_block += m.values().filter_map(|v| v.as_u64()).sum::<u64>();
+            }
+        }
+        nodes.insert(name.clone(), serde_json::Value::from(incarnations.clone()));
+    }
+    let restarts = reports.iter().find(|(n, _)| n == "plant").map_or(0, |(_, v)| {
+        v.iter().filter(|r| !r["resumed_from_step"].is_null()).count()
+    });
+    dist.insert("nodes".into(), serde_json::Value::Object(nodes));
+    dist.insert("would_block".into(), would_block.into());
+    dist.insert("plant_resumes".into(), restarts.into());
+    Ok(())
+}
+
 #[cfg(test)]
 mod compare_tests {
     use super::*;
@@ -218,34 +248,4 @@ mod compare_tests {
         .unwrap_err();
         assert_eq!(e, "case x: summary.json has no \"followers\"");
     }
-}
-
-/// Adds the nodes' end-of-run reports (one list of incarnations per node name) to a run's
-/// summary: `distributed.nodes`, and the totals `distributed.would_block` (writes refused by a
-/// full send window) and `distributed.plant_restarts`.
-pub fn fold_node_reports(
-    summary: &mut serde_json::Value,
-    reports: &[(String, Vec<serde_json::Value>)],
-) -> Result<(), String> {
-    let dist = summary
-        .get_mut("distributed")
-        .and_then(|d| d.as_object_mut())
-        .ok_or("summary.json has no \"distributed\" object (not a distributed run)")?;
-    let mut nodes = serde_json::Map::new();
-    let mut would_block = 0u64;
-    for (name, incarnations) in reports {
-        for r in incarnations {
-            if let Some(m) = r.pointer("/publish/would_block").and_then(|w| w.as_object()) {
-                would_block += m.values().filter_map(|v| v.as_u64()).sum::<u64>();
-            }
-        }
-        nodes.insert(name.clone(), serde_json::Value::from(incarnations.clone()));
-    }
-    let restarts = reports.iter().find(|(n, _)| n == "plant").map_or(0, |(_, v)| {
-        v.iter().filter(|r| !r["resumed_from_step"].is_null()).count()
-    });
-    dist.insert("nodes".into(), serde_json::Value::Object(nodes));
-    dist.insert("would_block".into(), would_block.into());
-    dist.insert("plant_resumes".into(), restarts.into());
-    Ok(())
 }

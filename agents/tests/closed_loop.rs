@@ -282,6 +282,11 @@ fn the_comparison_law_and_smaller_nu_values_settle_inside_their_bands() {
                 j + 1
             );
         }
+        let worst_u = res.summary.iter().map(|f| f.max_abs_u).fold(0.0, f64::max);
+        assert!(
+            (worst_u - max_u).abs() < 0.05,
+            "{sets:?}: max |u| = {worst_u}, README says {max_u}"
+        );
     }
 }
 

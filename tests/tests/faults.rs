@@ -299,7 +299,7 @@ fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
     // its controller states of the pause are missing (and reported), then it is back
     let r = missing_ranges(&s, "/follower_2/controller_state");
     let end = r.last().unwrap().1;
-    assert!(r[0].0 >= 2000 && end >= 2500 && end < 3600, "{r:?}");
+    assert!(r[0].0 >= 2000 && (2500..3600).contains(&end), "{r:?}");
     for m in s["distributed"]["missing"].as_array().unwrap() {
         assert_eq!(m["topic"], "/follower_2/controller_state", "{m}");
     }

@@ -460,12 +460,13 @@ fn dropping_a_link_at_run_time_through_a_parameter_is_applied_and_recorded() {
     );
     let (a, b) = (down[0], *down.last().unwrap());
     assert_eq!(b - a + 1, down.len(), "one contiguous drop: {a}..{b}");
-    for k in a..=b {
+    for (k, used_k) in used.iter().enumerate().take(b + 1).skip(a) {
+        let used_k = *used_k;
         let frozen = rows[a - 1][x2];
         assert!(
-            (used[k] - frozen).abs() <= 1e-12 * frozen.abs().max(1.0),
+            (used_k - frozen).abs() <= 1e-12 * frozen.abs().max(1.0),
             "step {k}: y_2 used {} should stay frozen at step {}'s {frozen}",
-            used[k],
+            used_k,
             a - 1
         );
     }

@@ -203,7 +203,18 @@ pub async fn run(
             )
             .await
         }
-        Mode::Realtime => realtime(&sc, &mut io, &mut controls, &mut merged, &mut live, stats_path).await,
+        Mode::Realtime => {
+            realtime(
+                &sc,
+                &mut io,
+                &mut controls,
+                &mut merged,
+                &mut live,
+                stats_path,
+                progress.as_deref(),
+            )
+            .await
+        }
     };
     if io.outlet.total() > 0 {
         tracing::warn!(refusals = ?io.outlet.would_block, dropped = ?io.outlet.dropped, "writes refused by a full send window");
@@ -570,6 +581,7 @@ async fn realtime(
     merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
     live: &mut PlantLive<'_>,
     stats_path: Option<PathBuf>,
+    progress: Option<&std::path::Path>,
 ) -> Result<(), String> {
     let timing = &sc.timing;
     let nf = sc.followers();
@@ -612,6 +624,9 @@ async fn realtime(
                 check(sc, k, &x)?;
                 io.publish(sc, k, &x, true)?;
                 published_at[k as usize] = wall_ns();
+                if let Some(p) = progress.filter(|_| k.is_multiple_of(timing.clock_every()) || k == last) {
+                    write_progress(p, k);
+                }
             }
         }
     }
