@@ -333,6 +333,25 @@ fn ros_tools_see_our_nodes_and_topic_types() {
     assert_eq!(type_of("/leader/state"), vec!["mas_msgs/msg/AgentState"]);
 }
 
+/// README: `launch_scripts/drop_link.sh FROM TO [--restore]` (sets `dropped_links` of
+/// /follower_TO through rclpy); asserts the set succeeded.
+fn drop_link(d: u32, args: &[&str]) {
+    let o = Command::new("bash")
+        .arg(root().join("launch_scripts/drop_link.sh"))
+        .args(args)
+        .env("ROS_DOMAIN_ID", d.to_string())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        o.status.success(),
+        "drop_link.sh {args:?}: {text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v: Value = serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text}"));
+    assert_eq!(v["results"][0]["successful"], true, "{v}");
+}
+
 fn params(d: u32, args: &[&str]) -> Value {
     let mut a = vec![ros2_script("peer_params.py")];
     a.extend(args.iter().map(|s| s.to_string()));
@@ -420,23 +439,7 @@ fn dropping_a_link_at_run_time_through_a_parameter_is_applied_and_recorded() {
     cmd.stdout(Stdio::null()).stderr(Stdio::null());
     let mut run = Group::spawn("launch.sh", cmd, d);
     std::thread::sleep(Duration::from_secs(4));
-    // README: launch_scripts/drop_link.sh FROM TO [--restore] (sets dropped_links of /follower_TO)
-    let drop_link = |args: &[&str]| {
-        let o = Command::new("bash")
-            .arg(root().join("launch_scripts/drop_link.sh"))
-            .args(args)
-            .env("ROS_DOMAIN_ID", d.to_string())
-            .output()
-            .unwrap();
-        let text = String::from_utf8_lossy(&o.stdout).to_string();
-        assert!(
-            o.status.success(),
-            "drop_link.sh {args:?}: {text}{}",
-            String::from_utf8_lossy(&o.stderr)
-        );
-        let v: Value = serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text}"));
-        assert_eq!(v["results"][0]["successful"], true, "{v}");
-    };
+    let drop_link = |args: &[&str]| drop_link(d, args);
     drop_link(&["2", "3"]);
     std::thread::sleep(Duration::from_secs(2));
     drop_link(&["2", "3", "--restore"]);
@@ -490,19 +493,7 @@ fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it()
         d,
     );
     wait_for_step(&mut run, &out, 2000, Duration::from_secs(60));
-    let drop_link = |args: &[&str]| {
-        let o = Command::new("bash")
-            .arg(root().join("launch_scripts/drop_link.sh"))
-            .args(args)
-            .env("ROS_DOMAIN_ID", d.to_string())
-            .output()
-            .unwrap();
-        assert!(
-            o.status.success(),
-            "drop_link.sh {args:?}: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
-    };
+    let drop_link = |args: &[&str]| drop_link(d, args);
     drop_link(&["2", "3"]);
     std::thread::sleep(Duration::from_secs(2));
     drop_link(&["2", "3", "--restore"]);
