@@ -489,7 +489,9 @@ fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it()
     let mut run = launch_bg(
         &scenario("paper.toml"),
         &out,
-        &["--set", "timing.mode=\"realtime\"", "--set", "timing.t_end=20"],
+        // 40 s of wall time: each drop_link.sh call (setup.sh and an rclpy node that has to
+        // discover the run) took up to 14 s on two loaded cores
+        &["--set", "timing.mode=\"realtime\"", "--set", "timing.t_end=40"],
         d,
     );
     wait_for_step(&mut run, &out, 2000, Duration::from_secs(60));
