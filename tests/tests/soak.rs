@@ -12,8 +12,8 @@ use std::time::{Duration, Instant};
 use systest::*;
 
 const BASE: u32 = 170;
-/// 12 s of simulated time take ~40 s of wall time, the faults (restarts, the 5 s stop, the
-/// rclpy parameter calls of drop_link.sh) ~60 s more, under load several times that.
+/// 24 s of simulated time (faults go in one after another and one drop_link.sh call can take
+/// 15 s: in 12 s some found no room) take ~80 s of wall time, the faults ~60 s more.
 const LIMIT: Duration = Duration::from_secs(480);
 
 fn read(p: &Path) -> String {
@@ -41,7 +41,7 @@ fn a_soak_with_every_fault_kind_completes_with_every_row_and_back_in_the_band() 
     let (so, se) = (tmp.path().join("soak.stdout"), tmp.path().join("soak.stderr"));
     let mut cmd = Command::new("bash");
     cmd.arg(root().join("launch_scripts/soak.sh"))
-        .args(["--t-end", "12", "--seed", "3", "--out"])
+        .args(["--t-end", "24", "--seed", "3", "--out"])
         .arg(&out)
         .current_dir(root())
         .stdout(Stdio::from(std::fs::File::create(&so).unwrap()))
@@ -97,7 +97,7 @@ fn a_soak_with_every_fault_kind_completes_with_every_row_and_back_in_the_band() 
         .find_map(|l| l.strip_prefix("rows recorded: "))
         .unwrap_or_else(|| panic!("no 'rows recorded' line\n{context}"));
     let n: Vec<u64> = rows.split_whitespace().take(3).filter_map(|w| w.parse().ok()).collect();
-    assert_eq!(n, [12001, 12001], "rows recorded vs expected: {rows}\n{context}");
+    assert_eq!(n, [24001, 24001], "rows recorded vs expected: {rows}\n{context}");
 
     // every follower back in the band over the last 10 % of the run
     let band = section(&table, "Back in the band");

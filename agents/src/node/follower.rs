@@ -700,16 +700,16 @@ impl Publishers<'_> {
             .map(drop)
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn outputs(
-        &mut self,
+    /// Follower j's control and controller state of step k.
+    fn messages(
+        &self,
         k: u64,
         t: f64,
         s: &crate::controller::Signals,
         active: Vec<u32>,
         dropped: Vec<u32>,
         misses: u64,
-    ) -> Result<(), String> {
+    ) -> (Control, ControllerState) {
         let stamp = Time::from_secs_f64_clamped(t);
         let c = Control {
             stamp,
@@ -717,9 +717,6 @@ impl Publishers<'_> {
             agent: self.agent,
             u: s.u,
         };
-        self.last_control = Some(c.clone());
-        self.outlet
-            .publish(self.control, &topics::follower_control(self.agent), c, self.on_full)?;
         let cs = ControllerState {
             stamp,
             step: k,
@@ -733,6 +730,26 @@ impl Publishers<'_> {
             dropped_links: dropped,
             deadline_misses: misses,
         };
+        (c, cs)
+    }
+
+    fn outputs(
+        &mut self,
+        k: u64,
+        t: f64,
+        s: &crate::controller::Signals,
+        active: Vec<u32>,
+        dropped: Vec<u32>,
+        misses: u64,
+    ) -> Result<(), String> {
+        let (c, cs) = self.messages(k, t, s, active, dropped, misses);
+        self.send(c, cs)
+    }
+
+    fn send(&mut self, c: Control, cs: ControllerState) -> Result<(), String> {
+        self.last_control = Some(c.clone());
+        self.outlet
+            .publish(self.control, &topics::follower_control(self.agent), c, self.on_full)?;
         self.outlet
             .publish(
                 self.cs,
@@ -812,6 +829,7 @@ pub struct FollowerCheckpoint {
     pub deadline_misses: u64,
     pub state: AgentState,
     pub control: Control,
+    pub controller_state: ControllerState,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -869,14 +887,18 @@ async fn lockstep(
         pos = Some(cp.step);
         computed = Some(cp.step);
         inbox.advance_past(cp.step);
-        p.last_state = Some(cp.state);
-        p.last_control = Some(cp.control);
         tracing::warn!(
             step = cp.step,
             "resuming from the checkpoint {}: step {} was answered",
             c.path.display(),
             cp.step
         );
+        // the previous incarnation may have died before all of step k went out: send it again
+        // (receivers drop what they already have)
+        p.last_state = Some(cp.state.clone());
+        p.outlet
+            .publish(p.state, &topics::follower_state(p.agent), cp.state, p.on_full)?;
+        p.send(cp.control, cp.controller_state)?;
     }
     loop {
         live.refresh(sc, ctrl);
@@ -1030,7 +1052,7 @@ async fn lockstep(
             leader: &leader_x,
             leader_active,
         });
-        let u = s.u;
+        let (control, cs) = p.messages(k_now, t, s, act, dropped, misses);
         // advance changes the filters and estimates only, not the signals just computed
         ctrl.advance(timing.dt);
         if let Some(c) = checkpoint {
@@ -1048,16 +1070,12 @@ async fn lockstep(
                         .collect(),
                     deadline_misses: misses,
                     state: st.ok_or("internal: no state message of this step")?,
-                    control: Control {
-                        stamp: Time::from_secs_f64_clamped(t),
-                        step: k_now,
-                        agent: p.agent,
-                        u,
-                    },
+                    control: control.clone(),
+                    controller_state: cs.clone(),
                 },
             )?;
         }
-        p.outputs(k_now, t, ctrl.signals(), act, dropped, misses)?;
+        p.send(control, cs)?;
         let control_pub = wall_ns();
         inbox.advance_past(k_now);
         stats.push(&[k_now as i64, meas_recv, state_pub, inputs_ready, control_pub]);
