@@ -733,19 +733,6 @@ impl Publishers<'_> {
         (c, cs)
     }
 
-    fn outputs(
-        &mut self,
-        k: u64,
-        t: f64,
-        s: &crate::controller::Signals,
-        active: Vec<u32>,
-        dropped: Vec<u32>,
-        misses: u64,
-    ) -> Result<(), String> {
-        let (c, cs) = self.messages(k, t, s, active, dropped, misses);
-        self.send(c, cs)
-    }
-
     fn send(&mut self, c: Control, cs: ControllerState) -> Result<(), String> {
         self.last_control = Some(c.clone());
         self.outlet
@@ -1155,7 +1142,8 @@ async fn realtime(
             leader: &leader_x,
             leader_active,
         });
-        p.outputs(k, timing.t(k), s, act, dropped, 0)?;
+        let (c, cs) = p.messages(k, timing.t(k), s, act, dropped, 0);
+        p.send(c, cs)?;
         stats.push(&[k as i64, latency, wall_ns() - started, max_age as i64]);
         prev = Some(k);
         if k >= last {
