@@ -44,20 +44,97 @@ pub fn domain(base: u32) -> u32 {
     d
 }
 
+/// Who runs processes in this test binary: groups of several tests at once, or one real-time
+/// test alone.
+#[derive(Default)]
+struct Cpu {
+    shared: usize,
+    alone: bool,
+    waiting_alone: usize,
+}
+
+static CPU: std::sync::Mutex<Cpu> = std::sync::Mutex::new(Cpu {
+    shared: 0,
+    alone: false,
+    waiting_alone: 0,
+});
+static CPU_FREE: std::sync::Condvar = std::sync::Condvar::new();
+
+thread_local! {
+    /// 0: this thread holds nothing; n > 0: n groups; usize::MAX: it runs alone.
+    static HELD: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+/// Held by a test thread for a group of processes, or for a whole real-time test.
+pub struct CpuShare {
+    alone: bool,
+}
+
+/// Waits until no process started by another test of this binary runs, and keeps them waiting
+/// until the guard is dropped. Real-time runs need it: the paper's law (|u| ~ 1e3 in its first
+/// 0.1 s) does not survive a measurement -> control lag of tens of steps, and two real-time runs
+/// (14 processes) on two cores made that lag (`a_real_time_run_tracks` diverged 1 in 4 that way).
+pub fn cpu_alone() -> CpuShare {
+    assert_eq!(HELD.get(), 0, "cpu_alone() must come before this test spawns anything");
+    let mut c = CPU.lock().unwrap_or_else(|e| e.into_inner());
+    c.waiting_alone += 1;
+    while c.alone || c.shared > 0 {
+        c = CPU_FREE.wait(c).unwrap_or_else(|e| e.into_inner());
+    }
+    c.waiting_alone -= 1;
+    c.alone = true;
+    HELD.set(usize::MAX);
+    CpuShare { alone: true }
+}
+
+/// A share for one group; None when this thread already runs alone.
+fn cpu_share() -> Option<CpuShare> {
+    let held = HELD.get();
+    if held == usize::MAX {
+        return None;
+    }
+    let mut c = CPU.lock().unwrap_or_else(|e| e.into_inner());
+    // a thread that holds a share already goes on (it may wait for its own groups)
+    while c.alone || (held == 0 && c.waiting_alone > 0) {
+        c = CPU_FREE.wait(c).unwrap_or_else(|e| e.into_inner());
+    }
+    c.shared += 1;
+    HELD.set(held + 1);
+    Some(CpuShare { alone: false })
+}
+
+impl Drop for CpuShare {
+    fn drop(&mut self) {
+        let mut c = CPU.lock().unwrap_or_else(|e| e.into_inner());
+        if self.alone {
+            c.alone = false;
+            HELD.set(0);
+        } else {
+            c.shared -= 1;
+            HELD.set(HELD.get().saturating_sub(1));
+        }
+        CPU_FREE.notify_all();
+    }
+}
+
 /// A spawned process in its own process group; the whole group is killed on drop.
 pub struct Group {
     pub child: Child,
     pub name: String,
+    _cpu: Option<CpuShare>,
 }
 
 impl Group {
-    /// Spawns `cmd` in a new process group with `ROS_DOMAIN_ID = domain`.
+    /// Spawns `cmd` in a new process group with `ROS_DOMAIN_ID = domain`, once no real-time
+    /// test of this binary runs ([`cpu_alone`]).
     pub fn spawn(name: &str, mut cmd: Command, domain: u32) -> Group {
+        let cpu = cpu_share();
         cmd.env("ROS_DOMAIN_ID", domain.to_string()).process_group(0);
         let child = cmd.spawn().unwrap_or_else(|e| panic!("spawn {name}: {e}"));
         Group {
             child,
             name: name.to_string(),
+            _cpu: cpu,
         }
     }
 

@@ -64,6 +64,7 @@ fn lockstep_equals_in_process_on_six_third_order_followers_with_a_cycle() {
 
 #[test]
 fn a_real_time_run_tracks() {
+    let _alone = cpu_alone();
     let d = domain(BASE);
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("rt");
@@ -217,6 +218,7 @@ fn y2_used_by_3(h: &[String], row: &[f64]) -> f64 {
 
 /// A real-time run of the paper's example with the link 2 -> 3 dropped on [1, 2) s by policy.
 fn real_time_drop(policy: &str) -> (Vec<String>, Vec<Vec<f64>>) {
+    let _alone = cpu_alone();
     let d = domain(BASE);
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("rt");

@@ -483,6 +483,7 @@ fn dropping_a_link_at_run_time_through_a_parameter_is_applied_and_recorded() {
 fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it() {
     // the run-time drop in real time: while 2 -> 3 is dropped (drop_link.sh), the y_2 follower 3
     // uses (z3_1 + x3_1, a_32 = 1, b_3 = 0) stays frozen; after the restore it moves again
+    let _alone = cpu_alone();
     let d = domain(BASE);
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("rt");

@@ -1096,6 +1096,8 @@ async fn realtime(
     let mut active = vec![false; m_count];
     let mut leader_x = vec![0.0; n.max(2)];
     let mut prev: Option<u64> = None;
+    let mut prev_x = vec![0.0; n];
+    let mut prev_leader_active = false;
     let idle = Duration::from_secs_f64((timing.dt * 200.0).max(2.0));
     loop {
         let item = match tokio::time::timeout(idle, merged.next()).await {
@@ -1114,13 +1116,30 @@ async fn realtime(
         if dispatch(inbox, item, true) != Some(Src::Meas) {
             continue;
         }
+        // the newest measurement is the one to answer: those queued behind it are already late
+        while let Some(Some(more)) = merged.next().now_or_never() {
+            dispatch(inbox, more, true);
+        }
         let started = wall_ns();
         let Some((k, x)) = inbox.meas.held.clone() else {
             continue;
         };
         p.state(k, timing.t(k), &x)?;
         if let Some(kp) = prev {
-            ctrl.advance(timing.dt * (k - kp) as f64);
+            ctrl.advance(timing.dt);
+            // steps not seen (lost, or overtaken by a newer measurement) run on the inputs last
+            // had, one dt each: one Euler step over the gap makes the command filter unstable
+            // once dt * gap * varpi > 2 (20 steps in the paper's example)
+            for _ in kp + 1..k {
+                ctrl.step(&Inputs {
+                    x: &prev_x,
+                    neighbours: &nbuf,
+                    active: &active,
+                    leader: &leader_x,
+                    leader_active: prev_leader_active,
+                });
+                ctrl.advance(timing.dt);
+            }
         }
         live.refresh(sc, ctrl);
         let (act, dropped, leader_active, max_age) = latest_inputs(
@@ -1146,6 +1165,8 @@ async fn realtime(
         p.send(c, cs)?;
         stats.push(&[k as i64, latency, wall_ns() - started, max_age as i64]);
         prev = Some(k);
+        prev_x = x;
+        prev_leader_active = leader_active;
         if k >= last {
             break;
         }

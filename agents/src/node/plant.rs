@@ -265,24 +265,34 @@ struct PlantIo<'a> {
 
 impl PlantIo<'_> {
     fn publish(&mut self, sc: &Scenario, k: u64, x: &[f64], clock: bool) -> Result<(), String> {
-        let t = sc.timing.t(k);
-        let stamp = Time::from_secs_f64_clamped(t);
-        let n = sc.n;
-        for (j, p) in self.meas.iter().enumerate() {
-            let m = AgentState {
-                stamp,
-                step: k,
-                agent: j as u32 + 1,
-                x: x[j * n..j * n + n].to_vec(),
-            };
-            self.outlet
-                .publish(p, &topics::follower_measurement(j as u32 + 1), m, self.on_full)?;
+        for j in 0..self.meas.len() {
+            self.measure(sc, j, k, x)?;
         }
         if clock {
+            let stamp = Time::from_secs_f64_clamped(sc.timing.t(k));
             self.outlet
                 .publish(self.clock, topics::CLOCK, Clock { clock: stamp }, self.on_full)?;
         }
         Ok(())
+    }
+
+    /// Follower j's step-k measurement.
+    fn measure(&mut self, sc: &Scenario, j: usize, k: u64, x: &[f64]) -> Result<(), String> {
+        let n = sc.n;
+        let m = AgentState {
+            stamp: Time::from_secs_f64_clamped(sc.timing.t(k)),
+            step: k,
+            agent: j as u32 + 1,
+            x: x[j * n..j * n + n].to_vec(),
+        };
+        self.outlet
+            .publish(
+                &self.meas[j],
+                &topics::follower_measurement(j as u32 + 1),
+                m,
+                self.on_full,
+            )
+            .map(drop)
     }
 }
 
@@ -591,13 +601,48 @@ async fn realtime(
     let mut published_at = vec![0i64; last as usize + 1];
     let mut latencies: Vec<i64> = Vec::with_capacity(nf * (last as usize + 1));
     let mut lateness: Vec<i64> = Vec::with_capacity(last as usize + 1);
+    check(sc, 0, &x)?;
+    io.publish(sc, 0, &x, true)?;
+    published_at[0] = wall_ns();
+    // The clock starts once every follower has answered step 0: started at once, the plant would
+    // run open loop for however long the first samples take (tens of ms on a loaded machine),
+    // and the paper's law, with |u| ~ 1e3-1e4 in its first 0.1 s, does not survive a lag that long.
+    // Best effort may lose a measurement: it goes out again, every 20 ms, to whoever has not answered.
+    let answered_by = std::time::Instant::now() + timing.absent_timeout();
+    let mut again = tokio::time::interval(Duration::from_millis(20));
+    again.tick().await;
+    while newest.iter().any(Option::is_none) {
+        tokio::select! {
+            item = merged.next() => match item {
+                Some((j, Ok((c, _)))) => {
+                    if controls.offer_latest(j, c, &mut newest) == Some(0) {
+                        latencies.push(wall_ns() - published_at[0]);
+                    }
+                }
+                Some((j, Err(err))) => controls
+                    .rejections
+                    .reject_other(&topics::follower_control(j as u32 + 1), &format!("undecodable sample: {err:?}")),
+                None => return Err("all control subscriptions closed".into()),
+            },
+            _ = again.tick() => {
+                if std::time::Instant::now() > answered_by {
+                    let silent: Vec<String> = (0..nf).filter(|&j| newest[j].is_none()).map(|j| format!("follower {}", j + 1)).collect();
+                    return Err(format!(
+                        "real time: no control of step 0 from {} within timing.absent_timeout_s = {} s",
+                        silent.join(", "),
+                        timing.absent_timeout().as_secs_f64()
+                    ));
+                }
+                for j in (0..nf).filter(|&j| newest[j].is_none()) {
+                    io.measure(sc, j, 0, &x)?;
+                }
+            }
+        }
+    }
     let mut ticker = tokio::time::interval(Duration::from_secs_f64(timing.dt));
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
     ticker.tick().await;
     let start = std::time::Instant::now();
-    check(sc, 0, &x)?;
-    io.publish(sc, 0, &x, true)?;
-    published_at[0] = wall_ns();
     let mut k = 0u64;
     while k < last {
         tokio::select! {
