@@ -1113,6 +1113,14 @@ async fn realtime(
             Ok((_, info)) => latency_ns(info).unwrap_or(0),
             Err(_) => 0,
         };
+        // the plant sends measurement 0 again until it has our control of it (best effort may
+        // lose either): answer it again
+        if let (Src::Meas, Ok((m, _))) = (&item.0, &item.1) {
+            if prev == Some(m.step) {
+                p.repeat_step(m.step)?;
+                continue;
+            }
+        }
         if dispatch(inbox, item, true) != Some(Src::Meas) {
             continue;
         }
