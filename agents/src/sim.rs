@@ -42,6 +42,26 @@ pub fn columns(followers: usize, n: usize) -> Vec<String> {
     c
 }
 
+/// Splits a column name of [`columns`] into (quantity, follower j, index i): `zeta3_1` ->
+/// `("zeta", 3, Some(1))`, `u2` -> `("u", 2, None)`; None for `t`, `y0` and other names.
+pub fn parse_column(c: &str) -> Option<(&str, usize, Option<usize>)> {
+    let p = c.find(|ch: char| ch.is_ascii_digit())?;
+    let (q, rest) = c.split_at(p);
+    if !["x", "z", "alpha", "zeta", "chi_hat", "u"].contains(&q) {
+        return None;
+    }
+    let digits = |s: &str| {
+        (!s.is_empty() && s.bytes().all(|b| b.is_ascii_digit()))
+            .then(|| s.parse().ok())
+            .flatten()
+    };
+    match rest.split_once('_') {
+        Some((j, i)) if q != "u" => Some((q, digits(j)?, Some(digits(i)?))),
+        None if q == "u" => Some((q, digits(rest)?, None)),
+        _ => None,
+    }
+}
+
 /// Values per follower in a row: 5n - 1.
 pub fn follower_width(n: usize) -> usize {
     5 * n - 1
@@ -634,6 +654,25 @@ fn run_coupled(sc: &Scenario, opts: &RunOptions) -> RunResult {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn column_names_parse_back() {
+        let cols = columns(12, 3);
+        for (k, c) in cols.iter().enumerate().skip(2) {
+            let (q, j, i) = parse_column(c).unwrap_or_else(|| panic!("column {k} {c:?} does not parse"));
+            let back = match i {
+                Some(i) => format!("{q}{j}_{i}"),
+                None => format!("{q}{j}"),
+            };
+            assert_eq!(&back, c, "column {k}");
+        }
+        assert_eq!(parse_column("zeta3_1"), Some(("zeta", 3, Some(1))));
+        assert_eq!(parse_column("z12_1"), Some(("z", 12, Some(1))));
+        assert_eq!(parse_column("chi_hat2_2"), Some(("chi_hat", 2, Some(2))));
+        for bad in ["t", "y0", "u", "z1", "z1_", "z_1", "u1_1", "w1_1", "z1_1x"] {
+            assert_eq!(parse_column(bad), None, "{bad}");
+        }
+    }
 
     #[test]
     fn columns_follow_the_documented_header() {

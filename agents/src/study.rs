@@ -138,8 +138,9 @@ pub fn convergence(sc: &Scenario, levels: u32) -> Result<ConvergenceTable, crate
         })
         .collect();
     let reference = &results[levels as usize];
-    let is_x = |c: &str| c.starts_with('x');
-    let is_z1 = |c: &str| c.starts_with('z') && c.ends_with("_1");
+    let is_x = |c: &str| matches!(sim::parse_column(c), Some(("x", _, _)));
+    // z_{j,1} only: a name test like starts_with('z') && ends_with("_1") also took zeta{j}_1
+    let is_z1 = |c: &str| matches!(sim::parse_column(c), Some(("z", _, Some(1))));
     let mut rows: Vec<ConvergenceRow> = Vec::new();
     for (i, res) in results.iter().enumerate() {
         let is_ref = i == levels as usize;
@@ -457,6 +458,37 @@ mod tests {
                 format!("--initial must be uniform:LO:HI with finite LO < HI, got \"{bad}\"")
             );
         }
+    }
+
+    /// max |z_{j,1} - z_{j,1,ref}| is over the z1 columns only (it once took zeta{j}_1 too and
+    /// printed 2.7e-1 at dt = 1e-3 where the z1 error is 7.0e-3).
+    #[test]
+    fn convergence_compares_z1_columns_only() {
+        let sc = Scenario::load(None, &["timing.t_end=0.5".to_string()]).unwrap();
+        let table = convergence(&sc, 1).unwrap();
+        let run = |dt: f64, integrator, every| {
+            sim::run(
+                &sc.with_dt(dt).unwrap(),
+                &RunOptions {
+                    integrator,
+                    record_every: every,
+                    progress: None,
+                },
+            )
+        };
+        let (a, r) = (
+            run(sc.dt, Integrator::Zoh, 1),
+            run(sc.dt / 2.0, Integrator::CoupledRk4, 2),
+        );
+        let z1: Vec<usize> = (1..=sc.followers())
+            .map(|j| a.columns.iter().position(|c| *c == format!("z{j}_1")).unwrap())
+            .collect();
+        let want = (0..a.row_count())
+            .flat_map(|k| z1.iter().map(move |&c| (k, c)))
+            .map(|(k, c)| (a.row(k)[c] - r.row(k)[c]).abs())
+            .fold(0.0, f64::max);
+        assert!(want > 0.0);
+        assert_eq!(table.rows[0].err_z1, Some(want));
     }
 
     #[test]
