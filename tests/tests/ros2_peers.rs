@@ -441,6 +441,11 @@ fn dropping_a_link_at_run_time_through_a_parameter_is_applied_and_recorded() {
     std::thread::sleep(Duration::from_secs(4));
     let drop_link = |args: &[&str]| drop_link(d, args);
     drop_link(&["2", "3"]);
+    let dropped = std::fs::read_to_string(out.join("run/step"))
+        .unwrap()
+        .trim()
+        .parse::<usize>()
+        .unwrap();
     std::thread::sleep(Duration::from_secs(2));
     drop_link(&["2", "3", "--restore"]);
     assert!(run.wait_timeout(Duration::from_secs(120)).success(), "the run failed");
@@ -498,6 +503,11 @@ fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it()
     wait_for_step(&mut run, &out, 2000, Duration::from_secs(60));
     let drop_link = |args: &[&str]| drop_link(d, args);
     drop_link(&["2", "3"]);
+    let dropped = std::fs::read_to_string(out.join("run/step"))
+        .unwrap()
+        .trim()
+        .parse::<usize>()
+        .unwrap();
     std::thread::sleep(Duration::from_secs(2));
     drop_link(&["2", "3", "--restore"]);
     let restored = std::fs::read_to_string(out.join("run/step"))
@@ -512,18 +522,32 @@ fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it()
         .iter()
         .map(|r| (r[z3].is_finite() && r[x3].is_finite()).then(|| r[z3] + r[x3]))
         .collect();
-    // the longest run of steps with the same y_2 (to rounding): the drop
-    let (mut best, mut start) = ((0, 0), 0);
-    for k in 1..used.len() {
-        let same = matches!((used[k], used[k - 1]), (Some(a), Some(b)) if (a - b).abs() <= 1e-12 * a.abs().max(1.0));
-        if !same {
+    // the longest span of steps over which every recorded y_2 is the same (to rounding): the
+    // drop. A step with no record neither breaks nor makes a span: in real time a follower that
+    // falls behind answers only the newest measurement, so the steps it skipped have no z3_1.
+    let (mut best, mut start, mut last) = ((0, 0), 0, None::<f64>);
+    for (k, u) in used.iter().enumerate() {
+        let Some(v) = *u else { continue };
+        if !last.is_some_and(|p| (v - p).abs() <= 1e-12 * v.abs().max(1.0)) {
             start = k;
-        } else if k - start > best.1 - best.0 {
+        }
+        last = Some(v);
+        if k - start > best.1 - best.0 {
             best = (start, k);
         }
     }
     let (a, b) = best;
-    assert!(b - a > 1000, "no frozen y_2 for 1 s or more (longest {a}..{b})");
+    let present = used[a..=b].iter().filter(|u| u.is_some()).count();
+    let missing_while_down = used[dropped.min(used.len())..restored.min(used.len())]
+        .iter()
+        .filter(|u| u.is_none())
+        .count();
+    assert!(
+        b - a > 1000 && present > (b - a) / 2,
+        "no frozen y_2 for 1 s or more: longest {a}..{b} with {present} steps recorded; \
+         dropped at about step {dropped}, restored at about {restored}, {missing_while_down} steps \
+         without z3_1 in between"
+    );
     assert!(
         (rows[b][x2] - rows[a][x2]).abs() > 1e-3,
         "y_2 itself moved while it was frozen"
