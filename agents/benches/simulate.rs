@@ -2,8 +2,8 @@
 //! only, nothing recorded), with recording, and a 200-run sweep. Prints agent-steps per second.
 
 use agents::scenario::Scenario;
+use agents::sim::study::{self, InitialDist};
 use agents::sim::{self, Integrator, RunOptions};
-use agents::study::{self, InitialDist};
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::time::Instant;
 

@@ -1,4 +1,6 @@
 //! The one error shape for bad input: which field, and which rule it breaks.
+//!
+//! Layer: imports nothing of the crate.
 
 use std::fmt;
 

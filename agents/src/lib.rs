@@ -1,21 +1,31 @@
 //! mas-consensus: adaptive fuzzy predefined-time consensus tracking of strict-feedback
 //! multi-agent systems (Zhu & Li, AIMS Mathematics 2025).
 //!
-//! The pure core (no I/O): [`law`], [`fuzzy`], [`controller`], [`graph`], [`plant`],
-//! [`scenario`], and the in-process simulator [`sim`].
+//! Layers, each a folder, from the bottom; a module imports only layers below its own (the test
+//! `layers::imports_go_down_only` checks it):
+//!
+//! | layer | holds |
+//! |---|---|
+//! | [`bounds`], [`error`] | value bounds; field errors |
+//! | [`control`] | the pure control core: law, fuzzy basis, controller, graph, link faults |
+//! | [`plant`] | follower dynamics (the plant models) |
+//! | [`scenario`] | a scenario file, validated and resolved |
+//! | [`record`] | the run record: row layout, metrics, CSV / summary / MCAP writers |
+//! | [`sim`] | the in-process simulator and its studies (convergence, sweep) |
+//! | [`report`] | plots and comparison tables of records |
+//! | [`node`] | the node runtime over DDS (follower, plant, recorder) |
+//!
+//! The binaries (`src/bin`) sit on top.
 
-pub mod bag;
-pub mod controller;
+pub mod bounds;
+pub mod control;
 pub mod error;
-pub mod faults;
-pub mod fuzzy;
-pub mod graph;
-pub mod law;
 pub mod node;
-pub mod output;
 pub mod plant;
-pub mod plot;
+pub mod record;
 pub mod report;
 pub mod scenario;
 pub mod sim;
-pub mod study;
+
+#[cfg(test)]
+mod layers;

@@ -1,12 +1,15 @@
 //! Scenario files (TOML): parsing, `--set KEY=VALUE` overrides and validation. Every error
 //! names the field and the rule it breaks.
+//!
+//! Layer: imports `bounds`, `error`, `control` and `plant`.
 
-use crate::controller::ControllerConfig;
+use crate::bounds::MAX_RULES;
+use crate::control::controller::ControllerConfig;
+use crate::control::faults::{FaultPlan, FaultSpec, LinkPolicy};
+use crate::control::fuzzy::FuzzyBasis;
+use crate::control::graph::Graph;
+use crate::control::law::{LawKind, LawParams};
 use crate::error::FieldError;
-use crate::faults::{FaultPlan, FaultSpec, LinkPolicy};
-use crate::fuzzy::{FuzzyBasis, MAX_RULES};
-use crate::graph::Graph;
-use crate::law::{LawKind, LawParams};
 use crate::plant::PlantModel;
 use leader::Trajectory;
 pub use mas_msgs::timing::{Mode, TimingSpec};

@@ -1,9 +1,10 @@
 //! The closed loop as a specification: the paper's example, determinism, convergence of the
 //! default discretisation, a third-order case and divergence reporting.
 
+use agents::record::RunResult;
 use agents::scenario::Scenario;
-use agents::sim::{self, Integrator, RunOptions, RunResult};
-use agents::study;
+use agents::sim::study;
+use agents::sim::{self, Integrator, RunOptions};
 
 fn scenario(sets: &[&str]) -> Scenario {
     Scenario::load(None, &sets.iter().map(|s| s.to_string()).collect::<Vec<_>>()).expect("scenario")

@@ -2,9 +2,10 @@
 //!
 //! Exit status: 0 done, 1 I/O failure, 2 bad input (scenario, flags), 3 the run diverged.
 
+use agents::record::output;
 use agents::scenario::Scenario;
+use agents::sim::study;
 use agents::sim::{self, Integrator, RunOptions};
-use agents::{output, study};
 use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

@@ -4,8 +4,8 @@
 
 use super::params::{self, LinkPolicy};
 use super::{latency_ns, wall_ns, Rejections, StepStats};
-use crate::controller::{FollowerController, Inputs};
-use crate::faults::{Fate, FaultPlan};
+use crate::control::controller::{FollowerController, Inputs};
+use crate::control::faults::{Fate, FaultPlan};
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
 use futures::FutureExt;
@@ -503,7 +503,7 @@ impl Live<'_> {
             .map_or(sc.law.nu, |f| f.value());
         let omega = params::get_f64(self.node, "omega").unwrap_or(c.omega);
         let varpi = params::get_f64(self.node, "varpi").unwrap_or(c.varpi);
-        let law = crate::law::LawParams::new(c.kind, t, nu, sc.n, omega, varpi, c.k2);
+        let law = crate::control::law::LawParams::new(c.kind, t, nu, sc.n, omega, varpi, c.k2);
         if law != ctrl.config.law {
             tracing::info!(
                 T = t,
@@ -705,7 +705,7 @@ impl Publishers<'_> {
         &self,
         k: u64,
         t: f64,
-        s: &crate::controller::Signals,
+        s: &crate::control::controller::Signals,
         active: Vec<u32>,
         dropped: Vec<u32>,
         misses: u64,
@@ -810,7 +810,7 @@ fn dispatch(inbox: &mut Inbox, item: Item, latest: bool) -> Option<Src> {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FollowerCheckpoint {
     pub step: u64,
-    pub memory: crate::controller::ControllerMemory,
+    pub memory: crate::control::controller::ControllerMemory,
     /// The last value of each in-link (neighbours in order, then the leader): what `hold` uses.
     pub held: Vec<Option<(u64, Vec<f64>)>>,
     pub deadline_misses: u64,

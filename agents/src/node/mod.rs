@@ -1,5 +1,8 @@
 //! The node runtime: thin loops around the pure core, over DDS (ros2-client / RustDDS).
 //! Every binary (follower, plant, recorder) runs one node in one current-thread tokio runtime.
+//!
+//! Layer: the top of the library; imports every layer below (`report`, `record`, `scenario`,
+//! `control`, `plant`, `bounds`) and `mas_msgs`.
 
 pub mod follower;
 pub mod params;

@@ -9,7 +9,7 @@ use ros2_client::{Context, Node, ParameterValue};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
-pub use crate::faults::LinkPolicy;
+pub use crate::control::faults::LinkPolicy;
 
 /// The node's fully qualified name after `-r __ns:=` and `-r __node:=` (our topic names are
 /// absolute, so, as in ROS, a namespace moves the node and not the topics).

@@ -5,6 +5,7 @@
 
 use super::params;
 use super::{percentiles_us, wall_ns, Rejections, StepStats};
+use crate::bounds::MAX_ABS_U;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
 use futures::FutureExt;
@@ -18,9 +19,6 @@ use ros2_client::{MessageInfo, Publisher, Subscription};
 use std::path::PathBuf;
 use std::time::Duration;
 use tokio::time::{timeout_at, Instant};
-
-/// Largest |u| the plant accepts from the wire.
-pub const MAX_ABS_U: f64 = 1e12;
 
 type Item = (usize, ros2_client::ReadResult<(Control, MessageInfo)>);
 

@@ -4,9 +4,9 @@
 //! step order as they complete, and flushed as it goes.
 
 use super::Rejections;
-use crate::output;
+use crate::record::output;
+use crate::record::{self, Metrics, RunResult};
 use crate::scenario::Scenario;
-use crate::sim::{self, Metrics, RunResult};
 use futures::stream::{select_all, StreamExt};
 use mas_msgs::node::{create_node, create_subscription, spawn_spinner, NodeSettings};
 use mas_msgs::validate::{validate_agent_state, validate_controller_state, ControllerDims, Expect};
@@ -69,7 +69,7 @@ pub struct Assembler {
 impl Assembler {
     pub fn new(sc: &Scenario) -> Self {
         let (nf, n, last) = (sc.followers(), sc.n, sc.steps);
-        let columns = sim::columns(nf, n);
+        let columns = record::columns(nf, n);
         let w = columns.len();
         let mut rows = vec![f64::NAN; (last as usize + 1) * w];
         for k in 0..=last {
@@ -88,7 +88,7 @@ impl Assembler {
             dropped: Vec::new(),
             deadline_misses: vec![0; nf],
             // the plant's bound on u; states and signals of a run that did not diverge are far below
-            max_abs: sc.divergence_bound.max(super::plant::MAX_ABS_U),
+            max_abs: sc.divergence_bound.max(crate::bounds::MAX_ABS_U),
         }
     }
 
@@ -129,7 +129,7 @@ impl Assembler {
     }
 
     fn base(&self, k: u64, j: usize) -> usize {
-        k as usize * self.width() + 2 + j * sim::follower_width(self.n)
+        k as usize * self.width() + 2 + j * record::follower_width(self.n)
     }
 
     pub fn offer_leader(&mut self, m: AgentState) -> bool {
@@ -208,7 +208,7 @@ impl Assembler {
         for (i, c) in cells.iter().enumerate().skip(1) {
             self.rows[k as usize * w + i] = c.unwrap_or(f64::NAN);
         }
-        let fw = sim::follower_width(self.n);
+        let fw = record::follower_width(self.n);
         let mut parts = Vec::new();
         if cells[1].is_some() {
             parts.push(Part::Leader);
@@ -288,7 +288,7 @@ impl Assembler {
     /// The recorded run as the simulator reports it; metrics skip missing samples.
     pub fn result(&self, sc: &Scenario) -> RunResult {
         let mut m = Metrics::new(self.nf, sc.law.nu, sc.t_pred(), sc.dt);
-        let fw = sim::follower_width(self.n);
+        let fw = record::follower_width(self.n);
         for k in 0..=self.last {
             let r = self.row(k);
             for j in 0..self.nf {
@@ -312,7 +312,7 @@ impl Assembler {
 /// The run as MCAP (ROS 2 CDR, ros2msg schemas): every sample the record accepted. A bag
 /// failure is logged and reported in summary.json; it never stops the CSV record.
 struct Bag {
-    w: Option<crate::bag::BagWriter>,
+    w: Option<crate::record::bag::BagWriter>,
     channels: BTreeMap<Part, (u16, u32)>,
     error: Option<String>,
     path: PathBuf,
@@ -328,8 +328,8 @@ impl Bag {
             error: None,
             path: path.to_path_buf(),
         };
-        let r = (|| -> Result<crate::bag::BagWriter, crate::bag::BagError> {
-            let mut w = crate::bag::BagWriter::create(path)?;
+        let r = (|| -> Result<crate::record::bag::BagWriter, crate::record::bag::BagError> {
+            let mut w = crate::record::bag::BagWriter::create(path)?;
             let mut parts = vec![Part::Leader];
             parts.extend((0..nf).map(Part::Measurement));
             parts.extend((0..nf).map(Part::ControllerState));
@@ -685,7 +685,7 @@ pub async fn run(
         for m in &missing {
             if m.topic == topics::follower_controller_state(m.agent) {
                 for (a, b) in &m.steps {
-                    shaded[m.agent as usize - 1].push(crate::plot::Interval {
+                    shaded[m.agent as usize - 1].push(crate::report::plot::Interval {
                         t0: sc.timing.t(*a),
                         t1: sc.timing.t(*b + 1),
                         label: "no controller state".into(),
@@ -736,7 +736,7 @@ pub async fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plot::Interval;
+    use crate::report::plot::Interval;
     use mas_msgs::Time;
 
     fn sc() -> Scenario {

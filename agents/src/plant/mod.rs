@@ -2,11 +2,11 @@
 //! x'_{j,i} = f_{j,i}(xbar_{j,i}) + x_{j,i+1} + tau_{j,i}(t),  x'_{j,n} = f_{j,n} + u_j + tau_{j,n}.
 //! The disturbances of these models depend on t only, so they are evaluated once per time and
 //! shared by all followers.
+//!
+//! Layer: imports only `bounds` and `error`.
 
+use crate::bounds::MAX_ORDER;
 use serde::{Deserialize, Serialize};
-
-/// Highest order a follower may have (stack scratch sizes).
-pub const MAX_ORDER: usize = 8;
 
 /// A plant model, as chosen in a scenario.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -1,8 +1,9 @@
 //! Studies built on the simulator: discretisation convergence and initial-condition sweeps.
 
-use crate::output;
+use crate::record::output;
+use crate::record::{self, Divergence, RunResult};
 use crate::scenario::Scenario;
-use crate::sim::{self, Divergence, Integrator, RunOptions, RunResult};
+use crate::sim::{self, Integrator, RunOptions};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -138,9 +139,9 @@ pub fn convergence(sc: &Scenario, levels: u32) -> Result<ConvergenceTable, crate
         })
         .collect();
     let reference = &results[levels as usize];
-    let is_x = |c: &str| matches!(sim::parse_column(c), Some(("x", _, _)));
+    let is_x = |c: &str| matches!(record::parse_column(c), Some(("x", _, _)));
     // z_{j,1} only: a name test like starts_with('z') && ends_with("_1") also took zeta{j}_1
-    let is_z1 = |c: &str| matches!(sim::parse_column(c), Some(("z", _, Some(1))));
+    let is_z1 = |c: &str| matches!(record::parse_column(c), Some(("z", _, Some(1))));
     let mut rows: Vec<ConvergenceRow> = Vec::new();
     for (i, res) in results.iter().enumerate() {
         let is_ref = i == levels as usize;

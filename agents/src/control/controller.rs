@@ -5,9 +5,9 @@
 //! controls alpha_{j,1} (4.7), alpha_{j,i} (4.23), the input u_j (4.32), the command filters
 //! zeta' = -varpi (zeta - alpha) (3.5) and the adaptive laws (4.9), (4.25), (4.34).
 
-use crate::fuzzy::FuzzyBasis;
-use crate::law::LawParams;
-use crate::plant::MAX_ORDER;
+use crate::bounds::MAX_ORDER;
+use crate::control::fuzzy::FuzzyBasis;
+use crate::control::law::LawParams;
 
 /// What follower j receives for one step. Neighbour states are flattened: neighbour m (in the
 /// order of [`FollowerController::neighbours`]) occupies `neighbours[m*n .. (m+1)*n]`.
@@ -251,7 +251,7 @@ impl FollowerController {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::law::{LawKind, Xi};
+    use crate::control::law::{LawKind, Xi};
 
     fn law(kind: LawKind) -> LawParams {
         LawParams::new(kind, 2.0, 16.0 / 121.0, 2, 0.01, 100.0, None)
@@ -297,7 +297,7 @@ mod tests {
         assert_eq!(s.zeta_dot[0], 0.0);
         let z2 = 1.0 - alpha1;
         assert!((s.z[1] - z2).abs() < 1e-12);
-        let c_z2 = p.mu1 / 2.0 * z2 + p.mu2 * xi.xi_fn(z2) + p.mu3 * crate::law::spow(z2, 1.0 + p.nu);
+        let c_z2 = p.mu1 / 2.0 * z2 + p.mu2 * xi.xi_fn(z2) + p.mu3 * crate::control::law::spow(z2, 1.0 + p.nu);
         // u = -[C(z2) + R2 - (d+b) z1 - zeta'] with R2 = 0
         assert!((s.u - -(c_z2 - z1)).abs() < 1e-9, "{} vs {}", s.u, -(c_z2 - z1));
         // chi_hat' = z psi tanh(z psi / omega) at chi_hat = 0

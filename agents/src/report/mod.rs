@@ -1,8 +1,13 @@
-//! Turns a run's recorded rows into the figures of [`crate::plot`].
+//! Turns a run's recorded rows into the figures of [`crate::report::plot`].
+//! Also the comparison table of several runs (`mas compare`) and the fold of node reports.
+//!
+//! Layer: imports `record`, `scenario`, `control` and the layers below; never `sim` or `node`.
 
-use crate::plot::{self, FollowerTrace, Interval, PlotError, PlotInput};
+pub mod plot;
+
+use crate::record::RunResult;
 use crate::scenario::Scenario;
-use crate::sim::RunResult;
+use plot::{FollowerTrace, Interval, PlotError, PlotInput};
 use std::path::{Path, PathBuf};
 
 /// Writes z1.png, outputs.png, control.png, chi_hat.png and filter.png for a run;
@@ -51,8 +56,8 @@ pub fn plot_run_shaded(
         })
         .collect();
     let law = match sc.law.kind {
-        crate::law::LawKind::Proposed => "proposed law (4.32)",
-        crate::law::LawKind::Baseline => "comparison law (5.2)",
+        crate::control::law::LawKind::Proposed => "proposed law (4.32)",
+        crate::control::law::LawKind::Baseline => "comparison law (5.2)",
     };
     let input = PlotInput {
         t: &t,

@@ -1,7 +1,7 @@
 //! What a run writes: `trajectories.csv`, `summary.json` and the summary table.
 
+use super::{Divergence, FollowerSummary, RunResult};
 use crate::scenario::Scenario;
-use crate::sim::{Divergence, FollowerSummary, RunResult};
 use serde::Serialize;
 use std::io::{self, Write};
 use std::path::Path;

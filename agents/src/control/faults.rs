@@ -3,8 +3,8 @@
 //! lockstep run and its in-process twin lose the same steps), or delay it by m steps. Pure: the
 //! follower node and the in-process simulator ask the same [`FaultPlan`].
 
+use crate::control::graph::Graph;
 use crate::error::FieldError;
-use crate::graph::Graph;
 use serde::{Deserialize, Serialize};
 
 /// What a follower does with an in-link that delivers nothing this step (DESIGN §4).

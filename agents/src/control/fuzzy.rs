@@ -8,10 +8,7 @@
 //! softmax only depends on (c_s - m)^2; on equally spaced centres its terms follow a
 //! geometric-quadratic recurrence from the centre nearest m, so psi costs 3 exp per level.
 
-use crate::plant::MAX_ORDER;
-
-/// Most rules a basis may have (scratch space lives on the stack).
-pub const MAX_RULES: usize = 64;
+use crate::bounds::{MAX_ORDER, MAX_RULES};
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct FuzzyBasis {
