@@ -523,8 +523,8 @@ fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it()
         .map(|r| (r[z3].is_finite() && r[x3].is_finite()).then(|| r[z3] + r[x3]))
         .collect();
     // the longest span of steps over which every recorded y_2 is the same (to rounding): the
-    // drop. A step with no record neither breaks nor makes a span: in real time a follower that
-    // falls behind answers only the newest measurement, so the steps it skipped have no z3_1.
+    // drop. A step with no record (best effort may lose a controller state) neither breaks nor
+    // makes a span.
     let (mut best, mut start, mut last) = ((0, 0), 0, None::<f64>);
     for (k, u) in used.iter().enumerate() {
         let Some(v) = *u else { continue };

@@ -733,10 +733,7 @@ impl Publishers<'_> {
         (c, cs)
     }
 
-    fn send(&mut self, c: Control, cs: ControllerState) -> Result<(), String> {
-        self.last_control = Some(c.clone());
-        self.outlet
-            .publish(self.control, &topics::follower_control(self.agent), c, self.on_full)?;
+    fn controller_state(&mut self, cs: ControllerState) -> Result<(), String> {
         self.outlet
             .publish(
                 self.cs,
@@ -745,6 +742,13 @@ impl Publishers<'_> {
                 self.on_full,
             )
             .map(drop)
+    }
+
+    fn send(&mut self, c: Control, cs: ControllerState) -> Result<(), String> {
+        self.last_control = Some(c.clone());
+        self.outlet
+            .publish(self.control, &topics::follower_control(self.agent), c, self.on_full)?;
+        self.controller_state(cs)
     }
 
     /// The plant repeats the measurement of step k, which we have answered (it was restarted,
@@ -1098,6 +1102,12 @@ async fn realtime(
     let mut prev: Option<u64> = None;
     let mut prev_x = vec![0.0; n];
     let mut prev_leader_active = false;
+    let (mut prev_act, mut prev_dropped) = (Vec::new(), Vec::new());
+    // steps overtaken by a newer measurement (their deadline passed unanswered)
+    let mut skipped = 0u64;
+    // the measurements of one wake-up, and the controller states of the steps skipped
+    let mut queued: Vec<(u64, Vec<f64>)> = Vec::new();
+    let mut late: Vec<ControllerState> = Vec::new();
     let idle = Duration::from_secs_f64((timing.dt * 200.0).max(2.0));
     loop {
         let item = match tokio::time::timeout(idle, merged.next()).await {
@@ -1121,11 +1131,19 @@ async fn realtime(
                 continue;
             }
         }
+        let mut note = |item: &Item| {
+            if let (Src::Meas, Ok((m, _))) = (&item.0, &item.1) {
+                queued.push((m.step, m.x.clone()));
+            }
+        };
+        note(&item);
         if dispatch(inbox, item, true) != Some(Src::Meas) {
+            queued.clear();
             continue;
         }
         // the newest measurement is the one to answer: those queued behind it are already late
         while let Some(Some(more)) = merged.next().now_or_never() {
+            note(&more);
             dispatch(inbox, more, true);
         }
         let started = wall_ns();
@@ -1138,14 +1156,23 @@ async fn realtime(
             // steps not seen (lost, or overtaken by a newer measurement) run on the inputs last
             // had, one dt each: one Euler step over the gap makes the command filter unstable
             // once dt * gap * varpi > 2 (20 steps in the paper's example)
-            for _ in kp + 1..k {
-                ctrl.step(&Inputs {
-                    x: &prev_x,
+            // (each a missed deadline: its controller state is published, for the record,
+            // its control is not, as it is late)
+            // (on its own measurement when it came, overtaken, else on the last one)
+            for s in kp + 1..k {
+                let xs = queued.iter().find(|(q, _)| *q == s).map_or(&prev_x, |(_, x)| x);
+                let sig = ctrl.step(&Inputs {
+                    x: xs,
                     neighbours: &nbuf,
                     active: &active,
                     leader: &leader_x,
                     leader_active: prev_leader_active,
                 });
+                skipped += 1;
+                late.push(
+                    p.messages(s, timing.t(s), sig, prev_act.clone(), prev_dropped.clone(), skipped)
+                        .1,
+                );
                 ctrl.advance(timing.dt);
             }
         }
@@ -1169,8 +1196,15 @@ async fn realtime(
             leader: &leader_x,
             leader_active,
         });
-        let (c, cs) = p.messages(k, timing.t(k), s, act, dropped, 0);
+        prev_act.clone_from(&act);
+        prev_dropped.clone_from(&dropped);
+        let (c, cs) = p.messages(k, timing.t(k), s, act, dropped, skipped);
         p.send(c, cs)?;
+        // the skipped steps' controller states after the control that counts
+        for cs in late.drain(..) {
+            p.controller_state(cs)?;
+        }
+        queued.clear();
         stats.push(&[k as i64, latency, wall_ns() - started, max_age as i64]);
         prev = Some(k);
         prev_x = x;
