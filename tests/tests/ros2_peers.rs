@@ -441,11 +441,6 @@ fn dropping_a_link_at_run_time_through_a_parameter_is_applied_and_recorded() {
     std::thread::sleep(Duration::from_secs(4));
     let drop_link = |args: &[&str]| drop_link(d, args);
     drop_link(&["2", "3"]);
-    let dropped = std::fs::read_to_string(out.join("run/step"))
-        .unwrap()
-        .trim()
-        .parse::<usize>()
-        .unwrap();
     std::thread::sleep(Duration::from_secs(2));
     drop_link(&["2", "3", "--restore"]);
     assert!(run.wait_timeout(Duration::from_secs(120)).success(), "the run failed");
