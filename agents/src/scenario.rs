@@ -234,12 +234,22 @@ impl fmt::Display for NuFraction {
 pub struct Scenario {
     /// Where it came from ("paper (built-in)" or a path), for messages.
     pub source: String,
-    pub file: ScenarioFile,
+    /// The scenario's `name`, else its source.
+    pub name: String,
+    /// The file as written (with `--set`s applied): for records only; runtime code reads the
+    /// resolved values below.
+    file: ScenarioFile,
     pub graph: Graph,
     pub leader: Trajectory,
     pub plant: PlantModel,
     pub law: LawParams,
+    /// Predefined time T [s] (the gains of `law` follow from it).
+    pub t_pred: f64,
     pub nu: NuFraction,
+    /// K2 as given (None: Lemma 2.4's value).
+    pub k2: Option<f64>,
+    /// What a follower does with an in-link that delivers nothing.
+    pub link_policy: LinkPolicy,
     pub fuzzy: FuzzyBasis,
     /// Order n of every follower.
     pub n: usize,
@@ -415,6 +425,10 @@ impl Scenario {
         let law = LawParams::new(c.kind, c.t_pred, nu.value(), n, c.omega, c.varpi, c.k2);
         Ok(Scenario {
             source: source.to_string(),
+            name: file.name.clone().unwrap_or_else(|| source.to_string()),
+            t_pred: c.t_pred,
+            k2: c.k2,
+            link_policy: c.link_policy,
             graph,
             leader: file.leader.clone(),
             plant: file.plant.clone(),
@@ -441,7 +455,17 @@ impl Scenario {
 
     /// Predefined time T.
     pub fn t_pred(&self) -> f64 {
-        self.file.controller.t_pred
+        self.t_pred
+    }
+
+    /// The file as written, with `--set`s applied (for `mas resolve` and summary.json).
+    pub fn as_written(&self) -> &ScenarioFile {
+        &self.file
+    }
+
+    /// The law with T, nu, omega and varpi changed (a follower's live parameters).
+    pub fn law_with(&self, t_pred: f64, nu: f64, omega: f64, varpi: f64) -> LawParams {
+        LawParams::new(self.law.kind, t_pred, nu, self.n, omega, varpi, self.k2)
     }
 
     /// Follower j's (0-based) controller configuration.

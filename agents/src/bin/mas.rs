@@ -243,7 +243,7 @@ fn sweep(
 
 fn resolve(a: &ScenarioArgs, out: Option<PathBuf>) -> Result<ExitCode, ExitCode> {
     let sc = load(a)?;
-    let text = toml::to_string(&sc.file).map_err(|e| {
+    let text = toml::to_string(sc.as_written()).map_err(|e| {
         eprintln!("error: cannot write the scenario as TOML: {e}");
         ExitCode::from(1)
     })?;

@@ -22,39 +22,18 @@ pub fn node_fqn(default_fqn: &str, ros: &RosArgs) -> String {
 
 /// Parameters of follower j (0-based) with their values from the scenario.
 pub fn follower_defaults(sc: &Scenario) -> Vec<(String, ParameterValue)> {
-    let c = &sc.file.controller;
     vec![
-        ("T".into(), ParameterValue::Double(c.t_pred)),
-        ("nu".into(), ParameterValue::String(c.nu.clone())),
-        ("omega".into(), ParameterValue::Double(c.omega)),
-        ("varpi".into(), ParameterValue::Double(c.varpi)),
+        ("T".into(), ParameterValue::Double(sc.t_pred)),
+        ("nu".into(), ParameterValue::String(sc.nu.to_string())),
+        ("omega".into(), ParameterValue::Double(sc.law.omega)),
+        ("varpi".into(), ParameterValue::Double(sc.law.varpi)),
         ("dropped_links".into(), ParameterValue::IntegerArray(vec![])),
         (
             "link_policy".into(),
-            ParameterValue::String(c.link_policy.name().into()),
+            ParameterValue::String(sc.link_policy.name().into()),
         ),
     ]
 }
-
-/// Descriptions of the follower parameters (logged at start-up and in `--help` of the README;
-/// ros2-client 0.12 has no way to attach them to the descriptor service).
-pub const FOLLOWER_PARAMS: &[(&str, &str)] = &[
-    ("T", "predefined time T [s] (> 0); the gains mu1..mu3 follow it live"),
-    (
-        "nu",
-        "band half-width nu as \"k1/k2\", k1 even, k2 odd, in (0, 1/e); gains follow it live",
-    ),
-    ("omega", "omega of the robust term tanh(z psi / omega) (> 0)"),
-    ("varpi", "command-filter bandwidth varpi (> 0)"),
-    (
-        "dropped_links",
-        "in-link sources to ignore (0 = leader, k = follower k), e.g. [2]",
-    ),
-    (
-        "link_policy",
-        "\"hold\" the last value of a missing/dropped link, or \"disconnect\" it from z_{j,1} and d_j",
-    ),
-];
 
 fn positive(name: &str, v: &ParameterValue) -> Result<f64, String> {
     match v {

@@ -6,6 +6,7 @@
 use super::params;
 use super::{percentiles_us, wall_ns, Rejections, StepStats};
 use crate::bounds::MAX_ABS_U;
+use crate::record::Divergence;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
 use futures::FutureExt;
@@ -352,19 +353,18 @@ fn write_progress(path: &std::path::Path, k: u64) {
     }
 }
 
+/// [`Divergence::check_x`] for every follower, as `mas simulate` words it.
 fn check(sc: &Scenario, k: u64, x: &[f64]) -> Result<(), String> {
-    let n = sc.n;
-    match x.iter().position(|v| !v.is_finite() || v.abs() > sc.divergence_bound) {
-        None => Ok(()),
-        Some(i) => Err(format!(
-            "diverged: follower {} at t = {} s (step {k}): x_{} = {} left the divergence bound {}",
-            i / n + 1,
-            sc.timing.t(k),
-            i % n + 1,
-            x[i],
-            sc.divergence_bound
-        )),
+    for (j, xj) in x.chunks_exact(sc.n).enumerate() {
+        if let Some(reason) = Divergence::check_x(sc.divergence_bound, xj) {
+            return Err(format!(
+                "diverged: follower {} at t = {} s (step {k}): {reason}",
+                j + 1,
+                sc.timing.t(k)
+            ));
+        }
     }
+    Ok(())
 }
 
 /// A follower's outage as the plant saw it: from the step it went absent, for how long.

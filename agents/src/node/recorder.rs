@@ -5,7 +5,7 @@
 
 use super::Rejections;
 use crate::record::output;
-use crate::record::{self, Metrics, RunResult};
+use crate::record::{Divergence, Metrics, Quantity, RowLayout, RunResult};
 use crate::scenario::Scenario;
 use futures::stream::{select_all, StreamExt};
 use mas_msgs::node::{create_node, create_subscription, spawn_spinner, NodeSettings};
@@ -51,6 +51,7 @@ pub struct Missing {
 /// Builds rows from the parts as they arrive (pure).
 #[derive(Debug)]
 pub struct Assembler {
+    pub layout: RowLayout,
     pub columns: Vec<String>,
     nf: usize,
     n: usize,
@@ -69,13 +70,15 @@ pub struct Assembler {
 impl Assembler {
     pub fn new(sc: &Scenario) -> Self {
         let (nf, n, last) = (sc.followers(), sc.n, sc.steps);
-        let columns = record::columns(nf, n);
-        let w = columns.len();
+        let layout = RowLayout::new(nf, n);
+        let columns = layout.names();
+        let w = layout.width();
         let mut rows = vec![f64::NAN; (last as usize + 1) * w];
         for k in 0..=last {
             rows[k as usize * w] = sc.timing.t(k);
         }
         Assembler {
+            layout,
             columns,
             nf,
             n,
@@ -93,7 +96,7 @@ impl Assembler {
     }
 
     fn width(&self) -> usize {
-        self.columns.len()
+        self.layout.width()
     }
 
     fn parts_per_row(&self) -> u16 {
@@ -128,8 +131,9 @@ impl Assembler {
         Expect::new().agent(agent).max_abs(self.max_abs).last_step(self.last)
     }
 
-    fn base(&self, k: u64, j: usize) -> usize {
-        k as usize * self.width() + 2 + j * record::follower_width(self.n)
+    /// Where quantity q of follower j starts in the row buffer at step k.
+    fn cell(&self, k: u64, q: Quantity, j: usize) -> usize {
+        k as usize * self.width() + self.layout.cells(q, j).start
     }
 
     pub fn offer_leader(&mut self, m: AgentState) -> bool {
@@ -145,7 +149,7 @@ impl Assembler {
             return false;
         }
         let w = self.width();
-        self.rows[m.step as usize * w + 1] = m.x[0];
+        self.rows[m.step as usize * w + RowLayout::Y0] = m.x[0];
         true
     }
 
@@ -158,7 +162,7 @@ impl Assembler {
         if !self.claim(p, m.step) {
             return false;
         }
-        let b = self.base(m.step, j);
+        let b = self.cell(m.step, Quantity::X, j);
         self.rows[b..b + self.n].copy_from_slice(&m.x);
         true
     }
@@ -179,13 +183,17 @@ impl Assembler {
         if !self.claim(p, m.step) {
             return false;
         }
-        let b = self.base(m.step, j) + n;
-        let r = &mut self.rows[b..b + 4 * n - 1];
-        r[..n].copy_from_slice(&m.z);
-        r[n..2 * n - 1].copy_from_slice(&m.alpha);
-        r[2 * n - 1..3 * n - 2].copy_from_slice(&m.zeta);
-        r[3 * n - 2..4 * n - 2].copy_from_slice(&m.chi_hat);
-        r[4 * n - 2] = m.u;
+        for (q, v) in [
+            (Quantity::Z, &m.z),
+            (Quantity::Alpha, &m.alpha),
+            (Quantity::Zeta, &m.zeta),
+            (Quantity::ChiHat, &m.chi_hat),
+        ] {
+            let b = self.cell(m.step, q, j);
+            self.rows[b..b + v.len()].copy_from_slice(v);
+        }
+        let b = self.cell(m.step, Quantity::U, j);
+        self.rows[b] = m.u;
         if !m.dropped_links.is_empty() {
             self.dropped.push((m.step, j, m.dropped_links));
         }
@@ -208,17 +216,16 @@ impl Assembler {
         for (i, c) in cells.iter().enumerate().skip(1) {
             self.rows[k as usize * w + i] = c.unwrap_or(f64::NAN);
         }
-        let fw = record::follower_width(self.n);
         let mut parts = Vec::new();
-        if cells[1].is_some() {
+        if cells[RowLayout::Y0].is_some() {
             parts.push(Part::Leader);
         }
         for j in 0..self.nf {
-            let b = 2 + j * fw;
-            if cells[b..b + self.n].iter().all(|c| c.is_some()) {
+            let (f, x) = (self.layout.follower(j), self.layout.cells(Quantity::X, j));
+            if cells[x.clone()].iter().all(|c| c.is_some()) {
                 parts.push(Part::Measurement(j));
             }
-            if cells[b + self.n..b + fw].iter().all(|c| c.is_some()) {
+            if cells[x.end..f.end].iter().all(|c| c.is_some()) {
                 parts.push(Part::ControllerState(j));
             }
         }
@@ -285,25 +292,66 @@ impl Assembler {
         out
     }
 
-    /// The recorded run as the simulator reports it; metrics skip missing samples.
-    pub fn result(&self, sc: &Scenario) -> RunResult {
-        let mut m = Metrics::new(self.nf, sc.law.nu, sc.t_pred(), sc.dt);
-        let fw = record::follower_width(self.n);
+    /// The first step and follower whose recorded values diverged, by the simulator's check
+    /// ([`Divergence::check_x`], then [`Divergence::check_signals`]) on the parts that arrived.
+    pub fn divergence(&self, sc: &Scenario) -> Option<Divergence> {
+        let (l, bound) = (self.layout, sc.divergence_bound);
         for k in 0..=self.last {
             let r = self.row(k);
             for j in 0..self.nf {
-                let (z1, u) = (r[2 + j * fw + self.n], r[2 + j * fw + fw - 1]);
+                let cells = |q| &r[l.cells(q, j)];
+                let x = self.seen[self.slot(Part::Measurement(j))][k as usize]
+                    .then(|| Divergence::check_x(bound, cells(Quantity::X)))
+                    .flatten();
+                let reason = x.or_else(|| {
+                    self.seen[self.slot(Part::ControllerState(j))][k as usize]
+                        .then(|| {
+                            Divergence::check_signals(
+                                bound,
+                                cells(Quantity::U)[0],
+                                cells(Quantity::Zeta),
+                                cells(Quantity::ChiHat),
+                                cells(Quantity::Alpha),
+                            )
+                        })
+                        .flatten()
+                });
+                if let Some(reason) = reason {
+                    return Some(Divergence {
+                        agent: j + 1,
+                        time_s: sc.timing.t(k),
+                        step: k,
+                        reason,
+                    });
+                }
+            }
+        }
+        None
+    }
+
+    /// The recorded run as the simulator reports it: metrics skip missing samples and, as in
+    /// `mas simulate`, stop at a divergence, after which nothing counts as settled.
+    pub fn result(&self, sc: &Scenario) -> RunResult {
+        let mut m = Metrics::new(self.nf, sc.law.nu, sc.t_pred(), sc.dt);
+        let l = self.layout;
+        let divergence = self.divergence(sc);
+        let end = divergence.as_ref().map_or(self.last, |d| d.step);
+        for k in 0..=end {
+            let r = self.row(k);
+            for j in 0..self.nf {
+                let (z1, u) = (r[l.col(Quantity::Z, j, 1)], r[l.col(Quantity::U, j, 1)]);
                 if z1.is_finite() && u.is_finite() {
                     m.observe(k, j, z1, u);
                 }
             }
         }
         RunResult {
+            layout: self.layout,
             columns: self.columns.clone(),
             rows: self.rows.clone(),
-            summary: m.summary(true),
-            divergence: None,
-            steps_computed: self.last + 1,
+            summary: m.summary(divergence.is_none()),
+            steps_computed: divergence.as_ref().map_or(self.last + 1, |d| d.step),
+            divergence,
             dropped: self.dropped.clone(),
         }
     }
@@ -806,7 +854,7 @@ mod tests {
             vec![Interval {
                 t0: 0.001,
                 t1: 0.002,
-                label: "link 2->j dropped".into()
+                label: "link 2->1 down".into()
             }]
         );
         let dir = tempfile::tempdir().unwrap();

@@ -107,7 +107,7 @@ impl<'a> Summary<'a> {
             divergence: res.divergence.as_ref(),
             steps_computed: res.steps_computed,
             derived: Derived::of(sc),
-            scenario: &sc.file,
+            scenario: sc.as_written(),
             distributed: None,
         }
     }
@@ -127,7 +127,7 @@ pub fn summary_table(sc: &Scenario, res: &RunResult) -> String {
     let mut s = String::new();
     s.push_str(&format!(
         "{} | N = {}, n = {}, law = {:?}, T = {} s, nu = {} = {:.6}, dt = {}, t_end = {} s\n",
-        sc.file.name.as_deref().unwrap_or(&sc.source),
+        sc.name,
         sc.followers(),
         sc.n,
         sc.law.kind,

@@ -5,7 +5,7 @@
 
 pub mod plot;
 
-use crate::record::RunResult;
+use crate::record::{Quantity, RowLayout, RunResult};
 use crate::scenario::Scenario;
 use plot::{FollowerTrace, Interval, PlotError, PlotInput};
 use std::path::{Path, PathBuf};
@@ -19,10 +19,10 @@ pub fn plot_run_shaded(
     shaded: &[Vec<Interval>],
     what: &str,
 ) -> Result<Vec<PathBuf>, PlotError> {
-    let col = |name: &str| res.column(name).unwrap_or_default();
-    let t = col("t");
-    let y0 = col("y0");
-    let n = sc.n;
+    let (l, col) = (res.layout, |c: usize| res.column(c));
+    let t = col(RowLayout::T);
+    let y0 = col(RowLayout::Y0);
+    let n = l.n;
     struct Cols {
         y: Vec<f64>,
         z1: Vec<f64>,
@@ -31,14 +31,14 @@ pub fn plot_run_shaded(
         alpha1: Vec<f64>,
         zeta1: Vec<f64>,
     }
-    let cols: Vec<Cols> = (1..=sc.followers())
+    let cols: Vec<Cols> = (0..l.followers)
         .map(|j| Cols {
-            y: col(&format!("x{j}_1")),
-            z1: col(&format!("z{j}_1")),
-            u: col(&format!("u{j}")),
-            chi: (1..=n).map(|i| col(&format!("chi_hat{j}_{i}"))).collect(),
-            alpha1: col(&format!("alpha{j}_1")),
-            zeta1: col(&format!("zeta{j}_1")),
+            y: col(l.col(Quantity::X, j, 1)),
+            z1: col(l.col(Quantity::Z, j, 1)),
+            u: col(l.col(Quantity::U, j, 1)),
+            chi: (1..=n).map(|i| col(l.col(Quantity::ChiHat, j, i))).collect(),
+            alpha1: col(l.col(Quantity::Alpha, j, 1)),
+            zeta1: col(l.col(Quantity::Zeta, j, 1)),
         })
         .collect();
     let followers = cols
@@ -84,7 +84,8 @@ pub fn plot_run(dir: &Path, sc: &Scenario, res: &RunResult) -> Result<Vec<PathBu
     plot_run_shaded(dir, sc, res, &shaded, "in-process")
 }
 
-/// (step, follower, sources that delivered nothing) as shaded intervals per follower and link.
+/// (step, follower, sources whose link was down) as shaded intervals per follower and link,
+/// each labelled with its own edge "link k->j down".
 pub fn dropped_intervals(dropped: &[(u64, usize, Vec<u32>)], followers: usize, dt: f64) -> Vec<Vec<Interval>> {
     let mut per: Vec<std::collections::BTreeMap<u32, Vec<(u64, u64)>>> = vec![Default::default(); followers];
     let mut sorted = dropped.to_vec();
@@ -99,16 +100,17 @@ pub fn dropped_intervals(dropped: &[(u64, usize, Vec<u32>)], followers: usize, d
         }
     }
     per.into_iter()
-        .map(|m| {
+        .enumerate()
+        .map(|(j, m)| {
             m.into_iter()
                 .flat_map(|(l, rs)| {
                     rs.into_iter().map(move |(a, b)| Interval {
                         t0: a as f64 * dt,
                         t1: (b + 1) as f64 * dt,
                         label: if l == 0 {
-                            "link 0->j (leader) dropped".to_string()
+                            format!("link 0->{} (leader) down", j + 1)
                         } else {
-                            format!("link {l}->j dropped")
+                            format!("link {l}->{} down", j + 1)
                         },
                     })
                 })

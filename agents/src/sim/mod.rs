@@ -10,7 +10,9 @@
 
 use crate::bounds::MAX_ORDER;
 use crate::control::controller::{FollowerController, Inputs, Signals};
-use crate::record::{columns, push_follower_row, Divergence, Metrics, RunResult};
+use crate::control::faults::Fate;
+use crate::control::links::{Arrival, InLinks};
+use crate::record::{Divergence, Metrics, RowLayout, RunResult};
 use crate::scenario::Scenario;
 use serde::Serialize;
 
@@ -51,22 +53,6 @@ impl Default for RunOptions<'_> {
             progress: None,
         }
     }
-}
-
-/// Checks a follower's values at step k; the reason names what went wrong.
-fn check(bound: f64, x: &[f64], s: &Signals) -> Option<String> {
-    if let Some(i) = x.iter().position(|v| !v.is_finite() || v.abs() > bound) {
-        return Some(format!("x_{} = {} left the divergence bound {bound}", i + 1, x[i]));
-    }
-    if !s.u.is_finite() {
-        return Some(format!("u = {} is not finite", s.u));
-    }
-    for (name, v) in [("zeta", &s.zeta), ("chi_hat", &s.chi_hat), ("alpha", &s.alpha)] {
-        if let Some(i) = v.iter().position(|v| !v.is_finite() || v.abs() > bound) {
-            return Some(format!("{name}_{} = {} left the divergence bound {bound}", i + 1, v[i]));
-        }
-    }
-    None
 }
 
 /// Runs a scenario in-process.
@@ -126,26 +112,27 @@ impl<'a> Recorder<'a> {
 
 fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
     let (nf, n, dt) = (sc.followers(), sc.n, sc.dt);
-    let cols = columns(nf, n);
-    let mut rec = Recorder::new(sc, opts, cols.len());
+    let layout = RowLayout::new(nf, n);
+    let mut rec = Recorder::new(sc, opts, layout.width());
     let mut metrics = Metrics::new(nf, sc.law.nu, sc.t_pred(), dt);
     let mut ctrls: Vec<FollowerController> = (0..nf)
         .map(|j| FollowerController::new(sc.controller_config(j)))
         .collect();
-    let mut nbuf: Vec<Vec<f64>> = ctrls.iter().map(|c| vec![0.0; c.neighbours().len() * n]).collect();
-    let mut active: Vec<Vec<bool>> = ctrls.iter().map(|c| vec![true; c.neighbours().len()]).collect();
+    let mut links: Vec<InLinks> = ctrls
+        .iter()
+        .enumerate()
+        .map(|(j, c)| InLinks::new(c.neighbours(), sc.graph.b[j] > 0.0, n))
+        .collect();
+    let policy = sc.link_policy;
     let mut x: Vec<f64> = sc.x0.iter().flatten().copied().collect();
-    // scheduled link faults: the states of the last max_delay steps, and what each link held
+    // scheduled link faults: the states of the last max_delay steps
     let faulted = !sc.faults.is_empty();
     let max_delay = (1..=nf as u32).map(|j| sc.faults.max_delay(j)).max().unwrap_or(0);
     let mut hist: std::collections::VecDeque<Vec<f64>> = std::collections::VecDeque::new();
-    let mut links: Vec<FaultedLinks> = ctrls
-        .iter()
-        .map(|c| FaultedLinks::new(c.neighbours().len(), n))
-        .collect();
     let mut dropped: Vec<(u64, usize, Vec<u32>)> = Vec::new();
     let mut u = vec![0.0; nf];
     let mut x0 = [0.0; MAX_ORDER];
+    let mut x0_delayed = [0.0; MAX_ORDER];
     let mut divergence = None;
     let mut computed = 0;
     for k in 0..=sc.steps {
@@ -164,34 +151,43 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
             }
         }
         for j in 0..nf {
-            let leader_active = if faulted {
-                links[j].apply(
-                    sc,
-                    j,
-                    k,
-                    t,
-                    &hist,
-                    ctrls[j].neighbours(),
-                    n,
-                    &mut nbuf[j],
-                    &mut active[j],
-                    &mut dropped,
-                )
-            } else {
-                gather(ctrls[j].neighbours(), &x, n, &mut nbuf[j]);
-                true
-            };
-            let leader_x: &[f64] = if faulted { &links[j].leader_x } else { &x0 };
-            let xj = &x[j * n..j * n + n];
-            let s = ctrls[j].step(&Inputs {
-                x: xj,
-                neighbours: &nbuf[j],
-                active: &active[j],
-                leader: leader_x,
-                leader_active,
+            let me = j as u32 + 1;
+            // what the leader node published at step s: x_0(t_s), n values
+            let leader_fate = sc.faults.fate(0, me, k, t);
+            if let Fate::Deliver(s) = leader_fate {
+                if s != k {
+                    sc.leader.state(sc.timing.t(s), &mut x0_delayed[..n.max(2)]);
+                }
+            }
+            let r = links[j].resolve(policy, |_, src| {
+                let fate = if src == 0 {
+                    leader_fate
+                } else {
+                    sc.faults.fate(src, me, k, t)
+                };
+                match fate {
+                    Fate::Deliver(s) if src == 0 => {
+                        Arrival::Delivered(s, if s == k { &x0[..n] } else { &x0_delayed[..n] })
+                    }
+                    Fate::Deliver(s) => {
+                        let xs: &[f64] = if s == k {
+                            &x
+                        } else {
+                            &hist[hist.len() - 1 - (k - s) as usize]
+                        };
+                        let i = (src - 1) as usize * n;
+                        Arrival::Delivered(s, &xs[i..i + n])
+                    }
+                    Fate::Lost => Arrival::Down,
+                }
             });
+            if !r.down.is_empty() {
+                dropped.push((k, j, r.down));
+            }
+            let xj = &x[j * n..j * n + n];
+            let s = ctrls[j].step(&links[j].inputs(xj));
             if divergence.is_none() {
-                if let Some(reason) = check(sc.divergence_bound, xj, s) {
+                if let Some(reason) = Divergence::check(sc.divergence_bound, xj, s) {
                     divergence = Some(Divergence {
                         agent: j + 1,
                         time_s: t,
@@ -203,7 +199,7 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
             u[j] = s.u;
             metrics.observe(k, j, s.z[0], s.u);
             if record {
-                push_follower_row(&mut rec.row, xj, s);
+                RowLayout::push_follower(&mut rec.row, xj, s);
             }
         }
         if divergence.is_some() {
@@ -219,96 +215,13 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
             c.advance(dt);
         }
     }
-    let mut r = finish(cols, rec.rows, &metrics, divergence, computed);
+    let mut r = finish(layout, rec.rows, &metrics, divergence, computed);
     r.dropped = dropped;
     r
 }
 
-/// In-process link faults of one follower: the same [`crate::control::faults::FaultPlan`] and link
-/// policy the follower node applies to the messages it receives.
-struct FaultedLinks {
-    held: Vec<Option<Vec<f64>>>,
-    held_leader: Option<Vec<f64>>,
-    leader_x: Vec<f64>,
-}
-
-impl FaultedLinks {
-    fn new(m: usize, n: usize) -> Self {
-        FaultedLinks {
-            held: vec![None; m],
-            held_leader: None,
-            leader_x: vec![0.0; n.max(2)],
-        }
-    }
-
-    /// Fills follower j's inputs of step k; returns whether the leader link takes part.
-    #[allow(clippy::too_many_arguments)]
-    fn apply(
-        &mut self,
-        sc: &Scenario,
-        j: usize,
-        k: u64,
-        t: f64,
-        hist: &std::collections::VecDeque<Vec<f64>>,
-        neighbours: &[(usize, f64)],
-        n: usize,
-        nbuf: &mut [f64],
-        active: &mut [bool],
-        dropped: &mut Vec<(u64, usize, Vec<u32>)>,
-    ) -> bool {
-        use crate::control::faults::Fate;
-        let policy = sc.file.controller.link_policy;
-        let me = j as u32 + 1;
-        let mut lost = Vec::new();
-        for (m, &(src, _)) in neighbours.iter().enumerate() {
-            match sc.faults.fate(src as u32 + 1, me, k, t) {
-                Fate::Deliver(s) => {
-                    let xs = &hist[hist.len() - 1 - (k - s) as usize][src * n..src * n + n];
-                    nbuf[m * n..m * n + n].copy_from_slice(xs);
-                    self.held[m] = Some(xs.to_vec());
-                    active[m] = true;
-                }
-                Fate::Lost => {
-                    lost.push(src as u32 + 1);
-                    match policy.fallback(self.held[m].as_deref()) {
-                        Some(v) => {
-                            nbuf[m * n..m * n + n].copy_from_slice(v);
-                            active[m] = true;
-                        }
-                        None => active[m] = false,
-                    }
-                }
-            }
-        }
-        let mut leader_active = false;
-        if sc.graph.b[j] > 0.0 {
-            match sc.faults.fate(0, me, k, t) {
-                Fate::Deliver(s) => {
-                    // the leader node's message of step s: x_0(t_s), n values
-                    let mut v = vec![0.0; n];
-                    sc.leader.state(sc.timing.t(s), &mut v);
-                    self.leader_x[..n].copy_from_slice(&v);
-                    self.held_leader = Some(v);
-                    leader_active = true;
-                }
-                Fate::Lost => {
-                    lost.push(0);
-                    if let Some(v) = policy.fallback(self.held_leader.as_deref()) {
-                        self.leader_x[..n].copy_from_slice(v);
-                        leader_active = true;
-                    }
-                }
-            }
-        }
-        if !lost.is_empty() {
-            dropped.push((k, j, lost));
-        }
-        leader_active
-    }
-}
-
 fn finish(
-    columns: Vec<String>,
+    layout: RowLayout,
     rows: Vec<f64>,
     metrics: &Metrics,
     divergence: Option<Divergence>,
@@ -316,7 +229,8 @@ fn finish(
 ) -> RunResult {
     let summary = metrics.summary(divergence.is_none());
     RunResult {
-        columns,
+        layout,
+        columns: layout.names(),
         rows,
         summary,
         divergence,
@@ -399,8 +313,8 @@ impl<'a> ClosedLoop<'a> {
 
 fn run_coupled(sc: &Scenario, opts: &RunOptions) -> RunResult {
     let (nf, n, dt) = (sc.followers(), sc.n, sc.dt);
-    let cols = columns(nf, n);
-    let mut rec = Recorder::new(sc, opts, cols.len());
+    let layout = RowLayout::new(nf, n);
+    let mut rec = Recorder::new(sc, opts, layout.width());
     let mut metrics = Metrics::new(nf, sc.law.nu, sc.t_pred(), dt);
     let mut cl = ClosedLoop::new(sc);
     let b = cl.block();
@@ -433,7 +347,7 @@ fn run_coupled(sc: &Scenario, opts: &RunOptions) -> RunResult {
             let s = &cl.signals[j];
             let xj = &state[j * b..j * b + n];
             if divergence.is_none() {
-                if let Some(reason) = check(sc.divergence_bound, xj, s) {
+                if let Some(reason) = Divergence::check(sc.divergence_bound, xj, s) {
                     divergence = Some(Divergence {
                         agent: j + 1,
                         time_s: t,
@@ -444,7 +358,7 @@ fn run_coupled(sc: &Scenario, opts: &RunOptions) -> RunResult {
             }
             metrics.observe(k, j, s.z[0], s.u);
             if record {
-                push_follower_row(&mut rec.row, xj, s);
+                RowLayout::push_follower(&mut rec.row, xj, s);
             }
         }
         if divergence.is_some() {
@@ -472,5 +386,5 @@ fn run_coupled(sc: &Scenario, opts: &RunOptions) -> RunResult {
             state[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
     }
-    finish(cols, rec.rows, &metrics, divergence, computed)
+    finish(layout, rec.rows, &metrics, divergence, computed)
 }

@@ -1,7 +1,7 @@
 //! Studies built on the simulator: discretisation convergence and initial-condition sweeps.
 
 use crate::record::output;
-use crate::record::{self, Divergence, RunResult};
+use crate::record::{Divergence, Quantity, RunResult};
 use crate::scenario::Scenario;
 use crate::sim::{self, Integrator, RunOptions};
 use rayon::prelude::*;
@@ -88,21 +88,14 @@ impl ConvergenceTable {
     }
 }
 
-fn max_diff(a: &RunResult, b: &RunResult, pick: impl Fn(&str) -> bool) -> Option<f64> {
+fn max_diff(a: &RunResult, b: &RunResult, cols: &[usize]) -> Option<f64> {
     if a.row_count() != b.row_count() || a.divergence.is_some() || b.divergence.is_some() {
         return None;
     }
-    let cols: Vec<usize> = a
-        .columns
-        .iter()
-        .enumerate()
-        .filter(|(_, c)| pick(c))
-        .map(|(i, _)| i)
-        .collect();
     let mut m: f64 = 0.0;
     for r in 0..a.row_count() {
         let (ra, rb) = (a.row(r), b.row(r));
-        for &c in &cols {
+        for &c in cols {
             m = m.max((ra[c] - rb[c]).abs());
         }
     }
@@ -139,13 +132,13 @@ pub fn convergence(sc: &Scenario, levels: u32) -> Result<ConvergenceTable, crate
         })
         .collect();
     let reference = &results[levels as usize];
-    let is_x = |c: &str| matches!(record::parse_column(c), Some(("x", _, _)));
+    let is_x = reference.layout.columns_of(Quantity::X, None);
     // z_{j,1} only: a name test like starts_with('z') && ends_with("_1") also took zeta{j}_1
-    let is_z1 = |c: &str| matches!(record::parse_column(c), Some(("z", _, Some(1))));
+    let is_z1 = reference.layout.columns_of(Quantity::Z, Some(1));
     let mut rows: Vec<ConvergenceRow> = Vec::new();
     for (i, res) in results.iter().enumerate() {
         let is_ref = i == levels as usize;
-        let err_x = if is_ref { None } else { max_diff(res, reference, is_x) };
+        let err_x = if is_ref { None } else { max_diff(res, reference, &is_x) };
         let order = match (rows.last().and_then(|r| r.err_x), err_x) {
             (Some(p), Some(e)) if e > 0.0 && !is_ref => Some((p / e).log2()),
             _ => None,
@@ -155,7 +148,7 @@ pub fn convergence(sc: &Scenario, levels: u32) -> Result<ConvergenceTable, crate
             integrator: jobs[i].1.name(),
             err_x,
             order,
-            err_z1: if is_ref { None } else { max_diff(res, reference, is_z1) },
+            err_z1: if is_ref { None } else { max_diff(res, reference, &is_z1) },
             worst_settling_time_s: res.worst_settling_time(),
             divergence: res.divergence.clone(),
         });
