@@ -3,6 +3,7 @@
 # dropped_links of /follower_TO through the standard rcl_interfaces services (with rclpy from
 # tests/ros2, set up on first use). FROM = 0 is the leader.
 # Usage: launch_scripts/drop_link.sh FROM TO [--restore]      (ROS_DOMAIN_ID as for the run)
+# DROP_LINK_TIMEOUT (s, default 30): how long each call may wait for /follower_TO to be discovered.
 # With a ROS 2 install the same is: ros2 param set /follower_TO dropped_links "[FROM]"
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -12,10 +13,11 @@ from=$1; to=$2; restore=${3:-}
 bash "$root/tests/ros2/setup.sh" >/dev/null
 . "$root/tests/ros2/env.sh"
 node="/follower_$to"
-current=$(python3 "$root/tests/ros2/peer_params.py" --node "$node" --get dropped_links --timeout 10 |
+wait=${DROP_LINK_TIMEOUT:-30}
+current=$(python3 "$root/tests/ros2/peer_params.py" --node "$node" --get dropped_links --timeout "$wait" |
   python3 -c 'import json,sys; print(" ".join(str(k) for k in json.load(sys.stdin)["values"]["dropped_links"]["value"]))')
 links=()
 for k in $current; do [ "$k" = "$from" ] || links+=("$k"); done
 [ "$restore" = "--restore" ] || links+=("$from")
 value="[$(IFS=,; echo "${links[*]}")]"
-exec python3 "$root/tests/ros2/peer_params.py" --node "$node" --set dropped_links "$value" --type integer_array --timeout 10
+exec python3 "$root/tests/ros2/peer_params.py" --node "$node" --set dropped_links "$value" --type integer_array --timeout "$wait"

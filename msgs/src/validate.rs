@@ -5,9 +5,9 @@
 //! `AgentState from agent 3: x[1] is NaN, expected a finite number`.
 //!
 //! Content checks ([`validate_agent_state`], [`validate_control`],
-//! [`validate_controller_state`]) look at one message; the step check
-//! ([`validate_step`]) needs the receiver's lockstep position. The
-//! [`crate::lockstep::StepBuffer`] classifies steps the same way.
+//! [`validate_controller_state`]) look at one message; steps are classified
+//! against the receiver's lockstep position by [`crate::lockstep::StepBuffer`],
+//! whose problems read the same way.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -326,48 +326,6 @@ pub fn validate_controller_state(
     })
 }
 
-/// Where a receiver is in lockstep.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct StepWindow {
-    /// The step the receiver is waiting for now.
-    pub expected: u64,
-    /// How many steps beyond `expected` may arrive early.
-    pub max_ahead: u64,
-    /// The last step already received from this sender, if any.
-    pub last_received: Option<u64>,
-}
-
-/// Classifies `step` against `window`:
-/// - equal to `last_received`: [`Problem::DuplicateStep`];
-/// - below `expected`, or below `last_received` (reordered):
-///   [`Problem::StaleStep`];
-/// - above `expected + max_ahead`: [`Problem::TooFarAhead`].
-pub fn check_step(step: u64, window: &StepWindow) -> Result<(), Problem> {
-    if window.last_received == Some(step) {
-        return Err(Problem::DuplicateStep { step });
-    }
-    let floor = match window.last_received {
-        Some(last) => window.expected.max(last.saturating_add(1)),
-        None => window.expected,
-    };
-    if step < floor {
-        return Err(Problem::StaleStep { step, expected: floor });
-    }
-    if step > window.expected.saturating_add(window.max_ahead) {
-        return Err(Problem::TooFarAhead {
-            step,
-            expected: window.expected,
-            max_ahead: window.max_ahead,
-        });
-    }
-    Ok(())
-}
-
-/// [`check_step`] wrapped with message kind and agent for reporting.
-pub fn validate_step(msg: MsgKind, agent: u32, step: u64, window: &StepWindow) -> Result<(), ValidationError> {
-    wrap(msg, agent, check_step(step, window))
-}
-
 /// Counts rejected messages by reason and logs them, at most once per second per reason.
 #[derive(Debug, Default)]
 pub struct Rejections {
@@ -565,80 +523,27 @@ mod tests {
     }
 
     #[test]
-    fn steps() {
-        let w = StepWindow {
-            expected: 10,
-            max_ahead: 3,
-            last_received: Some(9),
-        };
-        assert_eq!(check_step(10, &w), Ok(()));
-        assert_eq!(check_step(13, &w), Ok(()));
-        assert_eq!(check_step(9, &w), Err(Problem::DuplicateStep { step: 9 }));
-        assert_eq!(check_step(8, &w), Err(Problem::StaleStep { step: 8, expected: 10 }));
-        assert_eq!(
-            check_step(14, &w),
-            Err(Problem::TooFarAhead {
-                step: 14,
-                expected: 10,
-                max_ahead: 3
-            })
-        );
-        // A sender that ran ahead: step 12 was received, 11 arrives late.
-        let w = StepWindow {
-            expected: 10,
-            max_ahead: 5,
-            last_received: Some(12),
-        };
-        assert_eq!(check_step(11, &w), Err(Problem::StaleStep { step: 11, expected: 13 }));
-        // No overflow at the top of the range.
-        let w = StepWindow {
-            expected: u64::MAX - 1,
-            max_ahead: 10,
-            last_received: None,
-        };
-        assert_eq!(check_step(u64::MAX, &w), Ok(()));
-
-        let e = validate_step(
+    fn step_problems_read_as_sentences() {
+        let e = wrap(
             MsgKind::AgentState,
             0,
-            20,
-            &StepWindow {
+            Err(Problem::TooFarAhead {
+                step: 20,
                 expected: 6,
                 max_ahead: 4,
-                last_received: None,
-            },
+            }),
         )
         .unwrap_err();
         assert_eq!(
             e.to_string(),
             "AgentState from agent 0: step 20 is too far ahead, expected at most step 10 (current step 6 + lookahead 4)"
         );
-        let e = validate_step(
-            MsgKind::Control,
-            2,
-            3,
-            &StepWindow {
-                expected: 6,
-                max_ahead: 4,
-                last_received: None,
-            },
-        )
-        .unwrap_err();
+        let e = wrap(MsgKind::Control, 2, Err(Problem::StaleStep { step: 3, expected: 6 })).unwrap_err();
         assert_eq!(
             e.to_string(),
             "Control from agent 2: step 3 is stale, expected step 6 or later"
         );
-        let e = validate_step(
-            MsgKind::Control,
-            2,
-            5,
-            &StepWindow {
-                expected: 6,
-                max_ahead: 4,
-                last_received: Some(5),
-            },
-        )
-        .unwrap_err();
+        let e = wrap(MsgKind::Control, 2, Err(Problem::DuplicateStep { step: 5 })).unwrap_err();
         assert_eq!(
             e.to_string(),
             "Control from agent 2: step 5 is a duplicate, expected each step only once"

@@ -205,16 +205,6 @@ impl PlantModel {
         }
     }
 
-    /// The same step for one follower (what a plant serving one agent at a time does).
-    pub fn rk4_step(&self, j: usize, t: f64, h: f64, x: &mut [f64], u: f64) {
-        let taus = [
-            self.disturbance(t),
-            self.disturbance(t + 0.5 * h),
-            self.disturbance(t + h),
-        ];
-        self.rk4_with(&taus, j, h, x, u);
-    }
-
     #[inline]
     fn rk4_with(&self, taus: &[Tau; 3], j: usize, h: f64, x: &mut [f64], u: f64) {
         let n = x.len();
@@ -260,12 +250,22 @@ mod tests {
         assert!((dx[0] - e1).abs() < 1e-15 && (dx[1] - e2).abs() < 1e-15);
     }
 
+    /// Follower j's step alone, through [`PlantModel::rk4_step_all`] (the others at rest).
+    fn rk4_step(m: &PlantModel, j: usize, t: f64, h: f64, x: &mut [f64], u: f64) {
+        let n = x.len();
+        let (mut all, mut us) = (vec![0.0; (j + 1) * n], vec![0.0; j + 1]);
+        all[j * n..].copy_from_slice(x);
+        us[j] = u;
+        m.rk4_step_all(t, h, &mut all, &us);
+        x.copy_from_slice(&all[j * n..]);
+    }
+
     #[test]
     fn rk4_is_fourth_order_on_a_chain() {
         // x'' = u constant: exact after any step for polynomials of degree <= 4
         let m = PlantModel::Chain { order: 2 };
         let mut x = [1.0, 2.0];
-        m.rk4_step(0, 0.0, 0.1, &mut x, 3.0);
+        rk4_step(&m, 0, 0.0, 0.1, &mut x, 3.0);
         assert!((x[0] - (1.0 + 0.2 + 1.5 * 0.01)).abs() < 1e-15);
         assert!((x[1] - 2.3).abs() < 1e-15);
         // error of one step on the paper model shrinks ~h^5
@@ -274,13 +274,13 @@ mod tests {
             let mut x = [0.6, -0.9];
             let k = 64;
             for s in 0..k {
-                p.rk4_step(1, s as f64 * h / k as f64, h / k as f64, &mut x, 0.5);
+                rk4_step(&p, 1, s as f64 * h / k as f64, h / k as f64, &mut x, 0.5);
             }
             x
         };
         let err = |h: f64| {
             let mut x = [0.6, -0.9];
-            p.rk4_step(1, 0.0, h, &mut x, 0.5);
+            rk4_step(&p, 1, 0.0, h, &mut x, 0.5);
             let e = exact(h);
             (x[0] - e[0]).abs().max((x[1] - e[1]).abs())
         };
@@ -289,17 +289,5 @@ mod tests {
             ratio > 25.0 && ratio < 40.0,
             "one-step error ratio {ratio}, expected ~32"
         );
-    }
-
-    #[test]
-    fn step_all_equals_step_one() {
-        let m = PlantModel::paper();
-        let mut all = [-1.2, 1.0, 0.6, -0.9];
-        let mut a = [-1.2, 1.0];
-        let mut b = [0.6, -0.9];
-        m.rk4_step_all(0.4, 1e-3, &mut all, &[0.1, -0.2]);
-        m.rk4_step(0, 0.4, 1e-3, &mut a, 0.1);
-        m.rk4_step(1, 0.4, 1e-3, &mut b, -0.2);
-        assert_eq!(all, [a[0], a[1], b[0], b[1]]);
     }
 }
