@@ -20,7 +20,8 @@ float64[] chi_hat
 float64 u
 # In-link sources (0 = leader, k = follower k) whose step message arrived in time.
 uint32[] active_links
-# In-link sources whose message was missing (held or left out per the link policy).
+# In-link sources that were down: a scheduled drop or loss, or the dropped_links parameter
+# (held or left out per the link policy). A late source is in neither list.
 uint32[] dropped_links
 # Cumulative number of deadline misses of this controller since start.
 uint64 deadline_misses

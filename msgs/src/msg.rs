@@ -244,7 +244,7 @@ pub struct ControllerState {
     pub u: f64,
     /// Neighbor agent ids whose message arrived in time for this step.
     pub active_links: Vec<u32>,
-    /// Neighbor agent ids whose message was missing / rejected this step.
+    /// In-link sources that were down (a scheduled drop or loss, or `dropped_links`).
     pub dropped_links: Vec<u32>,
     /// Cumulative number of missed deadlines of this controller.
     pub deadline_misses: u64,

@@ -55,6 +55,30 @@ impl Default for RunOptions<'_> {
     }
 }
 
+/// Step k (time t) of follower j (0-based): keeps the first divergence ([`Divergence::check`]),
+/// and the metrics observe z_{j,1} and u_j.
+#[inline]
+fn observe(
+    sc: &Scenario,
+    (k, t, j): (u64, f64, usize),
+    xj: &[f64],
+    s: &Signals,
+    divergence: &mut Option<Divergence>,
+    metrics: &mut Metrics,
+) {
+    if divergence.is_none() {
+        if let Some(reason) = Divergence::check(sc.divergence_bound, xj, s) {
+            *divergence = Some(Divergence {
+                agent: j + 1,
+                time_s: t,
+                step: k,
+                reason,
+            });
+        }
+    }
+    metrics.observe(k, j, s.z[0], s.u);
+}
+
 /// Runs a scenario in-process.
 pub fn run(sc: &Scenario, opts: &RunOptions) -> RunResult {
     match opts.integrator {
@@ -186,18 +210,8 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
             }
             let xj = &x[j * n..j * n + n];
             let s = ctrls[j].step(&links[j].inputs(xj));
-            if divergence.is_none() {
-                if let Some(reason) = Divergence::check(sc.divergence_bound, xj, s) {
-                    divergence = Some(Divergence {
-                        agent: j + 1,
-                        time_s: t,
-                        step: k,
-                        reason,
-                    });
-                }
-            }
+            observe(sc, (k, t, j), xj, s, &mut divergence, &mut metrics);
             u[j] = s.u;
-            metrics.observe(k, j, s.z[0], s.u);
             if record {
                 RowLayout::push_follower(&mut rec.row, xj, s);
             }
@@ -346,17 +360,7 @@ fn run_coupled(sc: &Scenario, opts: &RunOptions) -> RunResult {
         for j in 0..nf {
             let s = &cl.signals[j];
             let xj = &state[j * b..j * b + n];
-            if divergence.is_none() {
-                if let Some(reason) = Divergence::check(sc.divergence_bound, xj, s) {
-                    divergence = Some(Divergence {
-                        agent: j + 1,
-                        time_s: t,
-                        step: k,
-                        reason,
-                    });
-                }
-            }
-            metrics.observe(k, j, s.z[0], s.u);
+            observe(sc, (k, t, j), xj, s, &mut divergence, &mut metrics);
             if record {
                 RowLayout::push_follower(&mut rec.row, xj, s);
             }

@@ -3,7 +3,6 @@
 //!
 //! Layer: node.
 
-use crate::control::controller::FollowerController;
 use crate::control::links::{Arrival, InLinks, Resolved};
 use crate::node::params::LinkPolicy;
 use crate::node::{wall_ns, StepStats};
@@ -12,12 +11,11 @@ use futures::stream::StreamExt;
 use futures::FutureExt;
 use mas_msgs::lockstep::Change;
 use mas_msgs::{topics, AgentState, Control, ControllerState};
-use std::path::PathBuf;
 use std::time::Duration;
 use tokio::time::{timeout_at, Instant};
 
-use super::inbox::{dispatch, Inbox, Item};
-use super::{Live, Publishers};
+use super::inbox::{dispatch, Inbox};
+use super::Follower;
 
 /// A follower this many steps behind the plant or less integrates over the gap; further behind
 /// it re-initialises its filter and estimates as a restarted one does.
@@ -86,17 +84,21 @@ pub struct FollowerCheckpoint {
     pub controller_state: ControllerState,
 }
 
-#[allow(clippy::too_many_arguments)]
+/// Runs the lockstep loop until the run's last step.
 pub(super) async fn run(
-    sc: &Scenario,
-    ctrl: &mut FollowerController,
-    inbox: &mut Inbox,
-    merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
-    p: &mut Publishers<'_>,
-    live: &mut Live<'_>,
-    stats_path: Option<PathBuf>,
+    f: &mut Follower<'_, '_>,
     checkpoint: Option<&crate::node::Checkpointing>,
 ) -> Result<(), String> {
+    let Follower {
+        sc,
+        ctrl,
+        inbox,
+        merged,
+        p,
+        live,
+        stats_path,
+    } = f;
+    let sc: &Scenario = sc;
     let timing = &sc.timing;
     let n = sc.n;
     let last = timing.steps();

@@ -119,7 +119,7 @@ pub async fn run(
     if let Some(s) = &leader_sub {
         streams.push(s.async_stream().map(|r| (Src::Leader, r)).boxed());
     }
-    let mut merged = select_all(streams);
+    let merged = select_all(streams);
     let mut inbox = Inbox::new(
         j,
         n,
@@ -130,7 +130,7 @@ pub async fn run(
     );
     inbox.lag = sc.faults.max_delay(agent);
     inbox.last = timing.steps();
-    let mut publishers = Publishers {
+    let publishers = Publishers {
         agent,
         state: &state_pub,
         control: &control_pub,
@@ -151,53 +151,55 @@ pub async fn run(
         links: Links::default(),
     };
     live.refresh(&sc, &mut ctrl);
-    let result = match timing.mode {
-        Mode::Lockstep => {
-            lockstep::run(
-                &sc,
-                &mut ctrl,
-                &mut inbox,
-                &mut merged,
-                &mut publishers,
-                &mut live,
-                stats_path,
-                checkpoint.as_ref(),
-            )
-            .await
-        }
-        Mode::Realtime => {
-            realtime::run(
-                &sc,
-                &mut ctrl,
-                &mut inbox,
-                &mut merged,
-                &mut publishers,
-                &mut live,
-                stats_path,
-            )
-            .await
-        }
+    let (result, outlet, rejections) = {
+        let mut f = Follower {
+            sc: &sc,
+            ctrl,
+            inbox,
+            merged,
+            p: publishers,
+            live,
+            stats_path,
+        };
+        let result = match timing.mode {
+            Mode::Lockstep => lockstep::run(&mut f, checkpoint.as_ref()).await,
+            Mode::Realtime => realtime::run(&mut f).await,
+        };
+        (
+            result,
+            std::mem::take(&mut f.p.outlet),
+            std::mem::take(&mut f.inbox.rejections),
+        )
     };
-    drop(live);
-    if publishers.outlet.total() > 0 {
-        tracing::warn!(refusals = ?publishers.outlet.would_block, dropped = ?publishers.outlet.dropped, "writes refused by a full send window");
+    if outlet.total() > 0 {
+        tracing::warn!(refusals = ?outlet.would_block, dropped = ?outlet.dropped, "writes refused by a full send window");
     }
     mas_msgs::report::append(
         name.trim_start_matches('/'),
-        &serde_json::json!({"publish": publishers.outlet.to_json(), "rejected": inbox.rejections.total()}),
+        &serde_json::json!({"publish": outlet.to_json(), "rejected": rejections.total()}),
     );
-    if inbox.rejections.total() > 0 {
-        tracing::warn!(rejected = inbox.rejections.total(), counts = ?inbox.rejections.counts(), "messages rejected during the run");
+    if rejections.total() > 0 {
+        tracing::warn!(rejected = rejections.total(), counts = ?rejections.counts(), "messages rejected during the run");
     }
     // let reliable writers deliver their last samples before the participant goes away
     tokio::time::sleep(super::LINGER).await;
-    drop(merged);
     drop((state_pub, control_pub, cs_pub, meas_sub, neigh_subs, leader_sub));
     spinner
         .shutdown(node, Duration::from_secs(2))
         .await
         .map_err(|x| e(&x))?;
     result
+}
+
+/// What a running follower works with, built by [`run`] for the lockstep or real-time loop.
+struct Follower<'s, 'n> {
+    sc: &'s Scenario,
+    ctrl: FollowerController,
+    inbox: Inbox,
+    merged: futures::stream::SelectAll<futures::stream::BoxStream<'n, Item>>,
+    p: Publishers<'n>,
+    live: Live<'n>,
+    stats_path: Option<PathBuf>,
 }
 
 /// Link faults in force: sources to ignore and the policy for missing or ignored links.

@@ -2,7 +2,6 @@
 //!
 //! Layer: node.
 
-use crate::control::controller::FollowerController;
 use crate::control::faults::{Fate, FaultPlan};
 use crate::control::links::{Arrival, InLinks, Resolved};
 use crate::node::{latency_ns, wall_ns, StepStats};
@@ -10,11 +9,10 @@ use crate::scenario::Scenario;
 use futures::stream::StreamExt;
 use futures::FutureExt;
 use mas_msgs::ControllerState;
-use std::path::PathBuf;
 use std::time::Duration;
 
 use super::inbox::{dispatch, Inbox, Item, Src};
-use super::{Links, Live, Publishers};
+use super::{Follower, Links};
 
 /// Real time: resolves follower `me`'s in-links at its measurement step k (time t) on the newest
 /// state received, or for a link delayed by m steps the newest one of step <= k - m; a link that
@@ -55,15 +53,18 @@ fn realtime_links(
     (r, age)
 }
 
-pub(super) async fn run(
-    sc: &Scenario,
-    ctrl: &mut FollowerController,
-    inbox: &mut Inbox,
-    merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
-    p: &mut Publishers<'_>,
-    live: &mut Live<'_>,
-    stats_path: Option<PathBuf>,
-) -> Result<(), String> {
+/// Runs the real-time loop until the plant stops.
+pub(super) async fn run(f: &mut Follower<'_, '_>) -> Result<(), String> {
+    let Follower {
+        sc,
+        ctrl,
+        inbox,
+        merged,
+        p,
+        live,
+        stats_path,
+    } = f;
+    let sc: &Scenario = sc;
     let timing = &sc.timing;
     let n = sc.n;
     let last = timing.steps();

@@ -4,12 +4,11 @@
 //! applies the latest u_j it holds (zero-order hold).
 
 use super::params;
-use super::{percentiles_us, wall_ns, Rejections, StepStats};
+use super::Rejections;
 use crate::bounds::MAX_ABS_U;
 use crate::record::Divergence;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
-use futures::FutureExt;
 use mas_msgs::discovery::{wait_for_matches, Requirement};
 use mas_msgs::lockstep::{Change, Liveness, StepBuffer};
 use mas_msgs::node::{create_publisher, create_subscription, spawn_spinner};
@@ -19,7 +18,9 @@ use mas_msgs::{qos, topics, AgentState, Clock, Control, Time};
 use ros2_client::{MessageInfo, Publisher, Subscription};
 use std::path::PathBuf;
 use std::time::Duration;
-use tokio::time::{timeout_at, Instant};
+
+mod lockstep;
+mod realtime;
 
 type Item = (usize, ros2_client::ReadResult<(Control, MessageInfo)>);
 
@@ -190,7 +191,7 @@ pub async fn run(
     };
     let result = match timing.mode {
         Mode::Lockstep => {
-            lockstep(
+            lockstep::run(
                 &sc,
                 &mut io,
                 &mut controls,
@@ -203,7 +204,7 @@ pub async fn run(
             .await
         }
         Mode::Realtime => {
-            realtime(
+            realtime::run(
                 &sc,
                 &mut io,
                 &mut controls,
@@ -375,341 +376,6 @@ struct Outage {
     since: std::time::Instant,
     end_step: Option<u64>,
     seconds: Option<f64>,
-}
-
-#[allow(clippy::too_many_arguments)]
-async fn lockstep(
-    sc: &Scenario,
-    io: &mut PlantIo<'_>,
-    controls: &mut Controls,
-    merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
-    live: &mut PlantLive<'_>,
-    stats_path: Option<PathBuf>,
-    progress: Option<&std::path::Path>,
-    checkpoint: Option<&Checkpointing>,
-) -> Result<(), String> {
-    use mas_msgs::timing::OnAbsent;
-    let timing = &sc.timing;
-    let nf = sc.followers();
-    let last = timing.steps();
-    let every = timing.clock_every();
-    let waits = timing.waits_for_absent();
-    let mut x: Vec<f64> = sc.x0.iter().flatten().copied().collect();
-    let mut u = vec![0.0; nf];
-    let mut misses = vec![0u64; nf];
-    let mut first = 0u64;
-    if let Some(c) = checkpoint.filter(|c| c.resume) {
-        let cp = Checkpoint::read(&c.path, sc)?;
-        tracing::warn!(
-            step = cp.step,
-            "resuming the run from the checkpoint {}",
-            c.path.display()
-        );
-        first = cp.step;
-        x = cp.x;
-        controls.held = cp.held;
-        misses = cp.deadline_misses;
-        if cp.disturbance.as_slice() != live.model.disturbance_amplitudes() {
-            live.model.set_disturbance_amplitudes(&cp.disturbance);
-        }
-        for j in 0..nf {
-            controls.bufs[j].advance_to(first);
-        }
-    }
-    let mut alive: Vec<Liveness> = (0..nf)
-        .map(|_| {
-            if waits {
-                Liveness::always_waited(timing.absent_after)
-            } else {
-                Liveness::new(timing.absent_after)
-            }
-        })
-        .collect();
-    let mut outages: Vec<Outage> = Vec::new();
-    let came_back = |outages: &mut Vec<Outage>, j: usize, k: u64| {
-        if let Some(o) = outages
-            .iter_mut()
-            .rev()
-            .find(|o| o.follower == j && o.end_step.is_none())
-        {
-            o.end_step = Some(k);
-            o.seconds = Some(o.since.elapsed().as_secs_f64());
-        }
-    };
-    let went_absent = |outages: &mut Vec<Outage>, j: usize, k: u64| {
-        outages.push(Outage {
-            follower: j,
-            step: k,
-            since: std::time::Instant::now(),
-            end_step: None,
-            seconds: None,
-        });
-        tracing::warn!(
-            step = k,
-            follower = j + 1,
-            misses_in_row = timing.absent_after,
-            "follower absent: {}",
-            match timing.on_absent {
-                OnAbsent::Wait => "simulated time stops until it is back",
-                OnAbsent::Hold => "not waiting for it, its last control held until it is back",
-                OnAbsent::Zero => "not waiting for it, u = 0 until it is back",
-            }
-        );
-    };
-    let mut stats = StepStats::new(vec!["step", "meas_pub_ns", "controls_done_ns"], last);
-    for k in first..=last {
-        live.refresh();
-        check(sc, k, &x)?;
-        if let Some(c) = checkpoint {
-            Checkpoint {
-                step: k,
-                x: x.clone(),
-                held: controls.held.clone(),
-                disturbance: live.model.disturbance_amplitudes().to_vec(),
-                deadline_misses: misses.clone(),
-            }
-            .write(&c.path)?;
-        }
-        io.publish(sc, k, &x, k % every == 0 || k == last || k == first)?;
-        if let Some(p) = progress {
-            if k % every == 0 || k == last {
-                write_progress(p, k);
-            }
-        }
-        let published = wall_ns();
-        let began = Instant::now();
-        let mut deadline = began + timing.deadline();
-        // absent followers are not waited for (unless on_absent = "wait"), but what they send is
-        // taken
-        while !(0..nf).all(|j| !alive[j].wait_for() || controls.bufs[j].is_ready(k)) {
-            match timeout_at(deadline, merged.next()).await {
-                Ok(Some(item)) => {
-                    if let Some(j) = controls.receive(item, &mut alive, k) {
-                        came_back(&mut outages, j, k);
-                    }
-                }
-                Ok(None) => return Err("all control subscriptions closed".into()),
-                Err(_) if !waits => break,
-                Err(_) => {
-                    // on_absent = "wait": a deadline without the control counts a miss; time
-                    // stands still until it comes or the absent time-out ends the run
-                    let late: Vec<usize> = (0..nf).filter(|&j| !controls.bufs[j].is_ready(k)).collect();
-                    for &j in &late {
-                        misses[j] += 1;
-                        if alive[j].missed() == Change::WentAbsent {
-                            went_absent(&mut outages, j, k);
-                        } else if !alive[j].is_absent() {
-                            tracing::warn!(step = k, follower = j + 1, "deadline: no control yet, waiting");
-                        }
-                    }
-                    // a restarted follower (or the neighbours it needs) missed this step's
-                    // messages: say the step again (who has answered it answers again)
-                    io.publish(sc, k, &x, true)?;
-                    if began.elapsed() >= timing.absent_timeout() {
-                        let who: Vec<String> = late.iter().map(|j| topics::follower_node(*j as u32 + 1)).collect();
-                        return Err(format!(
-                            "no control from {} for step {k} within timing.absent_timeout_s = {} s \
-                             (timing.on_absent = \"wait\"): giving up",
-                            who.join(", "),
-                            timing.absent_timeout_s
-                        ));
-                    }
-                    deadline += timing.deadline();
-                }
-            }
-        }
-        // what has already arrived from anyone (absent ones included), without waiting
-        while let Some(Some(item)) = merged.next().now_or_never() {
-            if let Some(j) = controls.receive(item, &mut alive, k) {
-                came_back(&mut outages, j, k);
-            }
-        }
-        for j in 0..nf {
-            match controls.bufs[j].take(k) {
-                Some(v) => {
-                    u[j] = v;
-                    controls.held[j] = v;
-                }
-                None => {
-                    misses[j] += 1;
-                    let was_absent = alive[j].is_absent();
-                    if alive[j].missed() == Change::WentAbsent {
-                        went_absent(&mut outages, j, k);
-                    }
-                    // hold through single misses; an absent follower's actuator is released under
-                    // on_absent = "zero"
-                    u[j] = if alive[j].is_absent() && timing.on_absent == OnAbsent::Zero {
-                        0.0
-                    } else {
-                        controls.held[j]
-                    };
-                    if !was_absent {
-                        tracing::warn!(step = k, follower = j + 1, u = u[j], "deadline: no control");
-                    }
-                }
-            }
-            controls.bufs[j].advance_to(k + 1);
-        }
-        stats.push(&[k as i64, published, wall_ns()]);
-        if k == last {
-            break;
-        }
-        live.model.rk4_step_all(timing.t(k), timing.dt, &mut x, &u);
-    }
-    let counts: Vec<u32> = alive.iter().map(|l| l.outages).collect();
-    tracing::info!(steps = last + 1, deadline_misses = ?misses, outages = ?counts, on_absent = timing.on_absent.as_str(), "plant done");
-    let outages: Vec<serde_json::Value> = outages
-        .iter()
-        .map(|o| {
-            serde_json::json!({
-                "follower": o.follower + 1,
-                "from_step": o.step,
-                "back_at_step": o.end_step,
-                "seconds": o.seconds.unwrap_or_else(|| o.since.elapsed().as_secs_f64()),
-            })
-        })
-        .collect();
-    mas_msgs::report::append(
-        topics::PLANT_NODE.trim_start_matches('/'),
-        &serde_json::json!({
-            "on_absent": timing.on_absent.as_str(),
-            "resumed_from_step": checkpoint.filter(|c| c.resume).map(|_| first),
-            "deadline_misses": misses,
-            "outages": outages,
-            "publish": io.outlet.to_json(),
-        }),
-    );
-    stats.write_to(stats_path.as_deref())
-}
-
-async fn realtime(
-    sc: &Scenario,
-    io: &mut PlantIo<'_>,
-    controls: &mut Controls,
-    merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
-    live: &mut PlantLive<'_>,
-    stats_path: Option<PathBuf>,
-    progress: Option<&std::path::Path>,
-) -> Result<(), String> {
-    let timing = &sc.timing;
-    let nf = sc.followers();
-    let last = timing.steps();
-    let mut x: Vec<f64> = sc.x0.iter().flatten().copied().collect();
-    let mut newest = vec![None; nf];
-    let mut published_at = vec![0i64; last as usize + 1];
-    let mut latencies: Vec<i64> = Vec::with_capacity(nf * (last as usize + 1));
-    let mut lateness: Vec<i64> = Vec::with_capacity(last as usize + 1);
-    check(sc, 0, &x)?;
-    io.publish(sc, 0, &x, true)?;
-    published_at[0] = wall_ns();
-    // The clock starts once every follower has answered step 0: started at once, the plant would
-    // run open loop for however long the first samples take (tens of ms on a loaded machine),
-    // and the paper's law, with |u| ~ 1e3-1e4 in its first 0.1 s, does not survive a lag that long.
-    // Best effort may lose a measurement: it goes out again, every 20 ms, to whoever has not answered.
-    let answered_by = std::time::Instant::now() + timing.absent_timeout();
-    let mut again = tokio::time::interval(Duration::from_millis(20));
-    again.tick().await;
-    while newest.iter().any(Option::is_none) {
-        tokio::select! {
-            item = merged.next() => match item {
-                Some((j, Ok((c, _)))) => {
-                    if controls.offer_latest(j, c, &mut newest) == Some(0) {
-                        latencies.push(wall_ns() - published_at[0]);
-                    }
-                }
-                Some((j, Err(err))) => controls
-                    .rejections
-                    .reject_other(&topics::follower_control(j as u32 + 1), &format!("undecodable sample: {err:?}")),
-                None => return Err("all control subscriptions closed".into()),
-            },
-            _ = again.tick() => {
-                if std::time::Instant::now() > answered_by {
-                    let silent: Vec<String> = (0..nf).filter(|&j| newest[j].is_none()).map(|j| format!("follower {}", j + 1)).collect();
-                    return Err(format!(
-                        "real time: no control of step 0 from {} within timing.absent_timeout_s = {} s",
-                        silent.join(", "),
-                        timing.absent_timeout().as_secs_f64()
-                    ));
-                }
-                for j in (0..nf).filter(|&j| newest[j].is_none()) {
-                    io.measure(sc, j, 0, &x)?;
-                }
-            }
-        }
-    }
-    let mut ticker = tokio::time::interval(Duration::from_secs_f64(timing.dt));
-    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
-    ticker.tick().await;
-    let start = std::time::Instant::now();
-    let mut k = 0u64;
-    while k < last {
-        tokio::select! {
-            biased;
-            item = merged.next() => match item {
-                Some((j, Ok((c, _)))) => {
-                    if let Some(s) = controls.offer_latest(j, c, &mut newest) {
-                        if let Some(p) = published_at.get(s as usize).filter(|p| **p > 0) {
-                            latencies.push(wall_ns() - p);
-                        }
-                    }
-                }
-                Some((j, Err(err))) => controls
-                    .rejections
-                    .reject_other(&topics::follower_control(j as u32 + 1), &format!("undecodable sample: {err:?}")),
-                None => return Err("all control subscriptions closed".into()),
-            },
-            tick = ticker.tick() => {
-                lateness.push(tick.elapsed().as_nanos() as i64);
-                // x(t_{k}) -> x(t_{k+1}) with the newest u_j held over the interval
-                live.refresh();
-                live.model.rk4_step_all(timing.t(k), timing.dt, &mut x, &controls.held);
-                k += 1;
-                check(sc, k, &x)?;
-                io.publish(sc, k, &x, true)?;
-                published_at[k as usize] = wall_ns();
-                if let Some(p) = progress.filter(|_| k.is_multiple_of(timing.clock_every()) || k == last) {
-                    write_progress(p, k);
-                }
-            }
-        }
-    }
-    let wall = start.elapsed().as_secs_f64();
-    let rate = last as f64 / wall;
-    mas_msgs::report::append(
-        topics::PLANT_NODE.trim_start_matches('/'),
-        &serde_json::json!({"publish": io.outlet.to_json()}),
-    );
-    let p = percentiles_us(&mut latencies);
-    let late = percentiles_us(&mut lateness);
-    tracing::info!(
-        steps = last + 1,
-        achieved_rate_hz = rate,
-        target_rate_hz = 1.0 / timing.dt,
-        "plant done (real time); measurement-to-control latency p50/p90/p99/max [us] = {p:?}; tick lateness {late:?}"
-    );
-    if let Some(path) = stats_path {
-        let mut s = StepStats::new(vec!["meas_to_control_ns"], latencies.len() as u64);
-        for l in &latencies {
-            s.push(&[*l]);
-        }
-        s.write_to(Some(&path))?;
-        let pj =
-            |p: Option<[f64; 4]>| p.map(|p| serde_json::json!({"p50": p[0], "p90": p[1], "p99": p[2], "max": p[3]}));
-        let summary = serde_json::json!({
-            "steps": last + 1,
-            "wall_s": wall,
-            "achieved_rate_hz": rate,
-            "target_rate_hz": 1.0 / timing.dt,
-            "meas_to_control_us": pj(p),
-            "tick_lateness_us": pj(late),
-            "controls_received": latencies.len(),
-            "controls_expected": nf as u64 * (last + 1),
-        });
-        let jpath = path.with_extension("json");
-        std::fs::write(&jpath, summary.to_string() + "\n")
-            .map_err(|e| format!("cannot write {}: {e}", jpath.display()))?;
-    }
-    Ok(())
 }
 
 #[cfg(test)]
