@@ -6,7 +6,6 @@
 use crate::control::links::{Arrival, InLinks, Resolved};
 use crate::node::params::LinkPolicy;
 use crate::node::{wall_ns, StepStats};
-use crate::scenario::Scenario;
 use futures::stream::StreamExt;
 use futures::FutureExt;
 use mas_msgs::lockstep::Change;
@@ -89,16 +88,7 @@ pub(super) async fn run(
     f: &mut Follower<'_, '_>,
     checkpoint: Option<&crate::node::Checkpointing>,
 ) -> Result<(), String> {
-    let Follower {
-        sc,
-        ctrl,
-        inbox,
-        merged,
-        p,
-        live,
-        stats_path,
-    } = f;
-    let sc: &Scenario = sc;
+    let (sc, ctrl, inbox, merged, p, live, stats_path) = f.parts();
     let timing = &sc.timing;
     let n = sc.n;
     let last = timing.steps();
@@ -315,5 +305,5 @@ pub(super) async fn run(
         }
     }
     tracing::info!(steps = steps_done, deadline_misses = misses, "follower done");
-    stats.write_to(stats_path.as_deref())
+    stats.write_to(stats_path)
 }

@@ -196,10 +196,38 @@ struct Follower<'s, 'n> {
     sc: &'s Scenario,
     ctrl: FollowerController,
     inbox: Inbox,
-    merged: futures::stream::SelectAll<futures::stream::BoxStream<'n, Item>>,
+    merged: Merged<'n>,
     p: Publishers<'n>,
     live: Live<'n>,
     stats_path: Option<PathBuf>,
+}
+
+type Merged<'n> = futures::stream::SelectAll<futures::stream::BoxStream<'n, Item>>;
+
+impl<'s, 'n> Follower<'s, 'n> {
+    /// Its parts, borrowed apart, for a loop.
+    #[allow(clippy::type_complexity)]
+    fn parts(
+        &mut self,
+    ) -> (
+        &'s Scenario,
+        &mut FollowerController,
+        &mut Inbox,
+        &mut Merged<'n>,
+        &mut Publishers<'n>,
+        &mut Live<'n>,
+        Option<&std::path::Path>,
+    ) {
+        (
+            self.sc,
+            &mut self.ctrl,
+            &mut self.inbox,
+            &mut self.merged,
+            &mut self.p,
+            &mut self.live,
+            self.stats_path.as_deref(),
+        )
+    }
 }
 
 /// Link faults in force: sources to ignore and the policy for missing or ignored links.

@@ -5,7 +5,6 @@
 use crate::control::faults::{Fate, FaultPlan};
 use crate::control::links::{Arrival, InLinks, Resolved};
 use crate::node::{latency_ns, wall_ns, StepStats};
-use crate::scenario::Scenario;
 use futures::stream::StreamExt;
 use futures::FutureExt;
 use mas_msgs::ControllerState;
@@ -55,16 +54,7 @@ fn realtime_links(
 
 /// Runs the real-time loop until the plant stops.
 pub(super) async fn run(f: &mut Follower<'_, '_>) -> Result<(), String> {
-    let Follower {
-        sc,
-        ctrl,
-        inbox,
-        merged,
-        p,
-        live,
-        stats_path,
-    } = f;
-    let sc: &Scenario = sc;
+    let (sc, ctrl, inbox, merged, p, live, stats_path) = f.parts();
     let timing = &sc.timing;
     let n = sc.n;
     let last = timing.steps();
@@ -162,5 +152,5 @@ pub(super) async fn run(f: &mut Follower<'_, '_>) -> Result<(), String> {
         }
     }
     tracing::info!(last_step = ?prev, "follower done (real time)");
-    stats.write_to(stats_path.as_deref())
+    stats.write_to(stats_path)
 }
