@@ -97,9 +97,13 @@ impl Bag {
 
 /// Writes rows to trajectories.csv in step order as they complete, or once the run is
 /// `horizon` measurement steps past them (a part that late is not coming: its cells stay
-/// empty), so a dead follower does not hold the file back.
+/// empty), so a dead follower does not hold the file back. A part that still comes after its
+/// row was written is kept: [`CsvStream::finish`] then writes the file anew from the record.
 pub struct CsvStream {
     w: std::io::BufWriter<std::fs::File>,
+    path: PathBuf,
+    /// Whether a row was written before all its parts came.
+    wrote_incomplete: bool,
     next: u64,
     buf: ryu::Buffer,
     pub horizon: u64,
@@ -112,6 +116,8 @@ impl CsvStream {
         w.flush()?;
         Ok(CsvStream {
             w,
+            path: path.to_path_buf(),
+            wrote_incomplete: false,
             next: 0,
             buf: ryu::Buffer::new(),
             horizon: u64::MAX,
@@ -158,6 +164,9 @@ impl CsvStream {
         std::io::Seek::seek(&mut f, std::io::SeekFrom::End(0)).map_err(|e| format!("cannot append to {shown}: {e}"))?;
         Ok(CsvStream {
             w: std::io::BufWriter::with_capacity(1 << 16, f),
+            path: path.to_path_buf(),
+            // rows put back may lack parts that the resumed record still receives
+            wrote_incomplete: true,
             next,
             buf: ryu::Buffer::new(),
             horizon: u64::MAX,
@@ -189,6 +198,7 @@ impl CsvStream {
         let horizon = self.horizon;
         let behind = |k: u64| newest.is_some_and(|s| s >= k.saturating_add(horizon));
         while self.next <= a.last() && (a.complete(self.next) || behind(self.next)) {
+            self.wrote_incomplete |= !a.complete(self.next);
             let row = a.row(self.next).to_vec();
             self.write_row(&row)?;
             self.next += 1;
@@ -200,13 +210,25 @@ impl CsvStream {
     }
 
     /// Writes the rest, incomplete rows included (missing cells empty).
+    /// Writes the remaining rows. If a row went out before all its parts came, the file is
+    /// written anew from the record (write + rename), so a part that came late is in it too.
     pub fn finish(mut self, a: &Assembler) -> std::io::Result<()> {
         while self.next <= a.last() {
             let row = a.row(self.next).to_vec();
             self.write_row(&row)?;
             self.next += 1;
         }
-        self.w.flush()
+        self.w.flush()?;
+        if !self.wrote_incomplete {
+            return Ok(());
+        }
+        let tmp = self.path.with_extension("csv.tmp");
+        let mut again = CsvStream::create(&tmp, &a.columns)?;
+        for k in 0..=a.last() {
+            again.write_row(a.row(k))?;
+        }
+        again.w.flush()?;
+        std::fs::rename(&tmp, &self.path)
     }
 }
 
@@ -476,6 +498,45 @@ mod tests {
             dropped_links: if step == 1 { vec![2] } else { vec![] },
             deadline_misses: step,
         }
+    }
+
+    #[test]
+    fn a_part_that_comes_after_its_row_was_written_is_in_the_file() {
+        // follower 3's controller state of step 1 comes after the horizon wrote row 1 without it
+        let s = sc();
+        let mut a = Assembler::new(&s);
+        for k in 0..=3 {
+            a.offer_leader(st(k, 0, vec![0.0, 0.0]));
+            for j in 0..4 {
+                a.offer_measurement(j, st(k, j as u32 + 1, vec![1.0, 2.0]));
+                if (j, k) != (2, 1) {
+                    a.offer_controller_state(j, cs(k, j as u32 + 1));
+                }
+            }
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.csv");
+        let mut w = CsvStream::create(&p, &a.columns).unwrap();
+        w.horizon = 1;
+        w.advance(&a, Some(3)).unwrap();
+        assert_eq!(w.written(), 4, "every row out, row 1 without the part");
+        assert!(std::fs::read_to_string(&p)
+            .unwrap()
+            .lines()
+            .nth(2)
+            .unwrap()
+            .contains(",,"));
+        assert!(a.offer_controller_state(2, cs(1, 3)), "late, still accepted");
+        w.finish(&a).unwrap();
+        let text = std::fs::read_to_string(&p).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 5);
+        assert!(
+            lines.iter().all(|l| !l.contains(",,")),
+            "every part in the file: {}",
+            lines[2]
+        );
+        assert!(!p.with_extension("csv.tmp").exists());
     }
 
     #[test]
