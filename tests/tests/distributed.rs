@@ -89,8 +89,10 @@ fn a_real_time_run_tracks() {
         run.stderr
     );
     for f in s["followers"].as_array().unwrap() {
-        assert_eq!(f["settled_within_T"], true, "{f}");
-        assert!(f["max_abs_z1_after_T"].as_f64().unwrap() < 16.0 / 121.0, "{f}");
+        // on a loaded machine, lost samples and late steps are what differ from the paper's run
+        let why = &s["distributed"];
+        assert_eq!(f["settled_within_T"], true, "{f}\n{why}");
+        assert!(f["max_abs_z1_after_T"].as_f64().unwrap() < 16.0 / 121.0, "{f}\n{why}");
     }
 }
 

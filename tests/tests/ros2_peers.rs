@@ -490,21 +490,26 @@ fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it()
     let mut run = launch_bg(
         &scenario("paper.toml"),
         &out,
-        // 40 s of wall time: each drop_link.sh call (setup.sh and an rclpy node that has to
-        // discover the run) took up to 14 s on two loaded cores
-        &["--set", "timing.mode=\"realtime\"", "--set", "timing.t_end=40"],
+        // 60 s of wall time: each drop_link.sh call (setup.sh and two rclpy nodes that have to
+        // discover the run) took up to 14 s on two loaded cores, and the restore must come
+        // early enough to see y_2 live again
+        &["--set", "timing.mode=\"realtime\"", "--set", "timing.t_end=60"],
         d,
     );
     wait_for_step(&mut run, &out, 2000, Duration::from_secs(60));
     let drop_link = |args: &[&str]| drop_link(d, args);
+    let call = std::time::Instant::now();
     drop_link(&["2", "3"]);
+    let drop_took = call.elapsed().as_secs_f64();
     let dropped = std::fs::read_to_string(out.join("run/step"))
         .unwrap()
         .trim()
         .parse::<usize>()
         .unwrap();
     std::thread::sleep(Duration::from_secs(2));
+    let call = std::time::Instant::now();
     drop_link(&["2", "3", "--restore"]);
+    let restore_took = call.elapsed().as_secs_f64();
     let restored = std::fs::read_to_string(out.join("run/step"))
         .unwrap()
         .trim()
@@ -548,11 +553,22 @@ fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it()
         "y_2 itself moved while it was frozen"
     );
     assert!(b <= restored + 200, "frozen until {b}, restored at about {restored}");
-    // live again: the value used moves with y_2 after the restore
-    let after: Vec<f64> = used[b + 200..].iter().flatten().copied().collect();
+    // live again: the value used moves with y_2 after the restore (a held link would give no
+    // change at all; a step whose neighbour sample was lost repeats the last value)
+    let after: Vec<f64> = used[(b + 200).min(used.len())..].iter().flatten().copied().collect();
     assert!(
-        after.windows(2).filter(|w| w[0] != w[1]).count() > after.len() / 2,
-        "y_2 live again"
+        after.len() >= 1000,
+        "only {} steps recorded after the restore: restored at about step {restored} of {} \
+         (drop_link.sh took {drop_took:.1} s to drop, {restore_took:.1} s to restore)",
+        after.len(),
+        rows.len()
+    );
+    let moving = after.windows(2).filter(|w| w[0] != w[1]).count();
+    assert!(
+        moving > after.len() / 4,
+        "y_2 not live again: it moved in {moving} of {} steps after the restore at about step \
+         {restored} (frozen {a}..{b})",
+        after.len()
     );
 }
 
