@@ -6,8 +6,9 @@
 
 use crate::Trajectory;
 use futures::StreamExt;
-use mas_msgs::discovery::{wait_for_matches, Requirement};
-use mas_msgs::node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings};
+use mas_msgs::discovery::Requirement;
+use mas_msgs::node::NodeSettings;
+use mas_msgs::runtime::NodeRuntime;
 use mas_msgs::timing::{Mode, TimingSpec};
 use mas_msgs::{qos, topics, AgentState, Clock, Time};
 use serde::Deserialize;
@@ -87,19 +88,11 @@ pub fn clock_check(s: u64, prev: u64, started: bool, last: u64, max_jump: u64) -
 
 /// Runs the leader node until the run ends.
 pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
-    let ctx = mas_msgs::domain::context_from_env().map_err(|e| e.to_string())?;
-    let mut node = create_node(
-        &ctx,
-        &NodeSettings::new(node_name).parameter_services(true).use_sim_time(true),
-    )
-    .map_err(|e| e.to_string())?;
+    let mut rt = NodeRuntime::create(&NodeSettings::new(node_name).parameter_services(true).use_sim_time(true))?;
     let timing = &view.timing;
     let profile = timing.qos_kind().profile(timing.depth);
-    let publisher =
-        create_publisher::<AgentState>(&ctx, &mut node, topics::LEADER_STATE, &profile).map_err(|e| e.to_string())?;
-    let clock =
-        create_subscription::<Clock>(&ctx, &mut node, topics::CLOCK, &qos::clock()).map_err(|e| e.to_string())?;
-    let spinner = spawn_spinner(&mut node).map_err(|e| e.to_string())?;
+    let publisher = rt.publisher::<AgentState>(topics::LEADER_STATE, &profile)?;
+    let clock = rt.subscription::<Clock>(topics::CLOCK, &qos::clock())?;
     let listeners: Vec<String> = view
         .graph
         .leader
@@ -109,16 +102,14 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
         .map(|(j, _)| topics::follower_node(j as u32 + 1))
         .chain([topics::RECORDER_NODE.to_string()])
         .collect();
-    wait_for_matches(
-        &node,
+    rt.discover(
         &[
             Requirement::new(&publisher, topics::LEADER_STATE, view.listeners() + 1).peers(listeners),
             Requirement::new(&clock, topics::CLOCK, 1).peers([topics::PLANT_NODE]),
         ],
         timing.discovery_timeout(),
     )
-    .await
-    .map_err(|e| e.to_string())?;
+    .await?;
     tracing::info!(steps = timing.steps(), mode = ?timing.mode, "leader discovered its peers");
     let n = view.order();
     let last = timing.steps();
@@ -223,12 +214,8 @@ pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
         tracing::warn!(rejected = rejections.total(), counts = ?rejections.counts(), "messages rejected during the run");
     }
     tracing::info!(published = next, "leader done");
-    drop(clock);
-    drop(publisher);
-    spinner
-        .shutdown(node, Duration::from_secs(2))
-        .await
-        .map_err(|e| e.to_string())
+    // (no linger: the leader kept a window ahead of the clock, which reached the last step)
+    rt.shutdown(Duration::ZERO, (clock, publisher)).await
 }
 
 #[cfg(test)]

@@ -12,24 +12,22 @@
 //! - [`domain`]: `ROS_DOMAIN_ID`, discovery range, `Context` creation.
 //! - [`node`]: node creation, spinner task, typed publishers/subscriptions.
 //! - [`discovery`]: wait for matched endpoints with an explanatory timeout.
+//! - [`runtime`]: the node skeleton: start-up, discovery wait, receiving with a deadline,
+//!   shutdown.
 //!
-//! Typical node start-up:
+//! Typical node start-up ([`runtime::NodeRuntime`], the skeleton of every node):
 //!
 //! ```no_run
-//! # async fn run() -> Result<(), Box<dyn std::error::Error>> {
-//! use mas_msgs::{discovery, domain, msg::AgentState, node, qos, topics};
-//! let ctx = domain::context_from_env()?;
-//! let mut n = node::create_node(&ctx, &node::NodeSettings::new("/follower_1"))?;
-//! let sub = node::create_subscription::<AgentState>(
-//!     &ctx, &mut n, topics::LEADER_STATE, &qos::lockstep(qos::LOCKSTEP_DEFAULT_DEPTH))?;
-//! let spinner = node::spawn_spinner(&mut n)?;
-//! discovery::wait_for_matches(
-//!     &n,
-//!     &[discovery::Requirement::new(&sub, topics::LEADER_STATE, 1).peers(["/plant"])],
+//! # async fn run() -> Result<(), String> {
+//! use mas_msgs::{discovery::Requirement, msg::AgentState, node::NodeSettings, qos, runtime, topics};
+//! let mut rt = runtime::NodeRuntime::create(&NodeSettings::new("/follower_1"))?;
+//! let sub = rt.subscription::<AgentState>(topics::LEADER_STATE, &qos::lockstep(qos::LOCKSTEP_DEFAULT_DEPTH))?;
+//! rt.discover(
+//!     &[Requirement::new(&sub, topics::LEADER_STATE, 1).peers(["/plant"])],
 //!     std::time::Duration::from_secs(10),
 //! ).await?;
-//! let (msg, _info) = sub.async_take().await?;
-//! # drop(msg); drop(sub); spinner.shutdown(n, std::time::Duration::from_secs(1)).await?;
+//! let (msg, _info) = sub.async_take().await.map_err(|e| format!("{e:?}"))?;
+//! # drop(msg); rt.shutdown(runtime::LINGER, sub).await?;
 //! # Ok(()) }
 //! ```
 
@@ -43,6 +41,7 @@ pub mod publish;
 pub mod qos;
 pub mod report;
 pub mod rosargs;
+pub mod runtime;
 pub mod settle;
 pub mod timing;
 pub mod topics;

@@ -22,13 +22,8 @@ struct Args {
     /// Write per-step event times (CSV, wall-clock ns) here.
     #[arg(long, value_name = "FILE")]
     stats: Option<PathBuf>,
-    /// Checkpoint the controller's state here after every step (atomically), so that a
-    /// restarted follower goes on with the same computation (lockstep).
-    #[arg(long, value_name = "FILE")]
-    checkpoint: Option<PathBuf>,
-    /// Start from the checkpoint (`--checkpoint`): a restarted follower.
-    #[arg(long, requires = "checkpoint")]
-    resume: bool,
+    #[command(flatten)]
+    checkpoint: node::CheckpointArgs,
 }
 
 fn main() -> ExitCode {
@@ -53,10 +48,7 @@ fn main() -> ExitCode {
             sc,
             args.index as usize - 1,
             args.stats,
-            args.checkpoint.map(|path| node::Checkpointing {
-                path,
-                resume: args.resume,
-            }),
+            args.checkpoint.checkpointing(),
             ros,
         ),
     )

@@ -24,13 +24,8 @@ struct Args {
     /// scripts that act at a sim time (e.g. `launch_scripts/fault_study.sh`).
     #[arg(long, value_name = "FILE")]
     progress: Option<PathBuf>,
-    /// Checkpoint the plant's state here before every step (atomically), so that a restarted
-    /// plant can resume (lockstep).
-    #[arg(long, value_name = "FILE")]
-    checkpoint: Option<PathBuf>,
-    /// Start from the checkpoint (`--checkpoint`) instead of step 0: a restarted plant.
-    #[arg(long, requires = "checkpoint")]
-    resume: bool,
+    #[command(flatten)]
+    checkpoint: node::CheckpointArgs,
 }
 
 fn main() -> ExitCode {
@@ -41,12 +36,8 @@ fn main() -> ExitCode {
         Ok(sc) => sc,
         Err(code) => return code,
     };
-    let checkpoint = args.checkpoint.map(|path| node::plant::Checkpointing {
-        path,
-        resume: args.resume,
-    });
     node::block_on(
         "plant",
-        node::plant::run(sc, args.stats, args.progress, checkpoint, ros),
+        node::plant::run(sc, args.stats, args.progress, args.checkpoint.checkpointing(), ros),
     )
 }

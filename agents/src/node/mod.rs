@@ -1,5 +1,6 @@
 //! The node runtime: thin loops around the pure core, over DDS (ros2-client / RustDDS).
-//! Every binary (follower, plant, recorder) runs one node in one current-thread tokio runtime.
+//! Every binary (follower, plant, recorder) runs one node in one current-thread tokio runtime,
+//! on the node skeleton [`mas_msgs::runtime::NodeRuntime`] (the leader's too).
 //!
 //! Layer: the top of the library; imports every layer below (`report`, `record`, `scenario`,
 //! `control`, `plant`, `bounds`) and `mas_msgs`.
@@ -12,7 +13,7 @@ pub mod recorder;
 use crate::scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::{SystemTime, UNIX_EPOCH};
 
 /// Loads the scenario a node was given; prints the error and returns exit status 2 otherwise.
 pub fn load_scenario(path: &Path) -> Result<Scenario, ExitCode> {
@@ -90,16 +91,31 @@ impl StepStats {
     }
 }
 
-/// How long a node keeps its DDS participant after its last publication, so reliable readers
-/// (the recorder, rclpy tools, bags) can still get a retransmission of the final samples.
-pub const LINGER: Duration = Duration::from_millis(1500);
-
 /// Where a node checkpoints its state each step, and whether it starts from the checkpoint
 /// there (a restarted node: `--checkpoint FILE --resume`).
 #[derive(Debug, Clone)]
 pub struct Checkpointing {
     pub path: PathBuf,
     pub resume: bool,
+}
+
+/// The command-line flags of a node that checkpoints (follower, plant).
+#[derive(Debug, Clone, clap::Args)]
+pub struct CheckpointArgs {
+    /// Checkpoint this node's state here at every step (atomically), so that a restarted node
+    /// goes on with the same computation (lockstep).
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// Start from the checkpoint (`--checkpoint`): a restarted node.
+    #[arg(long, requires = "checkpoint")]
+    pub resume: bool,
+}
+
+impl CheckpointArgs {
+    pub fn checkpointing(self) -> Option<Checkpointing> {
+        let resume = self.resume;
+        self.checkpoint.map(|path| Checkpointing { path, resume })
+    }
 }
 
 /// Replaces `path` with `value` as JSON atomically (write, then rename): a reader never sees

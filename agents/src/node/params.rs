@@ -4,8 +4,9 @@
 use crate::scenario::{NuFraction, Scenario};
 use mas_msgs::node::{create_node_with_options, NodeSettings};
 use mas_msgs::rosargs::RosArgs;
+use mas_msgs::runtime::NodeRuntime;
 use mas_msgs::topics::node_name;
-use ros2_client::{Context, Node, ParameterValue};
+use ros2_client::{Node, ParameterValue};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
@@ -111,15 +112,15 @@ pub fn check_plant_param(sc: &Scenario, name: &str, v: &ParameterValue) -> Resul
 }
 
 /// A node with parameter services, the given parameters declared (command-line values applied
-/// and checked first), a validator, and a change counter the node's loop polls.
+/// and checked first) and a validator, on this process's DDS context; and the watcher its loop
+/// polls for parameters set while it runs.
 pub fn create_param_node(
-    ctx: &Context,
     fqn: &str,
     mut params: Vec<(String, ParameterValue)>,
     overrides: &[(String, ParameterValue)],
     use_sim_time: bool,
     check: impl Fn(&str, &ParameterValue) -> Result<(), String> + Send + Sync + Clone + 'static,
-) -> Result<(Node, Arc<AtomicU64>), String> {
+) -> Result<(NodeRuntime, ParamWatch), String> {
     for (name, v) in overrides {
         if name == "use_sim_time" {
             continue;
@@ -145,7 +146,8 @@ pub fn create_param_node(
             Ok(())
         }));
     let name = node_name(fqn).map_err(|e| e.to_string())?;
-    let node = create_node_with_options(ctx, name, options).map_err(|e| e.to_string())?;
+    let ctx = NodeRuntime::context()?;
+    let node = create_node_with_options(&ctx, name, options).map_err(|e| e.to_string())?;
     let sim = overrides
         .iter()
         .find(|(n, _)| n == "use_sim_time")
@@ -153,7 +155,26 @@ pub fn create_param_node(
         .unwrap_or(use_sim_time);
     node.set_parameter("use_sim_time", ParameterValue::Boolean(sim))
         .map_err(|e| format!("use_sim_time: {e}"))?;
-    Ok((node, generation))
+    Ok((NodeRuntime::new(ctx, node), ParamWatch { generation, seen: None }))
+}
+
+/// Whether any parameter of a node was set since its loop last looked (one atomic load).
+#[derive(Debug)]
+pub struct ParamWatch {
+    generation: Arc<AtomicU64>,
+    seen: Option<u64>,
+}
+
+impl ParamWatch {
+    /// True at the first call, then each time a parameter was set since the call before.
+    pub fn changed(&mut self) -> bool {
+        let g = self.generation.load(Ordering::SeqCst);
+        if self.seen == Some(g) {
+            return false;
+        }
+        self.seen = Some(g);
+        true
+    }
 }
 
 pub fn get_f64(node: &Node, name: &str) -> Option<f64> {
@@ -174,6 +195,20 @@ pub fn get_string(node: &Node, name: &str) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_watch_sees_the_first_look_and_each_set() {
+        let generation = Arc::new(AtomicU64::new(0));
+        let mut w = ParamWatch {
+            generation: generation.clone(),
+            seen: None,
+        };
+        assert!(w.changed(), "the first look reads the parameters");
+        assert!(!w.changed(), "nothing set since");
+        generation.fetch_add(2, Ordering::SeqCst);
+        assert!(w.changed(), "two sets since the last look");
+        assert!(!w.changed());
+    }
 
     #[test]
     fn names_and_checks() {

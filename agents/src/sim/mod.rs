@@ -55,30 +55,6 @@ impl Default for RunOptions<'_> {
     }
 }
 
-/// Step k (time t) of follower j (0-based): keeps the first divergence ([`Divergence::check`]),
-/// and the metrics observe z_{j,1} and u_j.
-#[inline]
-fn observe(
-    sc: &Scenario,
-    (k, t, j): (u64, f64, usize),
-    xj: &[f64],
-    s: &Signals,
-    divergence: &mut Option<Divergence>,
-    metrics: &mut Metrics,
-) {
-    if divergence.is_none() {
-        if let Some(reason) = Divergence::check(sc.divergence_bound, xj, s) {
-            *divergence = Some(Divergence {
-                agent: j + 1,
-                time_s: t,
-                step: k,
-                reason,
-            });
-        }
-    }
-    metrics.observe(k, j, s.z[0], s.u);
-}
-
 /// Runs a scenario in-process.
 pub fn run(sc: &Scenario, opts: &RunOptions) -> RunResult {
     match opts.integrator {
@@ -95,30 +71,81 @@ fn gather(neighbours: &[(usize, f64)], x: &[f64], n: usize, out: &mut [f64]) {
     }
 }
 
+/// What both integrators do with a step once its signals exist: the first divergence, the
+/// metrics, the recorded row, progress, and whether the run stops there.
 struct Recorder<'a> {
+    sc: &'a Scenario,
     every: u64,
     rows: Vec<f64>,
     row: Vec<f64>,
+    /// Whether the step under way is recorded.
+    record: bool,
     progress: Option<&'a (dyn Fn(u64) + Sync)>,
     progress_every: u64,
+    metrics: Metrics,
+    divergence: Option<Divergence>,
+    /// Steps computed: k + 1 for the last step k that did not diverge.
+    computed: u64,
 }
 
 impl<'a> Recorder<'a> {
-    fn new(sc: &Scenario, opts: &RunOptions<'a>, width: usize) -> Self {
+    fn new(sc: &'a Scenario, opts: &RunOptions<'a>, layout: RowLayout) -> Self {
+        let width = layout.width();
         let rows_expected = sc.steps.checked_div(opts.record_every).map_or(0, |r| r + 1);
         Recorder {
+            sc,
             every: opts.record_every,
             rows: Vec::with_capacity((rows_expected as usize).saturating_mul(width).min(1 << 28)),
             row: Vec::with_capacity(width),
+            record: false,
             progress: opts.progress,
             progress_every: (sc.steps / 200).max(1),
+            metrics: Metrics::new(sc.followers(), sc.law.nu, sc.t_pred(), sc.dt),
+            divergence: None,
+            computed: 0,
         }
     }
 
-    /// Keeps the row of step k (if recorded) and reports progress.
+    /// Starts step k at time t, with the leader's output y_0(t).
     #[inline]
-    fn commit(&mut self, k: u64, record: bool) {
-        if record {
+    fn begin(&mut self, k: u64, t: f64, y0: f64) {
+        self.record = self.every != 0 && k.is_multiple_of(self.every);
+        if self.record {
+            self.row.clear();
+            self.row.push(t);
+            self.row.push(y0);
+        }
+    }
+
+    /// Follower j's (0-based) part of step k at time t: keeps the first divergence
+    /// ([`Divergence::check`]), the metrics observe z_{j,1} and u_j, and it goes into the row.
+    #[inline]
+    fn follower(&mut self, (k, t, j): (u64, f64, usize), xj: &[f64], s: &Signals) {
+        if self.divergence.is_none() {
+            if let Some(reason) = Divergence::check(self.sc.divergence_bound, xj, s) {
+                self.divergence = Some(Divergence {
+                    agent: j + 1,
+                    time_s: t,
+                    step: k,
+                    reason,
+                });
+            }
+        }
+        self.metrics.observe(k, j, s.z[0], s.u);
+        if self.record {
+            RowLayout::push_follower(&mut self.row, xj, s);
+        }
+    }
+
+    /// Ends step k: keeps its row (if recorded), reports progress; whether the run stops here
+    /// (a divergence, or the last step).
+    #[inline]
+    fn end(&mut self, k: u64) -> bool {
+        if self.divergence.is_some() {
+            return true;
+        }
+        self.computed = k + 1;
+        if self.record {
             self.rows.extend_from_slice(&self.row);
         }
         if let Some(p) = self.progress {
@@ -126,19 +153,27 @@ impl<'a> Recorder<'a> {
                 p(k);
             }
         }
+        k == self.sc.steps
     }
 
-    #[inline]
-    fn wants(&self, k: u64) -> bool {
-        self.every != 0 && k.is_multiple_of(self.every)
+    fn finish(self, layout: RowLayout) -> RunResult {
+        let summary = self.metrics.summary(self.divergence.is_none());
+        RunResult {
+            layout,
+            columns: layout.names(),
+            rows: self.rows,
+            summary,
+            divergence: self.divergence,
+            steps_computed: self.computed,
+            dropped: Vec::new(),
+        }
     }
 }
 
 fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
     let (nf, n, dt) = (sc.followers(), sc.n, sc.dt);
     let layout = RowLayout::new(nf, n);
-    let mut rec = Recorder::new(sc, opts, layout.width());
-    let mut metrics = Metrics::new(nf, sc.law.nu, sc.t_pred(), dt);
+    let mut rec = Recorder::new(sc, opts, layout);
     let mut ctrls: Vec<FollowerController> = (0..nf)
         .map(|j| FollowerController::new(sc.controller_config(j)))
         .collect();
@@ -157,17 +192,10 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
     let mut u = vec![0.0; nf];
     let mut x0 = [0.0; MAX_ORDER];
     let mut x0_delayed = [0.0; MAX_ORDER];
-    let mut divergence = None;
-    let mut computed = 0;
     for k in 0..=sc.steps {
         let t = k as f64 * dt;
         sc.leader.state(t, &mut x0[..n.max(2)]);
-        let record = rec.wants(k);
-        if record {
-            rec.row.clear();
-            rec.row.push(t);
-            rec.row.push(x0[0]);
-        }
+        rec.begin(k, t, x0[0]);
         if faulted {
             hist.push_back(x.clone());
             if hist.len() > max_delay as usize + 1 {
@@ -210,18 +238,10 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
             }
             let xj = &x[j * n..j * n + n];
             let s = ctrls[j].step(&links[j].inputs(xj));
-            observe(sc, (k, t, j), xj, s, &mut divergence, &mut metrics);
+            rec.follower((k, t, j), xj, s);
             u[j] = s.u;
-            if record {
-                RowLayout::push_follower(&mut rec.row, xj, s);
-            }
         }
-        if divergence.is_some() {
-            break;
-        }
-        computed = k + 1;
-        rec.commit(k, record);
-        if k == sc.steps {
+        if rec.end(k) {
             break;
         }
         sc.plant.rk4_step_all(t, dt, &mut x, &u);
@@ -229,28 +249,9 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
             c.advance(dt);
         }
     }
-    let mut r = finish(layout, rec.rows, &metrics, divergence, computed);
+    let mut r = rec.finish(layout);
     r.dropped = dropped;
     r
-}
-
-fn finish(
-    layout: RowLayout,
-    rows: Vec<f64>,
-    metrics: &Metrics,
-    divergence: Option<Divergence>,
-    computed: u64,
-) -> RunResult {
-    let summary = metrics.summary(divergence.is_none());
-    RunResult {
-        layout,
-        columns: layout.names(),
-        rows,
-        summary,
-        divergence,
-        steps_computed: computed,
-        dropped: Vec::new(),
-    }
 }
 
 /// The closed loop as one ODE: per follower [x (n), zeta (n-1), chi_hat (n)].
@@ -328,8 +329,7 @@ impl<'a> ClosedLoop<'a> {
 fn run_coupled(sc: &Scenario, opts: &RunOptions) -> RunResult {
     let (nf, n, dt) = (sc.followers(), sc.n, sc.dt);
     let layout = RowLayout::new(nf, n);
-    let mut rec = Recorder::new(sc, opts, layout.width());
-    let mut metrics = Metrics::new(nf, sc.law.nu, sc.t_pred(), dt);
+    let mut rec = Recorder::new(sc, opts, layout);
     let mut cl = ClosedLoop::new(sc);
     let b = cl.block();
     let mut state = vec![0.0; nf * b];
@@ -346,31 +346,14 @@ fn run_coupled(sc: &Scenario, opts: &RunOptions) -> RunResult {
         vec![0.0; len],
         vec![0.0; len],
     );
-    let mut divergence = None;
-    let mut computed = 0;
     for k in 0..=sc.steps {
         let t = k as f64 * dt;
         cl.evaluate(t, &mut state, false);
-        let record = rec.wants(k);
-        if record {
-            rec.row.clear();
-            rec.row.push(t);
-            rec.row.push(sc.leader.output(t));
-        }
+        rec.begin(k, t, sc.leader.output(t));
         for j in 0..nf {
-            let s = &cl.signals[j];
-            let xj = &state[j * b..j * b + n];
-            observe(sc, (k, t, j), xj, s, &mut divergence, &mut metrics);
-            if record {
-                RowLayout::push_follower(&mut rec.row, xj, s);
-            }
+            rec.follower((k, t, j), &state[j * b..j * b + n], &cl.signals[j]);
         }
-        if divergence.is_some() {
-            break;
-        }
-        computed = k + 1;
-        rec.commit(k, record);
-        if k == sc.steps {
+        if rec.end(k) {
             break;
         }
         cl.deriv(t, &state, &mut k1);
@@ -390,5 +373,5 @@ fn run_coupled(sc: &Scenario, opts: &RunOptions) -> RunResult {
             state[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
     }
-    finish(layout, rec.rows, &metrics, divergence, computed)
+    rec.finish(layout)
 }

@@ -6,12 +6,11 @@
 use crate::control::links::{Arrival, InLinks, Resolved};
 use crate::node::params::LinkPolicy;
 use crate::node::{wall_ns, StepStats};
-use futures::stream::StreamExt;
-use futures::FutureExt;
 use mas_msgs::lockstep::Change;
+use mas_msgs::runtime::{drain_ready, next_before};
 use mas_msgs::{topics, AgentState, Control, ControllerState};
 use std::time::Duration;
-use tokio::time::{timeout_at, Instant};
+use tokio::time::Instant;
 
 use super::inbox::{dispatch, Inbox};
 use super::Follower;
@@ -148,8 +147,8 @@ pub(super) async fn run(
         let mut waited = Duration::ZERO;
         while inbox.newest_measurement().is_none_or(|s| s < want) {
             let deadline = Instant::now() + timing.deadline();
-            match timeout_at(deadline, merged.next()).await {
-                Ok(Some(item)) => {
+            match next_before(merged, deadline).await? {
+                Some(item) => {
                     dispatch(inbox, item, false);
                     if let Some(r) = inbox.meas_repeat.take() {
                         if Some(r) == computed {
@@ -157,8 +156,7 @@ pub(super) async fn run(
                         }
                     }
                 }
-                Ok(None) => return Err("all subscriptions closed".into()),
-                Err(_) => {
+                None => {
                     waited += timing.deadline();
                     if pos.is_some() {
                         misses += 1;
@@ -174,9 +172,9 @@ pub(super) async fn run(
                 }
             }
         }
-        while let Some(Some(item)) = merged.next().now_or_never() {
+        drain_ready(merged, |item| {
             dispatch(inbox, item, false);
-        }
+        });
         // measurement s exists only once the plant has finished step s-1, so the newest one is
         // where the run is; and one that waited longer than the deadline to reach us is of no use
         // (the plant has given up on that step): a stopped or starved follower skips its backlog
@@ -212,7 +210,7 @@ pub(super) async fn run(
                 // left far behind (stopped, starved): what arrives first is our own backlog; read
                 // it for a moment, then take the newest measurement
                 let until = Instant::now() + RESYNC;
-                while let Ok(Some(item)) = timeout_at(until, merged.next()).await {
+                while let Some(item) = next_before(merged, until).await? {
                     dispatch(inbox, item, false);
                 }
                 resynced = true;
@@ -250,13 +248,12 @@ pub(super) async fn run(
         let mut deadline = began + timing.deadline();
         let wants = inbox.wants(&sc.faults, p.agent, k_now, t, &live.links.dropped);
         while !inbox.inputs_ready(&wants) {
-            match timeout_at(deadline, merged.next()).await {
-                Ok(Some(item)) => {
+            match next_before(merged, deadline).await? {
+                Some(item) => {
                     dispatch(inbox, item, false);
                 }
-                Ok(None) => return Err("all subscriptions closed".into()),
-                Err(_) if !waits => break,
-                Err(_) => {
+                None if !waits => break,
+                None => {
                     // on_absent = "wait": count the miss, keep waiting up to the absent time-out
                     let late = inbox.note_deadline(&wants, k_now);
                     misses += late.len() as u64;
@@ -271,9 +268,9 @@ pub(super) async fn run(
                 }
             }
         }
-        while let Some(Some(item)) = merged.next().now_or_never() {
+        drain_ready(merged, |item| {
             dispatch(inbox, item, false);
-        }
+        });
         let inputs_ready = wall_ns();
         let r = lockstep_links(inbox, &mut links, &wants, live.links.policy, k_now, &mut misses);
         let s = ctrl.step(&links.inputs(&x));

@@ -6,9 +6,9 @@ use super::params::{self, LinkPolicy};
 use crate::control::controller::FollowerController;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
-use mas_msgs::discovery::{wait_for_matches, Requirement};
-use mas_msgs::node::{create_publisher, create_subscription, spawn_spinner};
+use mas_msgs::discovery::Requirement;
 use mas_msgs::rosargs::RosArgs;
+use mas_msgs::runtime::LINGER;
 use mas_msgs::{topics, AgentState, Control, ControllerState, Time};
 use ros2_client::Subscription;
 use std::path::PathBuf;
@@ -30,12 +30,10 @@ pub async fn run(
     checkpoint: Option<super::Checkpointing>,
     ros: RosArgs,
 ) -> Result<(), String> {
-    let e = |e: &dyn std::fmt::Display| e.to_string();
     let agent = j as u32 + 1;
     let name = topics::follower_node(agent);
     let timing = sc.timing.clone();
     let n = sc.n;
-    let ctx = mas_msgs::domain::context_from_env().map_err(|x| e(&x))?;
     let mut ctrl = FollowerController::new(sc.controller_config(j));
     let neighbours = ctrl.neighbours().to_vec();
     let hears_leader = sc.graph.b[j] > 0.0;
@@ -45,8 +43,7 @@ pub async fn run(
         .chain(hears_leader.then_some(topics::LEADER_AGENT))
         .collect();
     let fqn = params::node_fqn(&name, &ros);
-    let (mut node, generation) = params::create_param_node(
-        &ctx,
+    let (mut rt, watch) = params::create_param_node(
         &fqn,
         params::follower_defaults(&sc),
         &ros.params,
@@ -54,28 +51,19 @@ pub async fn run(
         move |n: &str, v: &ros2_client::ParameterValue| params::check_follower_param(&in_links, n, v),
     )?;
     let profile = timing.qos_kind().profile(timing.depth);
-    let meas_sub: Subscription<AgentState> =
-        create_subscription(&ctx, &mut node, &topics::follower_measurement(agent), &profile).map_err(|x| e(&x))?;
+    let meas_sub: Subscription<AgentState> = rt.subscription(&topics::follower_measurement(agent), &profile)?;
     let mut neigh_subs: Vec<Subscription<AgentState>> = Vec::new();
     for (k, _) in &neighbours {
-        neigh_subs.push(
-            create_subscription(&ctx, &mut node, &topics::follower_state(*k as u32 + 1), &profile)
-                .map_err(|x| e(&x))?,
-        );
+        neigh_subs.push(rt.subscription(&topics::follower_state(*k as u32 + 1), &profile)?);
     }
     let leader_sub: Option<Subscription<AgentState>> = if hears_leader {
-        Some(create_subscription(&ctx, &mut node, topics::LEADER_STATE, &profile).map_err(|x| e(&x))?)
+        Some(rt.subscription(topics::LEADER_STATE, &profile)?)
     } else {
         None
     };
-    let state_pub =
-        create_publisher::<AgentState>(&ctx, &mut node, &topics::follower_state(agent), &profile).map_err(|x| e(&x))?;
-    let control_pub =
-        create_publisher::<Control>(&ctx, &mut node, &topics::follower_control(agent), &profile).map_err(|x| e(&x))?;
-    let cs_pub =
-        create_publisher::<ControllerState>(&ctx, &mut node, &topics::follower_controller_state(agent), &profile)
-            .map_err(|x| e(&x))?;
-    let spinner = spawn_spinner(&mut node).map_err(|x| e(&x))?;
+    let state_pub = rt.publisher::<AgentState>(&topics::follower_state(agent), &profile)?;
+    let control_pub = rt.publisher::<Control>(&topics::follower_control(agent), &profile)?;
+    let cs_pub = rt.publisher::<ControllerState>(&topics::follower_controller_state(agent), &profile)?;
 
     // who listens to us: followers k with a_kj > 0
     let out: Vec<String> = (0..sc.followers())
@@ -105,9 +93,7 @@ pub async fn run(
     if let Some(s) = &leader_sub {
         reqs.push(Requirement::new(s, topics::LEADER_STATE, 1).peers([topics::LEADER_NODE]));
     }
-    wait_for_matches(&node, &reqs, timing.discovery_timeout())
-        .await
-        .map_err(|x| e(&x))?;
+    rt.discover(&reqs, timing.discovery_timeout()).await?;
     drop(reqs);
     tracing::info!(follower = agent, neighbours = ?neigh_topics, leader = hears_leader, "discovered its peers");
 
@@ -145,9 +131,8 @@ pub async fn run(
         last_repeat: None,
     };
     let mut live = Live {
-        node: &node,
-        generation,
-        seen: u64::MAX,
+        node: &rt.node,
+        watch,
         links: Links::default(),
     };
     live.refresh(&sc, &mut ctrl);
@@ -181,13 +166,12 @@ pub async fn run(
     if rejections.total() > 0 {
         tracing::warn!(rejected = rejections.total(), counts = ?rejections.counts(), "messages rejected during the run");
     }
-    // let reliable writers deliver their last samples before the participant goes away
-    tokio::time::sleep(super::LINGER).await;
-    drop((state_pub, control_pub, cs_pub, meas_sub, neigh_subs, leader_sub));
-    spinner
-        .shutdown(node, Duration::from_secs(2))
-        .await
-        .map_err(|x| e(&x))?;
+    // reliable writers deliver their last samples before the participant goes away
+    rt.shutdown(
+        LINGER,
+        (state_pub, control_pub, cs_pub, meas_sub, neigh_subs, leader_sub),
+    )
+    .await?;
     result
 }
 
@@ -240,19 +224,16 @@ pub struct Links {
 /// Parameters that apply while the node runs (set through the rcl_interfaces services).
 struct Live<'a> {
     node: &'a ros2_client::Node,
-    generation: std::sync::Arc<std::sync::atomic::AtomicU64>,
-    seen: u64,
+    watch: params::ParamWatch,
     links: Links,
 }
 
 impl Live<'_> {
     /// Re-reads the parameters if any was set since the last look (one atomic load otherwise).
     fn refresh(&mut self, sc: &Scenario, ctrl: &mut FollowerController) {
-        let g = self.generation.load(std::sync::atomic::Ordering::SeqCst);
-        if g == self.seen {
+        if !self.watch.changed() {
             return;
         }
-        self.seen = g;
         let t = params::get_f64(self.node, "T").unwrap_or(sc.t_pred);
         let nu = params::get_string(self.node, "nu")
             .and_then(|s| crate::scenario::NuFraction::parse(&s).ok())

@@ -2,27 +2,15 @@
 //!
 //! Layer: node.
 
-use super::*;
+use super::{check, write_progress, Checkpoint, Checkpointing, Outage, Plant};
 use crate::node::{wall_ns, StepStats};
-use crate::scenario::Scenario;
-use futures::stream::StreamExt;
-use futures::FutureExt;
 use mas_msgs::lockstep::{Change, Liveness};
+use mas_msgs::runtime::{drain_ready, next_before};
 use mas_msgs::topics;
-use std::path::PathBuf;
-use tokio::time::{timeout_at, Instant};
+use tokio::time::Instant;
 
-#[allow(clippy::too_many_arguments)]
-pub(super) async fn run(
-    sc: &Scenario,
-    io: &mut PlantIo<'_>,
-    controls: &mut Controls,
-    merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
-    live: &mut PlantLive<'_>,
-    stats_path: Option<PathBuf>,
-    progress: Option<&std::path::Path>,
-    checkpoint: Option<&Checkpointing>,
-) -> Result<(), String> {
+pub(super) async fn run(plant: &mut Plant<'_, '_>, checkpoint: Option<&Checkpointing>) -> Result<(), String> {
+    let (sc, io, controls, merged, live, stats_path, progress) = plant.parts();
     use mas_msgs::timing::OnAbsent;
     let timing = &sc.timing;
     let nf = sc.followers();
@@ -117,15 +105,14 @@ pub(super) async fn run(
         // absent followers are not waited for (unless on_absent = "wait"), but what they send is
         // taken
         while !(0..nf).all(|j| !alive[j].wait_for() || controls.bufs[j].is_ready(k)) {
-            match timeout_at(deadline, merged.next()).await {
-                Ok(Some(item)) => {
+            match next_before(merged, deadline).await? {
+                Some(item) => {
                     if let Some(j) = controls.receive(item, &mut alive, k) {
                         came_back(&mut outages, j, k);
                     }
                 }
-                Ok(None) => return Err("all control subscriptions closed".into()),
-                Err(_) if !waits => break,
-                Err(_) => {
+                None if !waits => break,
+                None => {
                     // on_absent = "wait": a deadline without the control counts a miss; time
                     // stands still until it comes or the absent time-out ends the run
                     let late: Vec<usize> = (0..nf).filter(|&j| !controls.bufs[j].is_ready(k)).collect();
@@ -154,11 +141,11 @@ pub(super) async fn run(
             }
         }
         // what has already arrived from anyone (absent ones included), without waiting
-        while let Some(Some(item)) = merged.next().now_or_never() {
+        drain_ready(merged, |item| {
             if let Some(j) = controls.receive(item, &mut alive, k) {
                 came_back(&mut outages, j, k);
             }
-        }
+        });
         for j in 0..nf {
             match controls.bufs[j].take(k) {
                 Some(v) => {
@@ -214,5 +201,5 @@ pub(super) async fn run(
             "publish": io.outlet.to_json(),
         }),
     );
-    stats.write_to(stats_path.as_deref())
+    stats.write_to(stats_path)
 }

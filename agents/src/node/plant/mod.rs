@@ -9,15 +9,14 @@ use crate::bounds::MAX_ABS_U;
 use crate::record::Divergence;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
-use mas_msgs::discovery::{wait_for_matches, Requirement};
+use mas_msgs::discovery::Requirement;
 use mas_msgs::lockstep::{Change, Liveness, StepBuffer};
-use mas_msgs::node::{create_publisher, create_subscription, spawn_spinner};
 use mas_msgs::rosargs::RosArgs;
+use mas_msgs::runtime::LINGER;
 use mas_msgs::validate::{validate_control, Expect, MsgKind, ValidationError};
 use mas_msgs::{qos, topics, AgentState, Clock, Control, Time};
 use ros2_client::{MessageInfo, Publisher, Subscription};
 use std::path::PathBuf;
-use std::time::Duration;
 
 mod lockstep;
 mod realtime;
@@ -124,13 +123,10 @@ pub async fn run(
     checkpoint: Option<Checkpointing>,
     ros: RosArgs,
 ) -> Result<(), String> {
-    let e = |e: &dyn std::fmt::Display| e.to_string();
     let timing = sc.timing.clone();
     let nf = sc.followers();
-    let ctx = mas_msgs::domain::context_from_env().map_err(|x| e(&x))?;
     let sc_check = sc.clone();
-    let (mut node, generation) = params::create_param_node(
-        &ctx,
+    let (mut rt, watch) = params::create_param_node(
         &params::node_fqn(topics::PLANT_NODE, &ros),
         params::plant_defaults(&sc),
         &ros.params,
@@ -141,14 +137,10 @@ pub async fn run(
     let mut meas_pubs: Vec<Publisher<AgentState>> = Vec::new();
     let mut control_subs: Vec<Subscription<Control>> = Vec::new();
     for j in 0..nf as u32 {
-        meas_pubs.push(
-            create_publisher(&ctx, &mut node, &topics::follower_measurement(j + 1), &profile).map_err(|x| e(&x))?,
-        );
-        control_subs
-            .push(create_subscription(&ctx, &mut node, &topics::follower_control(j + 1), &profile).map_err(|x| e(&x))?);
+        meas_pubs.push(rt.publisher(&topics::follower_measurement(j + 1), &profile)?);
+        control_subs.push(rt.subscription(&topics::follower_control(j + 1), &profile)?);
     }
-    let clock_pub = create_publisher::<Clock>(&ctx, &mut node, topics::CLOCK, &qos::clock()).map_err(|x| e(&x))?;
-    let spinner = spawn_spinner(&mut node).map_err(|x| e(&x))?;
+    let clock_pub = rt.publisher::<Clock>(topics::CLOCK, &qos::clock())?;
     let mut reqs = Vec::new();
     for j in 0..nf {
         let f = topics::follower_node(j as u32 + 1);
@@ -159,9 +151,7 @@ pub async fn run(
         reqs.push(Requirement::new(&control_subs[j], topics::follower_control(j as u32 + 1), 1).peers([f]));
     }
     reqs.push(Requirement::new(&clock_pub, topics::CLOCK, 1).peers([topics::LEADER_NODE]));
-    wait_for_matches(&node, &reqs, timing.discovery_timeout())
-        .await
-        .map_err(|x| e(&x))?;
+    rt.discover(&reqs, timing.discovery_timeout()).await?;
     drop(reqs);
     tracing::info!(followers = nf, steps = timing.steps(), mode = ?timing.mode, "plant discovered its peers");
 
@@ -170,17 +160,15 @@ pub async fn run(
         .enumerate()
         .map(|(j, s)| s.async_stream().map(move |r| (j, r)).boxed())
         .collect();
-    let mut merged = select_all(streams);
     let mut controls = Controls::new(nf, timing.depth as u64);
     controls.last = timing.steps();
     let mut live = PlantLive {
-        node: &node,
-        generation,
-        seen: 0,
+        node: &rt.node,
+        watch,
         model: sc.plant.clone(),
     };
     live.refresh();
-    let mut io = PlantIo {
+    let io = PlantIo {
         meas: &meas_pubs,
         clock: &clock_pub,
         outlet: mas_msgs::publish::Outlet::default(),
@@ -189,64 +177,88 @@ pub async fn run(
             Mode::Realtime => mas_msgs::publish::OnFull::Drop,
         },
     };
-    let result = match timing.mode {
-        Mode::Lockstep => {
-            lockstep::run(
-                &sc,
-                &mut io,
-                &mut controls,
-                &mut merged,
-                &mut live,
-                stats_path,
-                progress.as_deref(),
-                checkpoint.as_ref(),
-            )
-            .await
-        }
-        Mode::Realtime => {
-            realtime::run(
-                &sc,
-                &mut io,
-                &mut controls,
-                &mut merged,
-                &mut live,
-                stats_path,
-                progress.as_deref(),
-            )
-            .await
-        }
+    let (result, outlet, rejections) = {
+        let mut plant = Plant {
+            sc: &sc,
+            io,
+            controls,
+            merged: select_all(streams),
+            live,
+            stats_path,
+            progress,
+        };
+        let result = match timing.mode {
+            Mode::Lockstep => lockstep::run(&mut plant, checkpoint.as_ref()).await,
+            Mode::Realtime => realtime::run(&mut plant).await,
+        };
+        (
+            result,
+            std::mem::take(&mut plant.io.outlet),
+            std::mem::take(&mut plant.controls.rejections),
+        )
     };
-    if io.outlet.total() > 0 {
-        tracing::warn!(refusals = ?io.outlet.would_block, dropped = ?io.outlet.dropped, "writes refused by a full send window");
+    if outlet.total() > 0 {
+        tracing::warn!(refusals = ?outlet.would_block, dropped = ?outlet.dropped, "writes refused by a full send window");
     }
-    if controls.rejections.total() > 0 {
-        tracing::warn!(rejected = controls.rejections.total(), counts = ?controls.rejections.counts(), "messages rejected during the run");
+    if rejections.total() > 0 {
+        tracing::warn!(rejected = rejections.total(), counts = ?rejections.counts(), "messages rejected during the run");
     }
-    tokio::time::sleep(super::LINGER).await;
-    drop(merged);
-    drop((meas_pubs, control_subs, clock_pub));
-    spinner
-        .shutdown(node, Duration::from_secs(2))
-        .await
-        .map_err(|x| e(&x))?;
+    rt.shutdown(LINGER, (meas_pubs, control_subs, clock_pub)).await?;
     result
+}
+
+/// What a running plant works with, built by [`run`] for the lockstep or real-time loop.
+struct Plant<'s, 'n> {
+    sc: &'s Scenario,
+    io: PlantIo<'n>,
+    controls: Controls,
+    merged: Merged<'n>,
+    live: PlantLive<'n>,
+    stats_path: Option<PathBuf>,
+    progress: Option<PathBuf>,
+}
+
+type Merged<'n> = futures::stream::SelectAll<futures::stream::BoxStream<'n, Item>>;
+
+impl<'s, 'n> Plant<'s, 'n> {
+    /// Its parts, borrowed apart, for a loop.
+    #[allow(clippy::type_complexity)]
+    fn parts(
+        &mut self,
+    ) -> (
+        &'s Scenario,
+        &mut PlantIo<'n>,
+        &mut Controls,
+        &mut Merged<'n>,
+        &mut PlantLive<'n>,
+        Option<&std::path::Path>,
+        Option<&std::path::Path>,
+    ) {
+        (
+            self.sc,
+            &mut self.io,
+            &mut self.controls,
+            &mut self.merged,
+            &mut self.live,
+            self.stats_path.as_deref(),
+            self.progress.as_deref(),
+        )
+    }
 }
 
 /// The plant model with the parameters set while running (disturbance amplitudes).
 struct PlantLive<'a> {
     node: &'a ros2_client::Node,
-    generation: std::sync::Arc<std::sync::atomic::AtomicU64>,
-    seen: u64,
+    watch: params::ParamWatch,
     model: crate::plant::PlantModel,
 }
 
 impl PlantLive<'_> {
+    /// Re-reads the parameters if any was set since the last look.
     fn refresh(&mut self) {
-        let g = self.generation.load(std::sync::atomic::Ordering::SeqCst);
-        if g == self.seen {
+        if !self.watch.changed() {
             return;
         }
-        self.seen = g;
         if let Some(ros2_client::ParameterValue::DoubleArray(d)) = self.node.get_parameter("disturbance") {
             if d.as_slice() != self.model.disturbance_amplitudes() {
                 tracing::info!(disturbance = ?d, "disturbance amplitudes changed");
@@ -312,22 +324,17 @@ pub struct Checkpoint {
 }
 
 pub use super::Checkpointing;
+use super::{read_checkpoint, write_checkpoint};
 
 impl Checkpoint {
     /// Replaces the file atomically (write, then rename).
     pub fn write(&self, path: &std::path::Path) -> Result<(), String> {
-        let tmp = path.with_extension("tmp");
-        let text = serde_json::to_string(self).map_err(|e| format!("checkpoint: {e}"))?;
-        std::fs::write(&tmp, text)
-            .and_then(|()| std::fs::rename(&tmp, path))
-            .map_err(|e| format!("cannot write the checkpoint {}: {e}", path.display()))
+        write_checkpoint(path, self)
     }
 
     /// Reads a checkpoint and checks it against the scenario; errors name the file and field.
     pub fn read(path: &std::path::Path, sc: &Scenario) -> Result<Checkpoint, String> {
-        let text =
-            std::fs::read_to_string(path).map_err(|e| format!("cannot read the checkpoint {}: {e}", path.display()))?;
-        let c: Checkpoint = serde_json::from_str(&text).map_err(|e| format!("checkpoint {}: {e}", path.display()))?;
+        let c: Checkpoint = read_checkpoint(path)?;
         let nf = sc.followers();
         let bad = |field: &str, want: String| Err(format!("checkpoint {}: {field}: expected {want}", path.display()));
         if c.step > sc.timing.steps() {

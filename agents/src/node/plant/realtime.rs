@@ -2,23 +2,14 @@
 //!
 //! Layer: node.
 
-use super::*;
+use super::{check, write_progress, Plant};
 use crate::node::{percentiles_us, wall_ns, StepStats};
-use crate::scenario::Scenario;
 use futures::stream::StreamExt;
 use mas_msgs::topics;
-use std::path::PathBuf;
 use std::time::Duration;
 
-pub(super) async fn run(
-    sc: &Scenario,
-    io: &mut PlantIo<'_>,
-    controls: &mut Controls,
-    merged: &mut futures::stream::SelectAll<futures::stream::BoxStream<'_, Item>>,
-    live: &mut PlantLive<'_>,
-    stats_path: Option<PathBuf>,
-    progress: Option<&std::path::Path>,
-) -> Result<(), String> {
+pub(super) async fn run(plant: &mut Plant<'_, '_>) -> Result<(), String> {
+    let (sc, io, controls, merged, live, stats_path, progress) = plant.parts();
     let timing = &sc.timing;
     let nf = sc.followers();
     let last = timing.steps();
@@ -120,7 +111,7 @@ pub(super) async fn run(
         for l in &latencies {
             s.push(&[*l]);
         }
-        s.write_to(Some(&path))?;
+        s.write_to(Some(path))?;
         let pj =
             |p: Option<[f64; 4]>| p.map(|p| serde_json::json!({"p50": p[0], "p90": p[1], "p99": p[2], "max": p[3]}));
         let summary = serde_json::json!({

@@ -6,17 +6,19 @@
 use crate::record::output;
 use crate::scenario::Scenario;
 use futures::stream::{select_all, StreamExt};
-use mas_msgs::node::{create_node, create_subscription, spawn_spinner, NodeSettings};
+use mas_msgs::node::NodeSettings;
+use mas_msgs::runtime::NodeRuntime;
 use mas_msgs::RosMessageType;
 use mas_msgs::{topics, AgentState, ControllerState};
 use ros2_client::{MessageInfo, Subscription};
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 mod assembly;
+mod csv;
 pub use assembly::{Assembler, Missing, Part};
+pub use csv::CsvStream;
 
 /// The run as MCAP (ROS 2 CDR, ros2msg schemas): every sample the record accepted. A bag
 /// failure is logged and reported in summary.json; it never stops the CSV record.
@@ -95,143 +97,6 @@ impl Bag {
     }
 }
 
-/// Writes rows to trajectories.csv in step order as they complete, or once the run is
-/// `horizon` measurement steps past them (a part that late is not coming: its cells stay
-/// empty), so a dead follower does not hold the file back. A part that still comes after its
-/// row was written is kept: [`CsvStream::finish`] then writes the file anew from the record.
-pub struct CsvStream {
-    w: std::io::BufWriter<std::fs::File>,
-    path: PathBuf,
-    /// Whether a row was written before all its parts came.
-    wrote_incomplete: bool,
-    next: u64,
-    buf: ryu::Buffer,
-    pub horizon: u64,
-}
-
-impl CsvStream {
-    pub fn create(path: &Path, columns: &[String]) -> std::io::Result<Self> {
-        let mut w = std::io::BufWriter::with_capacity(1 << 16, std::fs::File::create(path)?);
-        writeln!(w, "{}", columns.join(","))?;
-        w.flush()?;
-        Ok(CsvStream {
-            w,
-            path: path.to_path_buf(),
-            wrote_incomplete: false,
-            next: 0,
-            buf: ryu::Buffer::new(),
-            horizon: u64::MAX,
-        })
-    }
-
-    /// Continues a file an earlier recorder of the same run wrote (it was killed): checks the
-    /// header, drops a torn last line, puts every row back into `a` and appends after it.
-    pub fn resume(path: &Path, a: &mut Assembler) -> Result<Self, String> {
-        let shown = path.display();
-        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {shown}: {e}"))?;
-        let whole = text.rfind('\n').map_or(0, |i| i + 1);
-        let mut lines = text[..whole].lines();
-        let header = lines.next().unwrap_or("");
-        if header != a.columns.join(",") {
-            return Err(format!(
-                "{shown}: header does not match this scenario's columns (a different run?)"
-            ));
-        }
-        let mut next = 0u64;
-        for (i, line) in lines.enumerate() {
-            let cells: Result<Vec<Option<f64>>, String> = line
-                .split(',')
-                .map(|c| {
-                    if c.is_empty() {
-                        Ok(None)
-                    } else {
-                        c.parse::<f64>()
-                            .map(Some)
-                            .map_err(|e| format!("{shown} line {}: '{c}': {e}", i + 2))
-                    }
-                })
-                .collect();
-            a.restore_row(i as u64, &cells?)
-                .map_err(|e| format!("{shown} line {}: {e}", i + 2))?;
-            next = i as u64 + 1;
-        }
-        let f = std::fs::OpenOptions::new()
-            .write(true)
-            .open(path)
-            .and_then(|f| f.set_len(whole as u64).map(|()| f))
-            .map_err(|e| format!("cannot append to {shown}: {e}"))?;
-        let mut f = f;
-        std::io::Seek::seek(&mut f, std::io::SeekFrom::End(0)).map_err(|e| format!("cannot append to {shown}: {e}"))?;
-        Ok(CsvStream {
-            w: std::io::BufWriter::with_capacity(1 << 16, f),
-            path: path.to_path_buf(),
-            // rows put back may lack parts that the resumed record still receives
-            wrote_incomplete: true,
-            next,
-            buf: ryu::Buffer::new(),
-            horizon: u64::MAX,
-        })
-    }
-
-    /// Rows written so far (steps 0..next).
-    pub fn written(&self) -> u64 {
-        self.next
-    }
-
-    fn write_row(&mut self, row: &[f64]) -> std::io::Result<()> {
-        for (i, v) in row.iter().enumerate() {
-            if i > 0 {
-                self.w.write_all(b",")?;
-            }
-            // a missing sample is an empty cell
-            if !v.is_nan() {
-                self.w.write_all(output::format_f64(&mut self.buf, *v).as_bytes())?;
-            }
-        }
-        self.w.write_all(b"\n")
-    }
-
-    /// Writes every complete row from the next one on, and incomplete ones `horizon` steps
-    /// behind the newest measurement; flushes what it wrote.
-    pub fn advance(&mut self, a: &Assembler, newest: Option<u64>) -> std::io::Result<()> {
-        let start = self.next;
-        let horizon = self.horizon;
-        let behind = |k: u64| newest.is_some_and(|s| s >= k.saturating_add(horizon));
-        while self.next <= a.last() && (a.complete(self.next) || behind(self.next)) {
-            self.wrote_incomplete |= !a.complete(self.next);
-            let row = a.row(self.next).to_vec();
-            self.write_row(&row)?;
-            self.next += 1;
-        }
-        if self.next > start {
-            self.w.flush()?;
-        }
-        Ok(())
-    }
-
-    /// Writes the rest, incomplete rows included (missing cells empty).
-    /// Writes the remaining rows. If a row went out before all its parts came, the file is
-    /// written anew from the record (write + rename), so a part that came late is in it too.
-    pub fn finish(mut self, a: &Assembler) -> std::io::Result<()> {
-        while self.next <= a.last() {
-            let row = a.row(self.next).to_vec();
-            self.write_row(&row)?;
-            self.next += 1;
-        }
-        self.w.flush()?;
-        if !self.wrote_incomplete {
-            return Ok(());
-        }
-        let tmp = self.path.with_extension("csv.tmp");
-        let mut again = CsvStream::create(&tmp, &a.columns)?;
-        for k in 0..=a.last() {
-            again.write_row(a.row(k))?;
-        }
-        again.w.flush()?;
-        std::fs::rename(&tmp, &self.path)
-    }
-}
-
 enum Msg {
     Leader(AgentState),
     Meas(usize, AgentState),
@@ -250,33 +115,24 @@ pub async fn run(
     resume: bool,
     ros: mas_msgs::rosargs::RosArgs,
 ) -> Result<(), String> {
-    let e = |e: &dyn std::fmt::Display| e.to_string();
     std::fs::create_dir_all(&out).map_err(|x| format!("cannot create {}: {x}", out.display()))?;
     let timing = sc.timing.clone();
     let nf = sc.followers();
-    let ctx = mas_msgs::domain::context_from_env().map_err(|x| e(&x))?;
-    let mut node = create_node(
-        &ctx,
+    let mut rt = NodeRuntime::create(
         &NodeSettings::new(super::params::node_fqn(topics::RECORDER_NODE, &ros))
             .parameter_services(true)
             .use_sim_time(true),
-    )
-    .map_err(|x| e(&x))?;
+    )?;
     let profile = timing.qos_kind().profile(timing.depth);
-    let leader_sub: Subscription<AgentState> =
-        create_subscription(&ctx, &mut node, topics::LEADER_STATE, &profile).map_err(|x| e(&x))?;
+    let leader_sub: Subscription<AgentState> = rt.subscription(topics::LEADER_STATE, &profile)?;
     let mut meas: Vec<Subscription<AgentState>> = Vec::new();
     let mut cs: Vec<Subscription<ControllerState>> = Vec::new();
     for j in 0..nf as u32 {
-        meas.push(
-            create_subscription(&ctx, &mut node, &topics::follower_measurement(j + 1), &profile).map_err(|x| e(&x))?,
-        );
-        cs.push(
-            create_subscription(&ctx, &mut node, &topics::follower_controller_state(j + 1), &profile)
-                .map_err(|x| e(&x))?,
-        );
+        meas.push(rt.subscription(&topics::follower_measurement(j + 1), &profile)?);
+        cs.push(rt.subscription(&topics::follower_controller_state(j + 1), &profile)?);
     }
-    let spinner = spawn_spinner(&mut node).map_err(|x| e(&x))?;
+    // no discovery wait: the recorder takes whatever comes, whenever it comes
+    rt.start()?;
     type S<'a> = futures::stream::BoxStream<'a, Msg>;
     let fold = |p: Part, r: ros2_client::ReadResult<(AgentState, MessageInfo)>| match r {
         Ok((m, _)) => match p {
@@ -399,7 +255,7 @@ pub async fn run(
         "rejected": asm.rejections.counts(),
         "deadline_misses": asm.deadline_misses,
         "steps_with_dropped_links": asm.dropped.len(),
-        // samples that came after their row was written (they are in the bag, not the CSV)
+        // samples that came after their row was first written (finish() wrote the file anew)
         "late_samples": late,
         "resumed_rows": resumed_rows,
         "bag": bag.finish(),
@@ -449,10 +305,7 @@ pub async fn run(
         );
     }
     println!("wrote {}", out.display());
-    spinner
-        .shutdown(node, Duration::from_secs(2))
-        .await
-        .map_err(|x| e(&x))?;
+    rt.shutdown(Duration::ZERO, ()).await?;
     // what never arrived is a fact of the run (reported above and in summary.json), not a
     // failure of the recorder
     if !missing.is_empty() {

@@ -1,0 +1,157 @@
+//! The node skeleton every node of a run stands on (leader, followers, plant, recorder): the
+//! DDS context from the environment, one node with its publishers and subscriptions, the
+//! spinner, the discovery wait, receiving with a deadline, and the shutdown.
+//!
+//! ```text
+//! let mut rt = NodeRuntime::create(&settings)?;        // or NodeRuntime::new(ctx, node)
+//! let p = rt.publisher::<AgentState>(topic, &qos)?;    // ... every entity first
+//! rt.discover(&[Requirement::new(&p, topic, 1)], t).await?;  // spinner, then matches
+//! loop { match next_before(&mut stream, deadline).await? { Some(item) => .., None => .. } }
+//! rt.shutdown(LINGER, (p,)).await?;     // linger, drop the entities, then the node
+//! ```
+
+use std::time::Duration;
+
+use futures::{FutureExt, Stream, StreamExt};
+use ros2_client::{Context, Node, Publisher, QosProfile, Subscription};
+
+use crate::discovery::{wait_for_matches, Requirement};
+use crate::msg::RosMessageType;
+use crate::node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings, SpinnerHandle};
+
+/// How long a node keeps its DDS participant after its last publication, so reliable readers
+/// (the recorder, rclpy tools, bags) can still get a retransmission of the final samples.
+pub const LINGER: Duration = Duration::from_millis(1500);
+
+/// How long [`NodeRuntime::shutdown`] waits for the spinner to stop.
+const SPINNER_STOP: Duration = Duration::from_secs(2);
+
+/// One node of one process, from start-up to shutdown. Errors are the messages a node exits
+/// with (they name the node, topic and type).
+pub struct NodeRuntime {
+    pub ctx: Context,
+    pub node: Node,
+    spinner: Option<SpinnerHandle>,
+}
+
+impl NodeRuntime {
+    /// The DDS context of this process (`ROS_DOMAIN_ID`, discovery range): made first when the
+    /// node itself needs it to be created (parameters with validators).
+    pub fn context() -> Result<Context, String> {
+        crate::domain::context_from_env().map_err(|e| e.to_string())
+    }
+
+    /// A node made on `ctx` (by [`Self::context`]).
+    pub fn new(ctx: Context, node: Node) -> NodeRuntime {
+        NodeRuntime {
+            ctx,
+            node,
+            spinner: None,
+        }
+    }
+
+    /// The context, and a node from `settings` on it.
+    pub fn create(settings: &NodeSettings) -> Result<NodeRuntime, String> {
+        let ctx = Self::context()?;
+        let node = create_node(&ctx, settings).map_err(|e| e.to_string())?;
+        Ok(Self::new(ctx, node))
+    }
+
+    /// A publisher of `M` on `topic` (the project's writer window, [`create_publisher`]).
+    pub fn publisher<M: RosMessageType>(&mut self, topic: &str, qos: &QosProfile) -> Result<Publisher<M>, String> {
+        create_publisher(&self.ctx, &mut self.node, topic, qos).map_err(|e| e.to_string())
+    }
+
+    /// A subscription to `M` on `topic`.
+    pub fn subscription<M: RosMessageType>(
+        &mut self,
+        topic: &str,
+        qos: &QosProfile,
+    ) -> Result<Subscription<M>, String> {
+        create_subscription(&self.ctx, &mut self.node, topic, qos).map_err(|e| e.to_string())
+    }
+
+    /// Starts the spinner, once every entity exists (a node that waits for no one: the
+    /// recorder). Idempotent.
+    pub fn start(&mut self) -> Result<(), String> {
+        if self.spinner.is_none() {
+            self.spinner = Some(spawn_spinner(&mut self.node).map_err(|e| e.to_string())?);
+        }
+        Ok(())
+    }
+
+    /// [`Self::start`], then waits until every requirement is met; the time-out names what is
+    /// missing.
+    pub async fn discover(&mut self, reqs: &[Requirement<'_>], timeout: Duration) -> Result<(), String> {
+        self.start()?;
+        wait_for_matches(&self.node, reqs, timeout)
+            .await
+            .map_err(|e| e.to_string())
+    }
+
+    /// Shutdown, in the one order that loses nothing: waits `linger` with every entity still
+    /// there (reliable readers can have the last samples repaired), drops `entities` (the node's
+    /// publishers and subscriptions, as one value or a tuple), then stops the spinner and drops
+    /// the node before the context, so peers hear that it leaves.
+    pub async fn shutdown<E>(self, linger: Duration, entities: E) -> Result<(), String> {
+        if !linger.is_zero() {
+            tokio::time::sleep(linger).await;
+        }
+        drop(entities);
+        match self.spinner {
+            Some(s) => s.shutdown(self.node, SPINNER_STOP).await.map_err(|e| e.to_string()),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Receives with a deadline: the next item of `stream` if it comes before `deadline`, `None`
+/// once the deadline has passed. An error when every subscription behind `stream` has closed.
+pub async fn next_before<S: Stream + Unpin>(
+    stream: &mut S,
+    deadline: tokio::time::Instant,
+) -> Result<Option<S::Item>, String> {
+    match tokio::time::timeout_at(deadline, stream.next()).await {
+        Ok(Some(item)) => Ok(Some(item)),
+        Ok(None) => Err("all subscriptions closed".into()),
+        Err(_) => Ok(None),
+    }
+}
+
+/// Hands every item that has already arrived on `stream` to `take`, without waiting (after a
+/// deadline: what came meanwhile still counts).
+pub fn drain_ready<S: Stream + Unpin>(stream: &mut S, mut take: impl FnMut(S::Item)) {
+    while let Some(Some(item)) = stream.next().now_or_never() {
+        take(item);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tokio::time::Instant;
+
+    #[tokio::test]
+    async fn a_deadline_gives_what_came_before_it_then_none() {
+        let (tx, rx) = futures::channel::mpsc::unbounded::<u32>();
+        let mut rx = rx;
+        tx.unbounded_send(1).unwrap();
+        let deadline = Instant::now() + Duration::from_millis(10);
+        assert_eq!(next_before(&mut rx, deadline).await, Ok(Some(1)));
+        assert_eq!(
+            next_before(&mut rx, deadline).await,
+            Ok(None),
+            "nothing more before the deadline"
+        );
+        tx.unbounded_send(2).unwrap();
+        tx.unbounded_send(3).unwrap();
+        let mut got = Vec::new();
+        drain_ready(&mut rx, |v| got.push(v));
+        assert_eq!(got, vec![2, 3]);
+        drop(tx);
+        assert_eq!(
+            next_before(&mut rx, Instant::now() + Duration::from_secs(1)).await,
+            Err("all subscriptions closed".to_string())
+        );
+    }
+}
