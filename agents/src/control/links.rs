@@ -71,9 +71,24 @@ impl InLinks {
     /// Resolves every link of step k from `offer(link index, source)`: a delivered state is used
     /// and held; a missing or down link falls back per `policy` on the value it last delivered
     /// (left out, `active` false, when the policy or the lack of one says so).
-    pub fn resolve<'a>(&mut self, policy: LinkPolicy, mut offer: impl FnMut(usize, u32) -> Arrival<'a>) -> Resolved {
-        let n = self.n;
+    pub fn resolve<'a>(&mut self, policy: LinkPolicy, offer: impl FnMut(usize, u32) -> Arrival<'a>) -> Resolved {
         let mut r = Resolved::default();
+        self.resolve_into(policy, offer, &mut r);
+        r
+    }
+
+    /// [`Self::resolve`] into `r` (cleared first): no allocation once `r` has room, for the
+    /// simulator's inner loop (an allocation per follower and step cost 7 % of `mas simulate`).
+    pub fn resolve_into<'a>(
+        &mut self,
+        policy: LinkPolicy,
+        mut offer: impl FnMut(usize, u32) -> Arrival<'a>,
+        r: &mut Resolved,
+    ) {
+        let n = self.n;
+        r.used.clear();
+        r.down.clear();
+        r.missing.clear();
         let m_count = self.active.len();
         for i in 0..self.sources.len() {
             let src = self.sources[i];
@@ -111,7 +126,6 @@ impl InLinks {
                 }
             }
         }
-        r
     }
 
     /// Whether the link of this index takes part in the last resolved step.

@@ -189,6 +189,7 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
     let max_delay = (1..=nf as u32).map(|j| sc.faults.max_delay(j)).max().unwrap_or(0);
     let mut hist: std::collections::VecDeque<Vec<f64>> = std::collections::VecDeque::new();
     let mut dropped: Vec<(u64, usize, Vec<u32>)> = Vec::new();
+    let mut resolved = crate::control::links::Resolved::default();
     let mut u = vec![0.0; nf];
     let mut x0 = [0.0; MAX_ORDER];
     let mut x0_delayed = [0.0; MAX_ORDER];
@@ -211,30 +212,34 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
                     sc.leader.state(sc.timing.t(s), &mut x0_delayed[..n.max(2)]);
                 }
             }
-            let r = links[j].resolve(policy, |_, src| {
-                let fate = if src == 0 {
-                    leader_fate
-                } else {
-                    sc.faults.fate(src, me, k, t)
-                };
-                match fate {
-                    Fate::Deliver(s) if src == 0 => {
-                        Arrival::Delivered(s, if s == k { &x0[..n] } else { &x0_delayed[..n] })
+            links[j].resolve_into(
+                policy,
+                |_, src| {
+                    let fate = if src == 0 {
+                        leader_fate
+                    } else {
+                        sc.faults.fate(src, me, k, t)
+                    };
+                    match fate {
+                        Fate::Deliver(s) if src == 0 => {
+                            Arrival::Delivered(s, if s == k { &x0[..n] } else { &x0_delayed[..n] })
+                        }
+                        Fate::Deliver(s) => {
+                            let xs: &[f64] = if s == k {
+                                &x
+                            } else {
+                                &hist[hist.len() - 1 - (k - s) as usize]
+                            };
+                            let i = (src - 1) as usize * n;
+                            Arrival::Delivered(s, &xs[i..i + n])
+                        }
+                        Fate::Lost => Arrival::Down,
                     }
-                    Fate::Deliver(s) => {
-                        let xs: &[f64] = if s == k {
-                            &x
-                        } else {
-                            &hist[hist.len() - 1 - (k - s) as usize]
-                        };
-                        let i = (src - 1) as usize * n;
-                        Arrival::Delivered(s, &xs[i..i + n])
-                    }
-                    Fate::Lost => Arrival::Down,
-                }
-            });
-            if !r.down.is_empty() {
-                dropped.push((k, j, r.down));
+                },
+                &mut resolved,
+            );
+            if !resolved.down.is_empty() {
+                dropped.push((k, j, resolved.down.clone()));
             }
             let xj = &x[j * n..j * n + n];
             let s = ctrls[j].step(&links[j].inputs(xj));
