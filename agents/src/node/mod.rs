@@ -41,6 +41,17 @@ pub fn latency_ns(info: &ros2_client::MessageInfo) -> Option<i64> {
 
 pub use mas_msgs::validate::Rejections;
 
+/// The end-of-run warnings of a node that published and received: writes a full send window
+/// refused, messages rejected.
+pub fn warn_refused(outlet: &mas_msgs::publish::Outlet, rejections: &Rejections) {
+    if outlet.total() > 0 {
+        tracing::warn!(refusals = ?outlet.would_block, dropped = ?outlet.dropped, "writes refused by a full send window");
+    }
+    if rejections.total() > 0 {
+        tracing::warn!(rejected = rejections.total(), counts = ?rejections.counts(), "messages rejected during the run");
+    }
+}
+
 /// Percentiles of a latency sample in microseconds: (p50, p90, p99, max).
 pub fn percentiles_us(ns: &mut [i64]) -> Option<[f64; 4]> {
     if ns.is_empty() {

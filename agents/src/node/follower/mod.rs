@@ -156,16 +156,11 @@ pub async fn run(
             std::mem::take(&mut f.inbox.rejections),
         )
     };
-    if outlet.total() > 0 {
-        tracing::warn!(refusals = ?outlet.would_block, dropped = ?outlet.dropped, "writes refused by a full send window");
-    }
     mas_msgs::report::append(
         name.trim_start_matches('/'),
         &serde_json::json!({"publish": outlet.to_json(), "rejected": rejections.total()}),
     );
-    if rejections.total() > 0 {
-        tracing::warn!(rejected = rejections.total(), counts = ?rejections.counts(), "messages rejected during the run");
-    }
+    super::warn_refused(&outlet, &rejections);
     // reliable writers deliver their last samples before the participant goes away
     rt.shutdown(
         LINGER,

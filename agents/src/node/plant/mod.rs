@@ -197,12 +197,7 @@ pub async fn run(
             std::mem::take(&mut plant.controls.rejections),
         )
     };
-    if outlet.total() > 0 {
-        tracing::warn!(refusals = ?outlet.would_block, dropped = ?outlet.dropped, "writes refused by a full send window");
-    }
-    if rejections.total() > 0 {
-        tracing::warn!(rejected = rejections.total(), counts = ?rejections.counts(), "messages rejected during the run");
-    }
+    super::warn_refused(&outlet, &rejections);
     rt.shutdown(LINGER, (meas_pubs, control_subs, clock_pub)).await?;
     result
 }
