@@ -10,8 +10,8 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 [ $# -ge 2 ] || { sed -n '2,7p' "$0" | sed 's/^# \{0,1\}//' >&2; exit 2; }
 from=$1; to=$2; restore=${3:-}
 [[ "$from" =~ ^[0-9]+$ && "$to" =~ ^[0-9]+$ ]] || { echo "drop_link.sh: FROM and TO must be agent numbers" >&2; exit 2; }
-bash "$root/tests/ros2/setup.sh" >/dev/null
-. "$root/tests/ros2/env.sh"
+# the venv of tests/ros2 (set up on first use; a check of setup.sh costs seconds under load)
+. "$root/tests/ros2/env.sh" 2>/dev/null || { bash "$root/tests/ros2/setup.sh" >/dev/null && . "$root/tests/ros2/env.sh"; }
 node="/follower_$to"
 wait=${DROP_LINK_TIMEOUT:-30}
 current=$(python3 "$root/tests/ros2/peer_params.py" --node "$node" --get dropped_links --timeout "$wait" |

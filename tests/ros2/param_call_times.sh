@@ -39,7 +39,8 @@ t_end=$(( calls * 3 + 30 ))
 bash "$root/launch_scripts/launch.sh" "$root/launch_scripts/scenarios/paper.toml" --out "$tmp/run" \
   --set "timing.t_end=$t_end" >"$tmp/launch.out" 2>&1 &
 run=$!
-trap 'kill -INT $run 2>/dev/null; wait $run 2>/dev/null; rm -rf "$tmp"' EXIT
+# TERM, not INT: an asynchronous command of a script ignores SIGINT (bash), and launch.sh could not trap it
+trap 'kill -TERM $run 2>/dev/null; wait $run 2>/dev/null; rm -rf "$tmp"' EXIT
 for _ in $(seq 150); do [ -s "$tmp/run/run/step" ] && break; sleep 0.2; done
 [ -s "$tmp/run/run/step" ] || { echo "param_call_times.sh: the run did not start:" >&2; cat "$tmp/launch.out" >&2; exit 1; }
 : >"$tmp/times"

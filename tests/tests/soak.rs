@@ -16,6 +16,20 @@ const BASE: u32 = 170;
 /// 15 s: in 12 s some found no room) take ~80 s of wall time, the faults ~60 s more.
 const LIMIT: Duration = Duration::from_secs(480);
 
+/// The soak's output directory, kept (and named on stderr) when the test panics, so that
+/// `soak.log`, `launch.log` and the node logs of a failed run can be read afterwards.
+struct KeepOnPanic(Option<tempfile::TempDir>);
+
+impl Drop for KeepOnPanic {
+    fn drop(&mut self) {
+        if let Some(dir) = self.0.take() {
+            if std::thread::panicking() {
+                eprintln!("soak output kept in {}", dir.keep().display());
+            }
+        }
+    }
+}
+
 fn read(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_default()
 }
@@ -36,9 +50,10 @@ fn a_soak_with_every_fault_kind_completes_with_every_row_and_back_in_the_band() 
         bin("mas");
     }
     ros2_env(); // drop_link.sh sets the parameter with rclpy
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("soak");
-    let (so, se) = (tmp.path().join("soak.stdout"), tmp.path().join("soak.stderr"));
+    let tmp = KeepOnPanic(Some(tempfile::tempdir().unwrap()));
+    let dir = tmp.0.as_ref().unwrap().path().to_path_buf();
+    let out = dir.join("soak");
+    let (so, se) = (dir.join("soak.stdout"), dir.join("soak.stderr"));
     let mut cmd = Command::new("bash");
     cmd.arg(root().join("launch_scripts/soak.sh"))
         .args(["--t-end", "24", "--seed", "3", "--out"])
@@ -55,9 +70,11 @@ fn a_soak_with_every_fault_kind_completes_with_every_row_and_back_in_the_band() 
         if started.elapsed() > LIMIT {
             soak.kill();
             panic!(
-                "soak.sh did not finish within {LIMIT:?}; its progress:\n{}\nlaunch.sh:\n{}",
+                "soak.sh did not finish within {LIMIT:?}; its progress:\n{}\nlaunch.sh:\n{}\n\
+                 --- soak.log (kill_agent.sh, drop_link.sh) ---\n{}",
                 read(&se),
-                read(&out.join("launch.log"))
+                read(&out.join("launch.log")),
+                read(&out.join("soak.log"))
             );
         }
         std::thread::sleep(Duration::from_millis(100));
@@ -66,8 +83,10 @@ fn a_soak_with_every_fault_kind_completes_with_every_row_and_back_in_the_band() 
     eprintln!("soak.sh: {status} after {took:.1?}");
     let table = read(&out.join("soak.md"));
     let context = format!(
-        "soak.sh {status} after {took:.1?}\n--- soak.md ---\n{table}\n--- progress (stderr) ---\n{}",
-        read(&se)
+        "soak.sh {status} after {took:.1?}\n--- soak.md ---\n{table}\n--- progress (stderr) ---\n{}\n\
+         --- soak.log (kill_agent.sh, drop_link.sh) ---\n{}",
+        read(&se),
+        read(&out.join("soak.log"))
     );
     assert!(status.success(), "{context}");
 
