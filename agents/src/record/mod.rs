@@ -200,8 +200,20 @@ impl Divergence {
         None
     }
 
-    /// [`Self::check_x`], then [`Self::check_signals`].
+    /// [`Self::check_x`], then [`Self::check_signals`]; one pass without branches when all is well.
+    #[inline]
     pub fn check(bound: f64, x: &[f64], s: &Signals) -> Option<String> {
+        // with a finite bound, |v| <= bound also says v is finite (false for NaN)
+        let within = |v: &[f64]| v.iter().all(|v| v.abs() <= bound);
+        if bound.is_finite()
+            && s.u.is_finite()
+            && within(x)
+            && within(&s.zeta)
+            && within(&s.chi_hat)
+            && within(&s.alpha)
+        {
+            return None;
+        }
         Self::check_x(bound, x).or_else(|| Self::check_signals(bound, s.u, &s.zeta, &s.chi_hat, &s.alpha))
     }
 }

@@ -119,7 +119,7 @@ impl<'a> Recorder<'a> {
 
     /// Follower j's (0-based) part of step k at time t: keeps the first divergence
     /// ([`Divergence::check`]), the metrics observe z_{j,1} and u_j, and it goes into the row.
-    #[inline]
+    #[inline(always)]
     fn follower(&mut self, (k, t, j): (u64, f64, usize), xj: &[f64], s: &Signals) {
         if self.divergence.is_none() {
             if let Some(reason) = Divergence::check(self.sc.divergence_bound, xj, s) {
