@@ -4,7 +4,7 @@
 # Stops all of them when any fails or on Ctrl-C; exits non-zero if a node failed.
 #
 # Usage: launch_scripts/launch.sh SCENARIO [--out DIR] [--set KEY=VALUE ...] [--stats]
-#                                 [--restart] [--restart-delay SECONDS]
+#                                 [--restart] [--restart-delay SECONDS] [--secure KEYSTORE]
 #   --out DIR    where the recorder writes the report (default results/<UTC timestamp>)
 #   --set K=V    scenario overrides, as for `mas simulate`
 #   --stats      nodes write per-step timing CSVs under DIR/stats (used by the benchmark)
@@ -14,6 +14,9 @@
 #                current step; a restarted recorder resumes its record; the plant and
 #                the followers checkpoint every step (DIR/run/NAME.checkpoint.json) and a
 #                restarted one resumes from its checkpoint.
+#   --secure KS  DDS Security for every node: ROS_SECURITY_ENABLE=true, ROS_SECURITY_STRATEGY=Enforce,
+#                ROS_SECURITY_KEYSTORE=KS, and each node's enclave /NAME (`--ros-args --enclave`);
+#                make KS with launch_scripts/keystore.sh for this scenario and domain.
 # DIR/run holds NAME.pid (current pid), step (the plant's step, every /clock period),
 # events.log (starts, exits, restarts, with the step) and the nodes' end-of-run reports
 # (NAME.report.jsonl, via MAS_RUN_DIR), folded into summary.json at the end. Binaries come
@@ -24,18 +27,21 @@ set -uo pipefail
 {
 root=$(cd "$(dirname "$0")/.." && pwd)
 bin=${MAS_BIN:-$root/target/release}
-usage() { sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,24p' "$0" | sed 's/^# \{0,1\}//'; }
 [ $# -ge 1 ] || { usage >&2; exit 2; }
 case "$1" in -h|--help) usage; exit 0 ;; esac
 scenario=$1; shift
 out="results/$(date -u +%Y%m%d-%H%M%S)"
-sets=(); stats=0; restart=0; delay=1
+sets=(); stats=0; restart=0; delay=1; secure=
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) out="${2:?--out needs a directory}"; shift 2 ;;
     --set) sets+=(--set "${2:?--set needs KEY=VALUE}"); shift 2 ;;
     --stats) stats=1; shift ;;
     --restart) restart=1; shift ;;
+    --secure) secure="${2:?--secure needs a keystore directory}"; shift 2
+      [ -d "$secure/enclaves" ] || { echo "launch.sh: --secure $secure: no enclaves/ there; make it with launch_scripts/keystore.sh SCENARIO $secure" >&2; exit 2; }
+      secure=$(cd "$secure" && pwd) ;;
     --restart-delay)
       delay="${2:?--restart-delay needs seconds}"; shift 2
       [[ "$delay" =~ ^[0-9]+([.][0-9]+)?$ ]] || { echo "launch.sh: --restart-delay: expected seconds >= 0, got '$delay'" >&2; exit 2; } ;;
@@ -54,6 +60,12 @@ followers=$("$bin/mas" info --scenario "$resolved" | sed -n 's/^followers=//p')
 [ -n "$followers" ] || { echo "launch.sh: cannot read the number of followers" >&2; exit 2; }
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-0}
 [ "$stats" = 1 ] && mkdir -p "$out/stats"
+if [ -n "$secure" ]; then
+  export ROS_SECURITY_ENABLE=true ROS_SECURITY_STRATEGY=Enforce ROS_SECURITY_KEYSTORE=$secure
+  unset ROS_SECURITY_ENCLAVE_OVERRIDE
+fi
+# each node's enclave, when secured
+enclave() { [ -n "$secure" ] && printf '%s\n' --ros-args --enclave "/$1" --; }
 statarg() { [ "$stats" = 1 ] && echo "--stats=$out/stats/$1.csv"; }
 
 declare -A name_of=() cmd_of=() pid_of=()
@@ -77,15 +89,15 @@ stop_all() {
 trap 'echo "launch.sh: interrupted, stopping all nodes" >&2; stop_all; exit 130' INT TERM
 
 : >"$out/run/events.log"
-start recorder "$bin/recorder" --scenario "$resolved" --out "$out"
-start leader "$bin/leader" --scenario "$resolved"
+start recorder "$bin/recorder" --scenario "$resolved" --out "$out" $(enclave recorder)
+start leader "$bin/leader" --scenario "$resolved" $(enclave leader)
 for j in $(seq 1 "$followers"); do
   fck=(); [ "$restart" = 1 ] && fck=(--checkpoint "$out/run/follower_$j.checkpoint.json")
-  start "follower_$j" "$bin/follower" --scenario "$resolved" --index "$j" "${fck[@]}" $(statarg "follower_$j")
+  start "follower_$j" "$bin/follower" --scenario "$resolved" --index "$j" "${fck[@]}" $(statarg "follower_$j") $(enclave "follower_$j")
 done
 ckpt=(); [ "$restart" = 1 ] && ckpt=(--checkpoint "$out/run/plant.checkpoint.json")
-start plant "$bin/plant" --scenario "$resolved" --progress "$out/run/step" "${ckpt[@]}" $(statarg plant)
-echo "launch.sh: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $((followers + 3)) processes, logs in $out/logs" >&2
+start plant "$bin/plant" --scenario "$resolved" --progress "$out/run/step" "${ckpt[@]}" $(statarg plant) $(enclave plant)
+echo "launch.sh: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $((followers + 3)) processes${secure:+, secured by $secure}, logs in $out/logs" >&2
 
 status=0
 plant_done=0

@@ -9,6 +9,7 @@ if [ "$(id -u)" = 0 ] && { ! command -v nft >/dev/null || ! command -v ip >/dev/
   apt-get install -y -q nftables iproute2 >/dev/null 2>&1 ||
     { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q nftables iproute2 >/dev/null; }
 fi
+bash launch_scripts/deps.sh
 cargo build --release --workspace --bins
 # retried and skipped tests note themselves here (systest::note); printed at the end
 mkdir -p target && : >target/test-notes.txt

@@ -87,8 +87,13 @@ pub fn clock_check(s: u64, prev: u64, started: bool, last: u64, max_jump: u64) -
 }
 
 /// Runs the leader node until the run ends.
-pub async fn run(view: LeaderView, node_name: &str) -> Result<(), String> {
-    let mut rt = NodeRuntime::create(&NodeSettings::new(node_name).parameter_services(true).use_sim_time(true))?;
+pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> Result<(), String> {
+    let mut rt = NodeRuntime::create(
+        &NodeSettings::new(node_name)
+            .parameter_services(true)
+            .use_sim_time(true)
+            .enclave(enclave),
+    )?;
     let timing = &view.timing;
     let profile = timing.qos_kind().profile(timing.depth);
     let publisher = rt.publisher::<AgentState>(topics::LEADER_STATE, &profile)?;

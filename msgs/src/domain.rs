@@ -22,8 +22,12 @@
 
 use std::{fmt, net::Ipv4Addr};
 
-use ros2_client::{dds::rustdds::DomainParticipantBuilder, Context, CreateError};
+use ros2_client::{
+    dds::rustdds::{DomainParticipantBuilder, DomainParticipantSecurityConfigFiles},
+    Context, CreateError,
+};
 
+use crate::security::{self, Security, SecurityEnv, SecurityError, Strategy};
 use crate::settle::{self, SettleLimits};
 
 /// Name of the domain id variable.
@@ -140,6 +144,8 @@ pub enum ContextError {
     DomainId(#[from] DomainIdError),
     #[error(transparent)]
     DiscoveryRange(#[from] DiscoveryRangeError),
+    #[error(transparent)]
+    Security(#[from] SecurityError),
     #[error("cannot join DDS domain {domain_id} (discovery range {range}): {source}")]
     Create {
         domain_id: u16,
@@ -166,7 +172,7 @@ impl DomainConfig {
     }
 }
 
-/// Creates a ros2-client [`Context`] (one DDS participant) for `cfg`.
+/// Creates a ros2-client [`Context`] (one DDS participant) for `cfg`, without DDS Security.
 ///
 /// Before the Context (and so any endpoint) exists, it waits until the
 /// non-RustDDS participants already on the domain have processed ours
@@ -178,6 +184,14 @@ impl DomainConfig {
 /// consumes from it, so two spinning Nodes on one Context each see only part
 /// of the match events (their matched counts become unreliable).
 pub fn create_context(cfg: DomainConfig) -> Result<Context, ContextError> {
+    create_secured_context(cfg, &Security::Off)
+}
+
+/// [`create_context`] with DDS Security as `security` says ([`security::resolve`]): the
+/// participant loads the enclave's six files (RustDDS builtin plugins). Enforce: any failure
+/// is an error naming the enclave; Permissive: a failure is warned and the node runs
+/// unsecured, as [`Security::Unsecured`] does.
+pub fn create_secured_context(cfg: DomainConfig, security: &Security) -> Result<Context, ContextError> {
     if cfg.domain_id > MAX_DOMAIN_ID {
         return Err(DomainIdError::OutOfRange(cfg.domain_id as u64).into());
     }
@@ -186,23 +200,42 @@ pub fn create_context(cfg: DomainConfig) -> Result<Context, ContextError> {
         range: cfg.range,
         source,
     };
-    match cfg.range {
-        DiscoveryRange::Subnet => {
-            let participant = DomainParticipantBuilder::new(cfg.domain_id)
-                .build()
-                .map_err(|e| wrap(e.into()))?;
-            joined(cfg, settle::wait_for_known_peers(&participant, SettleLimits::default()));
-            Context::from_domain_participant(participant).map_err(wrap)
+    let builder = || {
+        let b = DomainParticipantBuilder::new(cfg.domain_id);
+        match cfg.range {
+            DiscoveryRange::Subnet => b,
+            DiscoveryRange::Localhost => b.with_only_networks([Ipv4Addr::LOCALHOST]),
         }
-        DiscoveryRange::Localhost => {
-            let participant = DomainParticipantBuilder::new(cfg.domain_id)
-                .with_only_networks([Ipv4Addr::LOCALHOST])
-                .build()
-                .map_err(|e| wrap(e.into()))?;
-            joined(cfg, settle::wait_for_known_peers(&participant, SettleLimits::default()));
-            Context::from_domain_participant(participant).map_err(wrap)
+    };
+    let participant = match security {
+        Security::Off => builder().build().map_err(|e| wrap(e.into()))?,
+        Security::Unsecured { reason } => {
+            tracing::warn!(%reason, "ROS_SECURITY_ENABLE=true, Permissive: running WITHOUT DDS Security");
+            builder().build().map_err(|e| wrap(e.into()))?
         }
-    }
+        Security::On { strategy, enclave } => {
+            let files = DomainParticipantSecurityConfigFiles::with_ros_default_names(enclave, String::new());
+            match (builder().builtin_security(files).build(), strategy) {
+                (Ok(p), _) => {
+                    tracing::info!(enclave = %enclave.display(), ?strategy, "DDS Security on");
+                    p
+                }
+                (Err(e), Strategy::Enforce) => {
+                    return Err(ContextError::Security(SecurityError(format!(
+                        "the enclave {} was refused: {e}",
+                        enclave.display()
+                    ))))
+                }
+                (Err(e), Strategy::Permissive) => {
+                    tracing::warn!(enclave = %enclave.display(), error = %e,
+                        "ROS_SECURITY_STRATEGY=Permissive: the enclave was refused; running WITHOUT DDS Security");
+                    builder().build().map_err(|e| wrap(e.into()))?
+                }
+            }
+        }
+    };
+    joined(cfg, settle::wait_for_known_peers(&participant, SettleLimits::default()));
+    Context::from_domain_participant(participant).map_err(wrap)
 }
 
 fn joined(cfg: DomainConfig, s: settle::Settled) {
@@ -216,9 +249,11 @@ fn joined(cfg: DomainConfig, s: settle::Settled) {
     );
 }
 
-/// [`create_context`] with [`DomainConfig::from_env`].
-pub fn context_from_env() -> Result<Context, ContextError> {
-    create_context(DomainConfig::from_env()?)
+/// [`create_secured_context`] with [`DomainConfig::from_env`] and the security variables;
+/// `enclave` is `--ros-args --enclave`.
+pub fn context_from_env(enclave: Option<&str>) -> Result<Context, ContextError> {
+    let security = security::resolve(&SecurityEnv::from_env(), enclave)?;
+    create_secured_context(DomainConfig::from_env()?, &security)
 }
 
 #[cfg(test)]

@@ -10,6 +10,7 @@
 //! - [`topics`]: topic and node names (single source of truth).
 //! - [`qos`]: `lockstep`, `realtime`, `clock` profiles, `QosKind`.
 //! - [`domain`]: `ROS_DOMAIN_ID`, discovery range, `Context` creation.
+//! - [`security`]: DDS Security from `ROS_SECURITY_*` and the enclave, as rcl resolves it.
 //! - [`node`]: node creation, spinner task, typed publishers/subscriptions.
 //! - [`discovery`]: wait for matched endpoints with an explanatory timeout.
 //! - [`runtime`]: the node skeleton: start-up, discovery wait, receiving with a deadline,
@@ -42,6 +43,7 @@ pub mod qos;
 pub mod report;
 pub mod rosargs;
 pub mod runtime;
+pub mod security;
 pub mod settle;
 pub mod timing;
 pub mod topics;

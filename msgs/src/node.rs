@@ -63,6 +63,8 @@ pub struct NodeSettings {
     pub parameters: Vec<(String, ParameterValue)>,
     /// Allow setting parameters that were not declared.
     pub allow_undeclared_parameters: bool,
+    /// The security enclave (`--ros-args --enclave`), [`crate::security`].
+    pub enclave: Option<String>,
 }
 
 impl NodeSettings {
@@ -74,7 +76,14 @@ impl NodeSettings {
             parameter_services: false,
             parameters: Vec::new(),
             allow_undeclared_parameters: false,
+            enclave: None,
         }
+    }
+
+    /// The security enclave, from `--ros-args --enclave` ([`crate::security::resolve`]).
+    pub fn enclave(mut self, enclave: Option<String>) -> Self {
+        self.enclave = enclave;
+        self
     }
 
     pub fn enable_rosout(mut self, on: bool) -> Self {

@@ -1,6 +1,6 @@
 //! ROS 2 command-line conventions for our binaries: everything between `--ros-args` and `--`
 //! (or the end) is ROS's, the rest the program's. Understood: `-r/--remap __node:=NAME`,
-//! `-r __ns:=/NS`, `-p/--param NAME:=VALUE`, `--log-level LEVEL`, `--enclave X` (ignored),
+//! `-r __ns:=/NS`, `-p/--param NAME:=VALUE`, `--log-level LEVEL`, `-e/--enclave PATH` (DDS Security, [`crate::security`]),
 //! `--params-file FILE` (flat `NAME: VALUE` lines under `/**:` or the node's name and
 //! `ros__parameters:`). A ROS 2 launch file can start our nodes like any other.
 
@@ -16,6 +16,8 @@ pub struct RosArgs {
     pub log_level: Option<String>,
     /// Topic remaps `from:=to` (applied to our absolute topic names).
     pub remaps: Vec<(String, String)>,
+    /// `--enclave PATH`: the security enclave (absolute, e.g. `/follower_1`).
+    pub enclave: Option<String>,
 }
 
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -74,7 +76,16 @@ pub fn split(argv: impl IntoIterator<Item = String>) -> Result<(Vec<String>, Ros
                     );
                 }
                 "--log-level" => ros.log_level = Some(value(&r)?),
-                "-e" | "--enclave" | "--log-config-file" => {
+                "-e" | "--enclave" => {
+                    let v = value(&r)?;
+                    if !v.starts_with('/') {
+                        return Err(RosArgsError(format!(
+                            "{r} {v}: an enclave is an absolute path, e.g. /follower_1"
+                        )));
+                    }
+                    ros.enclave = Some(v);
+                }
+                "--log-config-file" => {
                     value(&r)?;
                 }
                 "--disable-rosout-logs"
@@ -85,7 +96,7 @@ pub fn split(argv: impl IntoIterator<Item = String>) -> Result<(Vec<String>, Ros
                 | "--enable-external-lib-logs" => {}
                 other => {
                     return Err(RosArgsError(format!(
-                    "unknown ROS argument '{other}' (understood: -r/--remap, -p/--param, --params-file, --log-level)"
+                    "unknown ROS argument '{other}' (understood: -r/--remap, -p/--param, --params-file, --log-level, -e/--enclave)"
                 )))
                 }
             }

@@ -35,10 +35,11 @@ pub struct NodeRuntime {
 }
 
 impl NodeRuntime {
-    /// The DDS context of this process (`ROS_DOMAIN_ID`, discovery range): made first when the
-    /// node itself needs it to be created (parameters with validators).
-    pub fn context() -> Result<Context, String> {
-        crate::domain::context_from_env().map_err(|e| e.to_string())
+    /// The DDS context of this process (`ROS_DOMAIN_ID`, discovery range, `ROS_SECURITY_*` with
+    /// `enclave`): made first when the node itself needs it to be created (parameters with
+    /// validators).
+    pub fn context(enclave: Option<&str>) -> Result<Context, String> {
+        crate::domain::context_from_env(enclave).map_err(|e| e.to_string())
     }
 
     /// A node made on `ctx` (by [`Self::context`]).
@@ -52,7 +53,7 @@ impl NodeRuntime {
 
     /// The context, and a node from `settings` on it.
     pub fn create(settings: &NodeSettings) -> Result<NodeRuntime, String> {
-        let ctx = Self::context()?;
+        let ctx = Self::context(settings.enclave.as_deref())?;
         let node = create_node(&ctx, settings).map_err(|e| e.to_string())?;
         Ok(Self::new(ctx, node))
     }

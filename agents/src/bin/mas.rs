@@ -97,6 +97,28 @@ enum Cmd {
         #[arg(long, value_name = "DIR")]
         run: PathBuf,
     },
+    /// Write the DDS Security documents of a run (unsigned; `launch_scripts/keystore.sh` signs
+    /// them): DIR/governance.xml and DIR/<node>/permissions.xml for every node, least privilege
+    /// from the scenario's graph. Prints the node names, one per line.
+    Policy {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// The DDS domain the documents allow (default: ROS_DOMAIN_ID, else 0).
+        #[arg(long, value_parser = clap::value_parser!(u16).range(0..=232))]
+        domain: Option<u16>,
+        /// Encrypt data and metadata (AES-GCM) instead of signing them.
+        #[arg(long)]
+        encrypt: bool,
+        /// Start of the permissions' validity, UTC `YYYY-MM-DDTHH:MM:SS`.
+        #[arg(long, value_name = "DATE")]
+        not_before: String,
+        /// End of the permissions' validity, UTC `YYYY-MM-DDTHH:MM:SS`.
+        #[arg(long, value_name = "DATE")]
+        not_after: String,
+        /// Where to write (the keystore's `enclaves/`).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+    },
     /// Run many random initial conditions in parallel and report the settling-time distribution.
     Sweep {
         #[command(flatten)]
@@ -146,6 +168,14 @@ fn main() -> ExitCode {
         Cmd::Compare { cases, out } => compare(&cases, out),
         Cmd::NodeReports { run } => node_reports(&run),
         Cmd::Generate { followers, t_end, out } => generate(followers as usize, t_end, &out),
+        Cmd::Policy {
+            scenario,
+            domain,
+            encrypt,
+            not_before,
+            not_after,
+            out,
+        } => policy(&scenario, domain, encrypt, [&not_before, &not_after], &out),
         Cmd::Sweep {
             scenario,
             initial,
@@ -269,6 +299,54 @@ fn info(a: &ScenarioArgs) -> Result<ExitCode, ExitCode> {
         sc.dt,
         sc.t_end
     );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn policy(
+    a: &ScenarioArgs,
+    domain: Option<u16>,
+    encrypt: bool,
+    [not_before, not_after]: [&String; 2],
+    out: &Path,
+) -> Result<ExitCode, ExitCode> {
+    use mas_msgs::security::{governance_xml, permissions_xml, Protection};
+    let sc = load(a)?;
+    for (flag, d) in [("--not-before", not_before), ("--not-after", not_after)] {
+        let ok = d.len() == 19
+            && d.bytes().enumerate().all(|(i, c)| match i {
+                4 | 7 => c == b'-',
+                10 => c == b'T',
+                13 | 16 => c == b':',
+                _ => c.is_ascii_digit(),
+            });
+        if !ok {
+            eprintln!("error: {flag} '{d}': expected a UTC date YYYY-MM-DDTHH:MM:SS");
+            return Err(ExitCode::from(2));
+        }
+    }
+    let domain = match domain {
+        Some(d) => d,
+        None => mas_msgs::domain::domain_id_from_env().map_err(|e| {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        })?,
+    };
+    let protection = if encrypt { Protection::Encrypt } else { Protection::Sign };
+    let write = |p: PathBuf, text: String| {
+        p.parent()
+            .map_or(Ok(()), std::fs::create_dir_all)
+            .and_then(|()| std::fs::write(&p, text))
+            .map_err(|e| io_fail("policy file", &p, e))
+    };
+    write(out.join("governance.xml"), governance_xml(domain, protection))?;
+    for g in agents::node::keystore::grants(&sc) {
+        let dir = out.join(g.node.trim_start_matches('/'));
+        write(
+            dir.join("permissions.xml"),
+            permissions_xml(&g, domain, not_before, not_after),
+        )?;
+        println!("{}", g.node);
+    }
     Ok(ExitCode::SUCCESS)
 }
 

@@ -6,6 +6,7 @@
 //! `control`, `plant`, `bounds`) and `mas_msgs`.
 
 pub mod follower;
+pub mod keystore;
 pub mod params;
 pub mod plant;
 pub mod recorder;

@@ -118,6 +118,7 @@ pub fn create_param_node(
     fqn: &str,
     mut params: Vec<(String, ParameterValue)>,
     overrides: &[(String, ParameterValue)],
+    enclave: Option<&str>,
     use_sim_time: bool,
     check: impl Fn(&str, &ParameterValue) -> Result<(), String> + Send + Sync + Clone + 'static,
 ) -> Result<(NodeRuntime, ParamWatch), String> {
@@ -146,7 +147,7 @@ pub fn create_param_node(
             Ok(())
         }));
     let name = node_name(fqn).map_err(|e| e.to_string())?;
-    let ctx = NodeRuntime::context()?;
+    let ctx = NodeRuntime::context(enclave)?;
     let node = create_node_with_options(&ctx, name, options).map_err(|e| e.to_string())?;
     let sim = overrides
         .iter()

@@ -38,5 +38,5 @@ fn main() -> ExitCode {
     };
     let ns = ros.namespace.clone().unwrap_or_default();
     let name = ros.node_name.clone().unwrap_or_else(|| "leader".into());
-    mas_msgs::node::block_on("leader", run(view, &format!("{ns}/{name}")))
+    mas_msgs::node::block_on("leader", run(view, &format!("{ns}/{name}"), ros.enclave.clone()))
 }

@@ -47,6 +47,7 @@ pub async fn run(
         &fqn,
         params::follower_defaults(&sc),
         &ros.params,
+        ros.enclave.as_deref(),
         true,
         move |n: &str, v: &ros2_client::ParameterValue| params::check_follower_param(&in_links, n, v),
     )?;

@@ -130,6 +130,7 @@ pub async fn run(
         &params::node_fqn(topics::PLANT_NODE, &ros),
         params::plant_defaults(&sc),
         &ros.params,
+        ros.enclave.as_deref(),
         false,
         move |n: &str, v: &ros2_client::ParameterValue| params::check_plant_param(&sc_check, n, v),
     )?;

@@ -121,7 +121,8 @@ pub async fn run(
     let mut rt = NodeRuntime::create(
         &NodeSettings::new(super::params::node_fqn(topics::RECORDER_NODE, &ros))
             .parameter_services(true)
-            .use_sim_time(true),
+            .use_sim_time(true)
+            .enclave(ros.enclave.clone()),
     )?;
     let profile = timing.qos_kind().profile(timing.depth);
     let leader_sub: Subscription<AgentState> = rt.subscription(topics::LEADER_STATE, &profile)?;
