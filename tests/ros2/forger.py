@@ -4,7 +4,8 @@
 on /follower_J/state for steps k+1..k+AHEAD (right agent id, step and stamp, made-up x). It
 holds no credentials and claims no node name of the run (node /forger).
 
-Without DDS Security and without writer checks, the followers that hear J take the forgeries that
+When it hears no measurement (a secured run it cannot read), it forges ahead of its own count
+of milliseconds instead. Without DDS Security and without writer checks, the followers that hear J take the forgeries that
 arrive before the genuine sample. Prints one JSON line at the end:
   {"published": N, "measurements": M, "max_matched_readers": R}
 usage: forger.py [--index 2] [--ahead 3] [--seconds 40] [--node-name forger] [--dt 0.001]
@@ -60,9 +61,12 @@ def main() -> int:
         forge(int(m.step), len(m.x))
 
     node.create_subscription(AgentState, f"/follower_{j}/measurement", on_measurement, qos)
-    end = time.monotonic() + a.seconds
+    start = time.monotonic()
+    end = start + a.seconds
     while rclpy.ok() and time.monotonic() < end:
-        rclpy.spin_once(node, timeout_sec=0.02)
+        rclpy.spin_once(node, timeout_sec=0.001)
+        if n["measurements"] == 0:
+            forge(int((time.monotonic() - start) * 1000), 2)
         n["max_matched_readers"] = max(n["max_matched_readers"], pub.get_subscription_count())
     print(json.dumps(n), flush=True)
     node.destroy_node()

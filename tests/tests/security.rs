@@ -1,0 +1,431 @@
+//! Secure runs (DDS Security with a keystore.sh keystore) and forgers: each test on its own
+//! ROS_DOMAIN_ID; every process spawned is killed at the end.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+use systest::*;
+
+const BASE: u32 = 180;
+const LIMIT: Duration = Duration::from_secs(180);
+
+/// `keystore.sh paper.toml DIR --domain D ARGS...`.
+fn keystore(dir: &Path, d: u32, args: &[&str]) {
+    let o = Command::new("bash")
+        .arg(root().join("launch_scripts/keystore.sh"))
+        .arg(scenario("paper.toml"))
+        .arg(dir)
+        .args(["--domain", &d.to_string()])
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "keystore.sh: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+fn openssl(args: &[&str]) -> Output {
+    Command::new("openssl").args(args).output().expect("openssl")
+}
+
+/// The keystore's governance with write access control turned off, signed with its CA: what a
+/// DDS stack that skips its own permission checks would behave like.
+fn lax_governance(ks: &Path, out: &Path) -> PathBuf {
+    let g = std::fs::read_to_string(ks.join("enclaves/governance.xml")).unwrap();
+    let lax = g.replace(
+        "<enable_write_access_control>true",
+        "<enable_write_access_control>false",
+    );
+    assert_ne!(g, lax);
+    let xml = out.join("lax_governance.xml");
+    std::fs::write(&xml, lax).unwrap();
+    let p7s = out.join("lax_governance.p7s");
+    let o = openssl(&[
+        "smime",
+        "-sign",
+        "-text",
+        "-in",
+        xml.to_str().unwrap(),
+        "-out",
+        p7s.to_str().unwrap(),
+        "-signer",
+        ks.join("public/ca.cert.pem").to_str().unwrap(),
+        "-inkey",
+        ks.join("private/ca.key.pem").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    p7s
+}
+
+/// A forger in the background, its stdout (one JSON line at the end) to `out`.
+fn forger(name: &str, mut cmd: Command, out: &Path, d: u32) -> (Group, PathBuf) {
+    let file = out.join(format!("{name}.json"));
+    cmd.stdout(Stdio::from(std::fs::File::create(&file).unwrap()))
+        .stderr(Stdio::from(
+            std::fs::File::create(out.join(format!("{name}.log"))).unwrap(),
+        ));
+    (Group::spawn(name, cmd, d), file)
+}
+
+fn forger_report(mut g: Group, file: &Path) -> serde_json::Value {
+    let st = g.wait_timeout(LIMIT);
+    let text = std::fs::read_to_string(file).unwrap_or_default();
+    let log = std::fs::read_to_string(file.with_extension("log")).unwrap_or_default();
+    assert!(st.success(), "{} {st}: {text}\n{log}", g.name);
+    serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{}: {e}: {text:?}\n{log}", g.name))
+}
+
+fn assert_equals_in_process(out: &Path, sim: &Path, no_duplicates: bool) {
+    simulate(&out.join("scenario.toml"), sim);
+    assert_same_record(
+        &out.join("trajectories.csv"),
+        &sim.join("trajectories.csv"),
+        &misses_context(&out.join("summary.json")),
+    );
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["distributed"]["missing_samples"], 0, "{}", s["distributed"]);
+    if no_duplicates {
+        assert_eq!(s["distributed"]["duplicates"], 0, "{}", s["distributed"]);
+    }
+}
+
+/// What launch.sh printed, and every node log that has an error line, for a failure message.
+fn launch_output(out: &Path) -> String {
+    let r = |p: PathBuf| std::fs::read_to_string(p).unwrap_or_default();
+    let mut s = format!(
+        "{}\n{}",
+        r(out.with_extension("stdout")),
+        r(out.with_extension("stderr"))
+    );
+    for e in std::fs::read_dir(out.join("logs")).into_iter().flatten().flatten() {
+        let log = r(e.path());
+        if log.contains("error") || log.contains("ERROR") || log.contains("panicked") {
+            s.push_str(&format!("\n== {}\n{log}", e.path().display()));
+        }
+    }
+    s
+}
+
+#[test]
+fn a_secured_run_equals_the_in_process_run_and_no_forger_reaches_a_reader() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let ks = tmp.path().join("keystore");
+    keystore(&ks, d, &[]);
+    // another CA's keystore: its /follower_2 may publish /follower_2/state, for that CA
+    let other = tmp.path().join("other_ca");
+    keystore(&other, d, &[]);
+    let lax = lax_governance(&ks, tmp.path());
+    let out = tmp.path().join("dist");
+    let mut launch = launch_bg(
+        &scenario("paper.toml"),
+        &out,
+        &["--secure", ks.to_str().unwrap(), "--set", "timing.t_end=6"],
+        d,
+    );
+    // the forgers: rclpy without credentials (the issue's); RustDDS with the recorder's valid
+    // identity and permissions (no right to publish /follower_2/state) under a governance that
+    // does not check writes, so its own stack lets it write; RustDDS with another CA's identity
+    let secs = "25";
+    let mut rclpy = ros2_python(&[&ros2_script("forger.py"), "--seconds", secs]);
+    rclpy.env_remove("ROS_SECURITY_ENABLE");
+    let (g1, f1) = forger("rclpy_forger", rclpy, tmp.path(), d);
+    let mut lax_cmd = Command::new(bin("dds_forger"));
+    lax_cmd
+        .arg("--enclave")
+        .arg(ks.join("enclaves/recorder"))
+        .arg("--governance")
+        .arg(&lax);
+    lax_cmd.args(["--seconds", secs]);
+    let (g2, f2) = forger("recorder_forger", lax_cmd, tmp.path(), d);
+    let mut other_cmd = Command::new(bin("dds_forger"));
+    other_cmd
+        .arg("--enclave")
+        .arg(other.join("enclaves/follower_2"))
+        .args(["--seconds", secs]);
+    let (g3, f3) = forger("other_ca_forger", other_cmd, tmp.path(), d);
+
+    let st = launch.wait_timeout(LIMIT);
+    assert!(st.success(), "launch.sh --secure {st}:\n{}", launch_output(&out));
+    let rclpy = forger_report(g1, &f1);
+    let recorder = forger_report(g2, &f2);
+    let other_ca = forger_report(g3, &f3);
+    for (name, r) in [
+        ("rclpy", &rclpy),
+        ("recorder identity", &recorder),
+        ("other CA", &other_ca),
+    ] {
+        assert!(r["published"].as_u64().unwrap() > 1000, "{name} forger: {r}");
+        assert_eq!(r["max_matched_readers"], 0, "{name} forger reached a reader: {r}");
+        assert_eq!(r["measurements"], 0, "{name} forger read the plant: {r}");
+    }
+    assert_equals_in_process(&out, &tmp.path().join("sim"), true);
+    let f2log = std::fs::read_to_string(out.join("logs/follower_2.log")).unwrap();
+    assert!(f2log.contains("DDS Security on"), "{f2log}");
+}
+
+#[test]
+fn a_valid_identity_without_the_permission_cannot_create_the_writer() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let ks = tmp.path().join("keystore");
+    keystore(&ks, d, &[]);
+    let o = Command::new(bin("dds_forger"))
+        .arg("--enclave")
+        .arg(ks.join("enclaves/recorder"))
+        .args(["--seconds", "1"])
+        .env("ROS_DOMAIN_ID", d.to_string())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(3), "{text}{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        text.contains("not allowed by security") && text.contains("rt/follower_2/state"),
+        "{text}"
+    );
+}
+
+/// A follower started by hand with the security variables; its exit status and stderr.
+fn follower_with(env: &[(&str, &str)], enclave: &str, d: u32, tmp: &Path) -> (Option<i32>, String) {
+    let sc = tmp.join("scenario.toml");
+    if !sc.exists() {
+        resolve(&[], &sc);
+    }
+    let mut cmd = Command::new(bin("follower"));
+    cmd.arg("--scenario")
+        .arg(&sc)
+        .args(["--index", "2", "--ros-args", "--enclave", enclave])
+        .env("ROS_DOMAIN_ID", d.to_string())
+        .env_remove("ROS_SECURITY_ENCLAVE_OVERRIDE")
+        .envs(env.iter().copied());
+    let o = cmd.output().unwrap();
+    (o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned())
+}
+
+#[test]
+fn enforce_refuses_to_start_without_a_valid_enclave_naming_the_file() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let ks = tmp.path().join("keystore");
+    keystore(&ks, d, &[]);
+    let k = ks.to_str().unwrap();
+    let enforce = [
+        ("ROS_SECURITY_ENABLE", "true"),
+        ("ROS_SECURITY_STRATEGY", "Enforce"),
+        ("ROS_SECURITY_KEYSTORE", k),
+    ];
+    // no such enclave
+    let (code, err) = follower_with(&enforce, "/follower_9", d, tmp.path());
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains(&format!("enclave directory {k}/enclaves/follower_9 does not exist")),
+        "{err}"
+    );
+    // a missing file
+    let broken = tmp.path().join("broken");
+    let cp = Command::new("cp").arg("-a").arg(&ks).arg(&broken).status().unwrap();
+    assert!(cp.success());
+    let b = broken.to_str().unwrap();
+    std::fs::remove_file(broken.join("enclaves/follower_2/key.pem")).unwrap();
+    let env = [enforce[0], enforce[1], ("ROS_SECURITY_KEYSTORE", b)];
+    let (code, err) = follower_with(&env, "/follower_2", d, tmp.path());
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains(&format!("enclave file {b}/enclaves/follower_2/key.pem cannot be read")),
+        "{err}"
+    );
+    // a tampered permissions.p7s: the signed text allows another domain
+    let p = broken.join("enclaves/follower_3/permissions.p7s");
+    let text = std::fs::read_to_string(&p).unwrap();
+    let tampered = text.replace(&format!("<id>{d}</id>"), &format!("<id>{}</id>", d + 1));
+    assert_ne!(text, tampered);
+    std::fs::write(&p, tampered).unwrap();
+    let (code, err) = follower_with(&env, "/follower_3", d, tmp.path());
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains(&format!("the enclave {b}/enclaves/follower_3 was refused")),
+        "{err}"
+    );
+    // no keystore at all
+    let (code, err) = follower_with(&enforce[..2], "/follower_2", d, tmp.path());
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("ROS_SECURITY_KEYSTORE is not set"), "{err}");
+}
+
+#[test]
+fn permissive_without_an_enclave_runs_unsecured_and_says_so() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = tmp.path().join("scenario.toml");
+    resolve(&[], &sc);
+    let log = tmp.path().join("follower.log");
+    let mut cmd = Command::new(bin("follower"));
+    cmd.arg("--scenario")
+        .arg(&sc)
+        .args(["--index", "2", "--ros-args", "--enclave", "/follower_2"])
+        .env("ROS_SECURITY_ENABLE", "true")
+        .env("ROS_SECURITY_STRATEGY", "Permissive")
+        .env("ROS_SECURITY_KEYSTORE", tmp.path().join("nowhere"))
+        .stderr(Stdio::from(std::fs::File::create(&log).unwrap()));
+    let mut g = Group::spawn("follower", cmd, d);
+    let start = Instant::now();
+    let text = loop {
+        let t = std::fs::read_to_string(&log).unwrap_or_default();
+        if t.contains("joined the DDS domain") || start.elapsed() > Duration::from_secs(20) {
+            break t;
+        }
+        assert!(g.child.try_wait().unwrap().is_none(), "the follower exited:\n{t}");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    g.kill();
+    assert!(text.contains("running WITHOUT DDS Security"), "{text}");
+    assert!(text.contains("nowhere/enclaves/follower_2 does not exist"), "{text}");
+    assert!(text.contains("joined the DDS domain"), "{text}");
+}
+
+#[test]
+fn the_keystore_has_sros2s_layout_and_verifiable_signatures() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let ks = tmp.path().join("ks");
+    keystore(&ks, d, &["--encrypt"]);
+    for f in [
+        "public/ca.cert.pem",
+        "public/identity_ca.cert.pem",
+        "public/permissions_ca.cert.pem",
+        "private/ca.key.pem",
+        "enclaves/governance.xml",
+        "enclaves/governance.p7s",
+    ] {
+        assert!(ks.join(f).is_file(), "{f}");
+    }
+    let g = std::fs::read_to_string(ks.join("enclaves/governance.xml")).unwrap();
+    assert!(
+        g.contains("<data_protection_kind>ENCRYPT</data_protection_kind>"),
+        "{g}"
+    );
+    assert!(g.contains("<allow_unauthenticated_participants>false"), "{g}");
+    assert!(g.contains(&format!("<id>{d}</id>")), "{g}");
+    let ca = ks.join("public/permissions_ca.cert.pem");
+    for node in [
+        "recorder",
+        "leader",
+        "follower_1",
+        "follower_2",
+        "follower_3",
+        "follower_4",
+        "plant",
+    ] {
+        let e = ks.join("enclaves").join(node);
+        for f in mas_msgs::security::ENCLAVE_FILES.iter().chain(&["permissions.xml"]) {
+            assert!(e.join(f).is_file(), "{node}/{f}");
+        }
+        for doc in ["permissions.p7s", "governance.p7s"] {
+            let o = openssl(&[
+                "smime",
+                "-verify",
+                "-in",
+                e.join(doc).to_str().unwrap(),
+                "-CAfile",
+                ca.to_str().unwrap(),
+                "-out",
+                "/dev/null",
+            ]);
+            assert!(
+                o.status.success(),
+                "{node}/{doc}: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+        }
+        let o = openssl(&[
+            "x509",
+            "-noout",
+            "-subject",
+            "-in",
+            e.join("cert.pem").to_str().unwrap(),
+        ]);
+        let subject = String::from_utf8_lossy(&o.stdout);
+        assert!(subject.contains(&format!("CN = /{node}")), "{node}: {subject}");
+        let o = openssl(&[
+            "verify",
+            "-CAfile",
+            ks.join("public/identity_ca.cert.pem").to_str().unwrap(),
+            e.join("cert.pem").to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{node}: {}", String::from_utf8_lossy(&o.stdout));
+    }
+    // follower 3 hears follower 2 only: exactly its topics, and the plumbing
+    let p = std::fs::read_to_string(ks.join("enclaves/follower_3/permissions.xml")).unwrap();
+    let topics: Vec<&str> = p
+        .split("<topic>")
+        .skip(1)
+        .map(|t| t.split('<').next().unwrap())
+        .collect();
+    assert_eq!(
+        topics,
+        [
+            "ros_discovery_info",
+            "rt/rosout",
+            "rt/parameter_events",
+            "rr/follower_3/*Reply",
+            "rt/follower_3/state",
+            "rt/follower_3/control",
+            "rt/follower_3/controller_state",
+            "ros_discovery_info",
+            "rt/clock",
+            "rq/follower_3/*Request",
+            "rt/follower_3/measurement",
+            "rt/follower_2/state",
+        ]
+    );
+    // a second call keeps the CA and the keys, and signs again
+    let key = std::fs::read(ks.join("enclaves/plant/key.pem")).unwrap();
+    let ca_before = std::fs::read(ks.join("public/ca.cert.pem")).unwrap();
+    keystore(&ks, d, &[]);
+    assert_eq!(std::fs::read(ks.join("enclaves/plant/key.pem")).unwrap(), key);
+    assert_eq!(std::fs::read(ks.join("public/ca.cert.pem")).unwrap(), ca_before);
+    let g = std::fs::read_to_string(ks.join("enclaves/governance.xml")).unwrap();
+    assert!(g.contains("<data_protection_kind>SIGN</data_protection_kind>"), "{g}");
+}
+
+#[test]
+fn a_secured_killed_follower_authenticates_again_and_the_run_stays_exact() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let ks = tmp.path().join("keystore");
+    keystore(&ks, d, &[]);
+    let out = tmp.path().join("dist");
+    let mut launch = launch_bg(
+        &scenario("paper.toml"),
+        &out,
+        &["--secure", ks.to_str().unwrap(), "--restart", "--set", "timing.t_end=6"],
+        d,
+    );
+    wait_for_step(&mut launch, &out, 2500, LIMIT);
+    kill_agent(&out, "follower_3", None);
+    wait_for_step(&mut launch, &out, 3000, LIMIT);
+    kill_agent(&out, "plant", None);
+    let st = launch.wait_timeout(LIMIT);
+    assert!(
+        st.success(),
+        "launch.sh --secure --restart {st}:\n{}",
+        launch_output(&out)
+    );
+    let ev = std::fs::read_to_string(out.join("run/events.log")).unwrap();
+    assert!(
+        ev.contains("restart follower_3") && ev.contains("restart plant"),
+        "{ev}"
+    );
+    for n in ["follower_3", "plant"] {
+        let l = std::fs::read_to_string(out.join(format!("logs/{n}.log"))).unwrap();
+        assert_eq!(
+            l.matches("DDS Security on").count(),
+            2,
+            "{n} started twice, secured:\n{l}"
+        );
+    }
+    // a restarted plant repeats its step: duplicates are expected, and dropped
+    assert_equals_in_process(&out, &tmp.path().join("sim"), false);
+}
