@@ -156,8 +156,14 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> 
         Mode::Lockstep => 4 * timing.clock_every() + 2,
         Mode::Realtime => u64::MAX,
     };
+    let prov = rt.provenance()?.clone();
     {
-        let stream = clock.async_stream();
+        // only the plant's clock
+        let stream = prov.gate(
+            clock.async_stream(),
+            topics::CLOCK,
+            &topics::peer(node_name, topics::PLANT_NODE),
+        );
         futures::pin_mut!(stream);
         while clock_step < last {
             let wait = match (started, sniffed) {
@@ -215,6 +221,7 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> 
             }
         }
     }
+    rejections.absorb(&prov.rejections.lock().unwrap());
     if rejections.total() > 0 {
         tracing::warn!(rejected = rejections.total(), counts = ?rejections.counts(), "messages rejected during the run");
     }

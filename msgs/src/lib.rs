@@ -10,6 +10,7 @@
 //! - [`topics`]: topic and node names (single source of truth).
 //! - [`qos`]: `lockstep`, `realtime`, `clock` profiles, `QosKind`.
 //! - [`domain`]: `ROS_DOMAIN_ID`, discovery range, `Context` creation.
+//! - [`provenance`]: writers are who they claim (`ros_discovery_info`), in plain runs.
 //! - [`security`]: DDS Security from `ROS_SECURITY_*` and the enclave, as rcl resolves it.
 //! - [`node`]: node creation, spinner task, typed publishers/subscriptions.
 //! - [`discovery`]: wait for matched endpoints with an explanatory timeout.
@@ -38,6 +39,7 @@ pub mod domain;
 pub mod lockstep;
 pub mod msg;
 pub mod node;
+pub mod provenance;
 pub mod publish;
 pub mod qos;
 pub mod report;

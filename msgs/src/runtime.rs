@@ -18,6 +18,7 @@ use ros2_client::{Context, Node, Publisher, QosProfile, Subscription};
 use crate::discovery::{wait_for_matches, Requirement};
 use crate::msg::RosMessageType;
 use crate::node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings, SpinnerHandle};
+use crate::provenance::Provenance;
 
 /// How long a node keeps its DDS participant after its last publication, so reliable readers
 /// (the recorder, rclpy tools, bags) can still get a retransmission of the final samples.
@@ -32,6 +33,7 @@ pub struct NodeRuntime {
     pub ctx: Context,
     pub node: Node,
     spinner: Option<SpinnerHandle>,
+    provenance: Option<Provenance>,
 }
 
 impl NodeRuntime {
@@ -48,6 +50,7 @@ impl NodeRuntime {
             ctx,
             node,
             spinner: None,
+            provenance: None,
         }
     }
 
@@ -75,10 +78,20 @@ impl NodeRuntime {
     /// Starts the spinner, once every entity exists (a node that waits for no one: the
     /// recorder). Idempotent.
     pub fn start(&mut self) -> Result<(), String> {
+        if self.provenance.is_none() {
+            self.provenance = Some(Provenance::start(&self.ctx, &mut self.node)?);
+        }
         if self.spinner.is_none() {
             self.spinner = Some(spawn_spinner(&mut self.node).map_err(|e| e.to_string())?);
         }
         Ok(())
+    }
+
+    /// Who owns which writer ([`crate::provenance`]); there once [`Self::start`] ran.
+    pub fn provenance(&self) -> Result<&Provenance, String> {
+        self.provenance
+            .as_ref()
+            .ok_or_else(|| "the node runtime was not started".to_string())
     }
 
     /// [`Self::start`], then waits until every requirement is met; the time-out names what is

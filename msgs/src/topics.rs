@@ -49,6 +49,13 @@ pub fn follower_node(j: u32) -> String {
     format!("/follower_{j}")
 }
 
+/// Node `default_fqn` (e.g. `/plant`) in the namespace of `own_fqn` (e.g. `/fleet/follower_1`
+/// gives `/fleet/plant`): the node a topic's samples must come from ([`crate::provenance`]).
+pub fn peer(own_fqn: &str, default_fqn: &str) -> String {
+    let ns = own_fqn.rsplit_once('/').map_or("", |(ns, _)| ns);
+    format!("{ns}/{}", default_fqn.trim_start_matches('/'))
+}
+
 /// State topic of any agent: `/leader/state` for 0, else
 /// `/follower_{agent}/state`.
 pub fn agent_state(agent: u32) -> String {

@@ -358,6 +358,22 @@ impl Rejections {
         }
     }
 
+    /// Adds `other`'s counts to ours.
+    pub fn absorb(&mut self, other: &Rejections) {
+        for (k, n) in &other.counts {
+            *self.counts.entry(k.clone()).or_insert(0) += n;
+        }
+    }
+
+    /// The rejections whose reason contains `needle`.
+    pub fn matching(&self, needle: &str) -> u64 {
+        self.counts
+            .iter()
+            .filter(|(k, _)| k.contains(needle))
+            .map(|(_, n)| n)
+            .sum()
+    }
+
     pub fn total(&self) -> u64 {
         self.counts.values().sum()
     }

@@ -34,7 +34,7 @@ def main():
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     rclpy.init()
-    node = rclpy.create_node("rclpy_clock")
+    node = rclpy.create_node("plant")  # the node our leader takes /clock from
     reliable = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                           depth=1000, durability=DurabilityPolicy.VOLATILE)
     clock_qos = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,

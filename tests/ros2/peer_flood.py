@@ -17,7 +17,9 @@ seen genuine traffic it publishes, on every one of those topics and on /clock, i
   bad_stamp                 stamp.nanosec >= 10^9 (with a genuine step number)
   clock_*                   /clock beyond the run, backwards, and jumping 1 s ahead
 
-Nothing it sends is a well-formed message with made-up values for a step that may still be
+Its publishers are on nodes named after each topic's owner (plant, leader, follower_j), so our
+writer checks (they take a topic only from its owner's node) let it through, as they must for
+a second node that claims a name (they report it). Nothing it sends is a well-formed message with made-up values for a step that may still be
 to come: such a message is indistinguishable from the genuine one without DDS Security (see
 README). Its own messages come back to its subscriptions; only well-formed ones for steps up to
 the newest genuine one count as traffic, so it never runs ahead of the run. It stops after
@@ -113,8 +115,20 @@ def main() -> int:
             (f"/follower_{j}/controller_state", ControllerState, j),
         ]
     subs = [node.create_subscription(ty, topic, heard(topic, agent), qos) for topic, ty, agent in targets]
-    pubs = {topic: node.create_publisher(ty, topic, qos) for topic, ty, _ in targets}
-    clock_pub = node.create_publisher(Clock, "/clock", clock_qos)
+    # each topic is published by a node named after its owner (our nodes take a topic's samples
+    # only from a writer of its owner's node: /plant's measurements, /follower_j's state, ...),
+    # so the flood gets past that check and tests what comes after it; our nodes report the
+    # second claim of each name
+    owners = {}
+
+    def owner_node(topic):
+        name = "plant" if topic.endswith("/measurement") or topic == "/clock" else topic.split("/")[1]
+        if name not in owners:
+            owners[name] = rclpy.create_node(name)
+        return owners[name]
+
+    pubs = {topic: owner_node(topic).create_publisher(ty, topic, qos) for topic, ty, _ in targets}
+    clock_pub = owner_node("/clock").create_publisher(Clock, "/clock", clock_qos)
     print("READY", flush=True)
 
     sent = {}

@@ -98,13 +98,25 @@ pub async fn run(
     drop(reqs);
     tracing::info!(follower = agent, neighbours = ?neigh_topics, leader = hears_leader, "discovered its peers");
 
-    let mut streams: Vec<futures::stream::BoxStream<'_, Item>> =
-        vec![meas_sub.async_stream().map(|r| (Src::Meas, r)).boxed()];
-    for (m, s) in neigh_subs.iter().enumerate() {
-        streams.push(s.async_stream().map(move |r| (Src::Neigh(m), r)).boxed());
+    // only the owners' samples: the plant's measurement, follower k's state, the leader's
+    let prov = rt.provenance()?.clone();
+    let owner = |node: &str| topics::peer(&fqn, node);
+    let mut streams: Vec<futures::stream::BoxStream<'_, Item>> = vec![prov
+        .gate(meas_sub.async_stream(), &meas_topic, &owner(topics::PLANT_NODE))
+        .map(|r| (Src::Meas, r))
+        .boxed()];
+    for (m, (s, (k, _))) in neigh_subs.iter().zip(&neighbours).enumerate() {
+        let a = *k as u32 + 1;
+        let g = prov.gate(
+            s.async_stream(),
+            &topics::follower_state(a),
+            &owner(&topics::follower_node(a)),
+        );
+        streams.push(g.map(move |r| (Src::Neigh(m), r)).boxed());
     }
     if let Some(s) = &leader_sub {
-        streams.push(s.async_stream().map(|r| (Src::Leader, r)).boxed());
+        let g = prov.gate(s.async_stream(), topics::LEADER_STATE, &owner(topics::LEADER_NODE));
+        streams.push(g.map(|r| (Src::Leader, r)).boxed());
     }
     let merged = select_all(streams);
     let mut inbox = Inbox::new(
@@ -137,7 +149,7 @@ pub async fn run(
         links: Links::default(),
     };
     live.refresh(&sc, &mut ctrl);
-    let (result, outlet, rejections) = {
+    let (result, outlet, mut rejections) = {
         let mut f = Follower {
             sc: &sc,
             ctrl,
@@ -157,9 +169,10 @@ pub async fn run(
             std::mem::take(&mut f.inbox.rejections),
         )
     };
+    rejections.absorb(&prov.rejections.lock().unwrap());
     mas_msgs::report::append(
         name.trim_start_matches('/'),
-        &serde_json::json!({"publish": outlet.to_json(), "rejected": rejections.total()}),
+        &serde_json::json!({"publish": outlet.to_json(), "rejected": rejections.total(), "writers": prov.report()}),
     );
     super::warn_refused(&outlet, &rejections);
     // reliable writers deliver their last samples before the participant goes away

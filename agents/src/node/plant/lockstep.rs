@@ -10,6 +10,7 @@ use mas_msgs::topics;
 use tokio::time::Instant;
 
 pub(super) async fn run(plant: &mut Plant<'_, '_>, checkpoint: Option<&Checkpointing>) -> Result<(), String> {
+    let prov = plant.prov.clone();
     let (sc, io, controls, merged, live, stats_path, progress) = plant.parts();
     use mas_msgs::timing::OnAbsent;
     let timing = &sc.timing;
@@ -199,6 +200,7 @@ pub(super) async fn run(plant: &mut Plant<'_, '_>, checkpoint: Option<&Checkpoin
             "deadline_misses": misses,
             "outages": outages,
             "publish": io.outlet.to_json(),
+            "writers": prov.report(),
         }),
     );
     stats.write_to(stats_path)

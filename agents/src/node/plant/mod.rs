@@ -126,8 +126,9 @@ pub async fn run(
     let timing = sc.timing.clone();
     let nf = sc.followers();
     let sc_check = sc.clone();
+    let fqn = params::node_fqn(topics::PLANT_NODE, &ros);
     let (mut rt, watch) = params::create_param_node(
-        &params::node_fqn(topics::PLANT_NODE, &ros),
+        &fqn,
         params::plant_defaults(&sc),
         &ros.params,
         ros.enclave.as_deref(),
@@ -156,10 +157,18 @@ pub async fn run(
     drop(reqs);
     tracing::info!(followers = nf, steps = timing.steps(), mode = ?timing.mode, "plant discovered its peers");
 
+    // only follower j's own controls
+    let prov = rt.provenance()?.clone();
     let streams: Vec<futures::stream::BoxStream<'_, Item>> = control_subs
         .iter()
         .enumerate()
-        .map(|(j, s)| s.async_stream().map(move |r| (j, r)).boxed())
+        .map(|(j, s)| {
+            let a = j as u32 + 1;
+            let owner = topics::peer(&fqn, &topics::follower_node(a));
+            prov.gate(s.async_stream(), &topics::follower_control(a), &owner)
+                .map(move |r| (j, r))
+                .boxed()
+        })
         .collect();
     let mut controls = Controls::new(nf, timing.depth as u64);
     controls.last = timing.steps();
@@ -178,7 +187,7 @@ pub async fn run(
             Mode::Realtime => mas_msgs::publish::OnFull::Drop,
         },
     };
-    let (result, outlet, rejections) = {
+    let (result, outlet, mut rejections) = {
         let mut plant = Plant {
             sc: &sc,
             io,
@@ -187,6 +196,7 @@ pub async fn run(
             live,
             stats_path,
             progress,
+            prov: prov.clone(),
         };
         let result = match timing.mode {
             Mode::Lockstep => lockstep::run(&mut plant, checkpoint.as_ref()).await,
@@ -198,6 +208,7 @@ pub async fn run(
             std::mem::take(&mut plant.controls.rejections),
         )
     };
+    rejections.absorb(&prov.rejections.lock().unwrap());
     super::warn_refused(&outlet, &rejections);
     rt.shutdown(LINGER, (meas_pubs, control_subs, clock_pub)).await?;
     result
@@ -212,6 +223,7 @@ struct Plant<'s, 'n> {
     live: PlantLive<'n>,
     stats_path: Option<PathBuf>,
     progress: Option<PathBuf>,
+    prov: mas_msgs::provenance::Provenance,
 }
 
 type Merged<'n> = futures::stream::SelectAll<futures::stream::BoxStream<'n, Item>>;

@@ -9,6 +9,7 @@ use mas_msgs::topics;
 use std::time::Duration;
 
 pub(super) async fn run(plant: &mut Plant<'_, '_>) -> Result<(), String> {
+    let prov = plant.prov.clone();
     let (sc, io, controls, merged, live, stats_path, progress) = plant.parts();
     let timing = &sc.timing;
     let nf = sc.followers();
@@ -96,7 +97,7 @@ pub(super) async fn run(plant: &mut Plant<'_, '_>) -> Result<(), String> {
     let rate = last as f64 / wall;
     mas_msgs::report::append(
         topics::PLANT_NODE.trim_start_matches('/'),
-        &serde_json::json!({"publish": io.outlet.to_json()}),
+        &serde_json::json!({"publish": io.outlet.to_json(), "writers": prov.report()}),
     );
     let p = percentiles_us(&mut latencies);
     let late = percentiles_us(&mut lateness);

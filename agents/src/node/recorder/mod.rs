@@ -118,8 +118,9 @@ pub async fn run(
     std::fs::create_dir_all(&out).map_err(|x| format!("cannot create {}: {x}", out.display()))?;
     let timing = sc.timing.clone();
     let nf = sc.followers();
+    let fqn = super::params::node_fqn(topics::RECORDER_NODE, &ros);
     let mut rt = NodeRuntime::create(
-        &NodeSettings::new(super::params::node_fqn(topics::RECORDER_NODE, &ros))
+        &NodeSettings::new(fqn.clone())
             .parameter_services(true)
             .use_sim_time(true)
             .enclave(ros.enclave.clone()),
@@ -143,18 +144,40 @@ pub async fn run(
         },
         Err(err) => Msg::Bad(p, format!("undecodable sample: {err:?}")),
     };
-    let mut streams: Vec<S<'_>> = vec![leader_sub.async_stream().map(move |r| fold(Part::Leader, r)).boxed()];
+    // only the owners' samples: the leader's state, the plant's measurements, follower j's
+    // controller state
+    let prov = rt.provenance()?.clone();
+    let owner = |node: &str| topics::peer(&fqn, node);
+    let plant = owner(topics::PLANT_NODE);
+    let mut streams: Vec<S<'_>> = vec![prov
+        .gate(
+            leader_sub.async_stream(),
+            topics::LEADER_STATE,
+            &owner(topics::LEADER_NODE),
+        )
+        .map(move |r| fold(Part::Leader, r))
+        .boxed()];
     for (j, s) in meas.iter().enumerate() {
-        streams.push(s.async_stream().map(move |r| fold(Part::Measurement(j), r)).boxed());
+        let t = topics::follower_measurement(j as u32 + 1);
+        streams.push(
+            prov.gate(s.async_stream(), &t, &plant)
+                .map(move |r| fold(Part::Measurement(j), r))
+                .boxed(),
+        );
     }
     for (j, s) in cs.iter().enumerate() {
+        let a = j as u32 + 1;
         streams.push(
-            s.async_stream()
-                .map(move |r| match r {
-                    Ok((m, _)) => Msg::Cs(j, m),
-                    Err(err) => Msg::Bad(Part::ControllerState(j), format!("undecodable sample: {err:?}")),
-                })
-                .boxed(),
+            prov.gate(
+                s.async_stream(),
+                &topics::follower_controller_state(a),
+                &owner(&topics::follower_node(a)),
+            )
+            .map(move |r| match r {
+                Ok((m, _)) => Msg::Cs(j, m),
+                Err(err) => Msg::Bad(Part::ControllerState(j), format!("undecodable sample: {err:?}")),
+            })
+            .boxed(),
         );
     }
     let mut merged = select_all(streams);
@@ -247,12 +270,14 @@ pub async fn run(
         .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
     drop(merged);
     drop((leader_sub, meas, cs));
+    asm.rejections.absorb(&prov.rejections.lock().unwrap());
     let res = asm.result(&sc);
     let missing = asm.missing();
     let distributed = serde_json::json!({
         "missing": missing,
         "missing_samples": missing.iter().map(|m| m.count).sum::<u64>(),
         "duplicates": asm.duplicates,
+        "duplicate_node_names": prov.duplicate_names(),
         "rejected": asm.rejections.counts(),
         "deadline_misses": asm.deadline_misses,
         "steps_with_dropped_links": asm.dropped.len(),

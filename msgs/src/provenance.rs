@@ -1,0 +1,383 @@
+//! Writers are who they claim, in plain runs: a sample counts only if its writer belongs to the
+//! node that owns the topic (`/follower_k/state` to `/follower_k`, ...).
+//!
+//! Every ROS 2 participant announces its nodes and their writers on `ros_discovery_info`
+//! (`rmw_dds_common/ParticipantEntitiesInfo`, reliable, transient local). [`Provenance`] reads
+//! it into a map writer gid -> node name, and [`Gate`] checks every received sample's writer
+//! (`MessageInfo::publisher_gid`) against it:
+//! - the owner's writer: passed on;
+//! - another node's writer: rejected, counted as `foreign writer (node /x)`;
+//! - a writer nobody announced yet: held (at most [`HOLD`], then rejected as `unannounced
+//!   writer`), since a genuine writer's first sample can overtake its node's announcement.
+//!
+//! An announcement counts only for its own participant: the participant gid it names and every
+//! writer gid in it must carry the GUID prefix of the DDS writer that sent it. Two participants
+//! that claim one node name are reported (a restarted node does this until its old participant
+//! is gone). What this cannot stop: a forger that announces itself as the owner's node name on
+//! a participant of its own (reported as a second claim, but accepted); only DDS Security
+//! (authenticated participants, permissions) stops that.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
+use std::pin::Pin;
+use std::sync::{Arc, Mutex};
+use std::task::{Context as TaskContext, Poll};
+use std::time::{Duration, Instant};
+
+use futures::{Stream, StreamExt};
+use ros2_client::{Gid, MessageInfo, Node};
+use serde::{Deserialize, Serialize};
+
+use crate::validate::Rejections;
+
+/// How long a sample from a writer nobody has announced is held before it is rejected.
+pub const HOLD: Duration = Duration::from_secs(5);
+
+/// How often held samples are looked at again.
+const RECHECK: Duration = Duration::from_millis(20);
+
+/// `rmw_dds_common/msg/NodeEntitiesInfo`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct NodeEntitiesInfo {
+    pub node_namespace: String,
+    pub node_name: String,
+    pub reader_gid_seq: Vec<Gid>,
+    pub writer_gid_seq: Vec<Gid>,
+}
+
+/// `rmw_dds_common/msg/ParticipantEntitiesInfo`, as it is on the wire.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ParticipantEntitiesInfo {
+    pub gid: Gid,
+    pub node_entities_info_seq: Vec<NodeEntitiesInfo>,
+}
+
+/// The first 12 bytes of a gid: its participant.
+fn prefix(g: &Gid) -> [u8; 12] {
+    let mut p = [0; 12];
+    p.copy_from_slice(&g.as_bytes()[..12]);
+    p
+}
+
+fn fqn(ns: &str, name: &str) -> String {
+    if ns.ends_with('/') {
+        format!("{ns}{name}")
+    } else {
+        format!("{ns}/{name}")
+    }
+}
+
+/// Who owns which writer, as announced.
+#[derive(Debug, Default)]
+pub struct Registry {
+    owner: HashMap<Gid, String>,
+    /// Per participant, the writers it announced (replaced by each new announcement).
+    by_participant: HashMap<[u8; 12], Vec<Gid>>,
+    /// Per node name, the participants that claim it.
+    claims: BTreeMap<String, BTreeSet<[u8; 12]>>,
+    /// Names claimed by more than one participant, with how many.
+    pub duplicate_names: BTreeMap<String, usize>,
+    /// Announcements refused (they named another participant's entities).
+    pub refused: u64,
+}
+
+/// What a sample's writer is.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Verdict {
+    Owner,
+    Foreign(String),
+    Unannounced,
+}
+
+impl Registry {
+    /// Files an announcement sent by the DDS writer `sender`. Refused (and counted) when it
+    /// names another participant, or writers of another participant.
+    pub fn announce(&mut self, info: &ParticipantEntitiesInfo, sender: &Gid) -> bool {
+        let p = prefix(sender);
+        let own = prefix(&info.gid) == p
+            && info
+                .node_entities_info_seq
+                .iter()
+                .all(|n| n.writer_gid_seq.iter().all(|w| prefix(w) == p));
+        if !own {
+            self.refused += 1;
+            tracing::warn!(
+                participant = ?info.gid,
+                sender = ?sender,
+                "ros_discovery_info names entities of another participant: ignored"
+            );
+            return false;
+        }
+        for w in self.by_participant.remove(&p).unwrap_or_default() {
+            self.owner.remove(&w);
+        }
+        for set in self.claims.values_mut() {
+            set.remove(&p);
+        }
+        let mut writers = Vec::new();
+        for n in &info.node_entities_info_seq {
+            let name = fqn(&n.node_namespace, &n.node_name);
+            for w in &n.writer_gid_seq {
+                self.owner.insert(*w, name.clone());
+                writers.push(*w);
+            }
+            let set = self.claims.entry(name.clone()).or_default();
+            set.insert(p);
+            if set.len() > 1 {
+                let seen = self.duplicate_names.entry(name.clone()).or_insert(0);
+                if set.len() > *seen {
+                    *seen = set.len();
+                    tracing::warn!(node = %name, participants = set.len(), "more than one participant claims node {name}");
+                }
+            }
+        }
+        self.by_participant.insert(p, writers);
+        true
+    }
+
+    /// Whether `writer` belongs to node `expected`.
+    pub fn verdict(&self, writer: &Gid, expected: &str) -> Verdict {
+        match self.owner.get(writer) {
+            Some(n) if n == expected => Verdict::Owner,
+            Some(n) => Verdict::Foreign(n.clone()),
+            None => Verdict::Unannounced,
+        }
+    }
+}
+
+/// The writer map of one node, kept up to date by a task reading `ros_discovery_info`.
+#[derive(Clone, Debug)]
+pub struct Provenance {
+    registry: Arc<Mutex<Registry>>,
+    /// What the gates rejected (merged into the node's own counts at the end).
+    pub rejections: Arc<Mutex<Rejections>>,
+}
+
+impl Provenance {
+    /// Subscribes `node` to `ros_discovery_info` (transient local: the announcements made
+    /// before we joined too) and spawns the task that files them (call inside the runtime).
+    pub fn start(ctx: &ros2_client::Context, node: &mut Node) -> Result<Provenance, String> {
+        use ros2_client::dds::rustdds::{QosPolicies, TopicKind};
+        use ros2_client::qos::{Durability, History, WhenFull};
+        let qos = ros2_client::QosProfile::publisher_default()
+            .reliability_reliable(WhenFull::Wait(Duration::ZERO))
+            .durability(Durability::TransientLocal)
+            .history(History::KeepLast { depth: 1000 });
+        let policies = QosPolicies::from(&qos);
+        let topic = ctx
+            .domain_participant()
+            .create_topic(
+                "ros_discovery_info".to_string(),
+                "rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_".to_string(),
+                &policies,
+                TopicKind::NoKey,
+            )
+            .map_err(|e| format!("cannot create topic ros_discovery_info: {e}"))?;
+        let sub = node
+            .create_subscription::<ParticipantEntitiesInfo>(&topic, Some(qos))
+            .map_err(|e| format!("cannot subscribe to ros_discovery_info: {e:?}"))?;
+        let p = Provenance {
+            registry: Arc::default(),
+            rejections: Arc::default(),
+        };
+        let registry = p.registry.clone();
+        tokio::spawn(async move {
+            let s = sub.async_stream();
+            futures::pin_mut!(s);
+            while let Some(r) = s.next().await {
+                match r {
+                    Ok((info, mi)) => {
+                        registry.lock().unwrap().announce(&info, &mi.publisher_gid());
+                    }
+                    Err(e) => tracing::warn!("undecodable ros_discovery_info sample: {e:?}"),
+                }
+            }
+        });
+        Ok(p)
+    }
+
+    /// A provenance with a given registry (tests).
+    pub fn with_registry(r: Registry) -> Provenance {
+        Provenance {
+            registry: Arc::new(Mutex::new(r)),
+            rejections: Arc::default(),
+        }
+    }
+
+    pub fn verdict(&self, writer: &Gid, expected: &str) -> Verdict {
+        self.registry.lock().unwrap().verdict(writer, expected)
+    }
+
+    /// For a node's end-of-run report: samples rejected for their writer, names claimed twice.
+    pub fn report(&self) -> serde_json::Value {
+        let r = self.rejections.lock().unwrap();
+        serde_json::json!({
+            "foreign_writers": r.matching("foreign writer") + r.matching("unannounced writer"),
+            "duplicate_node_names": self.duplicate_names(),
+        })
+    }
+
+    /// Node names claimed by more than one participant, with how many.
+    pub fn duplicate_names(&self) -> BTreeMap<String, usize> {
+        self.registry.lock().unwrap().duplicate_names.clone()
+    }
+
+    /// `stream` (of a subscription to `topic`, owned by node `owner`) with only the owner's
+    /// samples; undecodable samples pass (their node counts them).
+    pub fn gate<'a, M: 'a, S>(&self, stream: S, topic: &str, owner: &str) -> Gate<'a, M>
+    where
+        S: Stream<Item = ros2_client::ReadResult<(M, MessageInfo)>> + Send + 'a,
+        M: Send,
+    {
+        Gate {
+            inner: stream.boxed(),
+            provenance: self.clone(),
+            topic: topic.to_string(),
+            owner: owner.to_string(),
+            held: VecDeque::new(),
+            tick: None,
+        }
+    }
+}
+
+type Item<M> = ros2_client::ReadResult<(M, MessageInfo)>;
+
+/// A subscription's stream that passes only its owner's samples ([`Provenance::gate`]).
+pub struct Gate<'a, M> {
+    inner: futures::stream::BoxStream<'a, Item<M>>,
+    provenance: Provenance,
+    topic: String,
+    owner: String,
+    held: VecDeque<(Instant, M, MessageInfo)>,
+    tick: Option<Pin<Box<tokio::time::Sleep>>>,
+}
+
+impl<M> Gate<'_, M> {
+    fn reject(&self, reason: &str) {
+        self.provenance
+            .rejections
+            .lock()
+            .unwrap()
+            .reject_other(&self.topic, reason);
+    }
+
+    /// The first held sample whose writer is now known to be the owner; drops the ones now
+    /// known to be foreign and the ones held too long.
+    fn release(&mut self) -> Option<(M, MessageInfo)> {
+        let mut i = 0;
+        while i < self.held.len() {
+            let (since, _, info) = &self.held[i];
+            match self.provenance.verdict(&info.publisher_gid(), &self.owner) {
+                Verdict::Owner => {
+                    let (_, m, info) = self.held.remove(i).unwrap();
+                    return Some((m, info));
+                }
+                Verdict::Foreign(n) => {
+                    self.held.remove(i);
+                    self.reject(&format!("foreign writer (node {n})"));
+                }
+                Verdict::Unannounced if since.elapsed() >= HOLD => {
+                    self.held.remove(i);
+                    self.reject("unannounced writer (no node claims it)");
+                }
+                Verdict::Unannounced => i += 1,
+            }
+        }
+        None
+    }
+}
+
+// held samples are plain values, never pinned
+impl<M> Unpin for Gate<'_, M> {}
+
+impl<M> Stream for Gate<'_, M> {
+    type Item = Item<M>;
+
+    fn poll_next(mut self: Pin<&mut Self>, cx: &mut TaskContext<'_>) -> Poll<Option<Item<M>>> {
+        let this = &mut *self;
+        loop {
+            if !this.held.is_empty() {
+                if let Some(s) = this.release() {
+                    return Poll::Ready(Some(Ok(s)));
+                }
+            }
+            match this.inner.poll_next_unpin(cx) {
+                Poll::Ready(Some(Ok((m, info)))) => match this.provenance.verdict(&info.publisher_gid(), &this.owner) {
+                    Verdict::Owner => return Poll::Ready(Some(Ok((m, info)))),
+                    Verdict::Foreign(n) => this.reject(&format!("foreign writer (node {n})")),
+                    Verdict::Unannounced => this.held.push_back((Instant::now(), m, info)),
+                },
+                Poll::Ready(other) => return Poll::Ready(other),
+                Poll::Pending => break,
+            }
+        }
+        if this.held.is_empty() {
+            this.tick = None;
+            return Poll::Pending;
+        }
+        // look at the held samples again soon (an announcement wakes no one here)
+        let tick = this.tick.get_or_insert_with(|| Box::pin(tokio::time::sleep(RECHECK)));
+        if std::future::Future::poll(tick.as_mut(), cx).is_ready() {
+            this.tick = None;
+            cx.waker().wake_by_ref();
+        }
+        Poll::Pending
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gid(participant: u8, entity: u8) -> Gid {
+        let mut b = [0u8; 16];
+        b[..12].fill(participant);
+        b[15] = entity;
+        serde_json::from_value(serde_json::to_value(b).unwrap()).unwrap()
+    }
+
+    fn info(participant: u8, nodes: &[(&str, &[u8])]) -> ParticipantEntitiesInfo {
+        ParticipantEntitiesInfo {
+            gid: gid(participant, 0xc1),
+            node_entities_info_seq: nodes
+                .iter()
+                .map(|(name, ws)| NodeEntitiesInfo {
+                    node_namespace: "/".into(),
+                    node_name: name.to_string(),
+                    reader_gid_seq: vec![],
+                    writer_gid_seq: ws.iter().map(|w| gid(participant, *w)).collect(),
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn owners_foreigners_and_the_unannounced() {
+        let mut r = Registry::default();
+        assert!(r.announce(&info(1, &[("follower_2", &[3, 4])]), &gid(1, 0x02)));
+        assert!(r.announce(&info(9, &[("forger", &[3])]), &gid(9, 0x02)));
+        assert_eq!(r.verdict(&gid(1, 3), "/follower_2"), Verdict::Owner);
+        assert_eq!(r.verdict(&gid(9, 3), "/follower_2"), Verdict::Foreign("/forger".into()));
+        assert_eq!(r.verdict(&gid(7, 3), "/follower_2"), Verdict::Unannounced);
+        // a new announcement of a participant replaces its old one
+        assert!(r.announce(&info(1, &[("follower_2", &[5])]), &gid(1, 0x02)));
+        assert_eq!(r.verdict(&gid(1, 3), "/follower_2"), Verdict::Unannounced);
+        assert_eq!(r.verdict(&gid(1, 5), "/follower_2"), Verdict::Owner);
+        assert!(r.duplicate_names.is_empty());
+    }
+
+    #[test]
+    fn an_announcement_for_another_participant_is_refused_and_a_second_claim_reported() {
+        let mut r = Registry::default();
+        // participant 9 claims that participant 1's writer is its own /follower_2's
+        let mut lie = info(9, &[("follower_2", &[3])]);
+        lie.node_entities_info_seq[0].writer_gid_seq = vec![gid(1, 3)];
+        assert!(!r.announce(&lie, &gid(9, 0x02)));
+        // ... or sends participant 1's announcement
+        assert!(!r.announce(&info(1, &[("follower_2", &[3])]), &gid(9, 0x02)));
+        assert_eq!(r.refused, 2);
+        assert_eq!(r.verdict(&gid(1, 3), "/follower_2"), Verdict::Unannounced);
+        assert!(r.announce(&info(1, &[("follower_2", &[3])]), &gid(1, 0x02)));
+        assert!(r.announce(&info(9, &[("follower_2", &[3])]), &gid(9, 0x02)));
+        assert_eq!(r.duplicate_names.get("/follower_2"), Some(&2));
+    }
+}
