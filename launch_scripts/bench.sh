@@ -4,7 +4,8 @@
 #  - lockstep steps/s of the paper's example (7 processes) and the per-step time split
 #  - real time at dt = 1 ms: achieved rate and measurement-to-control latency
 #  - lockstep steps/s with 16 generated followers (19 processes)
-# Usage: launch_scripts/bench.sh [--t-end SECONDS]   (default 10; ROS_DOMAIN_ID 200..204 are used)
+#  - lockstep steps/s secured (DDS Security, keystore.sh: signed, and --encrypt)
+# Usage: launch_scripts/bench.sh [--t-end SECONDS]   (default 10; ROS_DOMAIN_ID 200..206 are used)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 t_end=10
@@ -43,7 +44,14 @@ if ! ip link show lo | grep -q MULTICAST; then
 fi
 target/release/mas generate --followers 16 --t-end 3 --out "$dir/chain16.toml"
 ROS_DOMAIN_ID=203 launch_scripts/launch.sh "$dir/chain16.toml" --out "$dir/chain16" --stats >/dev/null 2>&1
-# 5. the in-process simulator on the same scenario, for scale
+# 5. secured lockstep, paper: data and metadata signed (AES-GMAC), then encrypted (AES-GCM)
+launch_scripts/keystore.sh launch_scripts/scenarios/paper.toml "$dir/ks_sign" --domain 205 2>/dev/null
+ROS_DOMAIN_ID=205 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml --out "$dir/signed" --stats \
+  --secure "$dir/ks_sign" --set "timing.t_end=$t_end" >/dev/null 2>&1
+launch_scripts/keystore.sh launch_scripts/scenarios/paper.toml "$dir/ks_enc" --domain 206 --encrypt 2>/dev/null
+ROS_DOMAIN_ID=206 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml --out "$dir/encrypted" --stats \
+  --secure "$dir/ks_enc" --set "timing.t_end=$t_end" >/dev/null 2>&1
+# 6. the in-process simulator on the same scenario, for scale
 start=$(date +%s%N)
 target/release/mas simulate --no-plots --set "timing.t_end=$t_end" --out "$dir/sim" >/dev/null
 sim_ns=$(( $(date +%s%N) - start ))
@@ -91,4 +99,7 @@ print(f"{'real time dt = 1 ms: achieved rate':<58} | {rt['achieved_rate_hz']:>7.
 print(f"{'  measurement -> control latency p50 / p90 / p99':<58} | {lat['p50']:>9.0f} us | p90 {lat['p90']:.0f}, p99 {lat['p99']:.0f}, max {lat['max']:.0f} us")
 print(f"{'  controls received / expected':<58} | {rt['controls_received']:>12} | of {rt['controls_expected']}")
 print(f"{'lockstep, 16 followers (19 processes)':<58} | {r16:>7.0f} st/s | {r16 / steps_s:.2f} x the 4-follower rate")
+for name, label in (("signed", "signed (AES-GMAC)"), ("encrypted", "encrypted (AES-GCM)")):
+    r, _ = rate(load(f"{d}/{name}/stats/plant.csv"))
+    print(f"{'lockstep, paper example, DDS Security ' + label:<58} | {r:>7.0f} st/s | {r / steps_s:.2f} x plain")
 PY

@@ -223,10 +223,10 @@ impl Provenance {
 
     /// `stream` (of a subscription to `topic`, owned by node `owner`) with only the owner's
     /// samples; undecodable samples pass (their node counts them).
-    pub fn gate<'a, M: 'a, S>(&self, stream: S, topic: &str, owner: &str) -> Gate<'a, M>
+    pub fn gate<'a, M, S>(&self, stream: S, topic: &str, owner: &str) -> Gate<'a, M>
     where
         S: Stream<Item = ros2_client::ReadResult<(M, MessageInfo)>> + Send + 'a,
-        M: Send,
+        M: Send + 'a,
     {
         Gate {
             inner: stream.boxed(),

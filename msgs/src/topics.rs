@@ -2,12 +2,15 @@
 //!
 //! | topic                            | type                        | publisher | subscribers |
 //! |----------------------------------|-----------------------------|-----------|-------------|
-//! | `/leader/state`                  | `mas_msgs/AgentState`       | plant     | followers, recorder |
-//! | `/follower_{j}/state`            | `mas_msgs/AgentState`       | plant     | follower j, neighbors, recorder |
+//! | `/leader/state`                  | `mas_msgs/AgentState`       | leader    | followers with b_j > 0, recorder |
+//! | `/follower_{j}/state`            | `mas_msgs/AgentState`       | follower j| followers k with a_kj > 0 |
 //! | `/follower_{j}/measurement`      | `mas_msgs/AgentState`       | plant     | follower j, recorder |
 //! | `/follower_{j}/control`          | `mas_msgs/Control`          | follower j| plant, recorder |
 //! | `/follower_{j}/controller_state` | `mas_msgs/ControllerState`  | follower j| recorder |
 //! | `/clock`                         | `rosgraph_msgs/Clock`       | plant     | all |
+//!
+//! A topic's publisher is its owner: nodes take its samples only from that node's writers
+//! ([`crate::provenance`], [`peer`]), and a secure run's permissions allow only it to publish.
 //!
 //! Agent ids: 0 is the leader, `j >= 1` is follower `j`. Nodes: `/leader`,
 //! `/follower_{j}`, `/plant`, `/recorder`, all in the root namespace.

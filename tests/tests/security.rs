@@ -59,6 +59,66 @@ fn lax_governance(ks: &Path, out: &Path) -> PathBuf {
     p7s
 }
 
+/// An enclave `/intruder` in keystore `ks`: a new key and certificate from its CA, and
+/// /follower_2's permissions granted to it, signed by its CA.
+fn intruder_enclave(ks: &Path) -> PathBuf {
+    let e = ks.join("enclaves/intruder");
+    let cp = Command::new("cp")
+        .arg("-rL")
+        .arg(ks.join("enclaves/follower_2"))
+        .arg(&e)
+        .status()
+        .unwrap();
+    assert!(cp.success());
+    let p = |f: &str| e.join(f).to_str().unwrap().to_string();
+    let ca = ks.join("public/ca.cert.pem").to_str().unwrap().to_string();
+    let ca_key = ks.join("private/ca.key.pem").to_str().unwrap().to_string();
+    let (key, csr, cert, perm) = (p("key.pem"), p("cert.csr"), p("cert.pem"), p("permissions.xml"));
+    for a in [
+        vec![
+            "genpkey",
+            "-algorithm",
+            "EC",
+            "-pkeyopt",
+            "ec_paramgen_curve:P-256",
+            "-out",
+            &key,
+        ],
+        vec!["req", "-new", "-key", &key, "-subj", "/CN=\\/intruder", "-out", &csr],
+        vec![
+            "x509",
+            "-req",
+            "-in",
+            &csr,
+            "-CA",
+            &ca,
+            "-CAkey",
+            &ca_key,
+            "-set_serial",
+            "77",
+            "-days",
+            "30",
+            "-out",
+            &cert,
+        ],
+    ] {
+        let o = openssl(&a);
+        assert!(
+            o.status.success(),
+            "openssl {a:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    let xml = std::fs::read_to_string(&perm).unwrap();
+    std::fs::write(&perm, xml.replace("CN=/follower_2", "CN=/intruder")).unwrap();
+    let signed = p("permissions.p7s");
+    let o = openssl(&[
+        "smime", "-sign", "-text", "-in", &perm, "-out", &signed, "-signer", &ca, "-inkey", &ca_key,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    e
+}
+
 /// A forger in the background, its stdout (one JSON line at the end) to `out`.
 fn forger(name: &str, mut cmd: Command, out: &Path, d: u32) -> (Group, PathBuf) {
     let file = out.join(format!("{name}.json"));
@@ -114,9 +174,13 @@ fn a_secured_run_equals_the_in_process_run_and_no_forger_reaches_a_reader() {
     let tmp = tempfile::tempdir().unwrap();
     let ks = tmp.path().join("keystore");
     keystore(&ks, d, &[]);
-    // another CA's keystore: its /follower_2 may publish /follower_2/state, for that CA
+    // another CA's keystore, and in it an identity /intruder that may publish
+    // /follower_2/state, for that CA. (Not CN=/follower_2: a foreign identity with the subject
+    // of one of our nodes can keep that node from being discovered, about 1 run in 3; README,
+    // "Secure runs".)
     let other = tmp.path().join("other_ca");
     keystore(&other, d, &[]);
+    let intruder = intruder_enclave(&other);
     let lax = lax_governance(&ks, tmp.path());
     let out = tmp.path().join("dist");
     let mut launch = launch_bg(
@@ -141,10 +205,7 @@ fn a_secured_run_equals_the_in_process_run_and_no_forger_reaches_a_reader() {
     lax_cmd.args(["--seconds", secs]);
     let (g2, f2) = forger("recorder_forger", lax_cmd, tmp.path(), d);
     let mut other_cmd = Command::new(bin("dds_forger"));
-    other_cmd
-        .arg("--enclave")
-        .arg(other.join("enclaves/follower_2"))
-        .args(["--seconds", secs]);
+    other_cmd.arg("--enclave").arg(&intruder).args(["--seconds", secs]);
     let (g3, f3) = forger("other_ca_forger", other_cmd, tmp.path(), d);
 
     let st = launch.wait_timeout(LIMIT);
