@@ -166,3 +166,57 @@ fn convergence_and_sweep_print_their_tables() {
     assert_eq!(csv.lines().count(), 7);
     assert!(csv.starts_with("run,x1_1_0,x1_2_0,"));
 }
+
+#[test]
+fn policy_writes_the_documents_of_every_node_and_names_a_bad_date() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("enclaves");
+    let dates = [
+        "--not-before",
+        "2026-01-01T00:00:00",
+        "--not-after",
+        "2036-01-01T00:00:00",
+    ];
+    let mut args = vec!["policy", "--domain", "42", "--out", out.to_str().unwrap()];
+    args.extend(dates);
+    let o = mas(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stdout),
+        "/recorder\n/leader\n/follower_1\n/follower_2\n/follower_3\n/follower_4\n/plant\n"
+    );
+    let p = std::fs::read_to_string(out.join("follower_2/permissions.xml")).unwrap();
+    assert!(p.contains("<subject_name>CN=/follower_2</subject_name>"), "{p}");
+    assert!(p.contains("<id>42</id>"), "{p}");
+    assert!(p.contains("<not_after>2036-01-01T00:00:00</not_after>"), "{p}");
+    assert!(p.contains("<topic>rt/leader/state</topic>"), "{p}");
+    assert!(!p.contains("rt/follower_1/state"), "follower 2 hears no follower: {p}");
+    let g = std::fs::read_to_string(out.join("governance.xml")).unwrap();
+    assert!(g.contains("<data_protection_kind>SIGN</data_protection_kind>"), "{g}");
+    assert_rejected(
+        &[
+            "policy",
+            "--out",
+            "/tmp/x",
+            "--not-before",
+            "2026-01-01",
+            "--not-after",
+            "2036-01-01T00:00:00",
+        ],
+        "--not-before '2026-01-01': expected a UTC date YYYY-MM-DDTHH:MM:SS",
+    );
+    assert_rejected(
+        &[
+            "policy",
+            "--domain",
+            "300",
+            "--out",
+            "/tmp/x",
+            "--not-before",
+            "a",
+            "--not-after",
+            "b",
+        ],
+        "300 is not in 0..=232",
+    );
+}
