@@ -150,6 +150,8 @@ pub struct Provenance {
     registry: Arc<Mutex<Registry>>,
     /// What the gates rejected (merged into the node's own counts at the end).
     pub rejections: Arc<Mutex<Rejections>>,
+    /// Samples held for an announcement and then passed: how many, and the longest wait [ms].
+    pub held: Arc<Mutex<(u64, f64)>>,
 }
 
 impl Provenance {
@@ -178,6 +180,7 @@ impl Provenance {
         let p = Provenance {
             registry: Arc::default(),
             rejections: Arc::default(),
+            held: Arc::default(),
         };
         let registry = p.registry.clone();
         tokio::spawn(async move {
@@ -200,6 +203,7 @@ impl Provenance {
         Provenance {
             registry: Arc::new(Mutex::new(r)),
             rejections: Arc::default(),
+            held: Arc::default(),
         }
     }
 
@@ -210,9 +214,12 @@ impl Provenance {
     /// For a node's end-of-run report: samples rejected for their writer, names claimed twice.
     pub fn report(&self) -> serde_json::Value {
         let r = self.rejections.lock().unwrap();
+        let (held, max_ms) = *self.held.lock().unwrap();
         serde_json::json!({
             "foreign_writers": r.matching("foreign writer") + r.matching("unannounced writer"),
             "duplicate_node_names": self.duplicate_names(),
+            "held_then_passed": held,
+            "longest_hold_ms": max_ms,
         })
     }
 
@@ -268,7 +275,10 @@ impl<M> Gate<'_, M> {
             let (since, _, info) = &self.held[i];
             match self.provenance.verdict(&info.publisher_gid(), &self.owner) {
                 Verdict::Owner => {
-                    let (_, m, info) = self.held.remove(i).unwrap();
+                    let (since, m, info) = self.held.remove(i).unwrap();
+                    let mut h = self.provenance.held.lock().unwrap();
+                    h.0 += 1;
+                    h.1 = h.1.max(since.elapsed().as_secs_f64() * 1e3);
                     return Some((m, info));
                 }
                 Verdict::Foreign(n) => {
