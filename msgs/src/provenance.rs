@@ -19,6 +19,7 @@
 
 use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
 use std::pin::Pin;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::task::{Context as TaskContext, Poll};
 use std::time::{Duration, Instant};
@@ -34,6 +35,9 @@ pub const HOLD: Duration = Duration::from_secs(5);
 
 /// How often held samples are looked at again.
 const RECHECK: Duration = Duration::from_millis(20);
+
+/// At most this many samples are held per subscription; beyond, the oldest is rejected.
+pub const HOLD_MAX: usize = 1024;
 
 /// `rmw_dds_common/msg/NodeEntitiesInfo`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -148,6 +152,8 @@ impl Registry {
 #[derive(Clone, Debug)]
 pub struct Provenance {
     registry: Arc<Mutex<Registry>>,
+    /// Bumped by every announcement filed: held samples are looked at again only then.
+    generation: Arc<AtomicU64>,
     /// What the gates rejected (merged into the node's own counts at the end).
     pub rejections: Arc<Mutex<Rejections>>,
     /// Samples held for an announcement and then passed: how many, and the longest wait [ms].
@@ -179,10 +185,12 @@ impl Provenance {
             .map_err(|e| format!("cannot subscribe to ros_discovery_info: {e:?}"))?;
         let p = Provenance {
             registry: Arc::default(),
+            generation: Arc::default(),
             rejections: Arc::default(),
             held: Arc::default(),
         };
         let registry = p.registry.clone();
+        let generation = p.generation.clone();
         tokio::spawn(async move {
             let s = sub.async_stream();
             futures::pin_mut!(s);
@@ -190,6 +198,7 @@ impl Provenance {
                 match r {
                     Ok((info, mi)) => {
                         registry.lock().unwrap().announce(&info, &mi.publisher_gid());
+                        generation.fetch_add(1, Ordering::Release);
                     }
                     Err(e) => tracing::warn!("undecodable ros_discovery_info sample: {e:?}"),
                 }
@@ -202,6 +211,7 @@ impl Provenance {
     pub fn with_registry(r: Registry) -> Provenance {
         Provenance {
             registry: Arc::new(Mutex::new(r)),
+            generation: Arc::default(),
             rejections: Arc::default(),
             held: Arc::default(),
         }
@@ -242,6 +252,7 @@ impl Provenance {
             owner: owner.to_string(),
             held: VecDeque::new(),
             tick: None,
+            scanned: 0,
         }
     }
 }
@@ -256,6 +267,8 @@ pub struct Gate<'a, M> {
     owner: String,
     held: VecDeque<(Instant, M, MessageInfo)>,
     tick: Option<Pin<Box<tokio::time::Sleep>>>,
+    /// The registry generation the held samples were last looked at in.
+    scanned: u64,
 }
 
 impl<M> Gate<'_, M> {
@@ -269,7 +282,18 @@ impl<M> Gate<'_, M> {
 
     /// The first held sample whose writer is now known to be the owner; drops the ones now
     /// known to be foreign and the ones held too long.
+    ///
+    /// The whole queue is looked at only after a new announcement; otherwise only its oldest
+    /// samples, for expiry (a flood of unannounced samples costs O(1) per sample, not O(held)).
     fn release(&mut self) -> Option<(M, MessageInfo)> {
+        let generation = self.provenance.generation.load(Ordering::Acquire);
+        if generation == self.scanned {
+            while self.held.front().is_some_and(|(since, _, _)| since.elapsed() >= HOLD) {
+                self.held.pop_front();
+                self.reject("unannounced writer (no node claims it)");
+            }
+            return None;
+        }
         let mut i = 0;
         while i < self.held.len() {
             let (since, _, info) = &self.held[i];
@@ -292,6 +316,7 @@ impl<M> Gate<'_, M> {
                 Verdict::Unannounced => i += 1,
             }
         }
+        self.scanned = generation;
         None
     }
 }
@@ -314,7 +339,13 @@ impl<M> Stream for Gate<'_, M> {
                 Poll::Ready(Some(Ok((m, info)))) => match this.provenance.verdict(&info.publisher_gid(), &this.owner) {
                     Verdict::Owner => return Poll::Ready(Some(Ok((m, info)))),
                     Verdict::Foreign(n) => this.reject(&format!("foreign writer (node {n})")),
-                    Verdict::Unannounced => this.held.push_back((Instant::now(), m, info)),
+                    Verdict::Unannounced => {
+                        if this.held.len() >= HOLD_MAX {
+                            this.held.pop_front();
+                            this.reject("unannounced writer (no node claims it)");
+                        }
+                        this.held.push_back((Instant::now(), m, info));
+                    }
                 },
                 Poll::Ready(other) => return Poll::Ready(other),
                 Poll::Pending => break,

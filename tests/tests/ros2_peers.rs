@@ -894,7 +894,27 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
             assert!(all.contains(r), "no node reported '{r}'");
         }
         let plant = &logs[0];
-        let lines = plant.lines().filter(|l| l.contains("rejected:")).count();
+        let rejected_lines: Vec<&str> = plant.lines().filter(|l| l.contains("rejected:")).collect();
+        let lines = rejected_lines.len();
+        // at most one line a second per topic and reason (at most 10 reasons, as above): the
+        // bound from the lines' own time span (ISO stamps, seconds of the day)
+        let secs = |l: &str| -> Option<f64> {
+            let t = l.split_whitespace().next()?.split('T').nth(1)?.trim_end_matches('Z');
+            let mut p = t.split(':').map(|x| x.parse::<f64>().ok());
+            Some(p.next()?? * 3600.0 + p.next()?? * 60.0 + p.next()??)
+        };
+        let span = match (
+            rejected_lines.first().and_then(|l| secs(l)),
+            rejected_lines.last().and_then(|l| secs(l)),
+        ) {
+            (Some(a), Some(b)) => (b - a).max(0.0),
+            _ => 0.0,
+        };
+        let topics: std::collections::BTreeSet<&str> = rejected_lines
+            .iter()
+            .filter_map(|l| l.split("topic=").nth(1).and_then(|t| t.split_whitespace().next()))
+            .collect();
+        let bound = topics.len().max(1) as f64 * 10.0 * (span + 1.0);
         let total: u64 = plant
             .lines()
             .find_map(|l| l.split("rejected=").nth(1))
@@ -903,8 +923,9 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
             .expect("plant's rejection total");
         assert!(total > 1000, "the plant rejected {total}");
         assert!(
-            (lines as u64) < total / 10,
-            "rate-limited: {lines} log lines for {total} rejections"
+            (lines as f64) <= bound && (lines as u64) < total,
+            "rate-limited: {lines} log lines for {total} rejections on {} topics over {span:.1} s (at most {bound})",
+            topics.len()
         );
         return;
     }
