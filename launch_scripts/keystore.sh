@@ -20,8 +20,8 @@ set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 bin=${MAS_BIN:-$root/target/release}
 usage() { sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; }
+case "${1:-}" in -h|--help) usage; exit 0 ;; esac
 [ $# -ge 2 ] || { usage >&2; exit 2; }
-case "$1" in -h|--help) usage; exit 0 ;; esac
 scenario=$1; dir=$2; shift 2
 domain=${ROS_DOMAIN_ID:-0}; encrypt=(); days=3650; sets=()
 while [ $# -gt 0 ]; do
