@@ -170,26 +170,11 @@ fn launch_output(out: &Path) -> String {
 
 #[test]
 fn a_secured_run_equals_the_in_process_run_and_no_forger_reaches_a_reader() {
-    // Open: about 2 runs in 5 (full suite, 2 cores), with forgers that authenticate or fail to,
-    // one node (follower_2 each time seen) is never discovered by its peers and the run stops
-    // at the discovery time-out; the mechanism inside RustDDS's secure discovery is not found
-    // yet (README, "Secure runs"). That case is retried, on a new domain, and noted.
-    let name = "security::a_secured_run_equals_the_in_process_run_and_no_forger_reaches_a_reader";
-    let mut causes = Vec::new();
-    for _ in 0..3 {
-        match secured_run_with_forgers() {
-            Ok(()) => return note("TRIES", name, causes.len() + 1, &causes),
-            Err(why) => {
-                eprintln!("retrying: {why}");
-                causes.push(why);
-            }
-        }
-    }
-    panic!("3 secured runs stopped at discovery: {causes:?}");
-}
-
-/// One secured run with the three forgers; `Err` only when a node's discovery timed out.
-fn secured_run_with_forgers() -> Result<(), String> {
+    // The forgers also load secure discovery: a forger whose handshake never completes is
+    // resent to every second, in the same burst as the genuine handshakes. With RustDDS's
+    // stateless reader at depth 1 a burst kept only its last message, and about 2 runs in 5
+    // one genuine pair ran out of resends and never met (PATCHED.md, patch 6); this run must
+    // pass at the first try.
     let d = domain(BASE);
     let tmp = tempfile::tempdir().unwrap();
     let ks = tmp.path().join("keystore");
@@ -200,6 +185,11 @@ fn secured_run_with_forgers() -> Result<(), String> {
     keystore(&other, d, &[]);
     let intruder = intruder_enclave(&other);
     let lax = lax_governance(&ks, tmp.path());
+    let secs = "25";
+    // the forger of another CA is on the domain before the run starts, the others join it
+    let mut other_cmd = Command::new(bin("dds_forger"));
+    other_cmd.arg("--enclave").arg(&intruder).args(["--seconds", secs]);
+    let (g3, f3) = forger("other_ca_forger", other_cmd, tmp.path(), d);
     let out = tmp.path().join("dist");
     let mut launch = launch_bg(
         &scenario("paper.toml"),
@@ -210,7 +200,6 @@ fn secured_run_with_forgers() -> Result<(), String> {
     // the forgers: rclpy without credentials (the issue's); RustDDS with the recorder's valid
     // identity and permissions (no right to publish /follower_2/state) under a governance that
     // does not check writes, so its own stack lets it write; RustDDS with another CA's identity
-    let secs = "25";
     let mut rclpy = ros2_python(&[&ros2_script("forger.py"), "--seconds", secs]);
     rclpy.env_remove("ROS_SECURITY_ENABLE");
     let (g1, f1) = forger("rclpy_forger", rclpy, tmp.path(), d);
@@ -222,18 +211,9 @@ fn secured_run_with_forgers() -> Result<(), String> {
         .arg(&lax);
     lax_cmd.args(["--seconds", secs]);
     let (g2, f2) = forger("recorder_forger", lax_cmd, tmp.path(), d);
-    let mut other_cmd = Command::new(bin("dds_forger"));
-    other_cmd.arg("--enclave").arg(&intruder).args(["--seconds", secs]);
-    let (g3, f3) = forger("other_ca_forger", other_cmd, tmp.path(), d);
 
     let st = launch.wait_timeout(LIMIT);
-    if !st.success() {
-        let o = launch_output(&out);
-        if let Some(l) = o.lines().find(|l| l.contains("discovery timed out")) {
-            return Err(format!("a node of the secured run was not discovered ({l})"));
-        }
-        panic!("launch.sh --secure {st}:\n{o}");
-    }
+    assert!(st.success(), "launch.sh --secure {st}:\n{}", launch_output(&out));
     let rclpy = forger_report(g1, &f1);
     let recorder = forger_report(g2, &f2);
     let other_ca = forger_report(g3, &f3);
@@ -249,7 +229,6 @@ fn secured_run_with_forgers() -> Result<(), String> {
     assert_equals_in_process(&out, &tmp.path().join("sim"));
     let f2log = std::fs::read_to_string(out.join("logs/follower_2.log")).unwrap();
     assert!(f2log.contains("DDS Security on"), "{f2log}");
-    Ok(())
 }
 
 #[test]
