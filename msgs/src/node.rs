@@ -65,6 +65,8 @@ pub struct NodeSettings {
     pub allow_undeclared_parameters: bool,
     /// The security enclave (`--ros-args --enclave`), [`crate::security`].
     pub enclave: Option<String>,
+    /// What `describe_parameters` says of each declared parameter.
+    pub descriptors: Vec<ros2_client::ParameterDescriptor>,
 }
 
 impl NodeSettings {
@@ -77,7 +79,14 @@ impl NodeSettings {
             parameters: Vec::new(),
             allow_undeclared_parameters: false,
             enclave: None,
+            descriptors: Vec::new(),
         }
+    }
+
+    /// Describes a declared parameter (description, type, range, read-only).
+    pub fn describe_parameter(mut self, d: ros2_client::ParameterDescriptor) -> Self {
+        self.descriptors.push(d);
+        self
     }
 
     /// The security enclave, from `--ros-args --enclave` ([`crate::security::resolve`]).
@@ -118,6 +127,9 @@ impl NodeSettings {
             if name != "use_sim_time" {
                 o = o.declare_parameter(name, value.clone());
             }
+        }
+        for d in &self.descriptors {
+            o = o.describe_parameter(d.clone());
         }
         o
     }

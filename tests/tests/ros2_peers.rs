@@ -331,6 +331,9 @@ fn ros_tools_see_our_nodes_and_topic_types() {
         );
     }
     assert_eq!(type_of("/leader/state"), vec!["mas_msgs/msg/AgentState"]);
+    // ros2-client's sim-time reader is on /clock too: one type there, or `ros2 topic echo
+    // /clock` refuses ("contains more than one type")
+    assert_eq!(type_of("/clock"), vec!["rosgraph_msgs/msg/Clock"], "{topics:?}");
 }
 
 /// README: `launch_scripts/drop_link.sh FROM TO [--restore]` (sets `dropped_links` of
@@ -423,6 +426,54 @@ fn parameters_through_the_standard_services() {
     );
     let bad = params(d, &["--node", "/follower_3", "--set", "T", "-1.5", "--type", "double"]);
     assert_eq!(bad["results"][0]["successful"], false);
+    // the CLI types `[]` as a bool array: an empty array of any type means none
+    for t in ["bool_array", "string_array", "double_array"] {
+        let ok = params(
+            d,
+            &["--node", "/follower_3", "--set", "dropped_links", "[]", "--type", t],
+        );
+        assert_eq!(ok["results"][0]["successful"], true, "[] as {t}: {ok}");
+        assert_eq!(
+            ok["value"],
+            serde_json::json!({"type": "integer_array", "value": []}),
+            "{t}"
+        );
+    }
+    let bad = params(d, &["--node", "/follower_3", "--set", "dropped_links", "[true]"]);
+    assert_eq!(bad["results"][0]["successful"], false, "{bad}");
+    // every parameter describes itself
+    let names = ["T", "nu", "omega", "varpi", "dropped_links", "link_policy"];
+    let mut a = vec!["--node", "/follower_3", "--describe"];
+    a.extend(names);
+    let ds = params(d, &a);
+    for n in names {
+        let dsc = &ds["descriptors"][n];
+        let text = dsc["description"].as_str().unwrap_or_default();
+        assert!(text.len() > 20 && !text.contains("missing"), "{n}: {dsc}");
+        assert!(
+            !dsc["additional_constraints"].as_str().unwrap().is_empty(),
+            "{n}: {dsc}"
+        );
+        assert_eq!(dsc["read_only"], false, "{n}: {dsc}");
+    }
+    assert_eq!(ds["descriptors"]["T"]["type"], "double");
+    assert_eq!(ds["descriptors"]["dropped_links"]["type"], "integer_array");
+    assert!(
+        ds["descriptors"]["dropped_links"]["additional_constraints"]
+            .as_str()
+            .unwrap()
+            .contains("[2]"),
+        "{ds}"
+    );
+    for n in ["T", "omega", "varpi"] {
+        let r = &ds["descriptors"][n]["floating_point_range"];
+        assert_eq!(r[0]["from_value"], 0.0, "{n}: {r}");
+        assert_eq!(r[0]["to_value"], "inf", "{n}: {r}");
+    }
+    assert!(ds["descriptors"]["nu"]["additional_constraints"]
+        .as_str()
+        .unwrap()
+        .contains("k1/k2"));
 }
 
 #[test]

@@ -6,7 +6,7 @@ use mas_msgs::node::{create_node_with_options, NodeSettings};
 use mas_msgs::rosargs::RosArgs;
 use mas_msgs::runtime::NodeRuntime;
 use mas_msgs::topics::node_name;
-use ros2_client::{Node, ParameterValue};
+use ros2_client::{Node, NumericRange, ParameterDescriptor, ParameterValue};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
@@ -21,18 +21,89 @@ pub fn node_fqn(default_fqn: &str, ros: &RosArgs) -> String {
     format!("{}/{name}", ns.trim_end_matches('/'))
 }
 
-/// Parameters of follower j (0-based) with their values from the scenario.
-pub fn follower_defaults(sc: &Scenario) -> Vec<(String, ParameterValue)> {
+/// A declared parameter: its value from the scenario and what `ros2 param describe` says.
+#[derive(Debug, Clone)]
+pub struct Param {
+    pub value: ParameterValue,
+    pub descriptor: ParameterDescriptor,
+}
+
+impl Param {
+    fn new(value: ParameterValue, name: &str, description: &str) -> Param {
+        let descriptor = ParameterDescriptor::new(name, value.to_parameter_type(), description);
+        Param { value, descriptor }
+    }
+
+    fn constraints(mut self, c: &str) -> Param {
+        self.descriptor = self.descriptor.constraints(c);
+        self
+    }
+
+    fn range(mut self, r: NumericRange) -> Param {
+        self.descriptor = self.descriptor.range(r);
+        self
+    }
+
+    pub fn name(&self) -> &str {
+        &self.descriptor.name
+    }
+}
+
+/// Greater than 0: the range is [0, inf], the constraint text says 0 itself is refused.
+fn positive_range() -> NumericRange {
+    NumericRange::FloatingPointRange {
+        from_value: 0.0,
+        to_value: f64::INFINITY,
+        step: 0.0,
+    }
+}
+
+/// Parameters of follower j with their values from the scenario; `in_links` are its
+/// in-neighbours (what `dropped_links` may name). All can change while the node runs.
+pub fn follower_defaults(sc: &Scenario, in_links: &[u32]) -> Vec<Param> {
+    let gains = "the gains mu1, mu2, mu3 follow from T and nu (proof of Theorem 4.1)";
     vec![
-        ("T".into(), ParameterValue::Double(sc.t_pred)),
-        ("nu".into(), ParameterValue::String(sc.nu.to_string())),
-        ("omega".into(), ParameterValue::Double(sc.law.omega)),
-        ("varpi".into(), ParameterValue::Double(sc.law.varpi)),
-        ("dropped_links".into(), ParameterValue::IntegerArray(vec![])),
-        (
-            "link_policy".into(),
+        Param::new(
+            ParameterValue::Double(sc.t_pred),
+            "T",
+            &format!("predefined time T [s]: every z_j1 is in [-nu, nu] by t = T (Theorem 4.1); {gains}"),
+        )
+        .range(positive_range())
+        .constraints("greater than 0"),
+        Param::new(
+            ParameterValue::String(sc.nu.to_string()),
+            "nu",
+            &format!("band nu of the consensus errors |z_j1| <= nu after T (Theorem 4.1); {gains}"),
+        )
+        .constraints("a fraction \"k1/k2\", k1 even, k2 odd, 0 < k1/k2 < 1/e, e.g. \"16/121\""),
+        Param::new(
+            ParameterValue::Double(sc.law.omega),
+            "omega",
+            "omega of the fuzzy compensation tanh(z psi / omega) (4.10)",
+        )
+        .range(positive_range())
+        .constraints("greater than 0"),
+        Param::new(
+            ParameterValue::Double(sc.law.varpi),
+            "varpi",
+            "varpi [1/s] of the command filters zeta' = -varpi (zeta - alpha) (4.4)",
+        )
+        .range(positive_range())
+        .constraints("greater than 0"),
+        Param::new(
+            ParameterValue::IntegerArray(vec![]),
+            "dropped_links",
+            "in-links dropped now, by the agent index of their sender (0 is the leader)",
+        )
+        .constraints(&format!(
+            "each an in-link of this follower: {in_links:?}; [] (of any element type) for none"
+        )),
+        Param::new(
             ParameterValue::String(sc.link_policy.name().into()),
-        ),
+            "link_policy",
+            "what a dropped or silent in-link contributes: its last value (hold), or nothing (disconnect)",
+        )
+        .constraints("\"hold\" or \"disconnect\""),
     ]
 }
 
@@ -81,12 +152,15 @@ pub fn check_follower_param(in_links: &[u32], name: &str, v: &ParameterValue) ->
     }
 }
 
-/// Plant parameters: the disturbance amplitudes of its model.
-pub fn plant_defaults(sc: &Scenario) -> Vec<(String, ParameterValue)> {
-    vec![(
-        "disturbance".into(),
-        ParameterValue::DoubleArray(sc.plant.disturbance_amplitudes().to_vec()),
-    )]
+/// Plant parameters: the disturbance amplitudes of its model (can change while it runs).
+pub fn plant_defaults(sc: &Scenario) -> Vec<Param> {
+    let d = sc.plant.disturbance_amplitudes();
+    vec![Param::new(
+        ParameterValue::DoubleArray(d.to_vec()),
+        "disturbance",
+        &format!("amplitudes of the disturbances of plant model {}", sc.plant.name()),
+    )
+    .constraints(&format!("{} finite numbers", d.len()))]
 }
 
 pub fn check_plant_param(sc: &Scenario, name: &str, v: &ParameterValue) -> Result<(), String> {
@@ -116,7 +190,7 @@ pub fn check_plant_param(sc: &Scenario, name: &str, v: &ParameterValue) -> Resul
 /// polls for parameters set while it runs.
 pub fn create_param_node(
     fqn: &str,
-    mut params: Vec<(String, ParameterValue)>,
+    mut params: Vec<Param>,
     overrides: &[(String, ParameterValue)],
     enclave: Option<&str>,
     use_sim_time: bool,
@@ -127,14 +201,16 @@ pub fn create_param_node(
             continue;
         }
         check(name, v).map_err(|e| format!("--ros-args -p {name}: {e}"))?;
-        match params.iter_mut().find(|(n, _)| n == name) {
-            Some(slot) => slot.1 = v.clone(),
+        match params.iter_mut().find(|p| p.name() == name) {
+            Some(slot) => slot.value = v.clone(),
             None => return Err(format!("--ros-args -p {name}: not a parameter of this node")),
         }
     }
     let mut settings = NodeSettings::new(fqn).parameter_services(true);
-    for (n, v) in &params {
-        settings = settings.declare_parameter(n.clone(), v.clone());
+    for p in params {
+        settings = settings
+            .declare_parameter(p.name(), p.value.clone())
+            .describe_parameter(p.descriptor);
     }
     let generation = Arc::new(AtomicU64::new(0));
     let g = generation.clone();

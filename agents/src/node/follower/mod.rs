@@ -45,7 +45,7 @@ pub async fn run(
     let fqn = params::node_fqn(&name, &ros);
     let (mut rt, watch) = params::create_param_node(
         &fqn,
-        params::follower_defaults(&sc),
+        params::follower_defaults(&sc, &in_links),
         &ros.params,
         ros.enclave.as_deref(),
         true,
