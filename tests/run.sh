@@ -11,11 +11,11 @@ if [ "$(id -u)" = 0 ] && { ! command -v nft >/dev/null || ! command -v ip >/dev/
 fi
 bash launch_scripts/deps.sh
 cargo build --release --workspace --bins
-# retried and skipped tests note themselves here (systest::note); printed at the end
+# retried, skipped and noting tests write here (systest::note); printed at the end
 mkdir -p target && : >target/test-notes.txt
 status=0
 cargo test --release --workspace --no-fail-fast "$@" || status=$?
 echo
-echo "== tests that were retried or skipped (target/test-notes.txt) =="
+echo "== tests that were retried, skipped or noted a measurement (target/test-notes.txt) =="
 if [ -s target/test-notes.txt ]; then cat target/test-notes.txt; else echo "(none)"; fi
 exit $status

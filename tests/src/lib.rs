@@ -409,12 +409,13 @@ pub fn notes_path() -> PathBuf {
 }
 
 /// Records, for the summary tests/run.sh prints, that `test` needed `tries` runs (each retry
-/// for the cause named in `causes`) or was skipped (`kind` = "SKIPPED", `tries` = 0). Also
-/// printed at once.
+/// for the cause named in `causes`), was skipped (`kind` = "SKIPPED", `tries` = 0), or measured
+/// something worth reading (`kind` = "NOTE", the text in `causes`). Also printed at once.
 pub fn note(kind: &str, test: &str, tries: usize, causes: &[String]) {
     use std::io::Write;
     let line = match kind {
         "SKIPPED" => format!("SKIPPED {test}: {}", causes.join("; ")),
+        "NOTE" => format!("NOTE {test}: {}", causes.join("; ")),
         _ if tries <= 1 => format!("TRIES {test}: passed at the first try"),
         _ => format!("TRIES {test}: {tries} tries; retried because: {}", causes.join("; ")),
     };
