@@ -22,8 +22,9 @@ writer checks (they take a topic only from its owner's node) let it through, as 
 a second node that claims a name (they report it). Nothing it sends is a well-formed message with made-up values for a step that may still be
 to come: such a message is indistinguishable from the genuine one without DDS Security (see
 README). Its own messages come back to its subscriptions; only well-formed ones for steps up to
-the newest genuine one count as traffic, so it never runs ahead of the run. It stops after
---idle seconds without genuine traffic (once it had some) or after --max-s, and writes
+the newest genuine one count as traffic, so it never runs ahead of the run. It stops once it
+has seen step K (the run is over), after --idle seconds without genuine traffic (once it had
+some) or after --max-s, and writes
 {"sent": {category: count}, "seen_steps": newest genuine step, "genuine": messages received}.
 Prints READY when its subscriptions exist. Exit 0 if it flooded, 3 if it never saw the run.
 """
@@ -171,8 +172,8 @@ def main() -> int:
                 break
             if newest[0] < 0:
                 continue
-            if flooding and now - last_genuine[0] > a.idle:
-                break
+            if flooding and (now - last_genuine[0] > a.idle or newest[0] >= a.last_step):
+                break  # the run paused too long, or it is over
             flooding = True
             k = newest[0]
             for topic, ty, agent in targets:

@@ -834,8 +834,10 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
                 "2",
                 "--last-step",
                 "6000",
+                // it stops at the run's last step; a pause of the run shorter than this
+                // does not end the flood (one of 3 s did, c26 and c32: 2 490 messages sent)
                 "--idle",
-                "3",
+                "10",
                 "--out",
                 fj.to_str().unwrap(),
             ],
@@ -860,7 +862,10 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
         let total: u64 = sent["sent"]
             .as_object()
             .map_or(0, |m| m.values().filter_map(|v| v.as_u64()).sum());
-        eprintln!("the flood sent {total} messages: {}", sent["sent"]);
+        eprintln!(
+            "the flood sent {total} messages: {}; newest genuine step it saw {}, genuine messages {}",
+            sent["sent"], sent["seen_steps"], sent["genuine"]
+        );
         let s = read_json(&run.out.join("summary.json"));
         let rejected = s["distributed"]["rejected"].as_object().unwrap().clone();
         let logs: Vec<String> = [
