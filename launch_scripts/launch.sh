@@ -4,9 +4,15 @@
 # Stops all of them when any fails or on Ctrl-C; exits non-zero if a node failed.
 #
 # Usage: launch_scripts/launch.sh SCENARIO [--out DIR] [--set KEY=VALUE ...] [--stats]
-#                                 [--restart] [--restart-delay SECONDS] [--secure KEYSTORE]
+#                                 [--wait-for TOPIC=COUNT ...] [--restart]
+#                                 [--restart-delay SECONDS] [--secure KEYSTORE]
 #   --out DIR    where the recorder writes the report (default results/<UTC timestamp>)
 #   --set K=V    scenario overrides, as for `mas simulate`
+#   --wait-for TOPIC=COUNT  TOPIC's writer waits before step 0 until COUNT subscriptions from
+#                outside the run have matched (timing.wait_for_subscribers; at most
+#                timing.discovery_timeout_s), e.g. --wait-for /follower_1/state=1 for a
+#                `ros2 topic echo` you start after the run. Observers that exist already are
+#                always waited for (timing.observer_wait_s).
 #   --stats      nodes write per-step timing CSVs under DIR/stats (used by the benchmark)
 #   --restart    any node killed by a signal (kill -9, a crash) is started again after
 #                --restart-delay seconds (default 1), or, if DIR/run/NAME.hold exists, once it
@@ -27,17 +33,21 @@ set -uo pipefail
 {
 root=$(cd "$(dirname "$0")/.." && pwd)
 bin=${MAS_BIN:-$root/target/release}
-usage() { sed -n '2,24p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,30p' "$0" | sed 's/^# \{0,1\}//'; }
 [ $# -ge 1 ] || { usage >&2; exit 2; }
 case "$1" in -h|--help) usage; exit 0 ;; esac
 scenario=$1; shift
 out="results/$(date -u +%Y%m%d-%H%M%S)"
-sets=(); stats=0; restart=0; delay=1; secure=
+sets=(); stats=0; restart=0; delay=1; secure=; waits=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) out="${2:?--out needs a directory}"; shift 2 ;;
     --set) sets+=(--set "${2:?--set needs KEY=VALUE}"); shift 2 ;;
     --stats) stats=1; shift ;;
+    --wait-for)
+      w="${2:?--wait-for needs TOPIC=COUNT}"; shift 2
+      [[ "$w" =~ ^(/[A-Za-z0-9_/]+)=([1-9][0-9]*)$ ]] || { echo "launch.sh: --wait-for: expected TOPIC=COUNT such as /follower_1/state=1, got '$w'" >&2; exit 2; }
+      waits+=("\"${BASH_REMATCH[1]}\" = ${BASH_REMATCH[2]}") ;;
     --restart) restart=1; shift ;;
     --secure) secure="${2:?--secure needs a keystore directory}"; shift 2
       [ -d "$secure/enclaves" ] || { echo "launch.sh: --secure $secure: no enclaves/ there; make it with launch_scripts/keystore.sh SCENARIO $secure" >&2; exit 2; }
@@ -55,6 +65,10 @@ mkdir -p "$out/logs" "$out/run" || exit 2
 rm -f "$out/run/"*.hold "$out/run/step" "$out/run/"*.report.jsonl "$out/run/"*.checkpoint.json
 export MAS_RUN_DIR="$out/run"
 resolved="$out/scenario.toml"
+if [ "${#waits[@]}" -gt 0 ]; then
+  joined=$(IFS=,; echo "${waits[*]}")
+  sets+=(--set "timing.wait_for_subscribers={ $joined }")
+fi
 "$bin/mas" resolve --scenario "$scenario" "${sets[@]}" --out "$resolved" || exit 2
 followers=$("$bin/mas" info --scenario "$resolved" | sed -n 's/^followers=//p')
 [ -n "$followers" ] || { echo "launch.sh: cannot read the number of followers" >&2; exit 2; }

@@ -7,6 +7,7 @@
 use crate::Trajectory;
 use futures::StreamExt;
 use mas_msgs::discovery::Requirement;
+use mas_msgs::observers::Writer;
 use mas_msgs::node::NodeSettings;
 use mas_msgs::runtime::NodeRuntime;
 use mas_msgs::timing::{Mode, TimingSpec};
@@ -97,6 +98,15 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> 
     let timing = &view.timing;
     let profile = timing.qos_kind().profile(timing.depth);
     let publisher = rt.publisher::<AgentState>(topics::LEADER_STATE, &profile)?;
+    rt.wait_for_observers(
+        &[Writer::of_run(&publisher, topics::LEADER_STATE, &profile, timing)],
+        &[],
+        &topics::run_nodes(node_name, view.graph.leader.len() as u32),
+        timing,
+    )
+    .await?;
+    // the input only now: the plant's step 0 waits for this reader, so for our wait for
+    // observers (mas_msgs::observers)
     let clock = rt.subscription::<Clock>(topics::CLOCK, &qos::clock())?;
     let listeners: Vec<String> = view
         .graph

@@ -205,10 +205,7 @@ fn status_with_cache(node: &Node, reqs: &[Requirement<'_>], seen: &mut [bool]) -
                 Side::Publisher => node.subscription_count(&r.topic),
                 Side::Subscription => node.publisher_count(&r.topic),
             };
-            if !*seen && discovered > 0 {
-                *seen = r.endpoint.has_ever_matched(node);
-            }
-            let matched = if *seen { r.endpoint.matched_count(node) } else { 0 };
+            let matched = matched_quietly(node, r.endpoint, seen, discovered);
             MatchStatus {
                 topic: r.topic.clone(),
                 side,
@@ -219,6 +216,20 @@ fn status_with_cache(node: &Node, reqs: &[Requirement<'_>], seen: &mut [bool]) -
             }
         })
         .collect()
+}
+
+/// `endpoint`'s matched remote endpoints, read without ros2-client's error log for an endpoint
+/// that never matched: `seen` caches "has matched before"; `discovered` is how many endpoints
+/// of the other kind discovery knows on the topic (none: nothing can have matched).
+pub(crate) fn matched_quietly(node: &Node, endpoint: &(dyn Matched + Sync), seen: &mut bool, discovered: usize) -> usize {
+    if !*seen && discovered > 0 {
+        *seen = endpoint.has_ever_matched(node);
+    }
+    if *seen {
+        endpoint.matched_count(node)
+    } else {
+        0
+    }
 }
 
 /// Waits until every requirement is met, or `timeout` passes. Needs the

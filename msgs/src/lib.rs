@@ -39,6 +39,7 @@ pub mod domain;
 pub mod lockstep;
 pub mod msg;
 pub mod node;
+pub mod observers;
 pub mod provenance;
 pub mod publish;
 pub mod qos;

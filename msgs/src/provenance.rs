@@ -74,14 +74,23 @@ fn fqn(ns: &str, name: &str) -> String {
 #[derive(Debug, Default)]
 pub struct Registry {
     owner: HashMap<Gid, String>,
-    /// Per participant, the writers it announced (replaced by each new announcement).
-    by_participant: HashMap<[u8; 12], Vec<Gid>>,
+    /// Per participant, what it announced last (replaced by each new announcement).
+    by_participant: HashMap<[u8; 12], Announced>,
     /// Per node name, the participants that claim it.
     claims: BTreeMap<String, BTreeSet<[u8; 12]>>,
     /// Names claimed by more than one participant, with how many.
     pub duplicate_names: BTreeMap<String, usize>,
     /// Announcements refused (they named another participant's entities).
     pub refused: u64,
+}
+
+/// What one participant announced last: its nodes (fully qualified names) and their readers
+/// and writers.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Announced {
+    pub nodes: Vec<String>,
+    pub readers: Vec<Gid>,
+    pub writers: Vec<Gid>,
 }
 
 /// What a sample's writer is.
@@ -101,7 +110,7 @@ impl Registry {
             && info
                 .node_entities_info_seq
                 .iter()
-                .all(|n| n.writer_gid_seq.iter().all(|w| prefix(w) == p));
+                .all(|n| n.writer_gid_seq.iter().chain(&n.reader_gid_seq).all(|w| prefix(w) == p));
         if !own {
             self.refused += 1;
             tracing::warn!(
@@ -111,19 +120,21 @@ impl Registry {
             );
             return false;
         }
-        for w in self.by_participant.remove(&p).unwrap_or_default() {
+        for w in self.by_participant.remove(&p).unwrap_or_default().writers {
             self.owner.remove(&w);
         }
         for set in self.claims.values_mut() {
             set.remove(&p);
         }
-        let mut writers = Vec::new();
+        let mut announced = Announced::default();
         for n in &info.node_entities_info_seq {
             let name = fqn(&n.node_namespace, &n.node_name);
             for w in &n.writer_gid_seq {
                 self.owner.insert(*w, name.clone());
-                writers.push(*w);
+                announced.writers.push(*w);
             }
+            announced.readers.extend(&n.reader_gid_seq);
+            announced.nodes.push(name.clone());
             let set = self.claims.entry(name.clone()).or_default();
             set.insert(p);
             if set.len() > 1 {
@@ -134,8 +145,13 @@ impl Registry {
                 }
             }
         }
-        self.by_participant.insert(p, writers);
+        self.by_participant.insert(p, announced);
         true
+    }
+
+    /// Per participant (GUID prefix), what it announced last.
+    pub fn announced(&self) -> HashMap<[u8; 12], Announced> {
+        self.by_participant.clone()
     }
 
     /// Whether `writer` belongs to node `expected`.
@@ -219,6 +235,11 @@ impl Provenance {
 
     pub fn verdict(&self, writer: &Gid, expected: &str) -> Verdict {
         self.registry.lock().unwrap().verdict(writer, expected)
+    }
+
+    /// Per participant (GUID prefix), what it announced last.
+    pub fn announced(&self) -> HashMap<[u8; 12], Announced> {
+        self.registry.lock().unwrap().announced()
     }
 
     /// For a node's end-of-run report: samples rejected for their writer, names claimed twice.

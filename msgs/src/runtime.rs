@@ -17,6 +17,8 @@ use ros2_client::{Context, Node, Publisher, QosProfile, Subscription};
 
 use crate::discovery::{wait_for_matches, Requirement};
 use crate::msg::RosMessageType;
+use crate::observers::{self, Need, Waited, Writer};
+use crate::timing::TimingSpec;
 use crate::node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings, SpinnerHandle};
 use crate::provenance::Provenance;
 
@@ -101,6 +103,32 @@ impl NodeRuntime {
         wait_for_matches(&self.node, reqs, timeout)
             .await
             .map_err(|e| e.to_string())
+    }
+
+    /// Before the first sample: waits until this node's `writers` have matched every
+    /// subscription of the participants already there, the run's readers in `needs` and the
+    /// subscriptions from outside the run that `timing` asks for ([`crate::observers`]).
+    /// [`Self::start`] first.
+    pub async fn wait_for_observers(
+        &mut self,
+        writers: &[Writer<'_>],
+        needs: &[Need],
+        run_nodes: &[String],
+        timing: &TimingSpec,
+    ) -> Result<Waited, String> {
+        self.start()?;
+        let prov = self.provenance()?;
+        observers::wait_for_observers(
+            &self.ctx,
+            &self.node,
+            prov,
+            writers,
+            needs,
+            run_nodes,
+            timing.observer_wait(),
+            timing.discovery_timeout(),
+        )
+        .await
     }
 
     /// Shutdown, in the one order that loses nothing: waits `linger` with every entity still

@@ -4,6 +4,7 @@
 
 use crate::qos::QosKind;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::time::Duration;
 
 /// How the distributed system advances (DESIGN §2).
@@ -80,6 +81,17 @@ pub struct TimingSpec {
     /// source that is dead, stopped or cut off) before the run ends with an error naming it [s].
     #[serde(default = "default_absent_timeout")]
     pub absent_timeout_s: f64,
+    /// Before its first sample, each node that writes waits at most this long until its writers
+    /// have matched every subscription of the ROS 2 participants that exist already (an
+    /// observer started before the run gets step 0; [`crate::observers`]); then it starts anyway
+    /// and says what was missing [s]. 0 = no wait.
+    #[serde(default = "default_observer_wait")]
+    pub observer_wait_s: f64,
+    /// Subscriptions from outside the run that a topic's writer waits for before its first
+    /// sample, e.g. `{ "/follower_1/state" = 1 }`: an observer that starts after the run gets
+    /// step 0 too. Without them within `discovery_timeout_s` the node exits, naming the topic.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub wait_for_subscribers: BTreeMap<String, u32>,
 }
 
 fn default_deadline_ms() -> f64 {
@@ -99,6 +111,9 @@ fn default_absent_after() -> u32 {
 }
 fn default_absent_timeout() -> f64 {
     120.0
+}
+fn default_observer_wait() -> f64 {
+    2.0
 }
 
 /// Most steps one run may take.
@@ -138,6 +153,26 @@ impl TimingSpec {
                 "timing.dt".into(),
                 format!("t_end/dt = {steps} steps exceeds the limit of {MAX_STEPS}"),
             ));
+        }
+        if !(self.observer_wait_s.is_finite() && self.observer_wait_s >= 0.0) {
+            return Err((
+                "timing.observer_wait_s".into(),
+                format!("must be a finite number >= 0, got {}", self.observer_wait_s),
+            ));
+        }
+        for (topic, &count) in &self.wait_for_subscribers {
+            let field = format!("timing.wait_for_subscribers.\"{topic}\"");
+            if crate::topics::TopicId::parse(topic).is_none() {
+                return Err((
+                    field,
+                    "is not a topic of the run: expected /leader/state, /clock or /follower_J/state, \
+                     /follower_J/measurement, /follower_J/control, /follower_J/controller_state"
+                        .into(),
+                ));
+            }
+            if count == 0 {
+                return Err((field, "must be a count >= 1, got 0".into()));
+            }
         }
         if !(1..=100_000).contains(&self.depth) {
             return Err((
@@ -188,6 +223,15 @@ impl TimingSpec {
         Duration::from_secs_f64(self.discovery_timeout_s)
     }
 
+    pub fn observer_wait(&self) -> Duration {
+        Duration::from_secs_f64(self.observer_wait_s)
+    }
+
+    /// Subscriptions from outside the run `topic`'s writer waits for.
+    pub fn wait_for(&self, topic: &str) -> u32 {
+        self.wait_for_subscribers.get(topic).copied().unwrap_or(0)
+    }
+
     /// Reliability in force for state, measurement and control topics.
     pub fn qos_kind(&self) -> QosKind {
         self.qos.unwrap_or(match self.mode {
@@ -232,6 +276,8 @@ mod tests {
             absent_after: 3,
             on_absent: OnAbsent::Wait,
             absent_timeout_s: 120.0,
+            observer_wait_s: 2.0,
+            wait_for_subscribers: BTreeMap::new(),
         }
     }
 
@@ -279,6 +325,28 @@ mod tests {
             .unwrap_err()
             .0,
             "timing.deadline_ms"
+        );
+        let wait = |topic: &str, n: u32| TimingSpec {
+            wait_for_subscribers: [(topic.to_string(), n)].into(),
+            ..spec()
+        };
+        assert_eq!(wait("/follower_2/state", 1).validate(), Ok(()));
+        let e = wait("/follower_2/stat", 1).validate().unwrap_err();
+        assert_eq!(e.0, "timing.wait_for_subscribers.\"/follower_2/stat\"");
+        assert!(e.1.starts_with("is not a topic of the run"), "{}", e.1);
+        assert_eq!(
+            wait("/clock", 0).validate().unwrap_err().1,
+            "must be a count >= 1, got 0"
+        );
+        assert_eq!(
+            TimingSpec {
+                observer_wait_s: -1.0,
+                ..spec()
+            }
+            .validate()
+            .unwrap_err()
+            .0,
+            "timing.observer_wait_s"
         );
     }
 }

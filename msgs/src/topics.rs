@@ -59,6 +59,15 @@ pub fn peer(own_fqn: &str, default_fqn: &str) -> String {
     format!("{ns}/{}", default_fqn.trim_start_matches('/'))
 }
 
+/// Every node of a run with `n_followers`, in the namespace of `own_fqn`.
+pub fn run_nodes(own_fqn: &str, n_followers: u32) -> Vec<String> {
+    [NodeId::Leader, NodeId::Plant, NodeId::Recorder]
+        .into_iter()
+        .chain((1..=n_followers).map(NodeId::Follower))
+        .map(|n| peer(own_fqn, &n.name()))
+        .collect()
+}
+
 /// State topic of any agent: `/leader/state` for 0, else
 /// `/follower_{agent}/state`.
 pub fn agent_state(agent: u32) -> String {
@@ -118,6 +127,39 @@ pub enum TopicId {
 }
 
 impl TopicId {
+    /// The topic of a fully qualified name (`/follower_2/state` -> `FollowerState(2)`), for any
+    /// follower index >= 1; `None` if the system has no such topic.
+    pub fn parse(name: &str) -> Option<TopicId> {
+        match name {
+            LEADER_STATE => return Some(TopicId::LeaderState),
+            CLOCK => return Some(TopicId::Clock),
+            _ => {}
+        }
+        let (j, leaf) = name.strip_prefix("/follower_")?.split_once('/')?;
+        if j.starts_with('0') || !j.bytes().all(|b| b.is_ascii_digit()) {
+            return None;
+        }
+        let j: u32 = j.parse().ok()?;
+        match leaf {
+            "state" => Some(TopicId::FollowerState(j)),
+            "measurement" => Some(TopicId::FollowerMeasurement(j)),
+            "control" => Some(TopicId::FollowerControl(j)),
+            "controller_state" => Some(TopicId::FollowerControllerState(j)),
+            _ => None,
+        }
+    }
+
+    /// The follower a topic belongs to (`/follower_j/...`).
+    pub fn follower(&self) -> Option<u32> {
+        match *self {
+            TopicId::FollowerState(j)
+            | TopicId::FollowerMeasurement(j)
+            | TopicId::FollowerControl(j)
+            | TopicId::FollowerControllerState(j) => Some(j),
+            TopicId::LeaderState | TopicId::Clock => None,
+        }
+    }
+
     /// Fully qualified ROS topic name.
     pub fn name(&self) -> String {
         match *self {
@@ -239,6 +281,17 @@ mod tests {
         assert_eq!(NodeId::Follower(4).name(), "/follower_4");
         assert_eq!(NodeId::Plant.to_string(), "/plant");
         assert_eq!(TopicId::all(2).len(), 10);
+        assert_eq!(
+            run_nodes("/sim/plant", 2),
+            ["/sim/leader", "/sim/plant", "/sim/recorder", "/sim/follower_1", "/sim/follower_2"]
+        );
+        for t in TopicId::all(12) {
+            assert_eq!(TopicId::parse(&t.name()), Some(t), "{t}");
+            assert!(t.follower().is_none_or(|j| (1..=12).contains(&j)), "{t}");
+        }
+        for bad in ["/follower_0/state", "/follower_01/state", "/follower_x/state", "/follower_2/u", "/leader"] {
+            assert_eq!(TopicId::parse(bad), None, "{bad}");
+        }
     }
 
     #[test]

@@ -35,38 +35,13 @@ fn num(v: &Value) -> f64 {
     }
 }
 
+/// Issue 12 item 4: a subscriber that exists before the run gets every step from step 0 on every
+/// topic (each node waits before its first sample until its writers matched every subscription of
+/// the participants already there; mas_msgs::observers). No retry: one run must deliver all.
 #[test]
-fn an_rclpy_subscriber_receives_every_topic_with_the_recorded_values() {
-    // Discovery between Fast DDS and RustDDS on loopback sometimes never matches some of our
-    // writers (seen in about one run of three under load, a known interop limitation reported in
-    // the notes); such a run is repeated, at most three times, and the checks below apply in full
-    // to a run in which every topic matched.
-    let mut tries = Vec::new();
-    for _ in 0..3 {
-        let (run, o, tmp) = observed_run();
-        let got = |t: &str| o["topics"][t]["count"].as_u64().unwrap_or(0) > 0;
-        let names = topic_names();
-        let n = names.iter().filter(|t| got(t)).count();
-        let every_type = got("/leader/state")
-            && (1..=4).any(|j| got(&format!("/follower_{j}/control")))
-            && (1..=4).any(|j| got(&format!("/follower_{j}/controller_state")))
-            && o["clock_count"].as_u64().unwrap_or(0) > 0;
-        if every_type {
-            let causes: Vec<String> = tries
-                .iter()
-                .map(|n| format!("the Fast DDS observer matched only {n} of 17 topics"))
-                .collect();
-            note(
-                "TRIES",
-                "ros2_peers::an_rclpy_subscriber_receives_every_topic_with_the_recorded_values",
-                tries.len() + 1,
-                &causes,
-            );
-            return check_observed(&run, &o, tmp);
-        }
-        tries.push(n);
-    }
-    panic!("in three runs the rclpy observer never received every message type (topics with samples: {tries:?} of 17)");
+fn an_rclpy_subscriber_started_before_the_run_receives_every_step_from_step_0() {
+    let (run, o, _tmp) = observed_run();
+    check_observed(&run, &o, 0);
 }
 
 fn topic_names() -> Vec<String> {
@@ -79,27 +54,35 @@ fn topic_names() -> Vec<String> {
     names
 }
 
+/// The observer's arguments: every topic of the paper run, t_end = 4 s, a reader history deeper
+/// than the run (4 001 steps) so that a slow Python reader cannot lose a sample to keep-last.
+fn observer_args(obs: &std::path::Path) -> Vec<String> {
+    [
+        ros2_script("peer_subscriber.py").as_str(),
+        "--followers",
+        "4",
+        "--steps",
+        "4000",
+        "--dt",
+        "0.001",
+        "--depth",
+        "5000",
+        "--out",
+        obs.to_str().unwrap(),
+        "--timeout",
+        "60",
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
 fn observed_run() -> (Launched, Value, tempfile::TempDir) {
     let d = domain(BASE);
     let tmp = tempfile::tempdir().unwrap();
     let obs = tmp.path().join("obs.json");
-    let mut observer = start_ready(
-        "peer_subscriber",
-        &[
-            &ros2_script("peer_subscriber.py"),
-            "--followers",
-            "4",
-            "--steps",
-            "3990",
-            "--dt",
-            "0.001",
-            "--out",
-            obs.to_str().unwrap(),
-            "--timeout",
-            "30",
-        ],
-        d,
-    );
+    let args = observer_args(&obs);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut observer = start_ready("peer_subscriber", &args, d);
     let run = launch(
         &scenario("paper.toml"),
         &tmp.path().join("run"),
@@ -108,37 +91,48 @@ fn observed_run() -> (Launched, Value, tempfile::TempDir) {
         Duration::from_secs(90),
     );
     assert!(run.status.success(), "{}\n{}", run.stdout, run.stderr);
-    // exit 0: it saw step 1490 on every topic; exit 3: it timed out waiting for one (below)
     let st = observer.wait_timeout(Duration::from_secs(120));
-    assert!(matches!(st.code(), Some(0 | 3)), "the rclpy observer failed: {st:?}");
     let o = read_json(&obs);
+    assert_eq!(st.code(), Some(0), "the rclpy observer did not see step 4000 everywhere: {}", o["complete"]);
     (run, o, tmp)
 }
 
-fn check_observed(run: &Launched, o: &Value, _tmp: tempfile::TempDir) {
+/// Every topic the observer subscribed to has every step `first..=4000` of the record once, each
+/// value equal to the record; `first` is 0 except where the test says otherwise.
+fn check_observed(run: &Launched, o: &Value, first: u64) {
+    check_observed_from(run, o, &|_| first)
+}
+
+fn check_observed_from(run: &Launched, o: &Value, first_of: &dyn Fn(&str) -> u64) {
     let (header, rows) = read_csv(&run.out.join("trajectories.csv"));
     let col = |name: &str| header.iter().position(|c| c == name).unwrap();
     let topics = o["topics"].as_object().unwrap();
     let names = topic_names();
     let mut received = 0;
+    let mut repeats = 0;
     for name in &names {
-        if o["topics"][name.as_str()]["count"].as_u64().unwrap_or(0) == 0 {
-            continue;
-        }
-        received += 1;
         let t = &topics[name.as_str()];
         let samples = t["samples"].as_array().unwrap();
-        // Volatile topics: rclpy (Fast DDS) matches 0.1-3 s after our nodes started, so the first
-        // steps are gone, and under load a reliable Fast DDS reader also loses some RustDDS
-        // samples for good (known interop limitation, see the notes). What it does receive must be
-        // exactly what the recorder wrote, once per step.
         let steps: Vec<u64> = samples.iter().map(|s| s[0].as_u64().unwrap()).collect();
         let mut sorted = steps.clone();
         sorted.sort();
         let n_all = sorted.len();
         sorted.dedup();
-        assert_eq!(n_all, sorted.len(), "{name}: duplicates");
-        assert!(*sorted.last().unwrap() <= 4000);
+        // a step said again (lockstep repeats a step after a deadline) must carry the same
+        // values: every sample is compared with the record below
+        repeats += n_all - sorted.len();
+        let first = first_of(name);
+        let want: Vec<u64> = (first..=4000).collect();
+        if sorted != want {
+            let gap = want.iter().find(|k| sorted.binary_search(k).is_err());
+            panic!(
+                "{name}: received {} steps, {}..={}, expected every step {first}..=4000; first missing: {gap:?}",
+                sorted.len(),
+                sorted.first().map_or(-1, |v| *v as i64),
+                sorted.last().map_or(-1, |v| *v as i64),
+            );
+        }
+        received += 1;
         for s in samples {
             let k = s[0].as_u64().unwrap() as usize;
             let v = &s[1];
@@ -175,9 +169,101 @@ fn check_observed(run: &Launched, o: &Value, _tmp: tempfile::TempDir) {
     }
     assert!(o["clock_count"].as_u64().unwrap() > 0, "/clock: {}", o["clock_count"]);
     eprintln!(
-        "rclpy observer: samples on {received} of {} topics, all equal to the record",
+        "rclpy observer: every step on {received} of {} topics, all equal to the record \
+         ({repeats} repeated samples)",
         names.len()
     );
+}
+
+/// Issue 12 item 4, `--wait-for`: an observer that starts 3 s after the run still gets step 0 on
+/// the topics the run was told to wait for (`timing.wait_for_subscribers`). The followers and
+/// the leader create their inputs only after their own wait, so the whole run waits at step 0.
+#[test]
+fn a_run_told_to_wait_for_an_observer_gives_it_step_0() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let mut run = launch_bg(
+        &scenario("paper.toml"),
+        &out,
+        &[
+            "--set",
+            "timing.t_end=4",
+            "--wait-for",
+            "/follower_2/state=1",
+            "--wait-for",
+            "/leader/state=1",
+        ],
+        d,
+    );
+    std::thread::sleep(Duration::from_secs(3));
+    assert!(
+        !out.join("run/step").exists(),
+        "the plant started before the observer it was told to wait for"
+    );
+    let obs = tmp.path().join("obs.json");
+    let args = observer_args(&obs);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut observer = start_ready("peer_subscriber", &args, d);
+    let st = run.wait_timeout(Duration::from_secs(90));
+    let launched = Launched {
+        status: st,
+        out: out.clone(),
+        stdout: std::fs::read_to_string(out.with_extension("stdout")).unwrap_or_default(),
+        stderr: std::fs::read_to_string(out.with_extension("stderr")).unwrap_or_default(),
+    };
+    assert!(st.success(), "{}\n{}", launched.stdout, launched.stderr);
+    let ost = observer.wait_timeout(Duration::from_secs(120));
+    let o = read_json(&obs);
+    assert_eq!(ost.code(), Some(0), "observer: {}", o["complete"]);
+    // the two topics waited for: every step from 0; the others: from wherever they matched
+    let waited = ["/follower_2/state", "/leader/state"];
+    let firsts: std::collections::BTreeMap<String, u64> = topic_names()
+        .into_iter()
+        .map(|t| {
+            let first = o["topics"][t.as_str()]["samples"]
+                .as_array()
+                .and_then(|v| v.iter().filter_map(|s| s[0].as_u64()).min())
+                .unwrap_or(u64::MAX);
+            (t, first)
+        })
+        .collect();
+    for t in waited {
+        assert_eq!(firsts[t], 0, "{t}: first step received (all: {firsts:?})");
+    }
+    check_observed_from(&launched, &o, &|t| firsts[t]);
+    let log = std::fs::read_to_string(out.join("logs/leader.log")).unwrap();
+    assert!(
+        log.contains("first sample") && log.contains("outside_subscriptions=1"),
+        "leader log: {log}"
+    );
+}
+
+/// `timing.wait_for_subscribers` with nobody coming: the node says which topic lacks what, and
+/// the run fails (nothing hangs).
+#[test]
+fn a_run_waiting_for_an_observer_that_never_comes_fails_naming_the_topic() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let run = launch(
+        &scenario("paper.toml"),
+        &tmp.path().join("run"),
+        &[
+            "timing.t_end=1",
+            "timing.discovery_timeout_s=3",
+            r#"timing.wait_for_subscribers={ "/follower_3/measurement" = 2 }"#,
+        ],
+        d,
+        Duration::from_secs(60),
+    );
+    assert!(!run.status.success(), "the run succeeded without its observers");
+    // the plant writes the topic: the other nodes are waiting for its step 0 meanwhile
+    let log = std::fs::read_to_string(run.out.join("logs/plant.log")).unwrap();
+    let want = "/plant: no first sample after 3.0 s (timing.discovery_timeout_s): \
+                /follower_3/measurement: 0 subscription(s) from outside the run, expected 2 \
+                (timing.wait_for_subscribers)";
+    assert!(log.contains(want), "the plant's log lacks\n{want}\n---\n{log}");
+    assert!(!run.out.join("run/step").exists(), "the plant published a step");
 }
 
 #[test]

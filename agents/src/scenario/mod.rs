@@ -382,6 +382,15 @@ impl Scenario {
         let graph = Graph::from_rows(&file.graph.adjacency, &file.graph.leader)?;
         let faults = FaultPlan::new(&file.faults, &graph)?;
         let nf = graph.len();
+        for topic in t.wait_for_subscribers.keys() {
+            let agent = mas_msgs::topics::TopicId::parse(topic).and_then(|id| id.follower());
+            if agent.is_some_and(|j| j as usize > nf) {
+                return Err(FieldError::new(
+                    format!("timing.wait_for_subscribers.\"{topic}\""),
+                    format!("names follower {} of a run with N = {nf} followers", agent.unwrap_or(0)),
+                ));
+            }
+        }
         file.leader
             .validate()
             .map_err(|e| FieldError::new(format!("leader.{}", e.field), e.message))?;

@@ -7,6 +7,7 @@ use crate::control::controller::FollowerController;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
 use mas_msgs::discovery::Requirement;
+use mas_msgs::observers::Writer;
 use mas_msgs::rosargs::RosArgs;
 use mas_msgs::runtime::LINGER;
 use mas_msgs::{topics, AgentState, Control, ControllerState, Time};
@@ -52,6 +53,22 @@ pub async fn run(
         move |n: &str, v: &ros2_client::ParameterValue| params::check_follower_param(&in_links, n, v),
     )?;
     let profile = timing.qos_kind().profile(timing.depth);
+    let state_pub = rt.publisher::<AgentState>(&topics::follower_state(agent), &profile)?;
+    let control_pub = rt.publisher::<Control>(&topics::follower_control(agent), &profile)?;
+    let cs_pub = rt.publisher::<ControllerState>(&topics::follower_controller_state(agent), &profile)?;
+    rt.wait_for_observers(
+        &[
+            Writer::of_run(&state_pub, topics::follower_state(agent), &profile, &timing),
+            Writer::of_run(&control_pub, topics::follower_control(agent), &profile, &timing),
+            Writer::of_run(&cs_pub, topics::follower_controller_state(agent), &profile, &timing),
+        ],
+        &[],
+        &topics::run_nodes(&fqn, sc.followers() as u32),
+        &timing,
+    )
+    .await?;
+    // the inputs only now: the plant's step 0 waits for the measurement reader, so for this
+    // node's wait for observers (mas_msgs::observers)
     let meas_sub: Subscription<AgentState> = rt.subscription(&topics::follower_measurement(agent), &profile)?;
     let mut neigh_subs: Vec<Subscription<AgentState>> = Vec::new();
     for (k, _) in &neighbours {
@@ -62,9 +79,6 @@ pub async fn run(
     } else {
         None
     };
-    let state_pub = rt.publisher::<AgentState>(&topics::follower_state(agent), &profile)?;
-    let control_pub = rt.publisher::<Control>(&topics::follower_control(agent), &profile)?;
-    let cs_pub = rt.publisher::<ControllerState>(&topics::follower_controller_state(agent), &profile)?;
 
     // who listens to us: followers k with a_kj > 0
     let out: Vec<String> = (0..sc.followers())

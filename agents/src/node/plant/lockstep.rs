@@ -95,6 +95,9 @@ pub(super) async fn run(plant: &mut Plant<'_, '_>, checkpoint: Option<&Checkpoin
             .write(&c.path)?;
         }
         io.publish(sc, k, &x, k % every == 0 || k == last || k == first)?;
+        if k == first {
+            io.first_acked(timing.observer_wait()).await;
+        }
         if let Some(p) = progress {
             if k % every == 0 || k == last {
                 write_progress(p, k);

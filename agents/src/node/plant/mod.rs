@@ -10,6 +10,7 @@ use crate::record::Divergence;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
 use mas_msgs::discovery::Requirement;
+use mas_msgs::observers::{Need, Writer};
 use mas_msgs::lockstep::{Change, Liveness, StepBuffer};
 use mas_msgs::rosargs::RosArgs;
 use mas_msgs::runtime::LINGER;
@@ -156,6 +157,25 @@ pub async fn run(
     rt.discover(&reqs, timing.discovery_timeout()).await?;
     drop(reqs);
     tracing::info!(followers = nf, steps = timing.steps(), mode = ?timing.mode, "plant discovered its peers");
+    // step 0 once every observer there is has matched, and every other node's wait is over
+    let mut writers = Vec::new();
+    let mut needs = Vec::new();
+    for (j, p) in meas_pubs.iter().enumerate() {
+        let topic = topics::follower_measurement(j as u32 + 1);
+        needs.push(Need {
+            topic: topic.clone(),
+            node: topics::peer(&fqn, &topics::follower_node(j as u32 + 1)),
+        });
+        writers.push(Writer::of_run(p, topic, &profile, &timing));
+    }
+    writers.push(Writer::of_run(&clock_pub, topics::CLOCK, &qos::clock(), &timing));
+    needs.push(Need {
+        topic: topics::CLOCK.into(),
+        node: topics::peer(&fqn, topics::LEADER_NODE),
+    });
+    rt.wait_for_observers(&writers, &needs, &topics::run_nodes(&fqn, nf as u32), &timing)
+        .await?;
+    drop(writers);
 
     // only follower j's own controls
     let prov = rt.provenance()?.clone();
@@ -294,6 +314,21 @@ impl PlantIo<'_> {
                 .publish(self.clock, topics::CLOCK, Clock { clock: stamp }, self.on_full)?;
         }
         Ok(())
+    }
+
+    /// The first step's measurements: waits (at most `limit`) until every reliable subscription
+    /// has acknowledged them, so a reader that matched only just before has them before the
+    /// step's deadline starts (ros2-client `Publisher::wait_for_acknowledgments`).
+    async fn first_acked(&self, limit: std::time::Duration) {
+        let all = futures::future::join_all(self.meas.iter().map(|p| p.wait_for_acknowledgments()));
+        let began = std::time::Instant::now();
+        match tokio::time::timeout(limit, all).await {
+            Ok(_) => tracing::debug!(waited_ms = began.elapsed().as_millis() as u64, "first step acknowledged"),
+            Err(_) => tracing::warn!(
+                waited_s = limit.as_secs_f64(),
+                "first step not acknowledged by every subscription (timing.observer_wait_s); going on"
+            ),
+        }
     }
 
     /// Follower j's step-k measurement.
