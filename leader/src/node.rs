@@ -7,8 +7,8 @@
 use crate::Trajectory;
 use futures::StreamExt;
 use mas_msgs::discovery::Requirement;
-use mas_msgs::observers::Writer;
 use mas_msgs::node::NodeSettings;
+use mas_msgs::observers::{Need, Writer};
 use mas_msgs::runtime::NodeRuntime;
 use mas_msgs::timing::{Mode, TimingSpec};
 use mas_msgs::{qos, topics, AgentState, Clock, Time};
@@ -98,16 +98,20 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> 
     let timing = &view.timing;
     let profile = timing.qos_kind().profile(timing.depth);
     let publisher = rt.publisher::<AgentState>(topics::LEADER_STATE, &profile)?;
+    // before the spinner (which adds ros2-client's sim-time /clock reader): in a secured run a
+    // /clock reader made after that one never received a sample (seen, not yet explained), so
+    // the plant cannot take this reader as the sign that our wait below is over
+    let clock = rt.subscription::<Clock>(topics::CLOCK, &qos::clock())?;
     rt.wait_for_observers(
         &[Writer::of_run(&publisher, topics::LEADER_STATE, &profile, timing)],
-        &[],
+        &[Need::expected(
+            topics::LEADER_STATE,
+            topics::peer(node_name, topics::RECORDER_NODE),
+        )],
         &topics::run_nodes(node_name, view.graph.leader.len() as u32),
         timing,
     )
     .await?;
-    // the input only now: the plant's step 0 waits for this reader, so for our wait for
-    // observers (mas_msgs::observers)
-    let clock = rt.subscription::<Clock>(topics::CLOCK, &qos::clock())?;
     let listeners: Vec<String> = view
         .graph
         .leader

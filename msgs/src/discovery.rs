@@ -221,7 +221,12 @@ fn status_with_cache(node: &Node, reqs: &[Requirement<'_>], seen: &mut [bool]) -
 /// `endpoint`'s matched remote endpoints, read without ros2-client's error log for an endpoint
 /// that never matched: `seen` caches "has matched before"; `discovered` is how many endpoints
 /// of the other kind discovery knows on the topic (none: nothing can have matched).
-pub(crate) fn matched_quietly(node: &Node, endpoint: &(dyn Matched + Sync), seen: &mut bool, discovered: usize) -> usize {
+pub(crate) fn matched_quietly(
+    node: &Node,
+    endpoint: &(dyn Matched + Sync),
+    seen: &mut bool,
+    discovered: usize,
+) -> usize {
     if !*seen && discovered > 0 {
         *seen = endpoint.has_ever_matched(node);
     }

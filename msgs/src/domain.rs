@@ -146,6 +146,8 @@ pub enum ContextError {
     DiscoveryRange(#[from] DiscoveryRangeError),
     #[error(transparent)]
     Security(#[from] SecurityError),
+    #[error("type hash of a message type: {0}")]
+    TypeHash(String),
     #[error("cannot join DDS domain {domain_id} (discovery range {range}): {source}")]
     Create {
         domain_id: u16,
@@ -252,6 +254,8 @@ fn joined(cfg: DomainConfig, s: settle::Settled) {
 /// [`create_secured_context`] with [`DomainConfig::from_env`] and the security variables;
 /// `enclave` is `--ros-args --enclave`.
 pub fn context_from_env(enclave: Option<&str>) -> Result<Context, ContextError> {
+    // before any endpoint: each announces its type's RIHS01 hash, as rmw does
+    crate::typehash::announce_all().map_err(ContextError::TypeHash)?;
     let security = security::resolve(&SecurityEnv::from_env(), enclave)?;
     create_secured_context(DomainConfig::from_env()?, &security)
 }

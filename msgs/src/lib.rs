@@ -50,6 +50,7 @@ pub mod security;
 pub mod settle;
 pub mod timing;
 pub mod topics;
+pub mod typehash;
 pub mod validate;
 
 pub use msg::{AgentState, Clock, Control, ControllerState, RosMessageType, Time, TimeError};

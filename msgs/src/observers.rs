@@ -12,10 +12,11 @@
 //!    existing participant is still on its way;
 //! 3. each of its writers has matched every QoS-compatible subscription discovery knows on the
 //!    writer's topic;
-//! 4. the run's own readers in `needs` are there: the followers and the leader create their
-//!    input subscriptions only once their own wait is over, and the plant needs them (each
-//!    follower's measurement reader, the leader's `/clock` reader), so the plant's step 0 comes
-//!    after every node's wait;
+//! 4. the run's own readers in `needs` are there. The followers create their input
+//!    subscriptions only once their own wait is over, and the plant requires each follower's
+//!    measurement reader, so its step 0 comes after every follower's wait. The recorder's
+//!    readers and the leader's `/clock` reader are only expected (waited for as long as items
+//!    1-3): the leader makes its reader before its wait (see leader::node).
 //! 5. `timing.wait_for_subscribers`: at least that many subscriptions from outside the run on a
 //!    topic (an observer that starts after the run).
 //!
@@ -76,11 +77,33 @@ impl<'a> Writer<'a> {
     }
 }
 
-/// A reader of the run that must be there: node `node`'s subscription on `topic`.
+/// A reader of the run: node `node`'s subscription on `topic`.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Need {
     pub topic: String,
     pub node: String,
+    /// Waited for up to `timing.discovery_timeout_s` (item 4), else only as long as items 1-3
+    /// (a recorder the run may do without).
+    pub required: bool,
+}
+
+impl Need {
+    /// Item 4: without it after `timing.discovery_timeout_s` the node exits.
+    pub fn required(topic: impl Into<String>, node: impl Into<String>) -> Need {
+        Need {
+            topic: topic.into(),
+            node: node.into(),
+            required: true,
+        }
+    }
+
+    /// Waited for like the participants already there (at most `timing.observer_wait_s`).
+    pub fn expected(topic: impl Into<String>, node: impl Into<String>) -> Need {
+        Need {
+            required: false,
+            ..Need::required(topic, node)
+        }
+    }
 }
 
 /// A subscription discovery knows (SEDP).
@@ -127,6 +150,8 @@ pub struct Missing {
     /// Writers that have not matched every compatible subscription.
     pub unmatched: Vec<WriterState>,
     pub needs: Vec<Need>,
+    /// The run's readers expected (not required) that are not there yet.
+    pub expected: Vec<Need>,
     /// Writers short of subscriptions from outside the run.
     pub outside: Vec<WriterState>,
     /// Subscriptions from outside the run on all the writers' topics (not a missing thing).
@@ -138,7 +163,7 @@ pub struct Missing {
 impl Missing {
     /// Items 1-3 of the module doc are met.
     pub fn existing_met(&self) -> bool {
-        self.unannounced.is_empty() && self.unseen.is_empty() && self.unmatched.is_empty()
+        self.unannounced.is_empty() && self.unseen.is_empty() && self.unmatched.is_empty() && self.expected.is_empty()
     }
     /// Items 4 and 5 are met.
     pub fn required_met(&self) -> bool {
@@ -170,7 +195,7 @@ impl fmt::Display for Missing {
                 w.topic, w.matched, w.compatible
             ));
         }
-        for n in &self.needs {
+        for n in self.needs.iter().chain(&self.expected) {
             parts.push(format!("{}: no subscription of {} yet", n.topic, n.node));
         }
         for w in &self.outside {
@@ -232,7 +257,10 @@ pub fn assess(snap: &Snapshot, writers: &[(&str, &QosPolicies, u32)], needs: &[N
         let w = WriterState {
             topic: topic.to_string(),
             matched: snap.matched.get(i).copied().unwrap_or(0),
-            compatible: on_topic.iter().filter(|r| !snap.ignored.contains(&prefix(&r.gid))).count(),
+            compatible: on_topic
+                .iter()
+                .filter(|r| !snap.ignored.contains(&prefix(&r.gid)))
+                .count(),
             outside: on_topic.iter().filter(|r| outside_run(&r.gid)).count(),
             outside_wanted: *wanted,
         };
@@ -253,8 +281,10 @@ pub fn assess(snap: &Snapshot, writers: &[(&str, &QosPolicies, u32)], needs: &[N
                     .get(&prefix(&r.gid))
                     .is_some_and(|a| a.nodes.contains(&n.node) && a.readers.contains(&r.gid))
         });
-        if !there {
-            m.needs.push(n.clone());
+        match (there, n.required) {
+            (true, _) => {}
+            (false, true) => m.needs.push(n.clone()),
+            (false, false) => m.expected.push(n.clone()),
         }
     }
     m
@@ -337,15 +367,17 @@ pub async fn wait_for_observers(
     let mut gave_up_on = String::new();
     let mut ignored = HashSet::new();
     let mut soft_deadline = start + existing;
+    let mut needs: Vec<Need> = needs.to_vec();
     loop {
         let mut snap = snapshot(ctx, node, prov, writers, &mut seen);
         snap.ignored.clone_from(&ignored);
-        let m = assess(&snap, &specs, needs, run_nodes);
+        let m = assess(&snap, &specs, &needs, run_nodes);
         let now = Instant::now();
         let waited = now - start;
         if !m.existing_met() && now >= soft_deadline {
             // not waited for again; whatever appears later gets its own observer_wait_s
             ignored.extend(m.involved.iter().copied());
+            needs.retain(|n| !m.expected.contains(n));
             soft_deadline = now + existing;
             let what = Missing {
                 needs: Vec::new(),
@@ -489,13 +521,17 @@ mod tests {
             matched: vec![0],
             ignored: HashSet::new(),
         };
-        let needs = [Need {
-            topic: "/clock".into(),
-            node: "/leader".into(),
-        }];
+        let needs = [
+            Need::required("/clock", "/leader"),
+            Need::expected("/clock", "/recorder"),
+        ];
         let m = assess(&snap, &writers, &needs, &run());
         assert!(m.unmatched.is_empty(), "{m}");
-        assert_eq!(m.to_string(), "/clock: no subscription of /leader yet");
+        assert_eq!(
+            m.to_string(),
+            "/clock: no subscription of /leader yet; /clock: no subscription of /recorder yet"
+        );
+        assert!(!m.existing_met() && !m.required_met());
         // the leader's reader, announced by the leader's participant
         let mut snap = snap;
         snap.participants.push([1; 12]);
@@ -503,7 +539,8 @@ mod tests {
         snap.readers.push(reader(1, 7, "/clock", &best));
         snap.matched = vec![1];
         let m = assess(&snap, &writers, &needs, &run());
-        assert!(m.existing_met() && m.required_met(), "{m}");
+        assert!(m.required_met() && !m.existing_met(), "{m}");
+        assert_eq!(m.expected, [Need::expected("/clock", "/recorder")]);
     }
 
     #[test]
@@ -520,6 +557,9 @@ mod tests {
         let m = assess(&snap, &[("/leader/state", &w, 0)], &[], &run());
         assert!(m.existing_met(), "{m}");
         assert_eq!(ros_name("rt/follower_1/state"), "/follower_1/state");
-        assert_eq!(ros_name("rq/plant/get_parametersRequest"), "rq/plant/get_parametersRequest");
+        assert_eq!(
+            ros_name("rq/plant/get_parametersRequest"),
+            "rq/plant/get_parametersRequest"
+        );
     }
 }

@@ -17,10 +17,10 @@ use ros2_client::{Context, Node, Publisher, QosProfile, Subscription};
 
 use crate::discovery::{wait_for_matches, Requirement};
 use crate::msg::RosMessageType;
-use crate::observers::{self, Need, Waited, Writer};
-use crate::timing::TimingSpec;
 use crate::node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings, SpinnerHandle};
+use crate::observers::{self, Need, Waited, Writer};
 use crate::provenance::Provenance;
+use crate::timing::TimingSpec;
 
 /// How long a node keeps its DDS participant after its last publication, so reliable readers
 /// (the recorder, rclpy tools, bags) can still get a retransmission of the final samples.

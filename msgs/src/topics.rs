@@ -283,13 +283,25 @@ mod tests {
         assert_eq!(TopicId::all(2).len(), 10);
         assert_eq!(
             run_nodes("/sim/plant", 2),
-            ["/sim/leader", "/sim/plant", "/sim/recorder", "/sim/follower_1", "/sim/follower_2"]
+            [
+                "/sim/leader",
+                "/sim/plant",
+                "/sim/recorder",
+                "/sim/follower_1",
+                "/sim/follower_2"
+            ]
         );
         for t in TopicId::all(12) {
             assert_eq!(TopicId::parse(&t.name()), Some(t), "{t}");
             assert!(t.follower().is_none_or(|j| (1..=12).contains(&j)), "{t}");
         }
-        for bad in ["/follower_0/state", "/follower_01/state", "/follower_x/state", "/follower_2/u", "/leader"] {
+        for bad in [
+            "/follower_0/state",
+            "/follower_01/state",
+            "/follower_x/state",
+            "/follower_2/u",
+            "/leader",
+        ] {
             assert_eq!(TopicId::parse(bad), None, "{bad}");
         }
     }

@@ -34,6 +34,20 @@ def full_name(name: str, ns: str) -> str:
     return (ns.rstrip("/") + "/" + name) if ns else "/" + name
 
 
+def reference_hash(ty):
+    """RIHS01 hash rosidl wrote for type PKG/msg/NAME, or None if its package is not installed."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        pkg, _, name = ty.split("/")
+        with open(os.path.join(get_package_share_directory(pkg), "msg", name + ".json")) as f:
+            for h in json.load(f)["type_hashes"]:
+                if h["type_name"] == ty:
+                    return h["hash_string"]
+    except Exception:
+        return None
+    return None
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--expect-nodes", default="",
@@ -122,12 +136,19 @@ def main() -> int:
         endpoints = {}
         for t, _ in result["topics"]:
             endpoints[t] = {
-                side: sorted(({"node": full_name(i.node_name, i.node_namespace), "type": i.topic_type, **qos_of(i)}
+                side: sorted(({"node": full_name(i.node_name, i.node_namespace), "type": i.topic_type,
+                               "type_hash": str(i.topic_type_hash), **qos_of(i)}
                               for i in fn(t) if args.include_self or full_name(i.node_name, i.node_namespace) != me),
                              key=lambda d: d["node"])
                 for side, fn in (("publishers", node.get_publishers_info_by_topic),
                                  ("subscriptions", node.get_subscriptions_info_by_topic))}
         result["endpoints"] = endpoints
+        # what rosidl computed for each type seen (share/PKG/msg/NAME.json), the reference
+        refs = {}
+        for _, types in result["topics"]:
+            for ty in types:
+                refs[ty] = reference_hash(ty)
+        result["reference_hashes"] = refs
     except Exception as e:
         result["error"] = f"{type(e).__name__}: {e}"
     try:

@@ -93,7 +93,12 @@ fn observed_run() -> (Launched, Value, tempfile::TempDir) {
     assert!(run.status.success(), "{}\n{}", run.stdout, run.stderr);
     let st = observer.wait_timeout(Duration::from_secs(120));
     let o = read_json(&obs);
-    assert_eq!(st.code(), Some(0), "the rclpy observer did not see step 4000 everywhere: {}", o["complete"]);
+    assert_eq!(
+        st.code(),
+        Some(0),
+        "the rclpy observer did not see step 4000 everywhere: {}",
+        o["complete"]
+    );
     (run, o, tmp)
 }
 
@@ -420,6 +425,24 @@ fn ros_tools_see_our_nodes_and_topic_types() {
     // ros2-client's sim-time reader is on /clock too: one type there, or `ros2 topic echo
     // /clock` refuses ("contains more than one type")
     assert_eq!(type_of("/clock"), vec!["rosgraph_msgs/msg/Clock"], "{topics:?}");
+    // issue 12 item 5: every endpoint of ours on our topics announces the RIHS01 hash rosidl
+    // computed for its type (`ros2 topic info -v`: "Topic type hash")
+    let mut checked = 0;
+    for (topic, ends) in g["endpoints"].as_object().unwrap() {
+        if !(topic.starts_with("/follower_") || topic == "/leader/state" || topic == "/clock") {
+            continue;
+        }
+        for side in ["publishers", "subscriptions"] {
+            for e in ends[side].as_array().unwrap() {
+                let ty = e["type"].as_str().unwrap();
+                let want = &g["reference_hashes"][ty];
+                assert!(want.is_string(), "no rosidl hash for {ty}: {}", g["reference_hashes"]);
+                assert_eq!(&e["type_hash"], want, "{topic} {side} of {}", e["node"]);
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked >= 16, "only {checked} endpoints checked");
 }
 
 /// README: `launch_scripts/drop_link.sh FROM TO [--restore]` (sets `dropped_links` of

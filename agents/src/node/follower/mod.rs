@@ -7,7 +7,7 @@ use crate::control::controller::FollowerController;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
 use mas_msgs::discovery::Requirement;
-use mas_msgs::observers::Writer;
+use mas_msgs::observers::{Need, Writer};
 use mas_msgs::rosargs::RosArgs;
 use mas_msgs::runtime::LINGER;
 use mas_msgs::{topics, AgentState, Control, ControllerState, Time};
@@ -62,7 +62,11 @@ pub async fn run(
             Writer::of_run(&control_pub, topics::follower_control(agent), &profile, &timing),
             Writer::of_run(&cs_pub, topics::follower_controller_state(agent), &profile, &timing),
         ],
-        &[],
+        // the recorder's reader of what only it reads
+        &[Need::expected(
+            topics::follower_controller_state(agent),
+            topics::peer(&fqn, topics::RECORDER_NODE),
+        )],
         &topics::run_nodes(&fqn, sc.followers() as u32),
         &timing,
     )

@@ -10,8 +10,8 @@ use crate::record::Divergence;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
 use mas_msgs::discovery::Requirement;
-use mas_msgs::observers::{Need, Writer};
 use mas_msgs::lockstep::{Change, Liveness, StepBuffer};
+use mas_msgs::observers::{Need, Writer};
 use mas_msgs::rosargs::RosArgs;
 use mas_msgs::runtime::LINGER;
 use mas_msgs::validate::{validate_control, Expect, MsgKind, ValidationError};
@@ -162,17 +162,15 @@ pub async fn run(
     let mut needs = Vec::new();
     for (j, p) in meas_pubs.iter().enumerate() {
         let topic = topics::follower_measurement(j as u32 + 1);
-        needs.push(Need {
-            topic: topic.clone(),
-            node: topics::peer(&fqn, &topics::follower_node(j as u32 + 1)),
-        });
+        needs.push(Need::required(
+            topic.clone(),
+            topics::peer(&fqn, &topics::follower_node(j as u32 + 1)),
+        ));
+        needs.push(Need::expected(topic.clone(), topics::peer(&fqn, topics::RECORDER_NODE)));
         writers.push(Writer::of_run(p, topic, &profile, &timing));
     }
     writers.push(Writer::of_run(&clock_pub, topics::CLOCK, &qos::clock(), &timing));
-    needs.push(Need {
-        topic: topics::CLOCK.into(),
-        node: topics::peer(&fqn, topics::LEADER_NODE),
-    });
+    needs.push(Need::expected(topics::CLOCK, topics::peer(&fqn, topics::LEADER_NODE)));
     rt.wait_for_observers(&writers, &needs, &topics::run_nodes(&fqn, nf as u32), &timing)
         .await?;
     drop(writers);
@@ -323,7 +321,10 @@ impl PlantIo<'_> {
         let all = futures::future::join_all(self.meas.iter().map(|p| p.wait_for_acknowledgments()));
         let began = std::time::Instant::now();
         match tokio::time::timeout(limit, all).await {
-            Ok(_) => tracing::debug!(waited_ms = began.elapsed().as_millis() as u64, "first step acknowledged"),
+            Ok(_) => tracing::debug!(
+                waited_ms = began.elapsed().as_millis() as u64,
+                "first step acknowledged"
+            ),
             Err(_) => tracing::warn!(
                 waited_s = limit.as_secs_f64(),
                 "first step not acknowledged by every subscription (timing.observer_wait_s); going on"
