@@ -372,6 +372,10 @@ fn ros_tools_see_our_nodes_and_topic_types() {
         "/follower_1,/follower_2,/follower_3,/follower_4",
         "--timeout",
         "40",
+        // a follower subscribes to its inputs after its wait for observers, which lasts
+        // timing.observer_wait_s (2 s) here: no recorder runs, whose reader it expects
+        "--settle",
+        "4",
         "--out",
         out.to_str().unwrap(),
     ])

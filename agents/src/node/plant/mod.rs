@@ -169,7 +169,7 @@ pub async fn run(
         needs.push(Need::expected(topic.clone(), topics::peer(&fqn, topics::RECORDER_NODE)));
         writers.push(Writer::of_run(p, topic, &profile, &timing));
     }
-    writers.push(Writer::of_run(&clock_pub, topics::CLOCK, &qos::clock(), &timing));
+    writers.push(Writer::of_run(&clock_pub, topics::CLOCK, qos::clock(), &timing));
     needs.push(Need::expected(topics::CLOCK, topics::peer(&fqn, topics::LEADER_NODE)));
     rt.wait_for_observers(&writers, &needs, &topics::run_nodes(&fqn, nf as u32), &timing)
         .await?;
