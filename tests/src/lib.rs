@@ -232,7 +232,14 @@ pub fn wait_for_step(launch: &mut Group, out: &Path, k: u64, limit: Duration) ->
             return s;
         }
         if let Some(st) = launch.child.try_wait().expect("try_wait") {
-            panic!("the launch ended ({st}) before step {k}");
+            // launch.sh says which node failed, with the end of its log
+            let said = std::fs::read_to_string(out.with_extension("stderr")).unwrap_or_default();
+            let tail: Vec<&str> = said.lines().rev().take(40).collect();
+            let tail: Vec<&str> = tail.into_iter().rev().collect();
+            panic!(
+                "the launch ended ({st}) before step {k}; launch.sh said:\n{}",
+                tail.join("\n")
+            );
         }
         assert!(start.elapsed() < limit, "step {k} not reached within {limit:?}");
         std::thread::sleep(Duration::from_millis(2));
