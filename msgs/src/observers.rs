@@ -32,7 +32,7 @@ use ros2_client::dds::rustdds::{QosPolicies, RTPSEntity};
 use ros2_client::{Context, Gid, Node};
 
 use crate::discovery::{matched_quietly, Matched};
-use crate::provenance::{Announced, Provenance};
+use crate::provenance::{prefix, Announced, Provenance};
 
 /// How often the state is looked at again.
 const POLL: Duration = Duration::from_millis(10);
@@ -206,12 +206,6 @@ impl fmt::Display for Missing {
         }
         f.write_str(&parts.join("; "))
     }
-}
-
-fn prefix(g: &Gid) -> [u8; 12] {
-    let mut p = [0; 12];
-    p.copy_from_slice(&g.as_bytes()[..12]);
-    p
 }
 
 /// What is missing (pure). `run_nodes`: the run's node names; a participant that announces one
@@ -429,14 +423,8 @@ pub async fn wait_for_observers(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::provenance::tests::gid;
     use crate::qos;
-
-    fn gid(participant: u8, entity: u8) -> Gid {
-        let mut b = [0u8; 16];
-        b[..12].fill(participant);
-        b[15] = entity;
-        Gid::from(b)
-    }
 
     fn reader(participant: u8, entity: u8, topic: &str, q: &ros2_client::QosProfile) -> Reader {
         Reader {

@@ -56,7 +56,7 @@ pub struct ParticipantEntitiesInfo {
 }
 
 /// The first 12 bytes of a gid: its participant.
-fn prefix(g: &Gid) -> [u8; 12] {
+pub(crate) fn prefix(g: &Gid) -> [u8; 12] {
     let mut p = [0; 12];
     p.copy_from_slice(&g.as_bytes()[..12]);
     p
@@ -387,14 +387,15 @@ impl<M> Stream for Gate<'_, M> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn gid(participant: u8, entity: u8) -> Gid {
+    /// Entity `entity` of a participant whose prefix is 12 bytes `participant` (tests).
+    pub(crate) fn gid(participant: u8, entity: u8) -> Gid {
         let mut b = [0u8; 16];
         b[..12].fill(participant);
         b[15] = entity;
-        serde_json::from_value(serde_json::to_value(b).unwrap()).unwrap()
+        Gid::from(b)
     }
 
     fn info(participant: u8, nodes: &[(&str, &[u8])]) -> ParticipantEntitiesInfo {
