@@ -240,8 +240,9 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> 
         tracing::warn!(rejected = rejections.total(), counts = ?rejections.counts(), "messages rejected during the run");
     }
     tracing::info!(published = next, "leader done");
-    // (no linger: the leader kept a window ahead of the clock, which reached the last step)
-    rt.shutdown(Duration::ZERO, (clock, publisher)).await
+    // the clock reached the last step, but the recorder and observers may still need a repair
+    // of the last window (seen: the recorder lacked the last 8 leader states under load)
+    rt.shutdown(mas_msgs::runtime::LINGER, (clock, publisher)).await
 }
 
 #[cfg(test)]

@@ -7,7 +7,7 @@
 //! let p = rt.publisher::<AgentState>(topic, &qos)?;    // ... every entity first
 //! rt.discover(&[Requirement::new(&p, topic, 1)], t).await?;  // spinner, then matches
 //! loop { match next_before(&mut stream, deadline).await? { Some(item) => .., None => .. } }
-//! rt.shutdown(LINGER, (p,)).await?;     // linger, drop the entities, then the node
+//! rt.shutdown(LINGER, (p,)).await?;     // acknowledged (<= LINGER), drop the entities, the node
 //! ```
 
 use std::time::Duration;
@@ -22,8 +22,8 @@ use crate::observers::{self, Need, Waited, Writer};
 use crate::provenance::Provenance;
 use crate::timing::TimingSpec;
 
-/// How long a node keeps its DDS participant after its last publication, so reliable readers
-/// (the recorder, rclpy tools, bags) can still get a retransmission of the final samples.
+/// How long a node keeps its DDS participant after its last publication at most, waiting for
+/// every reliable reader (the recorder, rclpy tools, bags) to acknowledge the final samples.
 pub const LINGER: Duration = Duration::from_millis(1500);
 
 /// How long [`NodeRuntime::shutdown`] waits for the spinner to stop.
@@ -131,14 +131,22 @@ impl NodeRuntime {
         .await
     }
 
-    /// Shutdown, in the one order that loses nothing: waits `linger` with every entity still
-    /// there (reliable readers can have the last samples repaired), drops `entities` (the node's
-    /// publishers and subscriptions, as one value or a tuple), then stops the spinner and drops
-    /// the node before the context, so peers hear that it leaves.
-    pub async fn shutdown<E>(self, linger: Duration, entities: E) -> Result<(), String> {
-        if !linger.is_zero() {
-            tokio::time::sleep(linger).await;
+    /// Shutdown, in the one order that loses nothing: waits (at most `linger`) until every
+    /// matched reliable subscription has acknowledged everything the publishers among
+    /// `entities` wrote, so the recorder, rclpy tools and bags have the last samples repaired if
+    /// they were lost; drops `entities` (the node's publishers and subscriptions, as one value,
+    /// a `Vec`, an `Option` or a tuple), then stops the spinner and drops the node before the
+    /// context, so peers hear that it leaves.
+    pub async fn shutdown<E: Entities>(self, linger: Duration, entities: E) -> Result<(), String> {
+        let mut writers = Vec::new();
+        entities.writers(&mut writers);
+        if acknowledged(&writers, linger).await.is_none() {
+            tracing::warn!(
+                linger_s = linger.as_secs_f64(),
+                "leaving before every reliable subscription acknowledged our last samples"
+            );
         }
+        drop(writers);
         drop(entities);
         match self.spinner {
             Some(s) => s.shutdown(self.node, SPINNER_STOP).await.map_err(|e| e.to_string()),
@@ -146,6 +154,84 @@ impl NodeRuntime {
         }
     }
 }
+
+/// A writer whose reliable subscriptions acknowledge what it wrote (a [`Publisher`]).
+pub trait Acknowledge: Sync {
+    /// Resolves once every matched reliable subscription acknowledged every sample so far.
+    fn acknowledged(&self) -> futures::future::BoxFuture<'_, ()>;
+}
+
+impl<M: serde::Serialize + Sync> Acknowledge for Publisher<M> {
+    fn acknowledged(&self) -> futures::future::BoxFuture<'_, ()> {
+        async move {
+            // an error means the writer is gone: nothing left to wait for
+            let _ = self.wait_for_acknowledgments().await;
+        }
+        .boxed()
+    }
+}
+
+/// Waits at most `limit` until every one of `writers` is acknowledged ([`Acknowledge`]): how
+/// long it took, or `None` after `limit`.
+pub async fn acknowledged(writers: &[&dyn Acknowledge], limit: Duration) -> Option<Duration> {
+    let began = std::time::Instant::now();
+    let all = futures::future::join_all(writers.iter().map(|w| w.acknowledged()));
+    tokio::time::timeout(limit, all).await.ok().map(|_| began.elapsed())
+}
+
+/// What [`NodeRuntime::shutdown`] drops: it finds the publishers among them.
+pub trait Entities {
+    /// Adds the publishers in `self` to `out`.
+    fn writers<'a>(&'a self, out: &mut Vec<&'a dyn Acknowledge>);
+}
+
+impl<M: serde::Serialize + Sync> Entities for Publisher<M> {
+    fn writers<'a>(&'a self, out: &mut Vec<&'a dyn Acknowledge>) {
+        out.push(self);
+    }
+}
+
+impl<M> Entities for Subscription<M> {
+    fn writers<'a>(&'a self, _: &mut Vec<&'a dyn Acknowledge>) {}
+}
+
+impl<T: Entities> Entities for &T {
+    fn writers<'a>(&'a self, out: &mut Vec<&'a dyn Acknowledge>) {
+        (**self).writers(out);
+    }
+}
+
+impl<T: Entities> Entities for Vec<T> {
+    fn writers<'a>(&'a self, out: &mut Vec<&'a dyn Acknowledge>) {
+        self.iter().for_each(|e| e.writers(out));
+    }
+}
+
+impl<T: Entities> Entities for Option<T> {
+    fn writers<'a>(&'a self, out: &mut Vec<&'a dyn Acknowledge>) {
+        if let Some(e) = self {
+            e.writers(out);
+        }
+    }
+}
+
+macro_rules! tuple_entities {
+    ($($t:ident . $i:tt),*) => {
+        impl<$($t: Entities),*> Entities for ($($t,)*) {
+            #[allow(unused_variables)]
+            fn writers<'a>(&'a self, out: &mut Vec<&'a dyn Acknowledge>) {
+                $(self.$i.writers(out);)*
+            }
+        }
+    };
+}
+tuple_entities!();
+tuple_entities!(A.0);
+tuple_entities!(A.0, B.1);
+tuple_entities!(A.0, B.1, C.2);
+tuple_entities!(A.0, B.1, C.2, D.3);
+tuple_entities!(A.0, B.1, C.2, D.3, E.4);
+tuple_entities!(A.0, B.1, C.2, D.3, E.4, F.5);
 
 /// Receives with a deadline: the next item of `stream` if it comes before `deadline`, `None`
 /// once the deadline has passed. An error when every subscription behind `stream` has closed.

@@ -156,6 +156,49 @@ async fn pubsub_body() -> Result<(), String> {
     .await?;
     roundtrip(&p_clock, &s_clock, Clock { clock: stamp }).await?;
 
+    // what shutdown waits for: acknowledged means the reliable reader holds every sample
+    let entities = (&p_state, &s_cs, vec![&p_control]);
+    let mut writers = Vec::new();
+    mas_msgs::runtime::Entities::writers(&entities, &mut writers);
+    assert_eq!(
+        writers.len(),
+        2,
+        "the publishers among the entities, not the subscription"
+    );
+    for k in 100..105 {
+        let m = AgentState {
+            stamp,
+            step: k,
+            agent: 0,
+            x: vec![k as f64],
+        };
+        p_state
+            .async_publish(m)
+            .await
+            .map_err(|e| format!("publish {k}: {e}"))?;
+    }
+    if mas_msgs::runtime::acknowledged(&writers, Duration::from_secs(10))
+        .await
+        .is_none()
+    {
+        return Err("5 samples not acknowledged within 10 s".into());
+    }
+    let held: Vec<u64> = {
+        let stream = s_state.async_stream();
+        pin_mut!(stream);
+        let mut got = Vec::new();
+        while let Some(Some(Ok((m, _)))) = futures::FutureExt::now_or_never(stream.next()) {
+            got.push(m.step);
+        }
+        got
+    };
+    let held: Vec<u64> = held.into_iter().filter(|k| *k >= 100).collect();
+    assert_eq!(
+        held,
+        (100..105).collect::<Vec<_>>(),
+        "acknowledged but not held by the reader"
+    );
+
     drop(pub_reqs);
     drop(sub_reqs);
     spin_p

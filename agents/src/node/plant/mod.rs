@@ -318,14 +318,10 @@ impl PlantIo<'_> {
     /// has acknowledged them, so a reader that matched only just before has them before the
     /// step's deadline starts (ros2-client `Publisher::wait_for_acknowledgments`).
     async fn first_acked(&self, limit: std::time::Duration) {
-        let all = futures::future::join_all(self.meas.iter().map(|p| p.wait_for_acknowledgments()));
-        let began = std::time::Instant::now();
-        match tokio::time::timeout(limit, all).await {
-            Ok(_) => tracing::debug!(
-                waited_ms = began.elapsed().as_millis() as u64,
-                "first step acknowledged"
-            ),
-            Err(_) => tracing::warn!(
+        let writers: Vec<&dyn mas_msgs::runtime::Acknowledge> = self.meas.iter().map(|p| p as _).collect();
+        match mas_msgs::runtime::acknowledged(&writers, limit).await {
+            Some(took) => tracing::debug!(waited_ms = took.as_millis() as u64, "first step acknowledged"),
+            None => tracing::warn!(
                 waited_s = limit.as_secs_f64(),
                 "first step not acknowledged by every subscription (timing.observer_wait_s); going on"
             ),
