@@ -10,6 +10,9 @@
 //! - a writer nobody announced yet: held (at most [`HOLD`], then rejected as `unannounced
 //!   writer`), since a genuine writer's first sample can overtake its node's announcement.
 //!
+//! A writer stays its node's after a later announcement no longer lists it (the node dropped
+//! it, at shutdown say): its last samples can be read after that announcement.
+//!
 //! An announcement counts only for its own participant: the participant gid it names and every
 //! writer gid in it must carry the GUID prefix of the DDS writer that sent it. Two participants
 //! that claim one node name are reported (a restarted node does this until its old participant
@@ -82,6 +85,8 @@ pub struct Registry {
     pub duplicate_names: BTreeMap<String, usize>,
     /// Announcements refused (they named another participant's entities).
     pub refused: u64,
+    /// Announcements filed, per participant.
+    filed: HashMap<[u8; 12], u64>,
 }
 
 /// What one participant announced last: its nodes (fully qualified names) and their readers
@@ -120,9 +125,11 @@ impl Registry {
             );
             return false;
         }
-        for w in self.by_participant.remove(&p).unwrap_or_default().writers {
-            self.owner.remove(&w);
-        }
+        // A writer the participant no longer lists keeps its owner: its node dropped it, but
+        // its last samples (acknowledged, not yet read) may still be in our readers (seen: the
+        // recorder rejected a follower's last ControllerState, read after the announcement
+        // that the follower had dropped its writers at shutdown).
+        self.by_participant.remove(&p);
         for set in self.claims.values_mut() {
             set.remove(&p);
         }
@@ -146,7 +153,25 @@ impl Registry {
             }
         }
         self.by_participant.insert(p, announced);
+        *self.filed.entry(p).or_default() += 1;
         true
+    }
+
+    /// Why `writer` is unannounced, for the log: what its participant announced, if anything.
+    pub fn explain(&self, writer: &Gid) -> String {
+        let p = prefix(writer);
+        match self.by_participant.get(&p) {
+            Some(a) => format!(
+                "its participant announced {} time(s), last nodes {:?} with {} writer(s), not this one",
+                self.filed.get(&p).copied().unwrap_or(0),
+                a.nodes,
+                a.writers.len()
+            ),
+            None => format!(
+                "its participant announced nothing ({} participant(s) did)",
+                self.by_participant.len()
+            ),
+        }
     }
 
     /// Per participant (GUID prefix), what it announced last.
@@ -274,6 +299,7 @@ impl Provenance {
             held: VecDeque::new(),
             tick: None,
             scanned: 0,
+            explained: Default::default(),
         }
     }
 }
@@ -290,6 +316,8 @@ pub struct Gate<'a, M> {
     tick: Option<Pin<Box<tokio::time::Sleep>>>,
     /// The registry generation the held samples were last looked at in.
     scanned: u64,
+    /// Writers already explained in the log (once each, a flood has many).
+    explained: std::collections::HashSet<Gid>,
 }
 
 impl<M> Gate<'_, M> {
@@ -301,6 +329,16 @@ impl<M> Gate<'_, M> {
             .reject_other(&self.topic, reason);
     }
 
+    /// Rejects a sample held too long; says once per writer what its participant announced.
+    fn reject_unannounced(&mut self, info: &MessageInfo) {
+        let w = info.publisher_gid();
+        if self.explained.insert(w) {
+            let why = self.provenance.registry.lock().unwrap().explain(&w);
+            tracing::warn!(topic = %self.topic, writer = ?w, "a writer no node claims: {why}");
+        }
+        self.reject("unannounced writer (no node claims it)");
+    }
+
     /// The first held sample whose writer is now known to be the owner; drops the ones now
     /// known to be foreign and the ones held too long.
     ///
@@ -310,8 +348,8 @@ impl<M> Gate<'_, M> {
         let generation = self.provenance.generation.load(Ordering::Acquire);
         if generation == self.scanned {
             while self.held.front().is_some_and(|(since, _, _)| since.elapsed() >= HOLD) {
-                self.held.pop_front();
-                self.reject("unannounced writer (no node claims it)");
+                let (_, _, info) = self.held.pop_front().unwrap();
+                self.reject_unannounced(&info);
             }
             return None;
         }
@@ -331,8 +369,8 @@ impl<M> Gate<'_, M> {
                     self.reject(&format!("foreign writer (node {n})"));
                 }
                 Verdict::Unannounced if since.elapsed() >= HOLD => {
-                    self.held.remove(i);
-                    self.reject("unannounced writer (no node claims it)");
+                    let (_, _, info) = self.held.remove(i).unwrap();
+                    self.reject_unannounced(&info);
                 }
                 Verdict::Unannounced => i += 1,
             }
@@ -362,8 +400,8 @@ impl<M> Stream for Gate<'_, M> {
                     Verdict::Foreign(n) => this.reject(&format!("foreign writer (node {n})")),
                     Verdict::Unannounced => {
                         if this.held.len() >= HOLD_MAX {
-                            this.held.pop_front();
-                            this.reject("unannounced writer (no node claims it)");
+                            let (_, _, old) = this.held.pop_front().unwrap();
+                            this.reject_unannounced(&old);
                         }
                         this.held.push_back((Instant::now(), m, info));
                     }
@@ -421,10 +459,18 @@ pub(crate) mod tests {
         assert_eq!(r.verdict(&gid(1, 3), "/follower_2"), Verdict::Owner);
         assert_eq!(r.verdict(&gid(9, 3), "/follower_2"), Verdict::Foreign("/forger".into()));
         assert_eq!(r.verdict(&gid(7, 3), "/follower_2"), Verdict::Unannounced);
-        // a new announcement of a participant replaces its old one
+        // a new announcement of a participant replaces its old one; a writer it no longer
+        // lists stays its node's (samples written before it was dropped still count)
         assert!(r.announce(&info(1, &[("follower_2", &[5])]), &gid(1, 0x02)));
-        assert_eq!(r.verdict(&gid(1, 3), "/follower_2"), Verdict::Unannounced);
+        assert_eq!(r.verdict(&gid(1, 3), "/follower_2"), Verdict::Owner);
         assert_eq!(r.verdict(&gid(1, 5), "/follower_2"), Verdict::Owner);
+        assert_eq!(r.announced()[&prefix(&gid(1, 0))].writers, vec![gid(1, 5)]);
+        // ... unless another of its nodes claims it now
+        assert!(r.announce(&info(1, &[("follower_3", &[3])]), &gid(1, 0x02)));
+        assert_eq!(
+            r.verdict(&gid(1, 3), "/follower_2"),
+            Verdict::Foreign("/follower_3".into())
+        );
         assert!(r.duplicate_names.is_empty());
     }
 
