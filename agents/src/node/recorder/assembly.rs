@@ -128,12 +128,10 @@ impl Assembler {
     }
 
     pub fn offer_leader(&mut self, m: AgentState) -> bool {
-        if let Err(e) = validate_agent_state(&m, &self.expect(0)) {
+        // x_0 = (y_0, ..., y_0^(n-1)): only y_0 is recorded, but a sample of another length is
+        // not the leader's (seen: a flood's 1-entry [0.5] taken as y_0 at step 1)
+        if let Err(e) = validate_agent_state(&m, &self.expect(0).dim(self.n)) {
             self.rejections.reject(topics::LEADER_STATE, &e);
-            return false;
-        }
-        if m.x.is_empty() {
-            self.rejections.reject_other(topics::LEADER_STATE, "empty x");
             return false;
         }
         if !self.claim(Part::Leader, m.step) {

@@ -477,6 +477,9 @@ mod tests {
         let s = sc();
         let mut a = Assembler::new(&s);
         assert_eq!(a.last(), 3);
+        // a leader state must hold x_0 of length n = 2, although only y_0 is recorded
+        assert!(!a.offer_leader(st(1, 0, vec![0.5])), "short");
+        assert!(!a.offer_leader(st(1, 0, vec![0.5, 0.5, 0.5])), "long");
         for k in 0..=3 {
             assert!(a.offer_leader(st(k, 0, vec![k as f64, 0.0])));
             for j in 0..4 {
