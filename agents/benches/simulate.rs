@@ -1,5 +1,6 @@
 //! `cargo bench -p mas-agents`: the paper's example for 10 s at dt = 1e-3 and 1e-4 (metrics
-//! only, nothing recorded), with recording, and a 200-run sweep. Prints agent-steps per second.
+//! only, nothing recorded), with recording, and a 200-run sweep; the same example written with
+//! expressions (paper_expr.toml) against the built-in model. Prints agent-steps per second.
 
 use agents::scenario::Scenario;
 use agents::sim::study::{self, InitialDist};
@@ -9,6 +10,72 @@ use std::time::Instant;
 
 fn paper(dt: &str) -> Scenario {
     Scenario::load(None, &[format!("timing.dt={dt}"), "timing.t_end=10".into()]).expect("paper scenario")
+}
+
+/// launch_scripts/scenarios/paper_expr.toml: (5.1) and y0 as expressions.
+fn paper_expr(dt: &str) -> Scenario {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/scenarios/paper_expr.toml");
+    Scenario::load(Some(&path), &[format!("timing.dt={dt}"), "timing.t_end=10".into()]).expect("paper_expr scenario")
+}
+
+/// Best of `reps` wall times of `f`, in seconds.
+fn best_of(reps: usize, mut f: impl FnMut()) -> f64 {
+    (0..reps)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The expression form against the built-in model, in one run: the whole closed loop, and the
+/// plant's RK4 step alone (the part the expressions replace).
+fn expressions(_: &mut Criterion) {
+    let (builtin, expr) = (paper("1e-3"), paper_expr("1e-3"));
+    let opts = RunOptions {
+        integrator: Integrator::Zoh,
+        record_every: 0,
+        progress: None,
+    };
+    let loop_b = best_of(20, || {
+        std::hint::black_box(sim::run(&builtin, &opts));
+    });
+    let loop_e = best_of(20, || {
+        std::hint::black_box(sim::run(&expr, &opts));
+    });
+    let steps = 100_000;
+    let plant_step = |sc: &Scenario| {
+        let n = sc.n;
+        let x0: Vec<f64> = [-1.2, 1.0, 0.6, -0.9, -1.0, 0.8, 1.4, -0.6][..4 * n].to_vec();
+        let u = [0.1, -0.2, 0.3, -0.4];
+        best_of(10, || {
+            let mut x = x0.clone();
+            for k in 0..steps {
+                sc.plant.rk4_step_all(k as f64 * 1e-6, 1e-6, &mut x, &u);
+            }
+            std::hint::black_box(&x);
+        })
+    };
+    let (step_b, step_e) = (plant_step(&builtin), plant_step(&expr));
+    println!(
+        "\n{:<44} | {:>12} | {:>12} | {:>7}",
+        "paper example, in-process", "paper51", "expressions", "ratio"
+    );
+    println!(
+        "{:<44} | {:>9.3} ms | {:>9.3} ms | {:>6.2}x",
+        "closed loop 10 s, dt=1e-3 (best of 20)",
+        loop_b * 1e3,
+        loop_e * 1e3,
+        loop_e / loop_b
+    );
+    println!(
+        "{:<44} | {:>9.1} ns | {:>9.1} ns | {:>6.2}x",
+        "plant RK4 step, 4 followers (best of 10)",
+        step_b / steps as f64 * 1e9,
+        step_e / steps as f64 * 1e9,
+        step_e / step_b
+    );
 }
 
 fn bench_simulate(c: &mut Criterion) {
@@ -87,5 +154,5 @@ fn table(_: &mut Criterion) {
     );
 }
 
-criterion_group!(benches, bench_simulate, bench_sweep, table);
+criterion_group!(benches, bench_simulate, bench_sweep, table, expressions);
 criterion_main!(benches);

@@ -220,3 +220,45 @@ fn policy_writes_the_documents_of_every_node_and_names_a_bad_date() {
         "300 is not in 0..=232",
     );
 }
+
+#[test]
+fn a_bad_expression_exits_2_naming_the_field_the_expression_and_the_position() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().to_str().unwrap();
+    let sc = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch_scripts/scenarios/paper_expr.toml");
+    let sc = sc.to_str().unwrap();
+    let rejected =
+        |set: &str, needle: &str| assert_rejected(&["simulate", "--out", out, "--scenario", sc, "--set", set], needle);
+    rejected(
+        "plant.f=[\"c*cos(x1) + q\", \"x2\"]",
+        "plant.f[0]: unknown variable 'q' (this field may use: x1, x2, t, c, d1, d2) at position 12 in \"c*cos(x1) + q\"",
+    );
+    rejected(
+        "plant.f=[\"x1\", \"cosh(x1, x2)\"]",
+        "plant.f[1]: 'cosh' takes 1 argument, got 2 at position 0 in \"cosh(x1, x2)\"",
+    );
+    rejected(
+        "plant.f=[\"x1\", \"frob(x2)\"]",
+        "plant.f[1]: unknown function 'frob' (known: abs, ",
+    );
+    rejected(
+        "plant.tau=[\"d1*sin(t\", \"0\"]",
+        "plant.tau[0]: '(' is never closed at position 6 in \"d1*sin(t\"",
+    );
+    rejected(
+        "plant.f=[\"ln(x1)\", \"x2\"]",
+        "plant.f[0]: is NaN for follower 1 at its initial state x = [-1.2, 1.0], t = 0: \"ln(x1)\"",
+    );
+    rejected(
+        "plant.f=[\"x2\", \"x1\"]",
+        "plant.f[0]: uses x2, but f_1 may depend on x1..x1 only",
+    );
+    rejected(
+        "leader.y0=\"sin(omega*t)\"",
+        "leader.y0: unknown variable 'omega' (this field may use: t) at position 4 in \"sin(omega*t)\"",
+    );
+    rejected(
+        "leader.y0=\"ln(t)\"",
+        "leader.y0: derivative 0 of \"ln(t)\" is -inf at t = 0",
+    );
+}

@@ -312,3 +312,37 @@ fn the_sweep_of_readme_finds_five_diverging_runs_of_two_hundred() {
         .unwrap();
     assert!(run(&fine).divergence.is_some(), "run {} at dt = 1e-5", first.run);
 }
+
+/// `launch_scripts/scenarios/NAME`.
+fn scenario_file(name: &str) -> Scenario {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../launch_scripts/scenarios")
+        .join(name);
+    Scenario::load(Some(&path), &[]).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+#[test]
+fn the_paper_example_written_as_expressions_reproduces_paper_toml() {
+    // paper_expr.toml: (5.1) as f and tau expressions, y0 as an expression (its derivative
+    // symbolic); every column of every row within 1e-9 of the built-in model's run
+    let (e, p) = (scenario_file("paper_expr.toml"), scenario_file("paper.toml"));
+    assert_eq!(e.plant.name(), "expr");
+    let (a, b) = (run(&e), run(&p));
+    assert_eq!(a.columns, b.columns);
+    assert_eq!(a.rows.len(), b.rows.len(), "row counts");
+    assert_eq!(a.rows.len(), a.width() * 10_001, "every step of t_end = 10 s");
+    let w = a.width();
+    if let Some(i) = (0..a.rows.len()).find(|i| !(a.rows[*i] - b.rows[*i]).abs().le(&1e-9)) {
+        panic!(
+            "row {} column {}: {} (expressions) vs {} (paper51)",
+            i / w,
+            a.columns[i % w],
+            a.rows[i],
+            b.rows[i]
+        );
+    }
+    assert_eq!(a.summary.len(), 4);
+    for (x, y) in a.summary.iter().zip(&b.summary) {
+        assert!(close(x.max_abs_u, y.max_abs_u, 1e-9), "{x:?} vs {y:?}");
+    }
+}

@@ -39,12 +39,12 @@ impl LeaderView {
     /// Parses and checks the leader's part of a scenario; errors name the field.
     pub fn parse(text: &str) -> Result<LeaderView, String> {
         let v: LeaderView = toml::from_str(text).map_err(|e| e.to_string())?;
-        v.leader.validate().map_err(|e| format!("leader.{e}"))?;
         v.timing.validate().map_err(|(f, m)| format!("{f}: {m}"))?;
         match v.initial.x.first() {
             Some(x) if x.len() >= 2 => {}
             _ => return Err("initial.x: must hold one row of n >= 2 states per follower".into()),
         }
+        v.leader.validate_order(v.order()).map_err(|e| format!("leader.{e}"))?;
         Ok(v)
     }
 

@@ -36,6 +36,7 @@
 pub mod cdr;
 pub mod discovery;
 pub mod domain;
+pub mod expr;
 pub mod lockstep;
 pub mod msg;
 pub mod node;

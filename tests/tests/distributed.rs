@@ -316,3 +316,10 @@ fn in_real_time_a_disconnected_link_leaves_the_edge_out_until_it_is_restored() {
     let up = complete(&h, &rows, 2100, 3000);
     assert!(up.iter().any(|(_, r)| r[z] != 0.0), "the edge came back");
 }
+
+#[test]
+fn the_paper_example_written_as_expressions_runs_distributed_as_in_process() {
+    // every node evaluates paper_expr.toml's expressions (the plant its f and tau, the leader
+    // y0 and its symbolic derivative): the lockstep record is the in-process one, to the bit
+    lockstep_equals_in_process("paper_expr.toml", &["timing.t_end=3"], 120);
+}

@@ -3,7 +3,9 @@
 //! The disturbances of these models depend on t only, so they are evaluated once per time and
 //! shared by all followers.
 //!
-//! Layer: imports only `bounds` and `error`.
+//! Layer: imports only `bounds` and `error` (and `mas_msgs::expr`).
+
+pub mod expr;
 
 use crate::bounds::MAX_ORDER;
 use serde::{Deserialize, Serialize};
@@ -35,6 +37,8 @@ pub enum PlantModel {
     },
     /// Integrator chain of any order n >= 2: x_i' = x_{i+1}, x_n' = u.
     Chain { order: usize },
+    /// f_{j,i} and tau_i(t) as expressions ([`expr`]).
+    Expr(expr::ExprPlant),
 }
 
 fn paper_disturbance() -> Vec<f64> {
@@ -63,6 +67,7 @@ impl PlantModel {
             PlantModel::Paper51 { .. } => 2,
             PlantModel::Strict3 { .. } => 3,
             PlantModel::Chain { order } => *order,
+            PlantModel::Expr(p) => p.order(),
         }
     }
 
@@ -70,7 +75,7 @@ impl PlantModel {
     pub fn disturbance_amplitudes(&self) -> &[f64] {
         match self {
             PlantModel::Paper51 { disturbance, .. } | PlantModel::Strict3 { disturbance, .. } => disturbance,
-            PlantModel::Chain { .. } => &[],
+            PlantModel::Chain { .. } | PlantModel::Expr(_) => &[],
         }
     }
 
@@ -88,11 +93,13 @@ impl PlantModel {
             PlantModel::Paper51 { .. } => "paper51",
             PlantModel::Strict3 { .. } => "strict3",
             PlantModel::Chain { .. } => "chain",
+            PlantModel::Expr(_) => "expr",
         }
     }
 
-    /// Checks the parameters against the number of followers; errors name `plant.<field>`.
-    pub fn validate(&self, followers: usize) -> Result<(), crate::error::FieldError> {
+    /// Checks the parameters against the number of followers and parses expressions; errors
+    /// name `plant.<field>`.
+    pub fn prepare(&mut self, followers: usize) -> Result<(), crate::error::FieldError> {
         use crate::error::FieldError;
         let check_vec = |name: &str, v: &[f64], len: usize, allow_empty: bool| -> Result<(), FieldError> {
             if v.is_empty() && allow_empty {
@@ -130,6 +137,15 @@ impl PlantModel {
                 }
                 Ok(())
             }
+            PlantModel::Expr(p) => p.prepare(followers),
+        }
+    }
+
+    /// Checks the model is finite at follower j's initial state (expressions can be NaN there).
+    pub fn check_initial(&self, j: usize, x0: &[f64]) -> Result<(), crate::error::FieldError> {
+        match self {
+            PlantModel::Expr(p) => p.check_initial(j, x0),
+            _ => Ok(()),
         }
     }
 
@@ -158,13 +174,14 @@ impl PlantModel {
                 tau[2] = d[2] * (2.0 * t).sin();
             }
             PlantModel::Chain { .. } => {}
+            PlantModel::Expr(p) => return p.disturbance(t),
         }
         tau
     }
 
-    /// x' of follower j (0-based) given its state, input and tau(t).
+    /// x' of follower j (0-based) at time t given its state, input and tau(t).
     #[inline]
-    pub fn deriv(&self, j: usize, x: &[f64], u: f64, tau: &Tau, dx: &mut [f64]) {
+    pub fn deriv(&self, j: usize, t: f64, x: &[f64], u: f64, tau: &Tau, dx: &mut [f64]) {
         match self {
             PlantModel::Paper51 { c, .. } => {
                 let cj = Self::c(c, j);
@@ -187,6 +204,7 @@ impl PlantModel {
                 dx[..n - 1].copy_from_slice(&x[1..n]);
                 dx[n - 1] = u;
             }
+            PlantModel::Expr(p) => p.deriv(j, t, x, u, tau, dx),
         }
     }
 
@@ -201,31 +219,31 @@ impl PlantModel {
             self.disturbance(t + h),
         ];
         for (j, xj) in x.chunks_exact_mut(n).enumerate() {
-            self.rk4_with(&taus, j, h, xj, u[j]);
+            self.rk4_with(&taus, j, t, h, xj, u[j]);
         }
     }
 
     #[inline]
-    fn rk4_with(&self, taus: &[Tau; 3], j: usize, h: f64, x: &mut [f64], u: f64) {
+    fn rk4_with(&self, taus: &[Tau; 3], j: usize, t: f64, h: f64, x: &mut [f64], u: f64) {
         let n = x.len();
         let mut k1 = [0.0; MAX_ORDER];
         let mut k2 = [0.0; MAX_ORDER];
         let mut k3 = [0.0; MAX_ORDER];
         let mut k4 = [0.0; MAX_ORDER];
         let mut y = [0.0; MAX_ORDER];
-        self.deriv(j, x, u, &taus[0], &mut k1[..n]);
+        self.deriv(j, t, x, u, &taus[0], &mut k1[..n]);
         for i in 0..n {
             y[i] = x[i] + 0.5 * h * k1[i];
         }
-        self.deriv(j, &y[..n], u, &taus[1], &mut k2[..n]);
+        self.deriv(j, t + 0.5 * h, &y[..n], u, &taus[1], &mut k2[..n]);
         for i in 0..n {
             y[i] = x[i] + 0.5 * h * k2[i];
         }
-        self.deriv(j, &y[..n], u, &taus[1], &mut k3[..n]);
+        self.deriv(j, t + 0.5 * h, &y[..n], u, &taus[1], &mut k3[..n]);
         for i in 0..n {
             y[i] = x[i] + h * k3[i];
         }
-        self.deriv(j, &y[..n], u, &taus[2], &mut k4[..n]);
+        self.deriv(j, t + h, &y[..n], u, &taus[2], &mut k4[..n]);
         for i in 0..n {
             x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
@@ -243,7 +261,7 @@ mod tests {
         let tau = m.disturbance(t);
         let mut dx = [0.0; 2];
         let x = [-1.2, 1.0];
-        m.deriv(2, &x, 0.3, &tau, &mut dx);
+        m.deriv(2, t, &x, 0.3, &tau, &mut dx);
         let c = 1.2;
         let e1 = c * (-1.2f64).cos() + 1.44 / 2.44 + 0.25 * t.sin() + 1.0;
         let e2 = 1.0 * 1.44 + c * (-1.2f64).cos() * 1.0 + 0.25 * t.cos() + 0.3;

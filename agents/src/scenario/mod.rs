@@ -391,11 +391,13 @@ impl Scenario {
                 ));
             }
         }
-        file.leader
-            .validate()
-            .map_err(|e| FieldError::new(format!("leader.{}", e.field), e.message))?;
-        file.plant.validate(nf)?;
+        let mut plant = file.plant.clone();
+        plant.prepare(nf)?;
+        let plant = plant;
         let n = file.plant.order();
+        file.leader
+            .validate_order(n)
+            .map_err(|e| FieldError::new(format!("leader.{}", e.field), e.message))?;
         let x0 = &file.initial.x;
         if x0.len() != nf {
             return Err(FieldError::new(
@@ -423,6 +425,7 @@ impl Scenario {
                     format!("must be finite, got {}", row[i]),
                 ));
             }
+            plant.check_initial(j, row)?;
         }
         let chi0 = file.initial.chi_hat;
         if !chi0.is_finite() || chi0 < 0.0 {
@@ -440,7 +443,7 @@ impl Scenario {
             link_policy: c.link_policy,
             graph,
             leader: file.leader.clone(),
-            plant: file.plant.clone(),
+            plant: plant.clone(),
             law,
             nu,
             fuzzy: FuzzyBasis::new(f.lo, f.hi, f.count, f.width),

@@ -324,7 +324,9 @@ impl<'a> ClosedLoop<'a> {
         for j in 0..self.configs.len() {
             let s = &self.signals[j];
             let o = &mut out[j * b..(j + 1) * b];
-            self.sc.plant.deriv(j, &state[j * b..j * b + n], s.u, &tau, &mut o[..n]);
+            self.sc
+                .plant
+                .deriv(j, t, &state[j * b..j * b + n], s.u, &tau, &mut o[..n]);
             o[n..2 * n - 1].copy_from_slice(&s.zeta_dot);
             o[2 * n - 1..].copy_from_slice(&s.chi_hat_dot);
         }
