@@ -66,11 +66,19 @@ enum Cmd {
         #[arg(long, value_name = "FILE")]
         out: Option<PathBuf>,
     },
-    /// Write a generated scenario with N followers of the paper's model (5.1): follower 1 hears the
-    /// leader, follower j hears j-1 (and j-2 with weight 0.5), initial states spread on [-1.5, 1.5].
+    /// Write a generated scenario: N followers on a chain (j hears j-1, and j-2 with weight 0.5),
+    /// ring, star or seeded random graph, of order n (2: the paper's model (5.1), 3: strict3,
+    /// else integrator chains), initial states spread on [-1.5, 1.5].
     Generate {
         #[arg(long, value_parser = clap::value_parser!(u32).range(1..=200))]
         followers: u32,
+        #[arg(long, default_value = "chain", value_parser = ["chain", "ring", "star", "random"])]
+        topology: String,
+        /// Seed of the random topology.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(2..=8))]
+        order: u32,
         #[arg(long, default_value_t = 10.0)]
         t_end: f64,
         #[arg(long, value_name = "FILE")]
@@ -167,7 +175,14 @@ fn main() -> ExitCode {
         Cmd::Info { scenario } => info(&scenario),
         Cmd::Compare { cases, out } => compare(&cases, out),
         Cmd::NodeReports { run } => node_reports(&run),
-        Cmd::Generate { followers, t_end, out } => generate(followers as usize, t_end, &out),
+        Cmd::Generate {
+            followers,
+            topology,
+            seed,
+            order,
+            t_end,
+            out,
+        } => generate(&topology, followers as usize, order as usize, seed, t_end, &out),
         Cmd::Policy {
             scenario,
             domain,
@@ -415,8 +430,12 @@ fn node_reports(run: &Path) -> Result<ExitCode, ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn generate(nf: usize, t_end: f64, out: &Path) -> Result<ExitCode, ExitCode> {
-    let text = agents::scenario::generated_chain(nf, t_end);
+fn generate(topology: &str, nf: usize, n: usize, seed: u64, t_end: f64, out: &Path) -> Result<ExitCode, ExitCode> {
+    let t = agents::scenario::Topology::parse(topology).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    })?;
+    let text = agents::scenario::generated(t, nf, n, seed, t_end);
     // the generated text must itself be a valid scenario
     if let Err(e) = Scenario::from_toml("generated", &text, &[]) {
         eprintln!("error: {e}");

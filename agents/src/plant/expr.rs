@@ -20,7 +20,7 @@
 
 use std::collections::BTreeMap;
 
-use mas_msgs::expr::Expr;
+use mas_msgs::expr::{Expr, ExprSet};
 use serde::{Deserialize, Serialize};
 
 use crate::bounds::MAX_ORDER;
@@ -63,6 +63,8 @@ pub struct ExprSpec {
 struct Compiled {
     /// f sets: 0 the shared one, k + 1 override k.
     f: Vec<Vec<Expr>>,
+    /// The same, each evaluated as one set (common subexpressions once).
+    sets: Vec<ExprSet>,
     /// Per follower (0-based), its f set.
     set_of: Vec<usize>,
     tau: Vec<Option<Expr>>,
@@ -285,6 +287,7 @@ impl ExprPlant {
             }
         }
         self.compiled = Some(Compiled {
+            sets: f.iter().map(|set| ExprSet::new(set)).collect(),
             f,
             set_of,
             tau,
@@ -373,10 +376,11 @@ impl ExprPlant {
         let n = x.len();
         let mut vars = [0.0; mas_msgs::expr::MAX_VARS + MAX_ORDER + 1];
         self.fill(c, j, t, x, &mut vars);
-        let f = &c.f[c.set_of[j]];
+        let mut f = [0.0; MAX_ORDER];
+        c.sets[c.set_of[j]].eval_into(&vars, &mut f[..n]);
         for i in 0..n {
             let next = if i + 1 < n { x[i + 1] } else { u };
-            dx[i] = f[i].eval(&vars) + tau[i] + next;
+            dx[i] = f[i] + tau[i] + next;
         }
     }
 }

@@ -168,3 +168,32 @@ fn missing_file_is_named() {
         .to_string();
     assert!(e.starts_with("cannot read scenario /nonexistent/s.toml: "), "{e}");
 }
+
+#[test]
+fn generated_topologies_are_valid_scenarios_and_random_ones_follow_the_seed() {
+    for t in [Topology::Chain, Topology::Ring, Topology::Star, Topology::Random] {
+        for (nf, n) in [(1, 2), (6, 3), (12, 4)] {
+            let text = generated(t, nf, n, 5, 2.0);
+            let s = Scenario::from_toml("generated", &text, &[])
+                .unwrap_or_else(|e| panic!("{t:?} N={nf} n={n}: {e}\n{text}"));
+            assert_eq!((s.followers(), s.n), (nf, n), "{t:?}");
+        }
+    }
+    let (a, b) = topology(Topology::Ring, 4, 0);
+    assert_eq!(
+        (a[0][3], a[1][0], a[3][2], b[0], b[1]),
+        (1.0, 1.0, 1.0, 1.0, 0.0),
+        "a cycle"
+    );
+    let (a, _) = topology(Topology::Star, 4, 0);
+    assert!(
+        (1..4).all(|j| a[j][0] == 1.0 && a[j].iter().sum::<f64>() == 1.0),
+        "hub 1"
+    );
+    assert_eq!(topology(Topology::Random, 8, 7), topology(Topology::Random, 8, 7));
+    assert_ne!(topology(Topology::Random, 8, 7), topology(Topology::Random, 8, 8));
+    assert_eq!(
+        Topology::parse("tree").unwrap_err(),
+        "--topology tree: expected chain, ring, star or random"
+    );
+}
