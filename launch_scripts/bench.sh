@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # Distributed-system benchmark: prints one table, all figures measured in this run.
 #  - ping-pong round trip of two plain ros2-client processes (the yardstick)
-#  - lockstep steps/s of the paper's example (7 processes) and the per-step time split
+#  - lockstep steps/s of the paper's example (7 processes) and the per-step time split, and of
+#    the same example written with expressions (paper_expr.toml)
 #  - real time at dt = 1 ms: achieved rate and measurement-to-control latency
 #  - lockstep steps/s with 16 generated followers (19 processes)
 #  - lockstep steps/s secured (DDS Security, keystore.sh: signed, and --encrypt)
-# Usage: launch_scripts/bench.sh [--t-end SECONDS]   (default 10; ROS_DOMAIN_ID 200..206 are used)
+# Usage: launch_scripts/bench.sh [--t-end SECONDS]   (default 10; ROS_DOMAIN_ID 200..207 are used)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 t_end=10
@@ -27,6 +28,9 @@ ROS_DOMAIN_ID=200 target/release/examples/pingpong --role ping --count 3000 2>/d
 wait
 # 2. lockstep, paper
 ROS_DOMAIN_ID=201 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml --out "$dir/lockstep" --stats \
+  --set "timing.t_end=$t_end" >/dev/null 2>&1
+# 2b. lockstep, the paper example written with expressions (plant and leader)
+ROS_DOMAIN_ID=207 launch_scripts/launch.sh launch_scripts/scenarios/paper_expr.toml --out "$dir/lockstep_expr" --stats \
   --set "timing.t_end=$t_end" >/dev/null 2>&1
 # 3. real time, dt = 1 ms
 ROS_DOMAIN_ID=202 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml --out "$dir/realtime" --stats \
@@ -89,6 +93,8 @@ print(f"{'measure':<58} | {'value':>12} | ratio")
 print("-" * 59 + "+" + "-" * 14 + "+" + "-" * 32)
 print(f"{'ping-pong round trip, 2 ros2-client processes (median)':<58} | {rtt:>9.1f} us | 1 (yardstick); p99 {rtt99:.1f} us")
 print(f"{'lockstep, paper example, 7 processes':<58} | {steps_s:>7.0f} st/s | step = {step_us / rtt:.1f} x RTT ({step_us:.0f} us)")
+expr_s, _ = rate(load(f"{d}/lockstep_expr/stats/plant.csv"))
+print(f"{'lockstep, paper_expr.toml (plant and leader as expressions)':<58} | {expr_s:>7.0f} st/s | {expr_s / steps_s:.3f} x the built-in model's rate")
 print(f"{'  plant -> follower (measurement, median)':<58} | {p2f:>9.1f} us | {p2f / (rtt / 2):.1f} x one-way (RTT/2)")
 print(f"{'  follower -> neighbours (state, median)':<58} | {f2n:>9.1f} us | {f2n / (rtt / 2):.1f} x one-way")
 print(f"{'  follower -> plant (last control, median)':<58} | {f2p:>9.1f} us | {f2p / (rtt / 2):.1f} x one-way")
