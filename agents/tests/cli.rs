@@ -261,4 +261,8 @@ fn a_bad_expression_exits_2_naming_the_field_the_expression_and_the_position() {
         "leader.y0=\"ln(t)\"",
         "leader.y0: derivative 0 of \"ln(t)\" is -inf at t = 0",
     );
+    rejected(
+        "plant.params.c=\"x\"",
+        "plant: params.c: must be a number, or an array of numbers (one per follower), got \"x\"",
+    );
 }

@@ -34,6 +34,29 @@ pub enum Param {
     PerFollower(Vec<f64>),
 }
 
+/// `[plant.params]`; a bad value is named (`params.c: ...`), not "no variant matched".
+fn params_map<'de, D: serde::Deserializer<'de>>(d: D) -> Result<BTreeMap<String, Param>, D::Error> {
+    let raw = BTreeMap::<String, toml::Value>::deserialize(d)?;
+    raw.into_iter()
+        .map(|(k, v)| {
+            let number = |v: &toml::Value| v.as_float().or_else(|| v.as_integer().map(|i| i as f64));
+            let p = match &v {
+                toml::Value::Array(a) => a
+                    .iter()
+                    .map(number)
+                    .collect::<Option<Vec<f64>>>()
+                    .map(Param::PerFollower),
+                other => number(other).map(Param::All),
+            };
+            p.map(|p| (k.clone(), p)).ok_or_else(|| {
+                serde::de::Error::custom(format!(
+                    "params.{k}: must be a number, or an array of numbers (one per follower), got {v}"
+                ))
+            })
+        })
+        .collect()
+}
+
 /// Other f terms for some followers.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -52,7 +75,7 @@ pub struct ExprSpec {
     /// tau_1..tau_n; empty = none.
     #[serde(default)]
     pub tau: Vec<String>,
-    #[serde(default)]
+    #[serde(default, deserialize_with = "params_map")]
     pub params: BTreeMap<String, Param>,
     #[serde(default, rename = "override", skip_serializing_if = "Vec::is_empty")]
     pub overrides: Vec<Override>,
