@@ -66,10 +66,6 @@ pub const CONSTANTS: &[&str] = &["PI", "E", "e", "TAU", "π", "τ"];
 /// Most distinct variables one expression may use (evaluated from a buffer on the stack).
 pub const MAX_VARS: usize = 16;
 
-/// Most nodes an expression evaluates without allocating (exmex keeps up to this many on the
-/// stack).
-pub const STACK_NODES: usize = 32;
-
 /// What is wrong with an expression, and where.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ExprError {
@@ -751,25 +747,8 @@ impl Expr {
         &self.slots
     }
 
-    /// Whether it evaluates without allocating (a parsed expression always; a derivative, run
-    /// by exmex, up to [`STACK_NODES`] nodes).
-    pub fn on_stack(&self) -> bool {
-        if self.tape.is_some() {
-            return true;
-        }
-        // exmex's text of the flattened expression: one node per number or variable
-        let nodes = lex(self.ex.unparse())
-            .map(|t| {
-                t.iter()
-                    .filter(|(_, t)| matches!(t, Tok::Num(_) | Tok::Ident(_)))
-                    .count()
-            })
-            .unwrap_or(usize::MAX);
-        nodes <= STACK_NODES
-    }
-
-    /// Its value with the variable table `vars` (indexed by slot). No allocation for
-    /// expressions [`Self::on_stack`].
+    /// Its value with the variable table `vars` (indexed by slot); no allocation (a derivative,
+    /// run by exmex, keeps up to 32 nodes on the stack; agents' `no_alloc` test).
     #[inline]
     pub fn eval(&self, vars: &[f64]) -> f64 {
         if let Some(t) = &self.tape {
@@ -823,7 +802,6 @@ mod tests {
         assert!((f1.eval(&v) - (c * x1.cos() + x1 * x1 / (1.0 + x1 * x1))).abs() < 1e-15);
         assert!((f2.eval(&v) - (x2 * x1 * x1 + c * x1.cos() * x2 * x2)).abs() < 1e-15);
         assert!(f1.uses(0) && !f1.uses(1) && f1.uses(3) && !f1.uses(2));
-        assert!(f1.on_stack() && f2.on_stack());
     }
 
     #[test]
