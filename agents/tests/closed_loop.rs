@@ -346,3 +346,60 @@ fn the_paper_example_written_as_expressions_reproduces_paper_toml() {
         assert!(close(x.max_abs_u, y.max_abs_u, 1e-9), "{x:?} vs {y:?}");
     }
 }
+
+#[test]
+fn on_a_switching_graph_each_step_uses_its_intervals_links_and_every_follower_settles() {
+    // switching.toml: chain, star, ring every 1 s, repeating every 3 s
+    use agents::record::{Quantity, RowLayout};
+    let sc = scenario_file("switching.toml");
+    let r = run(&sc);
+    let l = RowLayout::new(6, 2);
+    let (x1, z1) = (|j| l.col(Quantity::X, j, 1), |j| l.col(Quantity::Z, j, 1));
+    // z_{j,1} = sum_k a_jk (y_k - y_j) + b_j (y_0 - y_j) (3.3) with step k's graph, at every step
+    let mut worst = (0.0f64, 0usize, 0usize);
+    for k in 0..r.row_count() {
+        let row = r.row(k);
+        let g = sc.graphs.at(k as u64);
+        for j in 0..6 {
+            let mut z = g.b[j] * (row[RowLayout::Y0] - row[x1(j)]);
+            for (m, a) in g.in_neighbours(j) {
+                z += a * (row[x1(m)] - row[x1(j)]);
+            }
+            let d = (z - row[z1(j)]).abs();
+            if d > worst.0 {
+                worst = (d, k, j);
+            }
+        }
+    }
+    assert!(
+        worst.0 < 1e-12,
+        "z{}_1 at step {}: off by {:e}",
+        worst.2 + 1,
+        worst.1,
+        worst.0
+    );
+    // follower 3 hears 2 in the chain and 1 in the star: its z changes definition at the switch
+    let row = |k: usize| r.row(k);
+    assert_eq!(row(999)[z1(2)], row(999)[x1(1)] - row(999)[x1(2)]);
+    assert_eq!(row(1000)[z1(2)], row(1000)[x1(0)] - row(1000)[x1(2)]);
+    // every follower enters the band within T and stays in it across six later switches
+    for f in &r.summary {
+        assert!(f.settled_within_t, "follower {}: {f:?}", f.agent);
+        assert!(
+            f.max_abs_z1_after_t.unwrap() <= sc.law.nu,
+            "follower {}: {f:?}",
+            f.agent
+        );
+    }
+    // the coupled RK4 reference switches at the same steps
+    let c = sim::run(
+        &sc,
+        &RunOptions {
+            integrator: Integrator::CoupledRk4,
+            ..RunOptions::default()
+        },
+    );
+    for (a, b) in r.summary.iter().zip(&c.summary) {
+        assert!(close(a.max_abs_u, b.max_abs_u, 0.05 * b.max_abs_u), "{a:?} vs {b:?}");
+    }
+}

@@ -73,6 +73,12 @@ pub struct ControllerConfig {
 }
 
 impl ControllerConfig {
+    /// Follower j on graph `g` (a switch): its in-neighbours, their weights and b_j.
+    pub fn rewire(&mut self, g: &crate::control::graph::Graph, j: usize) {
+        self.neighbours = g.in_neighbours(j);
+        self.b = g.b[j];
+    }
+
     /// Evaluates the law at one instant (pure). `zeta` holds zeta_{j,1..n-1}; with `init` it
     /// is set to alpha level by level first (zeta(0) = alpha(0), (3.5)). Results go to `s`.
     pub fn evaluate(&self, zeta: &mut [f64], chi_hat: &[f64], inp: &Inputs, init: bool, s: &mut Signals) {

@@ -145,6 +145,86 @@ impl Graph {
     }
 }
 
+/// A graph that switches (issue 13): interval i holds from step `starts[i]` on (`starts[0]` =
+/// 0); with a period of P steps the sequence repeats, step k taking the graph of k mod P. A
+/// fixed graph is one interval. The in-process simulator and the nodes look graphs up here.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GraphSchedule {
+    pub graphs: Vec<Graph>,
+    pub starts: Vec<u64>,
+    pub period: Option<u64>,
+}
+
+impl GraphSchedule {
+    pub fn fixed(g: Graph) -> Self {
+        GraphSchedule {
+            graphs: vec![g],
+            starts: vec![0],
+            period: None,
+        }
+    }
+
+    /// Whether there is more than one interval.
+    pub fn switches(&self) -> bool {
+        self.graphs.len() > 1
+    }
+
+    /// The interval step k is in.
+    pub fn interval(&self, k: u64) -> usize {
+        let k = self.period.map_or(k, |p| k % p);
+        self.starts.partition_point(|&s| s <= k) - 1
+    }
+
+    /// The graph of step k.
+    pub fn at(&self, k: u64) -> &Graph {
+        &self.graphs[self.interval(k)]
+    }
+
+    /// The first step after k whose interval differs from k's (None: k's graph holds for ever).
+    pub fn next_switch(&self, k: u64) -> Option<u64> {
+        if !self.switches() {
+            return None;
+        }
+        let i = self.interval(k);
+        match self.period {
+            None => self.starts.get(i + 1).copied(),
+            Some(p) => {
+                let base = k - k % p;
+                Some(self.starts.get(i + 1).map_or(base + p, |s| base + s))
+            }
+        }
+    }
+
+    /// Follower j's in-link sources (agent ids: k + 1 for follower k, 0 for the leader) at some
+    /// step of k..=k + ahead, ascending.
+    pub fn sources(&self, j: usize, k: u64, ahead: u64) -> Vec<u32> {
+        let mut out = std::collections::BTreeSet::new();
+        let mut s = k;
+        loop {
+            let g = self.at(s);
+            out.extend(g.in_neighbours(j).iter().map(|(m, _)| *m as u32 + 1));
+            if g.b[j] > 0.0 {
+                out.insert(0);
+            }
+            match self.next_switch(s) {
+                Some(n) if n <= k + ahead => s = n,
+                _ => break,
+            }
+        }
+        out.into_iter().collect()
+    }
+
+    /// Every link that exists in some interval, with its largest weight: who may hear whom.
+    pub fn union(&self) -> Graph {
+        let mut u = self.graphs[0].clone();
+        for g in &self.graphs[1..] {
+            u.a.zip_apply(&g.a, |x, y| *x = x.max(y));
+            u.b.zip_apply(&g.b, |x, y| *x = x.max(y));
+        }
+        u
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -217,6 +297,43 @@ mod tests {
             e.message.starts_with("follower 2 has no directed path"),
             "{}",
             e.message
+        );
+    }
+
+    #[test]
+    fn a_schedule_says_each_steps_graph_the_next_switch_and_the_sources_ahead() {
+        // 2 followers: g0 = 1 hears the leader, 2 hears 1; g1 = both hear the leader
+        let g0 = Graph::from_rows(&[vec![0., 0.], vec![1., 0.]], &[1., 0.]).unwrap();
+        let g1 = Graph::from_rows(&[vec![0., 0.], vec![0., 0.]], &[1., 2.]).unwrap();
+        let s = GraphSchedule {
+            graphs: vec![g0.clone(), g1.clone()],
+            starts: vec![0, 10],
+            period: Some(30),
+        };
+        let at: Vec<usize> = [0, 9, 10, 29, 30, 39, 40, 65].iter().map(|&k| s.interval(k)).collect();
+        assert_eq!(at, vec![0, 0, 1, 1, 0, 0, 1, 0]);
+        assert_eq!(s.at(45), &g1);
+        let next: Vec<Option<u64>> = [0, 9, 10, 29, 30, 41].iter().map(|&k| s.next_switch(k)).collect();
+        assert_eq!(next, vec![Some(10), Some(10), Some(30), Some(30), Some(40), Some(60)]);
+        // follower 2 (j = 1): follower 1 in g0, the leader in g1; one step ahead of a switch both
+        assert_eq!(s.sources(1, 0, 1), vec![1]);
+        assert_eq!(s.sources(1, 9, 1), vec![0, 1]);
+        assert_eq!(s.sources(1, 10, 1), vec![0]);
+        assert_eq!(s.sources(1, 29, 1), vec![0, 1]);
+        assert_eq!(s.sources(1, 0, 100), vec![0, 1], "ahead over several periods");
+        let u = s.union();
+        assert_eq!((u.a[(1, 0)], u.b[0], u.b[1]), (1.0, 1.0, 2.0));
+        // without a period the last graph holds for ever
+        let once = GraphSchedule {
+            period: None,
+            ..s.clone()
+        };
+        assert_eq!((once.interval(1_000_000), once.next_switch(10)), (1, None));
+        let fixed = GraphSchedule::fixed(g0);
+        assert!(!fixed.switches());
+        assert_eq!(
+            (fixed.interval(7), fixed.next_switch(7), fixed.sources(1, 0, 5)),
+            (0, None, vec![1])
         );
     }
 }

@@ -5,8 +5,9 @@
 //!
 //! Layer: control (imports `control::controller` and `control::faults`).
 
-use crate::control::controller::Inputs;
+use crate::control::controller::{FollowerController, Inputs};
 use crate::control::faults::LinkPolicy;
+use crate::control::graph::Graph;
 
 /// What one in-link offers at a step.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -61,6 +62,19 @@ impl InLinks {
             leader: vec![0.0; n.max(2)],
             leader_active: false,
         }
+    }
+
+    /// Follower j's controller and in-links on graph `g` (a switch): a link both graphs have
+    /// keeps the value it last delivered, a new one has none yet.
+    pub fn rewire(&mut self, ctrl: &mut FollowerController, g: &Graph, j: usize) {
+        ctrl.config.rewire(g, j);
+        let mut next = InLinks::new(ctrl.neighbours(), g.b[j] > 0.0, self.n);
+        for (i, src) in next.sources.iter().enumerate() {
+            if let Some(o) = self.sources.iter().position(|s| s == src) {
+                next.held[i] = self.held[o].take();
+            }
+        }
+        *self = next;
     }
 
     /// Agent ids of the links' sources, in link order.
@@ -193,5 +207,40 @@ mod tests {
         l.resolve(LinkPolicy::Hold, |_, _| Arrival::Missing);
         assert_eq!(l.inputs(&[0.0, 0.0]).active, &[false]);
         assert!(!l.is_active(1), "no leader link");
+    }
+
+    #[test]
+    fn rewiring_keeps_what_a_kept_link_last_delivered() {
+        use crate::control::fuzzy::FuzzyBasis;
+        use crate::control::law::{LawKind, LawParams};
+        // follower 3 (j = 2) hears 2 and the leader, then 1 and 2
+        let g0 = Graph::from_rows(&[vec![0., 0., 0.], vec![0., 0., 0.], vec![0., 1., 0.]], &[1., 1., 1.]).unwrap();
+        let g1 = Graph::from_rows(&[vec![0., 0., 0.], vec![0., 0., 0.], vec![2., 1., 0.]], &[1., 1., 0.]).unwrap();
+        let mut ctrl = FollowerController::new(crate::control::controller::ControllerConfig {
+            law: LawParams::new(LawKind::Proposed, 2.0, 16.0 / 121.0, 2, 0.01, 100.0, None),
+            fuzzy: FuzzyBasis::new(-5.0, 5.0, 11, 2.0),
+            n: 2,
+            neighbours: g0.in_neighbours(2),
+            b: g0.b[2],
+            chi_hat0: 0.0,
+        });
+        let mut l = InLinks::new(ctrl.neighbours(), true, 2);
+        let (x2, x0) = ([1.0, 2.0], [3.0, 4.0]);
+        l.resolve(LinkPolicy::Hold, |i, _| {
+            Arrival::Delivered(7, if i == 0 { &x2 } else { &x0 })
+        });
+        l.rewire(&mut ctrl, &g1, 2);
+        assert_eq!(l.sources(), &[1, 2]);
+        assert_eq!(ctrl.neighbours(), &[(0, 2.0), (1, 1.0)]);
+        assert_eq!(ctrl.config.b, 0.0);
+        assert_eq!(
+            l.held,
+            vec![None, Some((7, x2.to_vec()))],
+            "2's value kept, 1 has none yet"
+        );
+        l.resolve(LinkPolicy::Hold, |_, _| Arrival::Missing);
+        let i = l.inputs(&[0.0, 0.0]);
+        assert_eq!((i.active, &i.neighbours[2..]), (&[false, true][..], &x2[..]));
+        assert!(!i.leader_active);
     }
 }

@@ -7,7 +7,7 @@ use crate::bounds::MAX_RULES;
 use crate::control::controller::ControllerConfig;
 use crate::control::faults::{FaultPlan, FaultSpec, LinkPolicy};
 use crate::control::fuzzy::FuzzyBasis;
-use crate::control::graph::Graph;
+use crate::control::graph::{Graph, GraphSchedule};
 use crate::control::law::{LawKind, LawParams};
 use crate::error::FieldError;
 use crate::plant::PlantModel;
@@ -46,8 +46,119 @@ pub struct ScenarioFile {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GraphSpec {
+    /// The graph from t = 0 on.
     pub adjacency: Vec<Vec<f64>>,
     pub leader: Vec<f64>,
+    /// Later graphs, each from its time `at` on.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub switch: Vec<SwitchSpec>,
+    /// With switches: the sequence (this graph, then the switches) repeats every `period` s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub period: Option<f64>,
+}
+
+/// `[[graph.switch]]`: from time `at` on, these adjacency and leader weights.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SwitchSpec {
+    pub at: f64,
+    pub adjacency: Vec<Vec<f64>>,
+    pub leader: Vec<f64>,
+}
+
+impl GraphSpec {
+    /// The graphs and their first steps, each checked; an error names the switch and, for a
+    /// follower the leader cannot reach, the interval.
+    pub fn resolve(&self, dt: f64) -> Result<GraphSchedule, FieldError> {
+        let g0 = Graph::from_rows(&self.adjacency, &self.leader).map_err(|e| self.in_interval(e, None))?;
+        let nf = g0.len();
+        let mut graphs = vec![g0];
+        let mut starts = vec![0u64];
+        let period = match self.period {
+            None => None,
+            Some(p) => {
+                let field = "graph.period";
+                positive(field, p)?;
+                if self.switch.is_empty() {
+                    return Err(FieldError::new(field, "needs at least one [[graph.switch]] to repeat"));
+                }
+                Some(steps_of(field, p, dt)?)
+            }
+        };
+        for (i, sw) in self.switch.iter().enumerate() {
+            let field = format!("graph.switch[{i}]");
+            positive(&format!("{field}.at"), sw.at)?;
+            let k = steps_of(&format!("{field}.at"), sw.at, dt)?;
+            let prev = *starts.last().unwrap_or(&0);
+            if k <= prev {
+                return Err(FieldError::new(
+                    format!("{field}.at"),
+                    format!(
+                        "switch times must increase: {} s is not after the previous graph's start {} s",
+                        sw.at,
+                        prev as f64 * dt
+                    ),
+                ));
+            }
+            if let Some(p) = period.filter(|&p| k >= p) {
+                return Err(FieldError::new(
+                    format!("{field}.at"),
+                    format!(
+                        "must be before graph.period = {} s (the sequence repeats from there), got {}",
+                        p as f64 * dt,
+                        sw.at
+                    ),
+                ));
+            }
+            let g = Graph::from_rows(&sw.adjacency, &sw.leader).map_err(|e| self.in_interval(e, Some(i)))?;
+            if g.len() != nf {
+                return Err(FieldError::new(
+                    format!("{field}.adjacency"),
+                    format!(
+                        "must have {nf} rows (the followers of graph.adjacency), got {}",
+                        g.len()
+                    ),
+                ));
+            }
+            graphs.push(g);
+            starts.push(k);
+        }
+        Ok(GraphSchedule { graphs, starts, period })
+    }
+
+    /// A graph error of interval `i` (None: the first), its field under `graph.switch[i]` and
+    /// a missing path with the interval's times.
+    fn in_interval(&self, e: FieldError, i: Option<usize>) -> FieldError {
+        if self.switch.is_empty() {
+            return e;
+        }
+        let from = i.map_or(0.0, |i| self.switch[i].at);
+        let to = match self.switch.get(i.map_or(0, |i| i + 1)) {
+            Some(next) => format!("{} s", next.at),
+            None => self.period.map_or("the end".to_string(), |p| format!("{p} s")),
+        };
+        let field = match i {
+            Some(i) => e.field.replacen("graph", &format!("graph.switch[{i}]"), 1),
+            None => e.field,
+        };
+        if e.message.contains("no directed path") {
+            FieldError::new(field, format!("in the interval from {from} s to {to}: {}", e.message))
+        } else {
+            FieldError::new(field, e.message)
+        }
+    }
+}
+
+/// A time as a whole number of steps of dt.
+fn steps_of(field: &str, t: f64, dt: f64) -> Result<u64, FieldError> {
+    let k = (t / dt).round();
+    if (k * dt - t).abs() > 1e-9 * t.max(1.0) {
+        return Err(FieldError::new(
+            field,
+            format!("must be a whole number of steps of timing.dt = {dt}, got {t}"),
+        ));
+    }
+    Ok(k as u64)
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -239,7 +350,10 @@ pub struct Scenario {
     /// The file as written (with `--set`s applied): for records only; runtime code reads the
     /// resolved values below.
     file: ScenarioFile,
+    /// The graph from t = 0 on (`graphs.graphs[0]`).
     pub graph: Graph,
+    /// The graph at every step (one interval unless it switches).
+    pub graphs: GraphSchedule,
     pub leader: Trajectory,
     pub plant: PlantModel,
     pub law: LawParams,
@@ -379,8 +493,9 @@ impl Scenario {
         }
         positive("simulation.divergence_bound", file.simulation.divergence_bound)?;
 
-        let graph = Graph::from_rows(&file.graph.adjacency, &file.graph.leader)?;
-        let faults = FaultPlan::new(&file.faults, &graph)?;
+        let graphs = file.graph.resolve(t.dt)?;
+        let graph = graphs.graphs[0].clone();
+        let faults = FaultPlan::new(&file.faults, &graphs.union())?;
         let nf = graph.len();
         for topic in t.wait_for_subscribers.keys() {
             let agent = mas_msgs::topics::TopicId::parse(topic).and_then(|id| id.follower());
@@ -442,6 +557,7 @@ impl Scenario {
             k2: c.k2,
             link_policy: c.link_policy,
             graph,
+            graphs,
             leader: file.leader.clone(),
             plant: plant.clone(),
             law,

@@ -197,3 +197,85 @@ fn generated_topologies_are_valid_scenarios_and_random_ones_follow_the_seed() {
         "--topology tree: expected chain, ring, star or random"
     );
 }
+
+fn switching(edit: &dyn Fn(&mut String)) -> Result<Scenario, ScenarioError> {
+    let p = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../launch_scripts/scenarios/switching.toml"
+    );
+    let mut text = std::fs::read_to_string(p).unwrap();
+    edit(&mut text);
+    Scenario::from_toml("switching.toml", &text, &[])
+}
+
+#[test]
+fn a_switching_graph_resolves_to_its_intervals() {
+    let s = switching(&|_| {}).unwrap();
+    let g = &s.graphs;
+    assert_eq!((g.starts.clone(), g.period), (vec![0, 1000, 2000], Some(3000)));
+    assert_eq!(g.interval(3500), 0, "the sequence repeats every 3 s");
+    // follower 3 hears 2 in the chain, 1 in the star; follower 4 hears the leader in the star
+    assert_eq!(g.at(999).in_neighbours(2), vec![(1, 1.0)]);
+    assert_eq!(g.at(1000).in_neighbours(2), vec![(0, 1.0)]);
+    assert_eq!(g.at(1500).b[3], 1.0);
+    assert_eq!(g.sources(3, 999, 1), vec![0, 3], "subscribed a step ahead");
+    assert_eq!(s.graph, g.graphs[0]);
+}
+
+#[test]
+fn switching_rules_name_the_switch_and_the_interval() {
+    let e = |edit: &dyn Fn(&mut String)| switching(edit).unwrap_err().to_string();
+    // the ring's leader link moved to follower 3: follower 1 is cut off from 2 s to 3 s
+    let m = e(&|t| {
+        *t = t.replacen(
+            "leader = [1, 0, 0, 0, 0, 0]\n\n[leader]",
+            "leader = [0, 0, 1, 0, 0, 0]\n\n[leader]",
+            1,
+        )
+    });
+    assert!(
+        m.starts_with(
+            "scenario switching.toml: graph.switch[1]: in the interval from 2 s to 3 s: follower 1 has no \
+             directed path from the leader (unreached followers: 1)"
+        ),
+        "{m}"
+    );
+    let m = e(&|t| *t = t.replacen("at = 2.0", "at = 0.5", 1));
+    assert!(
+        m.ends_with(
+            "graph.switch[1].at: switch times must increase: 0.5 s is not after the previous graph's start 1 s"
+        ),
+        "{m}"
+    );
+    let m = e(&|t| *t = t.replacen("at = 2.0", "at = 3.5", 1));
+    assert!(
+        m.ends_with("graph.switch[1].at: must be before graph.period = 3 s (the sequence repeats from there), got 3.5"),
+        "{m}"
+    );
+    let m = e(&|t| *t = t.replacen("at = 1.0", "at = 1.0005", 1));
+    assert!(
+        m.ends_with("graph.switch[0].at: must be a whole number of steps of timing.dt = 0.001, got 1.0005"),
+        "{m}"
+    );
+    let m = e(&|t| {
+        *t = t.replacen(
+            "  [1, 0, 0, 0, 0, 0],\n  [1, 0, 0, 0, 0, 0],\n  [0, 0, 0, 0, 0, 0],",
+            "  [1, 0, 0, 0, 0, 0],\n  [1, 0, 0, 0, 0, -1],\n  [0, 0, 0, 0, 0, 0],",
+            1,
+        )
+    });
+    assert!(
+        m.ends_with("graph.switch[0].adjacency[2][5]: weights must be finite and >= 0, got -1"),
+        "{m}"
+    );
+    let m = e(&|t| *t = t.replacen("period = 3.0", "period = 0", 1));
+    assert!(m.ends_with("graph.period: must be a finite number > 0, got 0"), "{m}");
+    let m = e(&|t| {
+        *t = t.replacen(
+            "[[graph.switch]]\n# t in [1, 2)",
+            "[[graph.switch]]\nsurprise = 1\n# t in [1, 2)",
+            1,
+        )
+    });
+    assert!(m.contains("unknown field `surprise`"), "{m}");
+}

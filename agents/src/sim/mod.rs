@@ -193,10 +193,17 @@ fn run_zoh(sc: &Scenario, opts: &RunOptions) -> RunResult {
     let mut u = vec![0.0; nf];
     let mut x0 = [0.0; MAX_ORDER];
     let mut x0_delayed = [0.0; MAX_ORDER];
+    let mut interval = 0;
     for k in 0..=sc.steps {
         let t = k as f64 * dt;
         sc.leader.state(t, &mut x0[..n.max(2)]);
         rec.begin(k, t, x0[0]);
+        if sc.graphs.switches() && sc.graphs.interval(k) != interval {
+            interval = sc.graphs.interval(k);
+            for (j, (l, c)) in links.iter_mut().zip(ctrls.iter_mut()).enumerate() {
+                l.rewire(c, &sc.graphs.graphs[interval], j);
+            }
+        }
         if faulted {
             hist.push_back(x.clone());
             if hist.len() > max_delay as usize + 1 {
@@ -283,6 +290,15 @@ impl<'a> ClosedLoop<'a> {
         }
     }
 
+    /// Every controller on graph `g` (a switch).
+    fn rewire(&mut self, g: &crate::control::graph::Graph) {
+        for (j, c) in self.configs.iter_mut().enumerate() {
+            c.rewire(g, j);
+            self.nbuf[j] = vec![0.0; c.neighbours.len() * self.sc.n];
+            self.active[j] = vec![true; c.neighbours.len()];
+        }
+    }
+
     fn block(&self) -> usize {
         3 * self.sc.n - 1
     }
@@ -353,8 +369,13 @@ fn run_coupled(sc: &Scenario, opts: &RunOptions) -> RunResult {
         vec![0.0; len],
         vec![0.0; len],
     );
+    let mut interval = 0;
     for k in 0..=sc.steps {
         let t = k as f64 * dt;
+        if sc.graphs.interval(k) != interval {
+            interval = sc.graphs.interval(k);
+            cl.rewire(&sc.graphs.graphs[interval]);
+        }
         cl.evaluate(t, &mut state, false);
         rec.begin(k, t, sc.leader.output(t));
         for j in 0..nf {
