@@ -28,6 +28,14 @@ pub struct LeaderView {
 #[derive(Clone, Debug, Deserialize)]
 pub struct GraphView {
     pub leader: Vec<f64>,
+    /// A switching graph's later leader weights.
+    #[serde(default)]
+    pub switch: Vec<SwitchView>,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+pub struct SwitchView {
+    pub leader: Vec<f64>,
 }
 
 #[derive(Clone, Debug, Deserialize)]
@@ -53,9 +61,24 @@ impl LeaderView {
         self.initial.x[0].len()
     }
 
-    /// Followers that listen to the leader (b_j > 0).
-    pub fn listeners(&self) -> usize {
-        self.graph.leader.iter().filter(|b| **b > 0.0).count()
+    /// Followers that listen to the leader (b_j > 0) in every interval of the graph (the
+    /// ones discovery waits for).
+    pub fn listeners(&self) -> Vec<usize> {
+        (0..self.graph.leader.len())
+            .filter(|&j| {
+                self.graph.leader[j] > 0.0
+                    && self
+                        .graph
+                        .switch
+                        .iter()
+                        .all(|s| s.leader.get(j).is_some_and(|b| *b > 0.0))
+            })
+            .collect()
+    }
+
+    /// Whether the graph switches: followers subscribe and unsubscribe during the run.
+    pub fn switches(&self) -> bool {
+        !self.graph.switch.is_empty()
     }
 }
 
@@ -96,7 +119,12 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> 
             .enclave(enclave),
     )?;
     let timing = &view.timing;
-    let profile = timing.qos_kind().profile(timing.depth);
+    let profile = mas_msgs::qos::state_writer(
+        timing.qos_kind(),
+        timing.depth,
+        view.switches(),
+        timing.leader_window() as usize + 2,
+    );
     let publisher = rt.publisher::<AgentState>(topics::LEADER_STATE, &profile)?;
     // before the spinner (which adds ros2-client's sim-time /clock reader): in a secured run a
     // /clock reader made after that one never received a sample (seen, not yet explained), so
@@ -113,17 +141,14 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> 
     )
     .await?;
     let listeners: Vec<String> = view
-        .graph
-        .leader
+        .listeners()
         .iter()
-        .enumerate()
-        .filter(|(_, b)| **b > 0.0)
-        .map(|(j, _)| topics::follower_node(j as u32 + 1))
+        .map(|j| topics::follower_node(*j as u32 + 1))
         .chain([topics::RECORDER_NODE.to_string()])
         .collect();
     rt.discover(
         &[
-            Requirement::new(&publisher, topics::LEADER_STATE, view.listeners() + 1).peers(listeners),
+            Requirement::new(&publisher, topics::LEADER_STATE, listeners.len()).peers(listeners),
             Requirement::new(&clock, topics::CLOCK, 1).peers([topics::PLANT_NODE]),
         ],
         timing.discovery_timeout(),
@@ -133,10 +158,7 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> 
     let n = view.order();
     let last = timing.steps();
     // lockstep: at most two clock periods (plus slack) ahead of the plant's clock
-    let window = match timing.mode {
-        Mode::Lockstep => 2 * timing.clock_every() + 2,
-        Mode::Realtime => 0,
-    };
+    let window = timing.leader_window();
     let mut next = 0u64; // next step to publish
     let mut outlet = mas_msgs::publish::Outlet::default();
     let on_full = match timing.mode {
@@ -253,7 +275,7 @@ mod tests {
     fn view_of_the_paper_scenario() {
         let text = include_str!("../../launch_scripts/scenarios/paper.toml");
         let v = LeaderView::parse(text).unwrap();
-        assert_eq!((v.order(), v.listeners(), v.timing.steps()), (2, 1, 10_000));
+        assert_eq!((v.order(), v.listeners(), v.timing.steps()), (2, vec![1], 10_000));
         let m = state_message(&v.leader, &v.timing, 2, 0);
         assert_eq!(m.x, vec![-1.0, 0.5], "y0(0) = -1, y0'(0) = 1.5 sin 0 + 0.5 cos 0");
         assert_eq!((m.step, m.agent), (0, 0));

@@ -48,6 +48,30 @@ pub fn lockstep(depth: usize) -> QosProfile {
         .history(History::KeepLast { depth: depth.max(1) })
 }
 
+/// A subscription to an agent state topic (`/follower_k/state`, `/leader/state`) of a run of
+/// `kind` at `depth`. With `late_readers` (subscriptions that come and go during the run: a
+/// switching graph) a reliable one is transient local, so that it gets what its writer holds
+/// ([`state_writer`]).
+pub fn state(kind: QosKind, depth: usize, late_readers: bool) -> QosProfile {
+    match kind {
+        QosKind::Reliable if late_readers => lockstep(depth).durability(Durability::TransientLocal),
+        k => k.profile(depth),
+    }
+}
+
+/// The writer of an agent state topic, as [`state`]; with `late_readers` it is transient local
+/// with the last `history` samples: a subscription made at a switch gets them at once, so the
+/// step it needs is there however late the match (a volatile writer GAPs what it wrote before
+/// the match). Unacknowledged samples are kept for repair whatever the depth.
+pub fn state_writer(kind: QosKind, depth: usize, late_readers: bool, history: usize) -> QosProfile {
+    match kind {
+        QosKind::Reliable if late_readers => lockstep(depth)
+            .durability(Durability::TransientLocal)
+            .history(History::KeepLast { depth: history.max(1) }),
+        k => k.profile(depth),
+    }
+}
+
 /// Best effort, keep-last `depth`, volatile (sensor-data style): for
 /// real-time topics where a late sample is worthless. A `depth` of 0 is
 /// raised to 1.

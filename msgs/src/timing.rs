@@ -245,6 +245,15 @@ impl TimingSpec {
         ((self.clock_period_s / self.dt).round() as u64).max(1)
     }
 
+    /// Lockstep: how many steps the leader publishes ahead of the plant's `/clock` (two clock
+    /// periods and slack); real time: none.
+    pub fn leader_window(&self) -> u64 {
+        match self.mode {
+            Mode::Lockstep => 2 * self.clock_every() + 2,
+            Mode::Realtime => 0,
+        }
+    }
+
     /// The nearest step to sim time `t` (for nodes that follow `/clock`).
     pub fn step_at(&self, t: f64) -> u64 {
         if t.is_finite() && t > 0.0 {

@@ -323,3 +323,11 @@ fn the_paper_example_written_as_expressions_runs_distributed_as_in_process() {
     // y0 and its symbolic derivative): the lockstep record is the in-process one, to the bit
     lockstep_equals_in_process("paper_expr.toml", &["timing.t_end=3"], 120);
 }
+
+#[test]
+fn a_switching_graph_runs_distributed_as_in_process() {
+    // switching.toml: every follower subscribes to its new in-neighbours a step before each
+    // switch and drops the old ones at it (its inputs follow three graphs and a period); the
+    // lockstep record is the in-process one, to the bit, with no deadline missed
+    lockstep_equals_in_process("switching.toml", &["timing.t_end=4"], 120);
+}

@@ -1218,3 +1218,77 @@ fn rclpy_follower_run() -> Result<(), String> {
     );
     Ok(())
 }
+
+/// Issue 13 item 5: on a switching graph the subscriptions follow the graph as ROS 2 tools see
+/// them (`ros2 topic info -v` asks what `get_subscriptions_info_by_topic` answers): switching.toml
+/// is a chain, then a star around follower 1 (and follower 4 hears the leader), then a ring, every
+/// 1 s, repeating every 3 s.
+#[test]
+fn the_subscriptions_of_a_switching_graph_follow_it_in_rclpy() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let (watch, stop) = (tmp.path().join("watch.json"), tmp.path().join("stop"));
+    let mut w = start_ready(
+        "peer_topic_watch",
+        &[
+            &ros2_script("peer_topic_watch.py"),
+            "--topics",
+            "/follower_1/state,/leader/state",
+            "--duration",
+            "200",
+            "--stop-file",
+            stop.to_str().unwrap(),
+            "--out",
+            watch.to_str().unwrap(),
+        ],
+        d,
+    );
+    let run = launch(
+        &scenario("switching.toml"),
+        &tmp.path().join("run"),
+        &["timing.t_end=5.5"],
+        d,
+        Duration::from_secs(120),
+    );
+    assert!(run.status.success(), "launch.sh failed:\n{}", run.stderr);
+    std::fs::write(&stop, "").unwrap();
+    assert!(w.wait_timeout(Duration::from_secs(30)).success());
+    let o = read_json(&watch);
+    // each topic's subscriber sets, in the order seen, without our recorder
+    let seen = |topic: &str| -> Vec<Vec<String>> {
+        o["changes"][topic]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| {
+                c[1].as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|n| n.as_str().unwrap().to_string())
+                    .filter(|n| n != "/recorder")
+                    .collect::<Vec<_>>()
+            })
+            .filter(|s| !s.is_empty())
+            .collect()
+    };
+    let nodes = |js: &[u32]| -> Vec<String> { js.iter().map(|j| format!("/follower_{j}")).collect() };
+    // the sets that last an interval, in order: chain, star, ring (the chain's set here), chain,
+    // star, ring;
+    // in between, the moments while the followers of a switch subscribe one after the other
+    let expect = |topic: &str, chain: &[u32], star: &[u32]| {
+        let s = seen(topic);
+        let (chain, star) = (nodes(chain), nodes(star));
+        let mut want = vec![&chain, &star, &chain, &star, &chain].into_iter().peekable();
+        for set in &s {
+            if want.peek() == Some(&set) {
+                want.next();
+            }
+        }
+        assert!(
+            want.peek().is_none(),
+            "{topic}: the subscribers seen were {s:?}; chain {chain:?} and star {star:?} should alternate"
+        );
+    };
+    expect("/follower_1/state", &[2], &[2, 3, 5, 6]);
+    expect("/leader/state", &[1], &[1, 4]);
+}

@@ -37,16 +37,18 @@ pub fn grants(sc: &Scenario) -> Vec<Grant> {
             subscribe: vec![],
         },
     ];
+    // what a follower may ever hear (a switching graph changes it during the run)
+    let graph = sc.graphs.union();
     for j in 0..nf as usize {
         let a = j as u32 + 1;
         let mut subscribe = vec![topics::follower_measurement(a)];
         subscribe.extend(
-            sc.graph
+            graph
                 .in_neighbours(j)
                 .iter()
                 .map(|(k, _)| topics::follower_state(*k as u32 + 1)),
         );
-        if sc.graph.b[j] > 0.0 {
+        if graph.b[j] > 0.0 {
             subscribe.push(topics::LEADER_STATE.into());
         }
         g.push(Grant {

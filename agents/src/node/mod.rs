@@ -146,3 +146,15 @@ pub fn read_checkpoint<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T,
         std::fs::read_to_string(path).map_err(|e| format!("cannot read the checkpoint {}: {e}", path.display()))?;
     serde_json::from_str(&text).map_err(|e| format!("checkpoint {}: {e}", path.display()))
 }
+
+/// The profiles of this run's agent state topics, subscription and writer: transient local on
+/// a switching graph, whose subscriptions come and go ([`mas_msgs::qos::state_writer`]); the
+/// writer keeps as many steps as the leader runs ahead, and two more.
+pub fn state_profiles(sc: &crate::scenario::Scenario) -> (ros2_client::QosProfile, ros2_client::QosProfile) {
+    let t = &sc.timing;
+    let late = sc.graphs.switches();
+    (
+        mas_msgs::qos::state(t.qos_kind(), t.depth, late),
+        mas_msgs::qos::state_writer(t.qos_kind(), t.depth, late, t.leader_window() as usize + 2),
+    )
+}

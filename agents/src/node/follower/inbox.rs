@@ -14,9 +14,8 @@ use ros2_client::MessageInfo;
 pub enum Src {
     /// The plant's measurement of this follower.
     Meas,
-    /// In-neighbour number m (in [`crate::control::controller::FollowerController::neighbours`] order).
-    Neigh(usize),
-    Leader,
+    /// An in-link's source: follower k's state (agent k) or the leader's (agent 0).
+    Link(u32),
 }
 
 /// One input channel: a step buffer (lockstep) and the newest value that passed validation.
@@ -37,15 +36,46 @@ pub struct Channel {
     pub recent: std::collections::VecDeque<(u64, Vec<f64>)>,
 }
 
+impl Channel {
+    fn new(agent: u32, topic: String, lookahead: u64) -> Self {
+        Channel {
+            agent,
+            topic,
+            buf: StepBuffer::new(0, lookahead),
+            newest: None,
+            alive: Liveness::new(0),
+            synced: false,
+            recent: std::collections::VecDeque::new(),
+        }
+    }
+}
+
+/// Absent after `misses` in a row; with `wait`, waited for all the same.
+fn liveness((misses, wait): (u32, bool)) -> Liveness {
+    if wait {
+        Liveness::always_waited(misses)
+    } else {
+        Liveness::new(misses)
+    }
+}
+
 /// Everything follower j has received, validated and classified by step (pure, no I/O).
 #[derive(Debug)]
 pub struct Inbox {
     pub n: usize,
     pub max_abs: f64,
     pub meas: Channel,
-    pub neigh: Vec<Channel>,
-    pub leader: Option<Channel>,
+    /// One channel per subscribed in-link source (a switching graph changes them).
+    pub links: Vec<Channel>,
     pub rejections: Rejections,
+    /// The step buffers' look-ahead.
+    lookahead: u64,
+    /// Deadline misses in a row that make a source absent, and whether an absent one is waited
+    /// for ([`Self::set_absent_after`]).
+    absent: (u32, bool),
+    /// The sources' writers hand a new subscription their history (transient local, a switching
+    /// graph): its steps already passed are expected, not rejected.
+    pub history: bool,
     /// Steps of in-link history kept for delayed links.
     pub lag: u64,
     /// The run's last step: anything beyond it is rejected.
@@ -59,74 +89,83 @@ pub struct Inbox {
 }
 
 impl Inbox {
-    pub fn new(
-        j: usize,
-        n: usize,
-        neighbours: &[(usize, f64)],
-        hears_leader: bool,
-        lookahead: u64,
-        max_abs: f64,
-    ) -> Self {
-        let ch = |agent: u32, topic: String| Channel {
-            agent,
-            topic,
-            buf: StepBuffer::new(0, lookahead),
-            newest: None,
-            alive: Liveness::new(0),
-            synced: false,
-            recent: std::collections::VecDeque::new(),
-        };
-        Inbox {
+    /// Follower j's inbox with channels for `sources` (agent ids, 0 = the leader).
+    pub fn new(j: usize, n: usize, sources: &[u32], lookahead: u64, max_abs: f64) -> Self {
+        let mut ib = Inbox {
             n,
             max_abs,
-            meas: ch(j as u32 + 1, topics::follower_measurement(j as u32 + 1)),
-            neigh: neighbours
-                .iter()
-                .map(|(k, _)| ch(*k as u32 + 1, topics::follower_state(*k as u32 + 1)))
-                .collect(),
-            leader: hears_leader.then(|| ch(topics::LEADER_AGENT, topics::LEADER_STATE.to_string())),
+            meas: Channel::new(j as u32 + 1, topics::follower_measurement(j as u32 + 1), lookahead),
+            links: Vec::new(),
             rejections: Rejections::default(),
+            lookahead,
+            absent: (0, false),
+            history: false,
             lag: 0,
             last: u64::MAX,
             meas_repeat: None,
             meas_age_ns: 0,
             meas_fastest_ns: i64::MAX,
-        }
+        };
+        ib.set_sources(sources, 0);
+        ib
     }
 
-    /// In-link i (neighbours in order, then the leader), as [`InLinks`] numbers them.
-    pub fn link(&self, i: usize) -> Option<&Channel> {
-        self.neigh
-            .get(i)
-            .or_else(|| self.leader.as_ref().filter(|_| i == self.neigh.len()))
+    /// The channel of source `agent`, if subscribed.
+    pub fn link(&self, agent: u32) -> Option<&Channel> {
+        self.links.iter().find(|c| c.agent == agent)
     }
 
     pub fn channel(&mut self, src: Src) -> Option<&mut Channel> {
         match src {
             Src::Meas => Some(&mut self.meas),
-            Src::Neigh(m) => self.neigh.get_mut(m),
-            Src::Leader => self.leader.as_mut(),
+            Src::Link(a) => self.links.iter_mut().find(|c| c.agent == a),
         }
+    }
+
+    /// Channels for exactly `sources` (a switch): kept ones keep what they hold, a new one starts
+    /// at step `k` (less the delay history). Returns the sources added and removed.
+    pub fn set_sources(&mut self, sources: &[u32], k: u64) -> (Vec<u32>, Vec<u32>) {
+        let removed: Vec<u32> = self
+            .links
+            .iter()
+            .map(|c| c.agent)
+            .filter(|a| !sources.contains(a))
+            .collect();
+        self.links.retain(|c| sources.contains(&c.agent));
+        let mut added = Vec::new();
+        for &a in sources {
+            if self.link(a).is_none() {
+                let topic = if a == topics::LEADER_AGENT {
+                    topics::LEADER_STATE.to_string()
+                } else {
+                    topics::follower_state(a)
+                };
+                let mut c = Channel::new(a, topic, self.lookahead);
+                c.buf.advance_to(k.saturating_sub(self.lag));
+                c.alive = liveness(self.absent);
+                self.links.push(c);
+                added.push(a);
+            }
+        }
+        (added, removed)
     }
 
     /// Sets how many deadline misses in a row make a neighbour or the leader absent (the
     /// plant, the clock master, is always waited for), and whether an absent one is still
     /// waited for (`timing.on_absent = "wait"`).
     pub fn set_absent_after(&mut self, misses: u32, wait: bool) {
-        for c in self.neigh.iter_mut().chain(self.leader.as_mut()) {
-            c.alive = if wait {
-                Liveness::always_waited(misses)
-            } else {
-                Liveness::new(misses)
-            };
+        self.absent = (misses, wait);
+        for c in self.links.iter_mut() {
+            c.alive = liveness((misses, wait));
         }
     }
 
     /// Lockstep, `on_absent = "wait"`: a deadline passed before every wanted input of step k
     /// came; counts a miss for each late source and returns their agent ids.
-    pub fn note_deadline(&mut self, wants: &[Option<u64>], k: u64) -> Vec<u32> {
+    pub fn note_deadline(&mut self, wants: &[(u32, Option<u64>)], k: u64) -> Vec<u32> {
         let mut late = Vec::new();
-        for (c, w) in self.neigh.iter_mut().chain(self.leader.as_mut()).zip(wants) {
+        for &(a, w) in wants {
+            let Some(c) = self.channel(Src::Link(a)) else { continue };
             if w.is_some_and(|s| !c.buf.is_ready(s)) {
                 late.push(c.agent);
                 if c.alive.missed() == Change::WentAbsent {
@@ -143,7 +182,7 @@ impl Inbox {
     /// first message may start its window anywhere (joining a run late), and a measurement beyond
     /// the window moves it (the plant, the clock master, has gone on without this follower).
     pub fn offer(&mut self, src: Src, msg: AgentState) -> bool {
-        let (n, max_abs, last) = (self.n, self.max_abs, self.last);
+        let (n, max_abs, last, history) = (self.n, self.max_abs, self.last, self.history);
         let Some(ch) = self.channel(src) else { return false };
         let expect = Expect::new().agent(ch.agent).dim(n).max_abs(max_abs).last_step(last);
         let topic = ch.topic.clone();
@@ -159,6 +198,9 @@ impl Inbox {
             }
             let offer = ch.buf.offer(step, msg.x);
             ch.synced |= offer.is_stored();
+            if history && src != Src::Meas && matches!(offer, Offer::Stale) {
+                return Ok(()); // the writer's history, handed to a new subscription
+            }
             if src == Src::Meas && matches!(offer, Offer::Stale | Offer::Duplicate) {
                 repeat = Some(step);
             }
@@ -216,35 +258,33 @@ impl Inbox {
     /// leader): Some(s) = the source's step-s state (s < k when the link is delayed), None = nothing
     /// (a scheduled loss or drop, or `dropped_links`).
     pub fn wants(
-        &self,
+        sources: &[u32],
         plan: &FaultPlan,
         me: u32,
         k: u64,
         t: f64,
         dropped: &std::collections::BTreeSet<u32>,
-    ) -> Vec<Option<u64>> {
-        self.neigh
+    ) -> Vec<(u32, Option<u64>)> {
+        sources
             .iter()
-            .chain(self.leader.as_ref())
-            .map(|c| {
-                if dropped.contains(&c.agent) {
-                    return None;
+            .map(|&a| {
+                if dropped.contains(&a) {
+                    return (a, None);
                 }
-                match plan.fate(c.agent, me, k, t) {
-                    Fate::Deliver(s) => Some(s),
-                    Fate::Lost => None,
+                match plan.fate(a, me, k, t) {
+                    Fate::Deliver(s) => (a, Some(s)),
+                    Fate::Lost => (a, None),
                 }
             })
             .collect()
     }
 
     /// Whether every input this step wants from a present source is buffered.
-    pub fn inputs_ready(&self, wants: &[Option<u64>]) -> bool {
-        self.neigh
-            .iter()
-            .chain(self.leader.as_ref())
-            .zip(wants)
-            .all(|(c, w)| !c.alive.wait_for() || w.is_none_or(|s| c.buf.is_ready(s)))
+    pub fn inputs_ready(&self, wants: &[(u32, Option<u64>)]) -> bool {
+        wants.iter().all(|&(a, w)| {
+            self.link(a)
+                .is_none_or(|c| !c.alive.wait_for() || w.is_none_or(|s| c.buf.is_ready(s)))
+        })
     }
 
     /// Moves every buffer past step k, keeping the last `lag` steps of in-links for delays.
@@ -256,7 +296,7 @@ impl Inbox {
     pub fn advance_to(&mut self, k: u64) {
         self.meas.buf.advance_to(k);
         let keep = k.saturating_sub(self.lag);
-        for c in self.neigh.iter_mut().chain(self.leader.as_mut()) {
+        for c in self.links.iter_mut() {
             c.buf.advance_to(keep);
         }
     }
@@ -315,33 +355,40 @@ mod tests {
     #[test]
     fn inbox_files_by_step_and_rejects_with_reasons() {
         // follower 1 hears follower 2
-        let mut ib = Inbox::new(0, 2, &[(1, 1.0)], false, 8, 1e6);
-        assert!(ib.offer(Src::Neigh(0), state(0, 2, vec![0.6, -0.9])));
+        let mut ib = Inbox::new(0, 2, &[2], 8, 1e6);
+        assert!(ib.offer(Src::Link(2), state(0, 2, vec![0.6, -0.9])));
         assert!(
-            ib.offer(Src::Neigh(0), state(3, 2, vec![0.1, 0.2])),
+            ib.offer(Src::Link(2), state(3, 2, vec![0.1, 0.2])),
             "early steps are buffered"
         );
-        assert!(!ib.offer(Src::Neigh(0), state(0, 2, vec![9.0, 9.0])), "duplicate");
-        assert!(!ib.offer(Src::Neigh(0), state(1, 3, vec![0.0, 0.0])), "wrong agent id");
-        assert!(!ib.offer(Src::Neigh(0), state(1, 2, vec![0.0])), "wrong length");
-        assert!(!ib.offer(Src::Neigh(0), state(1, 2, vec![f64::NAN, 0.0])), "NaN");
-        assert!(!ib.offer(Src::Neigh(0), state(1, 2, vec![1e300, 0.0])), "out of bounds");
-        assert!(!ib.offer(Src::Neigh(0), state(100, 2, vec![0.0, 0.0])), "too far ahead");
+        assert!(!ib.offer(Src::Link(2), state(0, 2, vec![9.0, 9.0])), "duplicate");
+        assert!(!ib.offer(Src::Link(2), state(1, 3, vec![0.0, 0.0])), "wrong agent id");
+        assert!(!ib.offer(Src::Link(2), state(1, 2, vec![0.0])), "wrong length");
+        assert!(!ib.offer(Src::Link(2), state(1, 2, vec![f64::NAN, 0.0])), "NaN");
+        assert!(!ib.offer(Src::Link(2), state(1, 2, vec![1e300, 0.0])), "out of bounds");
+        assert!(!ib.offer(Src::Link(2), state(100, 2, vec![0.0, 0.0])), "too far ahead");
         ib.last = 50;
         assert!(
-            !ib.offer(Src::Neigh(0), state(51, 2, vec![0.0, 0.0])),
+            !ib.offer(Src::Link(2), state(51, 2, vec![0.0, 0.0])),
             "beyond the last step"
         );
         assert!(
             !ib.offer(Src::Meas, state(51, 1, vec![0.0, 0.0])),
             "beyond the last step"
         );
-        assert!(!ib.offer(Src::Leader, state(0, 0, vec![0.0, 0.0])), "no leader link");
-        assert!(ib.inputs_ready(&ib.wants(&FaultPlan::default(), 1, 0, 0.0, &Default::default())));
-        assert_eq!(ib.neigh[0].buf.peek(0), Some(&vec![0.6, -0.9]));
+        assert!(!ib.offer(Src::Link(0), state(0, 0, vec![0.0, 0.0])), "no leader link");
+        assert!(ib.inputs_ready(&Inbox::wants(
+            &[2],
+            &FaultPlan::default(),
+            1,
+            0,
+            0.0,
+            &Default::default()
+        )));
+        assert_eq!(ib.link(2).unwrap().buf.peek(0), Some(&vec![0.6, -0.9]));
         ib.advance_past(0);
-        assert!(!ib.offer(Src::Neigh(0), state(0, 2, vec![0.6, -0.9])), "stale");
-        assert_eq!(ib.neigh[0].buf.peek(1), None);
+        assert!(!ib.offer(Src::Link(2), state(0, 2, vec![0.6, -0.9])), "stale");
+        assert_eq!(ib.link(2).unwrap().buf.peek(1), None);
         let c = ib.rejections.counts();
         for reason in [
             "duplicate step",
@@ -363,9 +410,9 @@ mod tests {
 
     #[test]
     fn latest_keeps_the_newest() {
-        let mut ib = Inbox::new(0, 2, &[], true, 8, 1e6);
-        assert!(ib.offer_latest(Src::Leader, state(5, 0, vec![1.0, 2.0])));
-        assert!(!ib.offer_latest(Src::Leader, state(4, 0, vec![3.0, 4.0])));
-        assert_eq!(ib.leader.as_ref().unwrap().newest, Some((5, vec![1.0, 2.0])));
+        let mut ib = Inbox::new(0, 2, &[0], 8, 1e6);
+        assert!(ib.offer_latest(Src::Link(0), state(5, 0, vec![1.0, 2.0])));
+        assert!(!ib.offer_latest(Src::Link(0), state(4, 0, vec![3.0, 4.0])));
+        assert_eq!(ib.link(0).unwrap().newest, Some((5, vec![1.0, 2.0])));
     }
 }

@@ -12,7 +12,7 @@ use mas_msgs::{topics, AgentState, Control, ControllerState};
 use std::time::Duration;
 use tokio::time::Instant;
 
-use super::inbox::{dispatch, Inbox};
+use super::inbox::{dispatch, Inbox, Src};
 use super::Follower;
 
 /// A follower this many steps behind the plant or less integrates over the gap; further behind
@@ -28,12 +28,15 @@ pub const RESYNC: Duration = Duration::from_millis(50);
 fn lockstep_links(
     inbox: &mut Inbox,
     links: &mut InLinks,
-    wants: &[Option<u64>],
+    wants: &[(u32, Option<u64>)],
     policy: LinkPolicy,
     k: u64,
     misses: &mut u64,
 ) -> Resolved {
-    for (ch, w) in inbox.neigh.iter_mut().chain(inbox.leader.as_mut()).zip(wants) {
+    for &(a, w) in wants {
+        let Some(ch) = inbox.channel(Src::Link(a)) else {
+            continue;
+        };
         if w.is_some_and(|s| !ch.buf.is_ready(s)) {
             *misses += 1;
             if ch.alive.missed() == Change::WentAbsent {
@@ -46,16 +49,17 @@ fn lockstep_links(
         }
     }
     let ib = &*inbox;
-    let r = links.resolve(policy, |i, _| match (wants[i], ib.link(i)) {
+    let r = links.resolve(policy, |i, src| match (wants[i].1, ib.link(src)) {
         (None, _) => Arrival::Down,
         (Some(s), Some(ch)) => ch.buf.peek(s).map_or(Arrival::Missing, |v| Arrival::Delivered(s, v)),
         (Some(_), None) => Arrival::Missing,
     });
-    for (i, ch) in inbox.neigh.iter().chain(inbox.leader.as_ref()).enumerate() {
-        if r.missing.contains(&ch.agent) && !ch.alive.is_absent() {
+    for (i, &src) in links.sources().iter().enumerate() {
+        let Some(ch) = inbox.link(src) else { continue };
+        if r.missing.contains(&src) && !ch.alive.is_absent() {
             tracing::warn!(
                 step = k,
-                from = ch.agent,
+                from = src,
                 "deadline: no state, {}",
                 if links.is_active(i) {
                     "holding the last one"
@@ -87,7 +91,7 @@ pub(super) async fn run(
     f: &mut Follower<'_, '_>,
     checkpoint: Option<&crate::node::Checkpointing>,
 ) -> Result<(), String> {
-    let (sc, ctrl, inbox, merged, p, live, stats_path) = f.parts();
+    let (sc, ctrl, inbox, w, p, live, stats_path) = f.parts();
     let timing = &sc.timing;
     let n = sc.n;
     let last = timing.steps();
@@ -101,7 +105,7 @@ pub(super) async fn run(
         ],
         last,
     );
-    let mut links = InLinks::new(ctrl.neighbours(), inbox.leader.is_some(), n);
+    let mut links = InLinks::new(ctrl.neighbours(), sc.graph.b[w.j] > 0.0, n);
     let mut misses = 0u64;
     let waits = timing.waits_for_absent();
     inbox.set_absent_after(timing.absent_after, waits);
@@ -118,6 +122,7 @@ pub(super) async fn run(
         let cp: FollowerCheckpoint = crate::node::read_checkpoint(&c.path)?;
         let bad = |e: String| format!("checkpoint {}: {e}", c.path.display());
         ctrl.restore(&cp.memory).map_err(bad)?;
+        w.follow_graph(sc, cp.step, inbox, ctrl, &mut links)?;
         let count = links.sources().len();
         if cp.held.len() != count || cp.state.agent != p.agent || cp.control.agent != p.agent {
             return Err(bad(format!("held: expected {count} in-links of follower {}", p.agent)));
@@ -141,13 +146,13 @@ pub(super) async fn run(
         p.send(cp.control, cp.controller_state)?;
     }
     loop {
-        live.refresh(sc, ctrl);
+        live.refresh(w.node(), sc, ctrl);
         // 1. own measurement of the next step: the first one says where the run is
         let want = pos.map_or(0, |k| k + 1);
         let mut waited = Duration::ZERO;
         while inbox.newest_measurement().is_none_or(|s| s < want) {
             let deadline = Instant::now() + timing.deadline();
-            match next_before(merged, deadline).await? {
+            match next_before(w.merged(), deadline).await? {
                 Some(item) => {
                     dispatch(inbox, item, false);
                     if let Some(r) = inbox.meas_repeat.take() {
@@ -172,7 +177,7 @@ pub(super) async fn run(
                 }
             }
         }
-        drain_ready(merged, |item| {
+        drain_ready(w.merged(), |item| {
             dispatch(inbox, item, false);
         });
         // measurement s exists only once the plant has finished step s-1, so the newest one is
@@ -210,7 +215,7 @@ pub(super) async fn run(
                 // left far behind (stopped, starved): what arrives first is our own backlog; read
                 // it for a moment, then take the newest measurement
                 let until = Instant::now() + RESYNC;
-                while let Some(item) = next_before(merged, until).await? {
+                while let Some(item) = next_before(w.merged(), until).await? {
                     dispatch(inbox, item, false);
                 }
                 resynced = true;
@@ -231,6 +236,7 @@ pub(super) async fn run(
         inbox.advance_to(s);
         computed = Some(s);
         resynced = false;
+        w.follow_graph(sc, s, inbox, ctrl, &mut links)?;
 
         let k_now = s;
         let t = timing.t(k_now);
@@ -246,9 +252,9 @@ pub(super) async fn run(
         // 2. in-neighbours and leader for step k (absent sources are not waited for)
         let began = Instant::now();
         let mut deadline = began + timing.deadline();
-        let wants = inbox.wants(&sc.faults, p.agent, k_now, t, &live.links.dropped);
+        let wants = Inbox::wants(links.sources(), &sc.faults, p.agent, k_now, t, &live.links.dropped);
         while !inbox.inputs_ready(&wants) {
-            match next_before(merged, deadline).await? {
+            match next_before(w.merged(), deadline).await? {
                 Some(item) => {
                     dispatch(inbox, item, false);
                 }
@@ -268,7 +274,7 @@ pub(super) async fn run(
                 }
             }
         }
-        drain_ready(merged, |item| {
+        drain_ready(w.merged(), |item| {
             dispatch(inbox, item, false);
         });
         let inputs_ready = wall_ns();

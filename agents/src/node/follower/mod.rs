@@ -4,11 +4,13 @@
 
 use super::params::{self, LinkPolicy};
 use crate::control::controller::FollowerController;
+use crate::control::links::InLinks;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
 use mas_msgs::discovery::Requirement;
 use mas_msgs::observers::{Need, Writer};
 use mas_msgs::rosargs::RosArgs;
+use mas_msgs::runtime::NodeRuntime;
 use mas_msgs::runtime::LINGER;
 use mas_msgs::{topics, AgentState, Control, ControllerState, Time};
 use ros2_client::Subscription;
@@ -36,12 +38,13 @@ pub async fn run(
     let timing = sc.timing.clone();
     let n = sc.n;
     let mut ctrl = FollowerController::new(sc.controller_config(j));
-    let neighbours = ctrl.neighbours().to_vec();
-    let hears_leader = sc.graph.b[j] > 0.0;
-    let in_links: Vec<u32> = neighbours
+    // the in-links the graph may ever have (a switching graph changes them during the run)
+    let union = sc.graphs.union();
+    let in_links: Vec<u32> = union
+        .in_neighbours(j)
         .iter()
         .map(|(k, _)| *k as u32 + 1)
-        .chain(hears_leader.then_some(topics::LEADER_AGENT))
+        .chain((union.b[j] > 0.0).then_some(topics::LEADER_AGENT))
         .collect();
     let fqn = params::node_fqn(&name, &ros);
     let (mut rt, watch) = params::create_param_node(
@@ -53,12 +56,13 @@ pub async fn run(
         move |n: &str, v: &ros2_client::ParameterValue| params::check_follower_param(&in_links, n, v),
     )?;
     let profile = timing.qos_kind().profile(timing.depth);
-    let state_pub = rt.publisher::<AgentState>(&topics::follower_state(agent), &profile)?;
+    let (state_profile, state_writer) = super::state_profiles(&sc);
+    let state_pub = rt.publisher::<AgentState>(&topics::follower_state(agent), &state_writer)?;
     let control_pub = rt.publisher::<Control>(&topics::follower_control(agent), &profile)?;
     let cs_pub = rt.publisher::<ControllerState>(&topics::follower_controller_state(agent), &profile)?;
     rt.wait_for_observers(
         &[
-            Writer::of_run(&state_pub, topics::follower_state(agent), &profile, &timing),
+            Writer::of_run(&state_pub, topics::follower_state(agent), &state_writer, &timing),
             Writer::of_run(&control_pub, topics::follower_control(agent), &profile, &timing),
             Writer::of_run(&cs_pub, topics::follower_controller_state(agent), &profile, &timing),
         ],
@@ -74,77 +78,50 @@ pub async fn run(
     // the inputs only now: the plant's step 0 waits for the measurement reader, so for this
     // node's wait for observers (mas_msgs::observers)
     let meas_sub: Subscription<AgentState> = rt.subscription(&topics::follower_measurement(agent), &profile)?;
-    let mut neigh_subs: Vec<Subscription<AgentState>> = Vec::new();
-    for (k, _) in &neighbours {
-        neigh_subs.push(rt.subscription(&topics::follower_state(*k as u32 + 1), &profile)?);
-    }
-    let leader_sub: Option<Subscription<AgentState>> = if hears_leader {
-        Some(rt.subscription(topics::LEADER_STATE, &profile)?)
-    } else {
-        None
-    };
+    let sources = sc.graphs.sources(j, 0, ahead(sc.dt));
+    let link_subs: Vec<(u32, Subscription<AgentState>)> = sources
+        .iter()
+        .map(|&a| Ok((a, rt.subscription(&link_topic(a), &state_profile)?)))
+        .collect::<Result<_, String>>()?;
 
-    // who listens to us: followers k with a_kj > 0
+    // who listens to us: followers k with a_kj > 0 (on a switching graph, a late subscription
+    // gets our history: nobody is waited for)
     let out: Vec<String> = (0..sc.followers())
-        .filter(|&k| sc.graph.a[(k, j)] > 0.0)
+        .filter(|&k| !sc.graphs.switches() && sc.graph.a[(k, j)] > 0.0)
         .map(|k| topics::follower_node(k as u32 + 1))
         .collect();
     let state_topic = topics::follower_state(agent);
     let meas_topic = topics::follower_measurement(agent);
     let control_topic = topics::follower_control(agent);
     let cs_topic = topics::follower_controller_state(agent);
-    let neigh_topics: Vec<String> = neighbours
-        .iter()
-        .map(|(k, _)| topics::follower_state(*k as u32 + 1))
-        .collect();
     let mut reqs = vec![
         Requirement::new(&meas_sub, meas_topic.clone(), 1).peers([topics::PLANT_NODE]),
         Requirement::new(&state_pub, state_topic.clone(), out.len()).peers(out.clone()),
         Requirement::new(&control_pub, control_topic.clone(), 1).peers([topics::PLANT_NODE]),
         Requirement::new(&cs_pub, cs_topic.clone(), 1).peers([topics::RECORDER_NODE]),
     ];
-    for (m, sub) in neigh_subs.iter().enumerate() {
-        reqs.push(
-            Requirement::new(sub, neigh_topics[m].clone(), 1)
-                .peers([topics::follower_node(neighbours[m].0 as u32 + 1)]),
-        );
-    }
-    if let Some(s) = &leader_sub {
-        reqs.push(Requirement::new(s, topics::LEADER_STATE, 1).peers([topics::LEADER_NODE]));
+    for (a, sub) in &link_subs {
+        reqs.push(Requirement::new(sub, link_topic(*a), 1).peers([link_node(*a)]));
     }
     rt.discover(&reqs, timing.discovery_timeout()).await?;
     drop(reqs);
-    tracing::info!(follower = agent, neighbours = ?neigh_topics, leader = hears_leader, "discovered its peers");
+    tracing::info!(follower = agent, sources = ?sources, "discovered its peers");
 
     // only the owners' samples: the plant's measurement, follower k's state, the leader's
     let prov = rt.provenance()?.clone();
-    let owner = |node: &str| topics::peer(&fqn, node);
-    let mut streams: Vec<futures::stream::BoxStream<'_, Item>> = vec![prov
-        .gate(meas_sub.async_stream(), &meas_topic, &owner(topics::PLANT_NODE))
-        .map(|r| (Src::Meas, r))
-        .boxed()];
-    for (m, (s, (k, _))) in neigh_subs.iter().zip(&neighbours).enumerate() {
-        let a = *k as u32 + 1;
-        let g = prov.gate(
-            s.async_stream(),
-            &topics::follower_state(a),
-            &owner(&topics::follower_node(a)),
-        );
-        streams.push(g.map(move |r| (Src::Neigh(m), r)).boxed());
+    let mut subs = Subscriptions {
+        fqn: fqn.clone(),
+        profile: state_profile.clone(),
+        prov: prov.clone(),
+        handles: Default::default(),
+        merged: select_all(Vec::new()),
+    };
+    subs.add(Src::Meas, &meas_topic, topics::PLANT_NODE, meas_sub);
+    for (a, sub) in link_subs {
+        subs.add(Src::Link(a), &link_topic(a), &link_node(a), sub);
     }
-    if let Some(s) = &leader_sub {
-        let g = prov.gate(s.async_stream(), topics::LEADER_STATE, &owner(topics::LEADER_NODE));
-        streams.push(g.map(|r| (Src::Leader, r)).boxed());
-    }
-    let merged = select_all(streams);
-    let mut inbox = Inbox::new(
-        j,
-        n,
-        &neighbours,
-        hears_leader,
-        timing.depth as u64,
-        sc.divergence_bound,
-    );
+    let mut inbox = Inbox::new(j, n, &sources, timing.depth as u64, sc.divergence_bound);
+    inbox.history = sc.graphs.switches();
     inbox.lag = sc.faults.max_delay(agent);
     inbox.last = timing.steps();
     let publishers = Publishers {
@@ -162,17 +139,21 @@ pub async fn run(
         last_repeat: None,
     };
     let mut live = Live {
-        node: &rt.node,
         watch,
         links: Links::default(),
     };
-    live.refresh(&sc, &mut ctrl);
+    live.refresh(&rt.node, &sc, &mut ctrl);
     let (result, outlet, mut rejections) = {
         let mut f = Follower {
             sc: &sc,
             ctrl,
             inbox,
-            merged,
+            wiring: Wiring {
+                j,
+                rt: &mut rt,
+                subs,
+                interval: 0,
+            },
             p: publishers,
             live,
             stats_path,
@@ -194,11 +175,7 @@ pub async fn run(
     );
     super::warn_refused(&outlet, &rejections);
     // reliable writers deliver their last samples before the participant goes away
-    rt.shutdown(
-        LINGER,
-        (state_pub, control_pub, cs_pub, meas_sub, neigh_subs, leader_sub),
-    )
-    .await?;
+    rt.shutdown(LINGER, (state_pub, control_pub, cs_pub)).await?;
     result
 }
 
@@ -207,13 +184,39 @@ struct Follower<'s, 'n> {
     sc: &'s Scenario,
     ctrl: FollowerController,
     inbox: Inbox,
-    merged: Merged<'n>,
+    wiring: Wiring<'n>,
     p: Publishers<'n>,
-    live: Live<'n>,
+    live: Live,
     stats_path: Option<PathBuf>,
 }
 
-type Merged<'n> = futures::stream::SelectAll<futures::stream::BoxStream<'n, Item>>;
+/// How long ahead of a switch (in simulated time) a follower subscribes to its new
+/// in-neighbours: in real time a new link delivers only once discovery has matched it (a few
+/// ms, more under load), and until then it is left out. Lockstep does not need it (the writers
+/// hand a new subscription the steps it missed, `mas_msgs::qos::state_writer`).
+pub const AHEAD_S: f64 = 0.1;
+
+/// [`AHEAD_S`] in steps of `dt`, at least one.
+pub fn ahead(dt: f64) -> u64 {
+    ((AHEAD_S / dt).ceil() as u64).max(1)
+}
+
+/// The state topic of in-link source `a` (0 = the leader) and its owner.
+fn link_topic(a: u32) -> String {
+    if a == topics::LEADER_AGENT {
+        topics::LEADER_STATE.to_string()
+    } else {
+        topics::follower_state(a)
+    }
+}
+
+fn link_node(a: u32) -> String {
+    if a == topics::LEADER_AGENT {
+        topics::LEADER_NODE.to_string()
+    } else {
+        topics::follower_node(a)
+    }
+}
 
 impl<'s, 'n> Follower<'s, 'n> {
     /// Its parts, borrowed apart, for a loop.
@@ -224,20 +227,114 @@ impl<'s, 'n> Follower<'s, 'n> {
         &'s Scenario,
         &mut FollowerController,
         &mut Inbox,
-        &mut Merged<'n>,
+        &mut Wiring<'n>,
         &mut Publishers<'n>,
-        &mut Live<'n>,
+        &mut Live,
         Option<&std::path::Path>,
     ) {
         (
             self.sc,
             &mut self.ctrl,
             &mut self.inbox,
-            &mut self.merged,
+            &mut self.wiring,
             &mut self.p,
             &mut self.live,
             self.stats_path.as_deref(),
         )
+    }
+}
+
+/// Follower j's node, its input subscriptions and the graph interval its controller is on.
+struct Wiring<'n> {
+    j: usize,
+    rt: &'n mut NodeRuntime,
+    subs: Subscriptions,
+    interval: usize,
+}
+
+impl Wiring<'_> {
+    fn merged(&mut self) -> &mut Merged {
+        &mut self.subs.merged
+    }
+
+    fn node(&self) -> &ros2_client::Node {
+        &self.rt.node
+    }
+
+    /// Before step k: on a switching graph, subscriptions to the sources of steps k..=k+ahead
+    /// (new ones [`AHEAD_S`] early, old ones dropped at the switch), inbox channels to match, and
+    /// the controller and in-links on step k's graph.
+    fn follow_graph(
+        &mut self,
+        sc: &Scenario,
+        k: u64,
+        inbox: &mut Inbox,
+        ctrl: &mut FollowerController,
+        links: &mut InLinks,
+    ) -> Result<(), String> {
+        let g = &sc.graphs;
+        if !g.switches() {
+            return Ok(());
+        }
+        let sources = g.sources(self.j, k, ahead(sc.dt));
+        let (added, removed) = inbox.set_sources(&sources, k);
+        for &a in &removed {
+            if let Some(gid) = self.subs.remove(a) {
+                self.rt.node.forget_reader(gid);
+            }
+        }
+        for &a in &added {
+            let sub = self.rt.subscription(&link_topic(a), &self.subs.profile)?;
+            self.subs.add(Src::Link(a), &link_topic(a), &link_node(a), sub);
+        }
+        if !added.is_empty() || !removed.is_empty() {
+            tracing::info!(step = k, subscribed = ?added, dropped = ?removed, "the graph switches: in-links follow");
+        }
+        let i = g.interval(k);
+        if i != self.interval {
+            self.interval = i;
+            links.rewire(ctrl, &g.graphs[i], self.j);
+        }
+        Ok(())
+    }
+}
+
+type Merged = futures::stream::SelectAll<futures::stream::BoxStream<'static, Item>>;
+
+/// Follower j's input subscriptions, each gated to its owner's samples, merged into one stream;
+/// each stream owns its subscription, so dropping one ends (and deletes) it.
+struct Subscriptions {
+    fqn: String,
+    /// Of the state topics.
+    profile: ros2_client::QosProfile,
+    prov: mas_msgs::provenance::Provenance,
+    /// Per in-link source, what ends its stream and its reader's gid.
+    handles: std::collections::BTreeMap<u32, (futures::stream::AbortHandle, ros2_client::Gid)>,
+    merged: Merged,
+}
+
+impl Subscriptions {
+    fn add(&mut self, src: Src, topic: &str, owner_node: &str, sub: Subscription<AgentState>) {
+        let gid = ros2_client::Gid::from(sub.guid());
+        let owned = futures::stream::unfold(sub, |sub| async move {
+            let r = sub.async_take().await;
+            Some((r, sub))
+        });
+        let gated = self.prov.gate(owned, topic, &topics::peer(&self.fqn, owner_node));
+        let (stream, handle) = futures::stream::abortable(gated.map(move |r| (src, r)));
+        if let Src::Link(a) = src {
+            self.handles.insert(a, (handle, gid));
+        }
+        self.merged.push(stream.boxed());
+    }
+
+    /// Ends source `a`'s stream: its subscription goes with it when the merged stream next
+    /// looks. Returns the reader's gid.
+    fn remove(&mut self, a: u32) -> Option<ros2_client::Gid> {
+        self.handles.remove(&a).map(|(h, gid)| {
+            h.abort();
+            gid
+        })
     }
 }
 
@@ -249,24 +346,24 @@ pub struct Links {
 }
 
 /// Parameters that apply while the node runs (set through the rcl_interfaces services).
-struct Live<'a> {
-    node: &'a ros2_client::Node,
+struct Live {
     watch: params::ParamWatch,
     links: Links,
 }
 
-impl Live<'_> {
-    /// Re-reads the parameters if any was set since the last look (one atomic load otherwise).
-    fn refresh(&mut self, sc: &Scenario, ctrl: &mut FollowerController) {
+impl Live {
+    /// Re-reads the parameters of `node` if any was set since the last look (one atomic load
+    /// otherwise).
+    fn refresh(&mut self, node: &ros2_client::Node, sc: &Scenario, ctrl: &mut FollowerController) {
         if !self.watch.changed() {
             return;
         }
-        let t = params::get_f64(self.node, "T").unwrap_or(sc.t_pred);
-        let nu = params::get_string(self.node, "nu")
+        let t = params::get_f64(node, "T").unwrap_or(sc.t_pred);
+        let nu = params::get_string(node, "nu")
             .and_then(|s| crate::scenario::NuFraction::parse(&s).ok())
             .map_or(sc.law.nu, |f| f.value());
-        let omega = params::get_f64(self.node, "omega").unwrap_or(sc.law.omega);
-        let varpi = params::get_f64(self.node, "varpi").unwrap_or(sc.law.varpi);
+        let omega = params::get_f64(node, "omega").unwrap_or(sc.law.omega);
+        let varpi = params::get_f64(node, "varpi").unwrap_or(sc.law.varpi);
         let law = sc.law_with(t, nu, omega, varpi);
         if law != ctrl.config.law {
             tracing::info!(
@@ -281,11 +378,11 @@ impl Live<'_> {
             );
             ctrl.config.law = law;
         }
-        let dropped: std::collections::BTreeSet<u32> = match self.node.get_parameter("dropped_links") {
+        let dropped: std::collections::BTreeSet<u32> = match node.get_parameter("dropped_links") {
             Some(ros2_client::ParameterValue::IntegerArray(v)) => v.iter().map(|k| *k as u32).collect(),
             _ => Default::default(),
         };
-        let policy = params::get_string(self.node, "link_policy")
+        let policy = params::get_string(node, "link_policy")
             .and_then(|s| LinkPolicy::parse(&s).ok())
             .unwrap_or(LinkPolicy::Hold);
         if dropped != self.links.dropped || policy != self.links.policy {

@@ -27,13 +27,13 @@ fn realtime_links(
     (k, t): (u64, f64),
 ) -> (Resolved, u64) {
     let mut age = 0u64;
-    let r = links.resolve(live.policy, |i, src| {
+    let r = links.resolve(live.policy, |_, src| {
         let fate = if live.dropped.contains(&src) {
             Fate::Lost
         } else {
             plan.fate(src, me, k, t)
         };
-        let (Fate::Deliver(s), Some(ch)) = (fate, inbox.link(i)) else {
+        let (Fate::Deliver(s), Some(ch)) = (fate, inbox.link(src)) else {
             return Arrival::Down;
         };
         let v = if s >= k {
@@ -54,7 +54,7 @@ fn realtime_links(
 
 /// Runs the real-time loop until the plant stops.
 pub(super) async fn run(f: &mut Follower<'_, '_>) -> Result<(), String> {
-    let (sc, ctrl, inbox, merged, p, live, stats_path) = f.parts();
+    let (sc, ctrl, inbox, w, p, live, stats_path) = f.parts();
     let timing = &sc.timing;
     let n = sc.n;
     let last = timing.steps();
@@ -62,7 +62,7 @@ pub(super) async fn run(f: &mut Follower<'_, '_>) -> Result<(), String> {
         vec!["step", "meas_latency_ns", "compute_ns", "max_input_age_steps"],
         last,
     );
-    let mut links = InLinks::new(ctrl.neighbours(), inbox.leader.is_some(), n);
+    let mut links = InLinks::new(ctrl.neighbours(), sc.graph.b[w.j] > 0.0, n);
     let mut prev: Option<u64> = None;
     let mut prev_x = vec![0.0; n];
     let mut prev_r = Resolved::default();
@@ -73,7 +73,7 @@ pub(super) async fn run(f: &mut Follower<'_, '_>) -> Result<(), String> {
     let mut late: Vec<ControllerState> = Vec::new();
     let idle = Duration::from_secs_f64((timing.dt * 200.0).max(2.0));
     loop {
-        let item = match tokio::time::timeout(idle, merged.next()).await {
+        let item = match tokio::time::timeout(idle, w.merged().next()).await {
             Ok(Some(item)) => item,
             Ok(None) => return Err("all subscriptions closed".into()),
             Err(_) if prev.is_some() => {
@@ -105,7 +105,7 @@ pub(super) async fn run(f: &mut Follower<'_, '_>) -> Result<(), String> {
             continue;
         }
         // the newest measurement is the one to answer: those queued behind it are already late
-        while let Some(Some(more)) = merged.next().now_or_never() {
+        while let Some(Some(more)) = w.merged().next().now_or_never() {
             note(&more);
             dispatch(inbox, more, true);
         }
@@ -133,7 +133,8 @@ pub(super) async fn run(f: &mut Follower<'_, '_>) -> Result<(), String> {
                 ctrl.advance(timing.dt);
             }
         }
-        live.refresh(sc, ctrl);
+        live.refresh(w.node(), sc, ctrl);
+        w.follow_graph(sc, k, inbox, ctrl, &mut links)?;
         let (r, max_age) = realtime_links(inbox, &mut links, &sc.faults, p.agent, &live.links, (k, timing.t(k)));
         let s = ctrl.step(&links.inputs(&x));
         let (c, cs) = p.messages(k, timing.t(k), s, r.used.clone(), r.down.clone(), skipped);
