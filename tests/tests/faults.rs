@@ -25,11 +25,15 @@ impl Run {
         Run::start_for(6, args)
     }
     fn start_for(t_end: u32, args: &[&str]) -> Run {
+        Run::start_on("paper.toml", t_end, args)
+    }
+    /// launch_scripts/scenarios/`name` for `t_end` s.
+    fn start_on(name: &str, t_end: u32, args: &[&str]) -> Run {
         let tmp = tempfile::tempdir().unwrap();
         let t = format!("timing.t_end={t_end}");
         let mut all = vec!["--set", t.as_str()];
         all.extend_from_slice(args);
-        let launch = launch_bg(&scenario("paper.toml"), &tmp.path().join("dist"), &all, domain(BASE));
+        let launch = launch_bg(&scenario(name), &tmp.path().join("dist"), &all, domain(BASE));
         Run {
             tmp,
             launch,
@@ -456,6 +460,40 @@ fn under_wait_a_killed_follower_resumes_from_its_checkpoint_and_the_run_stays_ex
     );
     let o = plant_report(&s)["outages"].clone();
     assert!(o.as_array().unwrap().iter().any(|o| o["follower"] == 3), "{o}");
+}
+
+#[test]
+fn on_a_switching_graph_a_killed_follower_resumes_on_the_graph_of_its_step() {
+    // switching.toml: killed in the star (1 s to 2 s), follower 3 comes back subscribed to
+    // what the graph of its checkpoint's step says, and follows the later switches
+    let mut run = Run::start_on("switching.toml", 5, &["--restart"]);
+    let out = run.out();
+    let killed = wait_for_step(&mut run.launch, &out, 1400, LIMIT);
+    kill_agent(&out, "follower_3", None);
+    let (s, rows, twin, h) = run.finish();
+    let l3 = log(&out, "follower_3");
+    let after = l3
+        .split("resuming from the checkpoint ")
+        .nth(1)
+        .unwrap_or_else(|| panic!("follower 3 never resumed (killed after step {killed}):\n{l3}"));
+    // its second life makes the switches at 2 s and 4 s (it hears 1 in the star, 2 otherwise)
+    for change in [
+        "step=1900 subscribed=[2] dropped=[]",
+        "step=2000 subscribed=[] dropped=[1]",
+        "step=3900 subscribed=[1] dropped=[]",
+        "step=4000 subscribed=[] dropped=[2]",
+    ] {
+        assert!(
+            after.contains(&format!("in-links follow {change}")),
+            "not after the restart: {change}\n{after}"
+        );
+    }
+    assert_rows_equal(&rows, &twin, rows.len(), &h);
+    assert_eq!(
+        s["distributed"]["missing_samples"], 0,
+        "{}",
+        s["distributed"]["missing"]
+    );
 }
 
 #[test]

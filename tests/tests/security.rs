@@ -11,9 +11,14 @@ const LIMIT: Duration = Duration::from_secs(180);
 
 /// `keystore.sh paper.toml DIR --domain D ARGS...`.
 fn keystore(dir: &Path, d: u32, args: &[&str]) {
+    keystore_of("paper.toml", dir, d, args)
+}
+
+/// keystore.sh for launch_scripts/scenarios/`name`.
+fn keystore_of(name: &str, dir: &Path, d: u32, args: &[&str]) {
     let o = Command::new("bash")
         .arg(root().join("launch_scripts/keystore.sh"))
-        .arg(scenario("paper.toml"))
+        .arg(scenario(name))
         .arg(dir)
         .args(["--domain", &d.to_string()])
         .args(args)
@@ -229,6 +234,27 @@ fn a_secured_run_equals_the_in_process_run_and_no_forger_reaches_a_reader() {
     assert_equals_in_process(&out, &tmp.path().join("sim"));
     let f2log = std::fs::read_to_string(out.join("logs/follower_2.log")).unwrap();
     assert!(f2log.contains("DDS Security on"), "{f2log}");
+}
+
+#[test]
+fn a_secured_run_on_a_switching_graph_equals_the_in_process_run() {
+    // switching.toml's followers subscribe to new in-neighbours at every switch; secured, they
+    // keep a subscription once made (a reader made again on a topic failed to decode with
+    // RustDDS's DDS Security: the run stalled at the second switch, 2 s)
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let ks = tmp.path().join("keystore");
+    keystore_of("switching.toml", &ks, d, &[]);
+    let out = tmp.path().join("dist");
+    let mut launch = launch_bg(
+        &scenario("switching.toml"),
+        &out,
+        &["--secure", ks.to_str().unwrap(), "--set", "timing.t_end=4"],
+        d,
+    );
+    let st = launch.wait_timeout(LIMIT);
+    assert!(st.success(), "launch.sh --secure {st}:\n{}", launch_output(&out));
+    assert_equals_in_process(&out, &tmp.path().join("sim"));
 }
 
 #[test]

@@ -141,8 +141,14 @@ impl GraphSpec {
             Some(i) => e.field.replacen("graph", &format!("graph.switch[{i}]"), 1),
             None => e.field,
         };
+        let again = self
+            .period
+            .map_or(String::new(), |p| format!(" (and again every {p} s)"));
         if e.message.contains("no directed path") {
-            FieldError::new(field, format!("in the interval from {from} s to {to}: {}", e.message))
+            FieldError::new(
+                field,
+                format!("in the interval from {from} s to {to}{again}: {}", e.message),
+            )
         } else {
             FieldError::new(field, e.message)
         }

@@ -235,8 +235,8 @@ fn switching_rules_name_the_switch_and_the_interval() {
     });
     assert!(
         m.starts_with(
-            "scenario switching.toml: graph.switch[1]: in the interval from 2 s to 3 s: follower 1 has no \
-             directed path from the leader (unreached followers: 1)"
+            "scenario switching.toml: graph.switch[1]: in the interval from 2 s to 3 s (and again every 3 \
+             s): follower 1 has no directed path from the leader (unreached followers: 1)"
         ),
         "{m}"
     );

@@ -153,6 +153,7 @@ pub async fn run(
                 rt: &mut rt,
                 subs,
                 interval: 0,
+                keep: mas_msgs::security::SecurityEnv::from_env().enable.as_deref() == Some("true"),
             },
             p: publishers,
             live,
@@ -250,6 +251,10 @@ struct Wiring<'n> {
     rt: &'n mut NodeRuntime,
     subs: Subscriptions,
     interval: usize,
+    /// Keep every subscription once made (a secured run: RustDDS's DDS Security cannot decode
+    /// what a writer sends to a reader made again on a topic the participant left, seen as
+    /// `SecurityError` "ring ... Unspecified" at the second switch to such a topic).
+    keep: bool,
 }
 
 impl Wiring<'_> {
@@ -276,7 +281,16 @@ impl Wiring<'_> {
         if !g.switches() {
             return Ok(());
         }
-        let sources = g.sources(self.j, k, ahead(sc.dt));
+        let mut sources = g.sources(self.j, k, ahead(sc.dt));
+        if self.keep {
+            let kept: Vec<u32> = inbox
+                .links
+                .iter()
+                .map(|c| c.agent)
+                .filter(|a| !sources.contains(a))
+                .collect();
+            sources.extend(kept);
+        }
         let (added, removed) = inbox.set_sources(&sources, k);
         for &a in &removed {
             if let Some(gid) = self.subs.remove(a) {
