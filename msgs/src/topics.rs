@@ -68,6 +68,16 @@ pub fn run_nodes(own_fqn: &str, n_followers: u32) -> Vec<String> {
         .collect()
 }
 
+/// The node that owns agent `agent`'s state topic ([`agent_state`]): `/leader` for 0, else
+/// `/follower_{agent}`.
+pub fn agent_node(agent: u32) -> String {
+    if agent == LEADER_AGENT {
+        LEADER_NODE.to_owned()
+    } else {
+        follower_node(agent)
+    }
+}
+
 /// State topic of any agent: `/leader/state` for 0, else
 /// `/follower_{agent}/state`.
 pub fn agent_state(agent: u32) -> String {

@@ -248,6 +248,16 @@ fn a_killed_recorder_resumes_and_keeps_every_row_it_wrote() {
     let mut run = Run::start(&["--restart"]);
     let out = run.out();
     wait_for_step(&mut run.launch, &out, 2500, LIMIT);
+    // nobody waits for the recorder: under load it runs behind the plant (1 000 steps once, c44)
+    let rows_on_disk = || {
+        std::fs::read_to_string(out.join("trajectories.csv"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0)
+    };
+    let since = std::time::Instant::now();
+    while rows_on_disk() <= 2000 && since.elapsed() < LIMIT {
+        std::thread::sleep(Duration::from_millis(20));
+    }
     kill_agent(&out, "recorder", Some("--hold"));
     let written = std::fs::read_to_string(out.join("trajectories.csv")).unwrap();
     let lines_before = written.lines().count();
@@ -466,6 +476,8 @@ fn under_wait_a_killed_follower_resumes_from_its_checkpoint_and_the_run_stays_ex
 fn on_a_switching_graph_a_killed_follower_resumes_on_the_graph_of_its_step() {
     // switching.toml: killed in the star (1 s to 2 s), follower 3 comes back subscribed to
     // what the graph of its checkpoint's step says, and follows the later switches
+    // nine processes at full lockstep speed: alone, not beside another test's run
+    let _alone = cpu_alone();
     let mut run = Run::start_on("switching.toml", 5, &["--restart"]);
     let out = run.out();
     let killed = wait_for_step(&mut run.launch, &out, 1400, LIMIT);

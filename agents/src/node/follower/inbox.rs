@@ -135,12 +135,7 @@ impl Inbox {
         let mut added = Vec::new();
         for &a in sources {
             if self.link(a).is_none() {
-                let topic = if a == topics::LEADER_AGENT {
-                    topics::LEADER_STATE.to_string()
-                } else {
-                    topics::follower_state(a)
-                };
-                let mut c = Channel::new(a, topic, self.lookahead);
+                let mut c = Channel::new(a, topics::agent_state(a), self.lookahead);
                 c.buf.advance_to(k.saturating_sub(self.lag));
                 c.alive = liveness(self.absent);
                 self.links.push(c);

@@ -81,7 +81,7 @@ pub async fn run(
     let sources = sc.graphs.sources(j, 0, ahead(sc.dt));
     let link_subs: Vec<(u32, Subscription<AgentState>)> = sources
         .iter()
-        .map(|&a| Ok((a, rt.subscription(&link_topic(a), &state_profile)?)))
+        .map(|&a| Ok((a, rt.subscription(&topics::agent_state(a), &state_profile)?)))
         .collect::<Result<_, String>>()?;
 
     // who listens to us: followers k with a_kj > 0 (on a switching graph, a late subscription
@@ -101,7 +101,7 @@ pub async fn run(
         Requirement::new(&cs_pub, cs_topic.clone(), 1).peers([topics::RECORDER_NODE]),
     ];
     for (a, sub) in &link_subs {
-        reqs.push(Requirement::new(sub, link_topic(*a), 1).peers([link_node(*a)]));
+        reqs.push(Requirement::new(sub, topics::agent_state(*a), 1).peers([topics::agent_node(*a)]));
     }
     rt.discover(&reqs, timing.discovery_timeout()).await?;
     drop(reqs);
@@ -118,7 +118,7 @@ pub async fn run(
     };
     subs.add(Src::Meas, &meas_topic, topics::PLANT_NODE, meas_sub);
     for (a, sub) in link_subs {
-        subs.add(Src::Link(a), &link_topic(a), &link_node(a), sub);
+        subs.add(Src::Link(a), &topics::agent_state(a), &topics::agent_node(a), sub);
     }
     let mut inbox = Inbox::new(j, n, &sources, timing.depth as u64, sc.divergence_bound);
     inbox.history = sc.graphs.switches();
@@ -202,23 +202,6 @@ pub fn ahead(dt: f64) -> u64 {
     ((AHEAD_S / dt).ceil() as u64).max(1)
 }
 
-/// The state topic of in-link source `a` (0 = the leader) and its owner.
-fn link_topic(a: u32) -> String {
-    if a == topics::LEADER_AGENT {
-        topics::LEADER_STATE.to_string()
-    } else {
-        topics::follower_state(a)
-    }
-}
-
-fn link_node(a: u32) -> String {
-    if a == topics::LEADER_AGENT {
-        topics::LEADER_NODE.to_string()
-    } else {
-        topics::follower_node(a)
-    }
-}
-
 impl<'s, 'n> Follower<'s, 'n> {
     /// Its parts, borrowed apart, for a loop.
     #[allow(clippy::type_complexity)]
@@ -298,8 +281,9 @@ impl Wiring<'_> {
             }
         }
         for &a in &added {
-            let sub = self.rt.subscription(&link_topic(a), &self.subs.profile)?;
-            self.subs.add(Src::Link(a), &link_topic(a), &link_node(a), sub);
+            let sub = self.rt.subscription(&topics::agent_state(a), &self.subs.profile)?;
+            self.subs
+                .add(Src::Link(a), &topics::agent_state(a), &topics::agent_node(a), sub);
         }
         if !added.is_empty() || !removed.is_empty() {
             tracing::info!(step = k, subscribed = ?added, dropped = ?removed, "the graph switches: in-links follow");
