@@ -156,14 +156,6 @@ pub struct GraphSchedule {
 }
 
 impl GraphSchedule {
-    pub fn fixed(g: Graph) -> Self {
-        GraphSchedule {
-            graphs: vec![g],
-            starts: vec![0],
-            period: None,
-        }
-    }
-
     /// Whether there is more than one interval.
     pub fn switches(&self) -> bool {
         self.graphs.len() > 1
@@ -329,7 +321,11 @@ mod tests {
             ..s.clone()
         };
         assert_eq!((once.interval(1_000_000), once.next_switch(10)), (1, None));
-        let fixed = GraphSchedule::fixed(g0);
+        let fixed = GraphSchedule {
+            graphs: vec![g0],
+            starts: vec![0],
+            period: None,
+        };
         assert!(!fixed.switches());
         assert_eq!(
             (fixed.interval(7), fixed.next_switch(7), fixed.sources(1, 0, 5)),
