@@ -49,6 +49,8 @@ pub struct Assembler {
     last: u64,
     rows: Vec<f64>,
     parts_in: Vec<u16>,
+    /// Rows whose every part is in: `all_complete` without a scan of the run per message.
+    rows_complete: usize,
     seen: Vec<Vec<bool>>,
     pub duplicates: u64,
     pub rejections: Rejections,
@@ -76,6 +78,7 @@ impl Assembler {
             last,
             rows,
             parts_in: vec![0; last as usize + 1],
+            rows_complete: 0,
             seen: vec![vec![false; last as usize + 1]; 1 + 2 * nf],
             duplicates: 0,
             rejections: Rejections::default(),
@@ -113,8 +116,15 @@ impl Assembler {
             return false;
         }
         self.seen[s][step as usize] = true;
-        self.parts_in[step as usize] += 1;
+        self.count_part(step);
         true
+    }
+
+    fn count_part(&mut self, k: u64) {
+        self.parts_in[k as usize] += 1;
+        if self.parts_in[k as usize] == self.parts_per_row() {
+            self.rows_complete += 1;
+        }
     }
 
     /// What every message must satisfy: agent `agent`, values bounded, step in the run.
@@ -222,7 +232,7 @@ impl Assembler {
             let s = self.slot(p);
             if !self.seen[s][k as usize] {
                 self.seen[s][k as usize] = true;
-                self.parts_in[k as usize] += 1;
+                self.count_part(k);
             }
         }
         Ok(())
@@ -235,7 +245,7 @@ impl Assembler {
     }
 
     pub fn all_complete(&self) -> bool {
-        self.parts_in.iter().all(|c| *c == self.parts_per_row())
+        self.rows_complete == self.parts_in.len()
     }
 
     pub fn row(&self, k: u64) -> &[f64] {
