@@ -4,23 +4,27 @@
 #  - lockstep steps/s of the paper's example (7 processes) and the per-step time split, and of
 #    the same example written with expressions (paper_expr.toml)
 #  - real time at dt = 1 ms: achieved rate and measurement-to-control latency
-#  - lockstep steps/s with 16 generated followers (19 processes)
+#  - the same lockstep run with --no-pin (the kernel places every node)
+#  - lockstep steps/s with 16 and 32 generated followers (19 and 35 processes), and 32 across
+#    four network-namespace hosts (tests/netns/hosts.sh; needs root, else the row says why)
+#  - real time at dt = 1 ms with 8 and 16 generated followers
 #  - lockstep steps/s secured (DDS Security, keystore.sh: signed, and --encrypt)
-# Usage: launch_scripts/bench.sh [--t-end SECONDS]   (default 10; ROS_DOMAIN_ID 200..207 are used)
+# Usage: launch_scripts/bench.sh [--t-end SECONDS]   (default 10; ROS_DOMAIN_ID 200..213 are used)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 t_end=10
 while [ $# -gt 0 ]; do
   case "$1" in
     --t-end) t_end="${2:?}"; shift 2 ;;
-    -h|--help) sed -n '2,8p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "bench.sh: unknown argument '$1'" >&2; exit 2 ;;
   esac
 done
 cargo build --release --workspace --bins >/dev/null 2>&1 || cargo build --release --workspace --bins
 cargo build --release -p mas_msgs --example pingpong >/dev/null 2>&1
 dir=$(mktemp -d)
-trap 'kill $(jobs -p) 2>/dev/null; rm -rf "$dir"' EXIT
+netns=
+trap 'kill $(jobs -p) 2>/dev/null; [ -n "$netns" ] && tests/netns/hosts.sh down "$netns" >/dev/null 2>&1; rm -rf "$dir"' EXIT
 
 # 1. ping-pong yardstick
 ROS_DOMAIN_ID=200 target/release/examples/pingpong --role pong --count 3000 >/dev/null 2>&1 &
@@ -28,6 +32,9 @@ ROS_DOMAIN_ID=200 target/release/examples/pingpong --role ping --count 3000 2>/d
 wait
 # 2. lockstep, paper
 ROS_DOMAIN_ID=201 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml --out "$dir/lockstep" --stats \
+  --set "timing.t_end=$t_end" >/dev/null 2>&1
+# 2a. the same, every node placed by the kernel
+ROS_DOMAIN_ID=208 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml --out "$dir/nopin" --stats --no-pin \
   --set "timing.t_end=$t_end" >/dev/null 2>&1
 # 2b. lockstep, the paper example written with expressions (plant and leader)
 ROS_DOMAIN_ID=207 launch_scripts/launch.sh launch_scripts/scenarios/paper_expr.toml --out "$dir/lockstep_expr" --stats \
@@ -48,6 +55,30 @@ if ! ip link show lo | grep -q MULTICAST; then
 fi
 target/release/mas generate --followers 16 --t-end 3 --out "$dir/chain16.toml"
 ROS_DOMAIN_ID=203 launch_scripts/launch.sh "$dir/chain16.toml" --out "$dir/chain16" --stats >/dev/null 2>&1
+target/release/mas generate --followers 32 --t-end 2 --out "$dir/chain32.toml"
+ROS_DOMAIN_ID=209 launch_scripts/launch.sh "$dir/chain32.toml" --out "$dir/chain32" --stats >/dev/null 2>&1
+# 4a. 32 followers across four hosts (network namespaces on a bridge, discovery by multicast):
+# plant and recorder on h1, leader on h2, followers 1-32 round robin over h1-h4; cores and
+# priorities as launch.sh gives them
+if [ "$(id -u)" = 0 ] && tests/netns/hosts.sh up "bn$$" 4 78 >/dev/null 2>&1; then
+  netns="bn$$"
+  on() { local h=$1; shift; ip netns exec "$netns-h$h" env ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET ROS_DOMAIN_ID=210 "$@"; }
+  mkdir -p "$dir/hosts32/stats"; b=target/release; sc32="$dir/chain32.toml"; ncpu=$(nproc)
+  on 1 $b/recorder --scenario "$sc32" --out "$dir/hosts32" --nice 19 >/dev/null 2>&1 & rec=$!
+  on 2 $b/leader --scenario "$sc32" --nice 19 >/dev/null 2>&1 &
+  for j in $(seq 1 32); do
+    on $(( (j - 1) % 4 + 1 )) taskset -c $((j % ncpu)) $b/follower --scenario "$sc32" --index "$j" --stats="$dir/hosts32/stats/follower_$j.csv" >/dev/null 2>&1 &
+  done
+  on 1 taskset -c 0 $b/plant --scenario "$sc32" --stats="$dir/hosts32/stats/plant.csv" >/dev/null 2>"$dir/hosts32.log" || true
+  wait "$rec" || true
+  wait
+fi
+# 4b. real time at 1 kHz with more followers
+for n in 8 16; do
+  target/release/mas generate --followers "$n" --t-end 3 --out "$dir/rt$n.toml"
+  ROS_DOMAIN_ID=$((210 + n / 8)) launch_scripts/launch.sh "$dir/rt$n.toml" --out "$dir/rt$n" --stats \
+    --set 'timing.mode="realtime"' >/dev/null 2>&1 || true
+done
 # 5. secured lockstep, paper: data and metadata signed (AES-GMAC), then encrypted (AES-GCM)
 launch_scripts/keystore.sh launch_scripts/scenarios/paper.toml "$dir/ks_sign" --domain 205 2>/dev/null
 ROS_DOMAIN_ID=205 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml --out "$dir/signed" --stats \
@@ -93,6 +124,8 @@ print(f"{'measure':<58} | {'value':>12} | ratio")
 print("-" * 59 + "+" + "-" * 14 + "+" + "-" * 32)
 print(f"{'ping-pong round trip, 2 ros2-client processes (median)':<58} | {rtt:>9.1f} us | 1 (yardstick); p99 {rtt99:.1f} us")
 print(f"{'lockstep, paper example, 7 processes':<58} | {steps_s:>7.0f} st/s | step = {step_us / rtt:.1f} x RTT ({step_us:.0f} us)")
+nopin_s, _ = rate(load(f"{d}/nopin/stats/plant.csv"))
+print(f"{'  the same, --no-pin (the kernel places every node)':<58} | {nopin_s:>7.0f} st/s | {nopin_s / steps_s:.2f} x pinned; step = {1e6 / nopin_s / rtt:.1f} x RTT")
 expr_s, _ = rate(load(f"{d}/lockstep_expr/stats/plant.csv"))
 print(f"{'lockstep, paper_expr.toml (plant, leader as expressions)':<58} | {expr_s:>7.0f} st/s | {expr_s / steps_s:.3f} x the built-in model's rate")
 print(f"{'  plant -> follower (measurement, median)':<58} | {p2f:>9.1f} us | {p2f / (rtt / 2):.1f} x one-way (RTT/2)")
@@ -105,6 +138,20 @@ print(f"{'real time dt = 1 ms: achieved rate':<58} | {rt['achieved_rate_hz']:>7.
 print(f"{'  measurement -> control latency p50 / p90 / p99':<58} | {lat['p50']:>9.0f} us | p90 {lat['p90']:.0f}, p99 {lat['p99']:.0f}, max {lat['max']:.0f} us")
 print(f"{'  controls received / expected':<58} | {rt['controls_received']:>12} | of {rt['controls_expected']}")
 print(f"{'lockstep, 16 followers (19 processes)':<58} | {r16:>7.0f} st/s | {r16 / steps_s:.2f} x the 4-follower rate")
+r32, _ = rate(load(f"{d}/chain32/stats/plant.csv"))
+print(f"{'lockstep, 32 followers (35 processes)':<58} | {r32:>7.0f} st/s | {r32 / steps_s:.2f} x the 4-follower rate")
+try:
+    h32, _ = rate(load(f"{d}/hosts32/stats/plant.csv"))
+    print(f"{'lockstep, 32 followers on four netns hosts':<58} | {h32:>7.0f} st/s | {h32 / steps_s:.2f} x the 4-follower rate")
+except (OSError, KeyError, IndexError, ZeroDivisionError) as e:
+    print(f"{'lockstep, 32 followers on four netns hosts':<58} | {'not run':>12} | needs root and iproute2 ({type(e).__name__})")
+for n in (8, 16):
+    try:
+        r = json.load(open(f"{d}/rt{n}/stats/plant.json"))
+        l = r["meas_to_control_us"]
+        print(f"{f'real time dt = 1 ms, {n} followers: rate, p99 latency':<58} | {r['achieved_rate_hz']:>7.1f} Hz  | p50 {l['p50']:.0f}, p99 {l['p99']:.0f} us; controls {r['controls_received']} of {r['controls_expected']}")
+    except OSError as e:
+        print(f"{f'real time dt = 1 ms, {n} followers':<58} | {'failed':>12} | {e}")
 for name, label in (("signed", "signed (AES-GMAC)"), ("encrypted", "encrypted (AES-GCM)")):
     r, _ = rate(load(f"{d}/{name}/stats/plant.csv"))
     print(f"{'lockstep, paper example, DDS Security ' + label:<58} | {r:>7.0f} st/s | {r / steps_s:.2f} x plain")

@@ -5,7 +5,7 @@
 #
 # Usage: launch_scripts/launch.sh SCENARIO [--out DIR] [--set KEY=VALUE ...] [--stats]
 #                                 [--wait-for TOPIC=COUNT ...] [--restart]
-#                                 [--restart-delay SECONDS] [--secure KEYSTORE]
+#                                 [--restart-delay SECONDS] [--secure KEYSTORE] [--no-pin]
 #   --out DIR    where the recorder writes the report (default results/<UTC timestamp>)
 #   --set K=V    scenario overrides, as for `mas simulate`
 #   --wait-for TOPIC=COUNT  TOPIC's writer waits before step 0 until COUNT subscriptions from
@@ -23,6 +23,12 @@
 #   --secure KS  DDS Security for every node: ROS_SECURITY_ENABLE=true, ROS_SECURITY_STRATEGY=Enforce,
 #                ROS_SECURITY_KEYSTORE=KS, and each node's enclave /NAME (`--ros-args --enclave`);
 #                make KS with launch_scripts/keystore.sh for this scenario and domain.
+#   --no-pin     let the kernel place every node. By default the plant and each follower run on
+#                one core each (taskset; round robin over the cores, the plant on the first):
+#                a node's DDS threads and its control loop then hand samples over on one core.
+#                The recorder and the leader, which nobody waits for within a step, run on
+#                any core and lower themselves to nice 19 once the run is on (--nice 19).
+#                See README "Speed".
 # DIR/run holds NAME.pid (current pid), step (the plant's step, every /clock period),
 # events.log (starts, exits, restarts, with the step) and the nodes' end-of-run reports
 # (NAME.report.jsonl, via MAS_RUN_DIR), folded into summary.json at the end. Binaries come
@@ -38,7 +44,7 @@ usage() { sed -n '2,30p' "$0" | sed 's/^# \{0,1\}//'; }
 case "$1" in -h|--help) usage; exit 0 ;; esac
 scenario=$1; shift
 out="results/$(date -u +%Y%m%d-%H%M%S)"
-sets=(); stats=0; restart=0; delay=1; secure=; waits=()
+sets=(); stats=0; restart=0; delay=1; secure=; waits=(); pin=1
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) out="${2:?--out needs a directory}"; shift 2 ;;
@@ -49,6 +55,7 @@ while [ $# -gt 0 ]; do
       [[ "$w" =~ ^(/[A-Za-z0-9_/]+)=([1-9][0-9]*)$ ]] || { echo "launch.sh: --wait-for: expected TOPIC=COUNT such as /follower_1/state=1, got '$w'" >&2; exit 2; }
       waits+=("\"${BASH_REMATCH[1]}\" = ${BASH_REMATCH[2]}") ;;
     --restart) restart=1; shift ;;
+    --no-pin) pin=0; shift ;;
     --secure) secure="${2:?--secure needs a keystore directory}"; shift 2
       [ -d "$secure/enclaves" ] || { echo "launch.sh: --secure $secure: no enclaves/ there; make it with launch_scripts/keystore.sh SCENARIO $secure" >&2; exit 2; }
       secure=$(cd "$secure" && pwd) ;;
@@ -81,6 +88,13 @@ fi
 # each node's enclave, when secured
 enclave() { [ -n "$secure" ] && printf '%s\n' --ros-args --enclave "/$1" --; }
 statarg() { [ "$stats" = 1 ] && echo "--stats=$out/stats/$1.csv"; }
+# where a node runs (--no-pin): core K of the ones we may use (plant 0, follower j: j); the
+# observers' nice once the run is on
+cores=($(taskset -c -p $$ 2>/dev/null | sed 's/.*: //' | tr ',' '\n' |
+  awk -F- '{ for (c = $1; c <= ($2 == "" ? $1 : $2); c++) print c }'))
+[ "${#cores[@]}" -gt 0 ] || pin=0
+on_core() { [ "$pin" = 1 ] && printf '%s\n' taskset -c "${cores[$(($1 % ${#cores[@]}))]}"; }
+niced() { [ "$pin" = 1 ] && printf '%s\n' --nice 19; }
 
 declare -A name_of=() cmd_of=() pid_of=()
 step_now() { cat "$out/run/step" 2>/dev/null || echo "-"; }
@@ -103,14 +117,14 @@ stop_all() {
 trap 'echo "launch.sh: interrupted, stopping all nodes" >&2; stop_all; exit 130' INT TERM
 
 : >"$out/run/events.log"
-start recorder "$bin/recorder" --scenario "$resolved" --out "$out" $(enclave recorder)
-start leader "$bin/leader" --scenario "$resolved" $(enclave leader)
+start recorder "$bin/recorder" --scenario "$resolved" --out "$out" $(niced) $(enclave recorder)
+start leader "$bin/leader" --scenario "$resolved" $(niced) $(enclave leader)
 for j in $(seq 1 "$followers"); do
   fck=(); [ "$restart" = 1 ] && fck=(--checkpoint "$out/run/follower_$j.checkpoint.json")
-  start "follower_$j" "$bin/follower" --scenario "$resolved" --index "$j" "${fck[@]}" $(statarg "follower_$j") $(enclave "follower_$j")
+  start "follower_$j" $(on_core "$j") "$bin/follower" --scenario "$resolved" --index "$j" "${fck[@]}" $(statarg "follower_$j") $(enclave "follower_$j")
 done
 ckpt=(); [ "$restart" = 1 ] && ckpt=(--checkpoint "$out/run/plant.checkpoint.json")
-start plant "$bin/plant" --scenario "$resolved" --progress "$out/run/step" "${ckpt[@]}" $(statarg plant) $(enclave plant)
+start plant $(on_core 0) "$bin/plant" --scenario "$resolved" --progress "$out/run/step" "${ckpt[@]}" $(statarg plant) $(enclave plant)
 echo "launch.sh: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $((followers + 3)) processes${secure:+, secured by $secure}, logs in $out/logs" >&2
 
 status=0

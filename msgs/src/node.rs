@@ -378,3 +378,68 @@ const fn libc_sigcont() -> i32 {
         18
     }
 }
+
+/// `--nice N` of a node that nobody waits for within a step (the recorder, the leader): the
+/// nice value its threads take once it has joined the run ([`lower_priority`]); 0 leaves them.
+pub fn parse_nice(s: &str) -> Result<i32, String> {
+    match s.trim().parse::<i32>() {
+        Ok(n) if (0..=19).contains(&n) => Ok(n),
+        _ => Err(format!("expected a nice value from 0 to 19, got '{s}'")),
+    }
+}
+
+/// Sets every thread of this process, RustDDS's among them, to nice `nice` (Linux keeps nice
+/// per thread, so one call on the process would leave the DDS threads as they were). Called
+/// once discovery is over: at start-up the discovery traffic of a big run needs every node
+/// (seen: at nice 19 from its start, the recorder of a 35-process run was not discovered within
+/// 30 s). Returns how many threads it changed; 0 does nothing.
+pub fn lower_priority(nice: i32) -> std::io::Result<usize> {
+    if nice == 0 {
+        return Ok(0);
+    }
+    let mut n = 0;
+    for t in std::fs::read_dir("/proc/self/task")? {
+        let Some(tid) = t?.file_name().to_str().and_then(|s| s.parse::<libc::id_t>().ok()) else {
+            continue;
+        };
+        // SAFETY: setpriority reads only its integer arguments
+        if unsafe { libc::setpriority(libc::PRIO_PROCESS, tid, nice) } == 0 {
+            n += 1;
+        } else {
+            let e = std::io::Error::last_os_error();
+            // a thread that ended since the listing
+            if e.raw_os_error() != Some(libc::ESRCH) {
+                return Err(e);
+            }
+        }
+    }
+    Ok(n)
+}
+
+/// [`lower_priority`], logged: a node that cannot lower itself runs on at its priority.
+pub fn yield_cores(nice: i32) {
+    match lower_priority(nice) {
+        Ok(0) => {}
+        Ok(threads) => tracing::info!(nice, threads, "joined the run: leaving the cores to the control loop"),
+        Err(e) => tracing::warn!(nice, "cannot lower this node's priority: {e}"),
+    }
+}
+
+#[cfg(test)]
+mod nice_tests {
+    use super::*;
+
+    #[test]
+    fn nice_values_from_0_to_19_and_a_clear_error_for_the_rest() {
+        assert_eq!(parse_nice("19"), Ok(19));
+        assert_eq!(parse_nice(" 0 "), Ok(0));
+        for bad in ["20", "-1", "low", ""] {
+            assert_eq!(
+                parse_nice(bad),
+                Err(format!("expected a nice value from 0 to 19, got '{bad}'"))
+            );
+        }
+        // 0 leaves the threads as they are
+        assert_eq!(lower_priority(0).unwrap(), 0);
+    }
+}

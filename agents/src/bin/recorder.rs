@@ -24,6 +24,11 @@ struct Args {
     /// its rows, append the rest, write the bag to the next free run.<i>.mcap.
     #[arg(long)]
     resume: bool,
+    /// Once the run has started, lower this node's threads to this nice value (0-19; 0 leaves
+    /// them): nobody waits for it within a step, so the plant and the followers get the cores.
+    /// launch.sh passes 19 (see its --no-pin).
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = mas_msgs::node::parse_nice)]
+    nice: i32,
 }
 
 fn main() -> ExitCode {
@@ -38,5 +43,8 @@ fn main() -> ExitCode {
         agents::scenario::Mode::Lockstep => "distributed-lockstep",
         agents::scenario::Mode::Realtime => "distributed-realtime",
     };
-    node::block_on("recorder", node::recorder::run(sc, args.out, what, args.resume, ros))
+    node::block_on(
+        "recorder",
+        node::recorder::run(sc, args.out, what, args.resume, args.nice, ros),
+    )
 }

@@ -113,6 +113,7 @@ pub async fn run(
     out: PathBuf,
     what: &str,
     resume: bool,
+    nice: i32,
     ros: mas_msgs::rosargs::RosArgs,
 ) -> Result<(), String> {
     std::fs::create_dir_all(&out).map_err(|x| format!("cannot create {}: {x}", out.display()))?;
@@ -227,6 +228,10 @@ pub async fn run(
                 break;
             }
         };
+        if !any {
+            // the first sample: the run is on, discovery is over
+            mas_msgs::node::yield_cores(nice);
+        }
         any = true;
         // what was accepted into the record also goes to the bag
         let accepted = match msg {
