@@ -26,8 +26,8 @@
 #   --no-pin     let the kernel place every node. By default the plant and each follower run on
 #                one core each (taskset; round robin over the cores, the plant on the first):
 #                a node's DDS threads and its control loop then hand samples over on one core.
-#                The recorder and the leader, which nobody waits for within a step, run on
-#                any core and lower themselves to nice 19 once the run is on (--nice 19).
+#                The recorder, which nobody waits for within a step, runs on any core, at
+#                nice 19 while it keeps up and at 0 when it falls behind (--nice 19).
 #                See README "Speed".
 # DIR/run holds NAME.pid (current pid), step (the plant's step, every /clock period),
 # events.log (starts, exits, restarts, with the step) and the nodes' end-of-run reports
@@ -89,7 +89,7 @@ fi
 enclave() { [ -n "$secure" ] && printf '%s\n' --ros-args --enclave "/$1" --; }
 statarg() { [ "$stats" = 1 ] && echo "--stats=$out/stats/$1.csv"; }
 # where a node runs (--no-pin): core K of the ones we may use (plant 0, follower j: j); the
-# observers' nice once the run is on
+# recorder's nice while it keeps up
 cores=($(taskset -c -p $$ 2>/dev/null | sed 's/.*: //' | tr ',' '\n' |
   awk -F- '{ for (c = $1; c <= ($2 == "" ? $1 : $2); c++) print c }'))
 [ "${#cores[@]}" -gt 0 ] || pin=0
@@ -118,7 +118,7 @@ trap 'echo "launch.sh: interrupted, stopping all nodes" >&2; stop_all; exit 130'
 
 : >"$out/run/events.log"
 start recorder "$bin/recorder" --scenario "$resolved" --out "$out" $(niced) $(enclave recorder)
-start leader "$bin/leader" --scenario "$resolved" $(niced) $(enclave leader)
+start leader "$bin/leader" --scenario "$resolved" $(enclave leader)
 for j in $(seq 1 "$followers"); do
   fck=(); [ "$restart" = 1 ] && fck=(--checkpoint "$out/run/follower_$j.checkpoint.json")
   start "follower_$j" $(on_core "$j") "$bin/follower" --scenario "$resolved" --index "$j" "${fck[@]}" $(statarg "follower_$j") $(enclave "follower_$j")

@@ -111,8 +111,7 @@ pub fn clock_check(s: u64, prev: u64, started: bool, last: u64, max_jump: u64) -
 }
 
 /// Runs the leader node until the run ends.
-/// `nice`: the priority its threads take once its peers are discovered ([`mas_msgs::node::yield_cores`]).
-pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>, nice: i32) -> Result<(), String> {
+pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> Result<(), String> {
     let mut rt = NodeRuntime::create(
         &NodeSettings::new(node_name)
             .parameter_services(true)
@@ -156,7 +155,6 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>, nic
     )
     .await?;
     tracing::info!(steps = timing.steps(), mode = ?timing.mode, "leader discovered its peers");
-    mas_msgs::node::yield_cores(nice);
     let n = view.order();
     let last = timing.steps();
     // lockstep: at most two clock periods (plus slack) ahead of the plant's clock

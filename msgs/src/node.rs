@@ -379,8 +379,8 @@ const fn libc_sigcont() -> i32 {
     }
 }
 
-/// `--nice N` of a node that nobody waits for within a step (the recorder, the leader): the
-/// nice value its threads take once it has joined the run ([`lower_priority`]); 0 leaves them.
+/// `--nice N` of a node that nobody waits for within a step (the recorder): the nice value its
+/// threads take while it keeps up ([`Yielder`]); 0 leaves them.
 pub fn parse_nice(s: &str) -> Result<i32, String> {
     match s.trim().parse::<i32>() {
         Ok(n) if (0..=19).contains(&n) => Ok(n),
@@ -388,40 +388,98 @@ pub fn parse_nice(s: &str) -> Result<i32, String> {
     }
 }
 
-/// Sets every thread of this process, RustDDS's among them, to nice `nice` (Linux keeps nice
-/// per thread, so one call on the process would leave the DDS threads as they were). Called
-/// once discovery is over: at start-up the discovery traffic of a big run needs every node
-/// (seen: at nice 19 from its start, the recorder of a 35-process run was not discovered within
-/// 30 s). Returns how many threads it changed; 0 does nothing.
-pub fn lower_priority(nice: i32) -> std::io::Result<usize> {
-    if nice == 0 {
-        return Ok(0);
+/// Sets the calling thread to nice `nice` (Linux keeps nice per thread: the process's other
+/// threads, RustDDS's among them, stay as they are).
+pub fn set_thread_priority(nice: i32) -> std::io::Result<()> {
+    // SAFETY: gettid has no arguments; setpriority reads only its integer arguments
+    let r = unsafe { libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, nice) };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
     }
-    let mut n = 0;
-    for t in std::fs::read_dir("/proc/self/task")? {
-        let Some(tid) = t?.file_name().to_str().and_then(|s| s.parse::<libc::id_t>().ok()) else {
-            continue;
-        };
-        // SAFETY: setpriority reads only its integer arguments
-        if unsafe { libc::setpriority(libc::PRIO_PROCESS, tid, nice) } == 0 {
-            n += 1;
-        } else {
-            let e = std::io::Error::last_os_error();
-            // a thread that ended since the listing
-            if e.raw_os_error() != Some(libc::ESRCH) {
-                return Err(e);
-            }
-        }
-    }
-    Ok(n)
 }
 
-/// [`lower_priority`], logged: a node that cannot lower itself runs on at its priority.
-pub fn yield_cores(nice: i32) {
-    match lower_priority(nice) {
-        Ok(0) => {}
-        Ok(threads) => tracing::info!(nice, threads, "joined the run: leaving the cores to the control loop"),
-        Err(e) => tracing::warn!(nice, "cannot lower this node's priority: {e}"),
+/// May this process raise a thread back to nice 0 once lowered? Root (CAP_SYS_NICE), or
+/// an RLIMIT_NICE of 20 or more.
+fn may_raise_back() -> bool {
+    // SAFETY: geteuid has no arguments; getrlimit writes only the struct it is given
+    unsafe {
+        let mut r: libc::rlimit = std::mem::zeroed();
+        libc::geteuid() == 0 || (libc::getrlimit(libc::RLIMIT_NICE, &mut r) == 0 && r.rlim_cur >= 20)
+    }
+}
+
+/// The thread of a node that nobody waits for within a step (the recorder's loop) leaves the
+/// cores to the control loop while it keeps up, and takes its share back when it falls behind:
+/// - [`Yielder::caught_up`] (nothing queued): the calling thread goes to nice `low`;
+/// - [`Yielder::took_queued`] [`Yielder::BEHIND`] times in a row: back to nice 0.
+///
+/// Only the calling thread: RustDDS's threads stay at nice 0 and drain the sockets, and what
+/// they receive waits in the readers. With the whole process at nice 19 the recorder of a
+/// secured run lost samples (NaN cells, `missing_samples` 157 and 748 in two tests), and one
+/// with three forgers on the domain did not end within 180 s. The first call is `caught_up`
+/// after the first sample: before it, discovery is on. A process that could not raise the
+/// thread back (not root, RLIMIT_NICE below 20) never lowers it.
+pub struct Yielder {
+    low: i32,
+    lowered: bool,
+    in_row: u32,
+    /// times it went down / back up, for the node's report
+    pub lowered_times: u64,
+    pub raised_times: u64,
+}
+
+impl Yielder {
+    /// Messages taken without waiting, in a row, that mean "behind".
+    pub const BEHIND: u32 = 256;
+
+    pub fn new(low: i32) -> Yielder {
+        let low = if low > 0 && !may_raise_back() {
+            tracing::warn!(nice = low, "--nice: this process could not raise its priority back (not root, RLIMIT_NICE < 20): staying at nice 0");
+            0
+        } else {
+            low
+        };
+        Yielder {
+            low,
+            lowered: false,
+            in_row: 0,
+            lowered_times: 0,
+            raised_times: 0,
+        }
+    }
+
+    /// Nothing was queued: keeping up.
+    pub fn caught_up(&mut self) {
+        self.in_row = 0;
+        if self.low > 0 && !self.lowered && self.set(self.low) {
+            self.lowered = true;
+            self.lowered_times += 1;
+        }
+    }
+
+    /// A message was there already: one more in a row.
+    pub fn took_queued(&mut self) {
+        self.in_row = self.in_row.saturating_add(1);
+        if self.lowered && self.in_row >= Self::BEHIND && self.set(0) {
+            self.lowered = false;
+            self.raised_times += 1;
+            tracing::info!(
+                queued_in_row = self.in_row,
+                "behind the run: back to nice 0 until caught up"
+            );
+        }
+    }
+
+    fn set(&self, nice: i32) -> bool {
+        match set_thread_priority(nice) {
+            Ok(()) => true,
+            Err(e) => {
+                tracing::warn!(nice, "cannot change this node's priority: {e}");
+                false
+            }
+        }
     }
 }
 
@@ -439,7 +497,12 @@ mod nice_tests {
                 Err(format!("expected a nice value from 0 to 19, got '{bad}'"))
             );
         }
-        // 0 leaves the threads as they are
-        assert_eq!(lower_priority(0).unwrap(), 0);
+        // a Yielder at 0 never touches the threads
+        let mut y = Yielder::new(0);
+        y.caught_up();
+        for _ in 0..Yielder::BEHIND {
+            y.took_queued();
+        }
+        assert_eq!((y.lowered_times, y.raised_times), (0, 0));
     }
 }

@@ -47,14 +47,17 @@ fn lockstep_equals_in_process(scenario_file: &str, sets: &[&str], limit_s: u64) 
     );
     let sim_summary = read_json(&sim.join("summary.json"));
     assert_eq!(s["followers"], sim_summary["followers"], "same settling figures");
-    // launch.sh's placement: the observers lowered themselves once the run was on
-    for node in ["recorder", "leader"] {
-        let log = std::fs::read_to_string(run.out.join(format!("logs/{node}.log"))).unwrap();
-        assert!(
-            log.contains("joined the run: leaving the cores to the control loop nice=19"),
-            "{node}.log does not say it lowered its priority:\n{log}"
-        );
-    }
+    // launch.sh's placement: the recorder left the cores to the others while it kept up
+    let log = std::fs::read_to_string(run.out.join("logs/recorder.log")).unwrap();
+    let lowered = log
+        .lines()
+        .find(|l| l.contains("recorder priority while it kept up nice=19"))
+        .and_then(|l| l.split("lowered=").nth(1))
+        .and_then(|v| v.split_whitespace().next()?.parse::<u64>().ok());
+    assert!(
+        lowered.is_some_and(|n| n >= 1),
+        "recorder.log does not say it lowered its priority:\n{log}"
+    );
     for png in ["z1.png", "outputs.png", "control.png", "chi_hat.png", "filter.png"] {
         assert!(run.out.join(png).exists(), "{png}");
     }

@@ -16,11 +16,6 @@ struct Args {
     /// Scenario file (TOML), the same one every node of the run reads.
     #[arg(long, value_name = "FILE")]
     scenario: PathBuf,
-    /// Once the run has started, lower this node's threads to this nice value (0-19; 0 leaves
-    /// them): nobody waits for it within a step, so the plant and the followers get the cores.
-    /// launch.sh passes 19 (see its --no-pin).
-    #[arg(long, value_name = "N", default_value_t = 0, value_parser = mas_msgs::node::parse_nice)]
-    nice: i32,
 }
 
 fn main() -> ExitCode {
@@ -43,8 +38,5 @@ fn main() -> ExitCode {
     };
     let ns = ros.namespace.clone().unwrap_or_default();
     let name = ros.node_name.clone().unwrap_or_else(|| "leader".into());
-    mas_msgs::node::block_on(
-        "leader",
-        run(view, &format!("{ns}/{name}"), ros.enclave.clone(), args.nice),
-    )
+    mas_msgs::node::block_on("leader", run(view, &format!("{ns}/{name}"), ros.enclave.clone()))
 }

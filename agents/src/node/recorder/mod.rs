@@ -6,6 +6,7 @@
 use crate::record::output;
 use crate::scenario::Scenario;
 use futures::stream::{select_all, StreamExt};
+use futures::FutureExt;
 use mas_msgs::node::NodeSettings;
 use mas_msgs::runtime::NodeRuntime;
 use mas_msgs::RosMessageType;
@@ -214,13 +215,28 @@ pub async fn run(
     let idle = timing.silence_limit(straggle);
     let mut any = false;
     let mut since_flush = 0usize;
+    let mut cores = mas_msgs::node::Yielder::new(nice);
     while !asm.all_complete() {
         let wait = match (any, newest) {
             (_, Some(k)) if k >= asm.last() => straggle,
             (true, _) => idle,
             (false, _) => first_wait,
         };
-        let msg = match tokio::time::timeout(wait, merged.next()).await {
+        // queued already, or waited for: how the recorder keeps up (its priority, `--nice`)
+        let ready = match merged.next().now_or_never() {
+            Some(m) => {
+                cores.took_queued();
+                Ok(m)
+            }
+            None => {
+                // nothing queued; before the first sample, discovery is still on
+                if any {
+                    cores.caught_up();
+                }
+                tokio::time::timeout(wait, merged.next()).await
+            }
+        };
+        let msg = match ready {
             Ok(Some(m)) => m,
             Ok(None) => break,
             Err(_) => {
@@ -228,10 +244,6 @@ pub async fn run(
                 break;
             }
         };
-        if !any {
-            // the first sample: the run is on, discovery is over
-            mas_msgs::node::yield_cores(nice);
-        }
         any = true;
         // what was accepted into the record also goes to the bag
         let accepted = match msg {
@@ -273,6 +285,14 @@ pub async fn run(
         .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
     csv.finish(&asm)
         .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+    if nice > 0 {
+        tracing::info!(
+            nice,
+            lowered = cores.lowered_times,
+            raised_back = cores.raised_times,
+            "recorder priority while it kept up"
+        );
+    }
     drop(merged);
     drop((leader_sub, meas, cs));
     asm.rejections.absorb(&prov.rejections.lock().unwrap());
