@@ -26,11 +26,24 @@ dir=$(mktemp -d)
 netns=
 trap 'kill $(jobs -p) 2>/dev/null; [ -n "$netns" ] && tests/netns/hosts.sh down "$netns" >/dev/null 2>&1; rm -rf "$dir"' EXIT
 
+# The machine's CPU between 20 % and 80 % of a run's steps (DIR/run/step, the plant's progress),
+# into DIR.cpu: the two /proc/stat lines, the two steps and the two times. Nothing else may run.
+cpu_window() {
+  local f=$1/run/step lo=$(($2 / 5)) hi=$(($2 * 4 / 5)) k=0 a b k1 t1
+  until [ "$k" -ge "$lo" ]; do sleep 0.05; read -r k <"$f" 2>/dev/null || k=0; done
+  read -r a </proc/stat; k1=$k; t1=$(date +%s%N)
+  until [ "$k" -ge "$hi" ]; do sleep 0.05; read -r k <"$f" 2>/dev/null || k=0; done
+  read -r b </proc/stat
+  echo "$a|$b|$k1|$k|$t1|$(date +%s%N)" >"$1.cpu"
+}
+steps=$(python3 -c "print(round($t_end / 1e-3))")
+
 # 1. ping-pong yardstick
 ROS_DOMAIN_ID=200 target/release/examples/pingpong --role pong --count 3000 >/dev/null 2>&1 &
 ROS_DOMAIN_ID=200 target/release/examples/pingpong --role ping --count 3000 2>/dev/null >"$dir/pingpong.txt"
 wait
 # 2. lockstep, paper
+cpu_window "$dir/lockstep" "$steps" &
 ROS_DOMAIN_ID=201 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml --out "$dir/lockstep" --stats \
   --set "timing.t_end=$t_end" >/dev/null 2>&1
 # 2a. the same, every node placed by the kernel
@@ -54,6 +67,7 @@ if ! ip link show lo | grep -q MULTICAST; then
   fi
 fi
 target/release/mas generate --followers 16 --t-end 3 --out "$dir/chain16.toml"
+cpu_window "$dir/chain16" 3000 &
 ROS_DOMAIN_ID=203 launch_scripts/launch.sh "$dir/chain16.toml" --out "$dir/chain16" --stats >/dev/null 2>&1
 target/release/mas generate --followers 32 --t-end 2 --out "$dir/chain32.toml"
 ROS_DOMAIN_ID=209 launch_scripts/launch.sh "$dir/chain32.toml" --out "$dir/chain32" --stats >/dev/null 2>&1
@@ -65,7 +79,7 @@ if [ "$(id -u)" = 0 ] && tests/netns/hosts.sh up "bn$$" 4 78 >/dev/null 2>&1; th
   on() { local h=$1; shift; ip netns exec "$netns-h$h" env ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET ROS_DOMAIN_ID=210 "$@"; }
   mkdir -p "$dir/hosts32/stats"; b=target/release; sc32="$dir/chain32.toml"; ncpu=$(nproc)
   on 1 $b/recorder --scenario "$sc32" --out "$dir/hosts32" --nice 19 >/dev/null 2>&1 & rec=$!
-  on 2 $b/leader --scenario "$sc32" --nice 19 >/dev/null 2>&1 &
+  on 2 $b/leader --scenario "$sc32" >/dev/null 2>&1 &
   for j in $(seq 1 32); do
     on $(( (j - 1) % 4 + 1 )) taskset -c $((j % ncpu)) $b/follower --scenario "$sc32" --index "$j" --stats="$dir/hosts32/stats/follower_$j.csv" >/dev/null 2>&1 &
   done
@@ -96,6 +110,7 @@ import csv, json, re, statistics as st, sys
 d, sim_ns, t_end = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
 txt = open(f"{d}/pingpong.txt").read()
 rtt = float(re.search(r"median ([0-9.]+)", txt).group(1))
+rtt_cpu = float(re.search(r"CPU us per round trip[^:]*: ([0-9.]+)", txt).group(1))
 rtt99 = float(re.search(r"p99 ([0-9.]+)", txt).group(1))
 def load(p):
     return {int(r["step"]): {k: int(v) for k, v in r.items()} for r in csv.DictReader(open(p))}
@@ -119,10 +134,23 @@ rt = json.load(open(f"{d}/realtime/stats/plant.json"))
 c16 = load(f"{d}/chain16/stats/plant.csv")
 r16, _ = rate(c16)
 sim_steps = t_end / 1e-3 + 1
+ncpu = __import__("os").cpu_count()
+def cpu_per_step(run):
+    # us of CPU (all cores) per step, and the busy share, between 20 % and 80 % of the run
+    try:
+        a, b, k1, k2, t1, t2 = open(f"{d}/{run}.cpu").read().strip().split("|")
+    except OSError:
+        return None
+    ja, jb = ([int(v) for v in x.split()[1:9]] for x in (a, b))
+    busy = sum(jb[i] - ja[i] for i in (0, 1, 2, 5, 6, 7))
+    total = busy + (jb[3] - ja[3]) + (jb[4] - ja[4])
+    secs = (int(t2) - int(t1)) / 1e9
+    return busy / total * ncpu * secs / (int(k2) - int(k1)) * 1e6, busy / total
 print()
 print(f"{'measure':<58} | {'value':>12} | ratio")
 print("-" * 59 + "+" + "-" * 14 + "+" + "-" * 32)
 print(f"{'ping-pong round trip, 2 ros2-client processes (median)':<58} | {rtt:>9.1f} us | 1 (yardstick); p99 {rtt99:.1f} us")
+print(f"{'  CPU per round trip of one side (writes 1, takes 1 sample)':<58} | {rtt_cpu:>9.1f} us | {rtt_cpu / rtt:.2f} x RTT")
 print(f"{'lockstep, paper example, 7 processes':<58} | {steps_s:>7.0f} st/s | step = {step_us / rtt:.1f} x RTT ({step_us:.0f} us)")
 nopin_s, _ = rate(load(f"{d}/nopin/stats/plant.csv"))
 print(f"{'  the same, --no-pin (the kernel places every node)':<58} | {nopin_s:>7.0f} st/s | {nopin_s / steps_s:.2f} x pinned; step = {1e6 / nopin_s / rtt:.1f} x RTT")
@@ -132,6 +160,10 @@ print(f"{'  plant -> follower (measurement, median)':<58} | {p2f:>9.1f} us | {p2
 print(f"{'  follower -> neighbours (state, median)':<58} | {f2n:>9.1f} us | {f2n / (rtt / 2):.1f} x one-way")
 print(f"{'  follower -> plant (last control, median)':<58} | {f2p:>9.1f} us | {f2p / (rtt / 2):.1f} x one-way")
 print(f"{'  follower compute + publish (median)':<58} | {compute:>9.1f} us | {compute / step_us * 100:.1f} % of a step")
+for run, label in (("lockstep", "7 processes"), ("chain16", "19 processes")):
+    c = cpu_per_step(run)
+    if c:
+        print(f"{f'  CPU per step, all {label} (20-80 % of the run)':<58} | {c[0]:>9.0f} us | busy {c[1] * 100:.0f} % of {ncpu} cores; floor = CPU / {ncpu} cores = {c[0] / ncpu / rtt:.1f} x RTT")
 print(f"{'in-process simulator, same scenario':<58} | {sim_steps / (sim_ns / 1e9):>7.0f} st/s | {sim_steps / (sim_ns / 1e9) / steps_s:.0f} x lockstep (incl. start-up, CSV)")
 lat = rt["meas_to_control_us"]
 print(f"{'real time dt = 1 ms: achieved rate':<58} | {rt['achieved_rate_hz']:>7.1f} Hz  | {rt['achieved_rate_hz'] / rt['target_rate_hz']:.4f} of target")

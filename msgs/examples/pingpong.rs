@@ -209,7 +209,11 @@ async fn exchange(
             let mut rtts_us = Vec::with_capacity(args.count);
             let mut timeouts = 0usize;
             let mut failure = None;
+            let mut cpu_from = (cpu_s(), Instant::now());
             for i in 0..total as u64 {
+                if i as usize == args.warmup {
+                    cpu_from = (cpu_s(), Instant::now());
+                }
                 let start = Instant::now();
                 if let Err(e) = publisher.async_publish(msg(i, i as f64)).await {
                     failure = Some(format!("ping: publish {i} failed: {e}"));
@@ -245,6 +249,7 @@ async fn exchange(
                     }
                 }
             }
+            let (cpu, wall) = (cpu_s() - cpu_from.0, cpu_from.1.elapsed().as_secs_f64());
             // Tell pong to stop (a few times, in case one is still in flight).
             for _ in 0..3 {
                 let _ = publisher.async_publish(msg(STOP_STEP, 0.0)).await;
@@ -270,6 +275,12 @@ async fn exchange(
                         percentile(&rtts_us, 99.0),
                         percentile(&rtts_us, 100.0),
                         mean
+                    );
+                    // what one sample costs this process: per round trip it writes one and takes one
+                    println!(
+                        "CPU us per round trip (ping process, all its threads): {:.1}; busy {:.0} % of one core",
+                        cpu / rtts_us.len().max(1) as f64 * 1e6,
+                        cpu / wall * 100.0
                     );
                     if timeouts > 0 {
                         Err(format!("ping: {timeouts} round trips timed out"))
@@ -316,4 +327,15 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// User + system CPU time of this process (every thread), in seconds.
+fn cpu_s() -> f64 {
+    // SAFETY: getrusage writes only the struct it is given
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return f64::NAN;
+    }
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(u.ru_utime) + t(u.ru_stime)
 }

@@ -113,7 +113,6 @@ pub(super) async fn run(f: &mut Follower<'_, '_>) -> Result<(), String> {
         let Some((k, x)) = inbox.meas.newest.clone() else {
             continue;
         };
-        p.state(k, timing.t(k), &x)?;
         if let Some(kp) = prev {
             ctrl.advance(timing.dt);
             // steps not seen (lost, or overtaken by a newer measurement) run on the inputs last
@@ -140,6 +139,9 @@ pub(super) async fn run(f: &mut Follower<'_, '_>) -> Result<(), String> {
         let (c, cs) = p.messages(k, timing.t(k), s, r.used.clone(), r.down.clone(), skipped);
         prev_r = r;
         p.send(c, cs)?;
+        // the state after the control: the plant waits for the control, the neighbours take
+        // whatever state is newest when their own measurement comes
+        p.state(k, timing.t(k), &x)?;
         // the skipped steps' controller states after the control that counts
         for cs in late.drain(..) {
             p.controller_state(cs)?;
