@@ -30,9 +30,9 @@ trap 'kill $(jobs -p) 2>/dev/null; [ -n "$netns" ] && tests/netns/hosts.sh down 
 # into DIR.cpu: the two /proc/stat lines, the two steps and the two times. Nothing else may run.
 cpu_window() {
   local f=$1/run/step lo=$(($2 / 5)) hi=$(($2 * 4 / 5)) k=0 a b k1 t1
-  until [ "$k" -ge "$lo" ]; do sleep 0.05; read -r k <"$f" 2>/dev/null || k=0; done
+  until [ "$k" -ge "$lo" ]; do sleep 0.05; { read -r k <"$f"; } 2>/dev/null || k=0; done
   read -r a </proc/stat; k1=$k; t1=$(date +%s%N)
-  until [ "$k" -ge "$hi" ]; do sleep 0.05; read -r k <"$f" 2>/dev/null || k=0; done
+  until [ "$k" -ge "$hi" ]; do sleep 0.05; { read -r k <"$f"; } 2>/dev/null || k=0; done
   read -r b </proc/stat
   echo "$a|$b|$k1|$k|$t1|$(date +%s%N)" >"$1.cpu"
 }
@@ -177,13 +177,25 @@ try:
     print(f"{'lockstep, 32 followers on four netns hosts':<58} | {h32:>7.0f} st/s | {h32 / steps_s:.2f} x the 4-follower rate")
 except (OSError, KeyError, IndexError, ZeroDivisionError) as e:
     print(f"{'lockstep, 32 followers on four netns hosts':<58} | {'not run':>12} | needs root and iproute2 ({type(e).__name__})")
+def tracks(run):
+    # did every follower enter the band and stay in it for the last second? else why not
+    try:
+        s = json.load(open(f"{d}/{run}/summary.json"))
+        end = s["scenario"]["timing"]["t_end"]
+        ok = all((f["settling_time_s"] is not None and f["settling_time_s"] <= end - 1) for f in s["followers"])
+        return "tracks (all in the band)" if ok else "does not track (a follower out of the band)"
+    except (OSError, KeyError, TypeError):
+        log = open(f"{d}/{run}/logs/plant.log").read() if __import__("os").path.exists(f"{d}/{run}/logs/plant.log") else ""
+        m = re.search(r"diverged: (follower \d+ at t = [0-9.]+ s)", log)
+        return f"diverged: {m.group(1)}" if m else "failed (see the plant's log)"
+print(f"{'  tracking, 4 followers':<58} | {'':>12} | {tracks('realtime')}")
 for n in (8, 16):
     try:
         r = json.load(open(f"{d}/rt{n}/stats/plant.json"))
         l = r["meas_to_control_us"]
-        print(f"{f'real time dt = 1 ms, {n} followers: rate, p99 latency':<58} | {r['achieved_rate_hz']:>7.1f} Hz  | p50 {l['p50']:.0f}, p99 {l['p99']:.0f} us; controls {r['controls_received']} of {r['controls_expected']}")
-    except OSError as e:
-        print(f"{f'real time dt = 1 ms, {n} followers':<58} | {'failed':>12} | {e}")
+        print(f"{f'real time dt = 1 ms, {n} followers: rate, p99 latency':<58} | {r['achieved_rate_hz']:>7.1f} Hz  | p50 {l['p50']:.0f}, p99 {l['p99']:.0f} us; controls {r['controls_received']} of {r['controls_expected']}; {tracks(f'rt{n}')}")
+    except OSError:
+        print(f"{f'real time dt = 1 ms, {n} followers':<58} | {'failed':>12} | {tracks(f'rt{n}')}")
 for name, label in (("signed", "signed (AES-GMAC)"), ("encrypted", "encrypted (AES-GCM)")):
     r, _ = rate(load(f"{d}/{name}/stats/plant.csv"))
     print(f"{'lockstep, paper example, DDS Security ' + label:<58} | {r:>7.0f} st/s | {r / steps_s:.2f} x plain")
