@@ -165,18 +165,6 @@ for run, label in (("lockstep", "7 processes"), ("chain16", "19 processes")):
     if c:
         print(f"{f'  CPU per step, all {label} (20-80 % of the run)':<58} | {c[0]:>9.0f} us | busy {c[1] * 100:.0f} % of {ncpu} cores; floor = CPU / {ncpu} cores = {c[0] / ncpu / rtt:.1f} x RTT")
 print(f"{'in-process simulator, same scenario':<58} | {sim_steps / (sim_ns / 1e9):>7.0f} st/s | {sim_steps / (sim_ns / 1e9) / steps_s:.0f} x lockstep (incl. start-up, CSV)")
-lat = rt["meas_to_control_us"]
-print(f"{'real time dt = 1 ms: achieved rate':<58} | {rt['achieved_rate_hz']:>7.1f} Hz  | {rt['achieved_rate_hz'] / rt['target_rate_hz']:.4f} of target")
-print(f"{'  measurement -> control latency p50 / p90 / p99':<58} | {lat['p50']:>9.0f} us | p90 {lat['p90']:.0f}, p99 {lat['p99']:.0f}, max {lat['max']:.0f} us")
-print(f"{'  controls received / expected':<58} | {rt['controls_received']:>12} | of {rt['controls_expected']}")
-print(f"{'lockstep, 16 followers (19 processes)':<58} | {r16:>7.0f} st/s | {r16 / steps_s:.2f} x the 4-follower rate")
-r32, _ = rate(load(f"{d}/chain32/stats/plant.csv"))
-print(f"{'lockstep, 32 followers (35 processes)':<58} | {r32:>7.0f} st/s | {r32 / steps_s:.2f} x the 4-follower rate")
-try:
-    h32, _ = rate(load(f"{d}/hosts32/stats/plant.csv"))
-    print(f"{'lockstep, 32 followers on four netns hosts':<58} | {h32:>7.0f} st/s | {h32 / steps_s:.2f} x the 4-follower rate")
-except (OSError, KeyError, IndexError, ZeroDivisionError) as e:
-    print(f"{'lockstep, 32 followers on four netns hosts':<58} | {'not run':>12} | needs root and iproute2 ({type(e).__name__})")
 def tracks(run):
     # did every follower enter the band and stay in it for the last second? else why not
     try:
@@ -188,7 +176,19 @@ def tracks(run):
         log = open(f"{d}/{run}/logs/plant.log").read() if __import__("os").path.exists(f"{d}/{run}/logs/plant.log") else ""
         m = re.search(r"diverged: (follower \d+ at t = [0-9.]+ s)", log)
         return f"diverged: {m.group(1)}" if m else "failed (see the plant's log)"
+lat = rt["meas_to_control_us"]
+print(f"{'real time dt = 1 ms: achieved rate':<58} | {rt['achieved_rate_hz']:>7.1f} Hz  | {rt['achieved_rate_hz'] / rt['target_rate_hz']:.4f} of target")
+print(f"{'  measurement -> control latency p50 / p90 / p99':<58} | {lat['p50']:>9.0f} us | p90 {lat['p90']:.0f}, p99 {lat['p99']:.0f}, max {lat['max']:.0f} us")
+print(f"{'  controls received / expected':<58} | {rt['controls_received']:>12} | of {rt['controls_expected']}")
 print(f"{'  tracking, 4 followers':<58} | {'':>12} | {tracks('realtime')}")
+print(f"{'lockstep, 16 followers (19 processes)':<58} | {r16:>7.0f} st/s | {r16 / steps_s:.2f} x the 4-follower rate")
+r32, _ = rate(load(f"{d}/chain32/stats/plant.csv"))
+print(f"{'lockstep, 32 followers (35 processes)':<58} | {r32:>7.0f} st/s | {r32 / steps_s:.2f} x the 4-follower rate")
+try:
+    h32, _ = rate(load(f"{d}/hosts32/stats/plant.csv"))
+    print(f"{'lockstep, 32 followers on four netns hosts':<58} | {h32:>7.0f} st/s | {h32 / steps_s:.2f} x the 4-follower rate")
+except (OSError, KeyError, IndexError, ZeroDivisionError) as e:
+    print(f"{'lockstep, 32 followers on four netns hosts':<58} | {'not run':>12} | needs root and iproute2 ({type(e).__name__})")
 for n in (8, 16):
     try:
         r = json.load(open(f"{d}/rt{n}/stats/plant.json"))
