@@ -465,7 +465,7 @@ impl Yielder {
         if self.lowered && self.in_row >= Self::BEHIND && self.set(0) {
             self.lowered = false;
             self.raised_times += 1;
-            tracing::info!(
+            tracing::debug!(
                 queued_in_row = self.in_row,
                 "behind the run: back to nice 0 until caught up"
             );
@@ -504,5 +504,33 @@ mod nice_tests {
             y.took_queued();
         }
         assert_eq!((y.lowered_times, y.raised_times), (0, 0));
+    }
+
+    #[test]
+    fn a_yielder_lowers_its_own_thread_while_caught_up_and_raises_it_when_behind() {
+        // in a thread of its own: nice is per thread, the test harness's threads stay as they are
+        std::thread::spawn(|| {
+            // SAFETY: gettid has no arguments; getpriority reads only its integer arguments
+            let nice = || unsafe { libc::getpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t) };
+            let mut y = Yielder::new(7);
+            if !may_raise_back() {
+                // this process could not come back: it never lowers itself
+                y.caught_up();
+                assert_eq!((nice(), y.lowered_times), (0, 0));
+                return;
+            }
+            y.caught_up();
+            assert_eq!((nice(), y.lowered_times), (7, 1));
+            for _ in 1..Yielder::BEHIND {
+                y.took_queued();
+            }
+            assert_eq!(nice(), 7, "one short of BEHIND: still down");
+            y.took_queued();
+            assert_eq!((nice(), y.raised_times), (0, 1), "behind: back to 0");
+            y.caught_up();
+            assert_eq!((nice(), y.lowered_times), (7, 2));
+        })
+        .join()
+        .unwrap();
     }
 }

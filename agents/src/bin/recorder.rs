@@ -24,9 +24,9 @@ struct Args {
     /// its rows, append the rest, write the bag to the next free run.<i>.mcap.
     #[arg(long)]
     resume: bool,
-    /// Once the run has started, lower this node's threads to this nice value (0-19; 0 leaves
-    /// them): nobody waits for it within a step, so the plant and the followers get the cores.
-    /// launch.sh passes 19 (see its --no-pin).
+    /// While it keeps up with the run, its loop thread runs at this nice value (0-19; 0 leaves
+    /// it), back at 0 when it falls behind: nobody waits for the recorder within a step, so the
+    /// plant and the followers get the cores. launch.sh passes 19 (see its --no-pin).
     #[arg(long, value_name = "N", default_value_t = 0, value_parser = mas_msgs::node::parse_nice)]
     nice: i32,
 }
