@@ -28,7 +28,7 @@
 #                a node's DDS threads and its control loop then hand samples over on one core.
 #                The recorder, which nobody waits for within a step, runs on any core, at
 #                nice 19 while it keeps up and at 0 when it falls behind (--nice 19).
-#                See README "Speed".
+#                See README "Where a distributed step's time goes".
 # DIR/run holds NAME.pid (current pid), step (the plant's step, every /clock period),
 # events.log (starts, exits, restarts, with the step) and the nodes' end-of-run reports
 # (NAME.report.jsonl, via MAS_RUN_DIR), folded into summary.json at the end. Binaries come
@@ -39,7 +39,7 @@ set -uo pipefail
 {
 root=$(cd "$(dirname "$0")/.." && pwd)
 bin=${MAS_BIN:-$root/target/release}
-usage() { sed -n '2,30p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,35p' "$0" | sed 's/^# \{0,1\}//'; }
 [ $# -ge 1 ] || { usage >&2; exit 2; }
 case "$1" in -h|--help) usage; exit 0 ;; esac
 scenario=$1; shift
