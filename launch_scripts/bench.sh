@@ -66,8 +66,9 @@ if ! ip link show lo | grep -q MULTICAST; then
     exit 2
   fi
 fi
-target/release/mas generate --followers 16 --t-end 3 --out "$dir/chain16.toml"
-cpu_window "$dir/chain16" 3000 &
+t16=3
+target/release/mas generate --followers 16 --t-end "$t16" --out "$dir/chain16.toml"
+cpu_window "$dir/chain16" "$((t16 * 1000))" &
 ROS_DOMAIN_ID=203 launch_scripts/launch.sh "$dir/chain16.toml" --out "$dir/chain16" --stats >/dev/null 2>&1
 target/release/mas generate --followers 32 --t-end 2 --out "$dir/chain32.toml"
 ROS_DOMAIN_ID=209 launch_scripts/launch.sh "$dir/chain32.toml" --out "$dir/chain32" --stats >/dev/null 2>&1
