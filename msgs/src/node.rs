@@ -379,6 +379,15 @@ const fn libc_sigcont() -> i32 {
     }
 }
 
+/// `--progress FILE`: the step (or round) a run has reached, written whole (a temporary file
+/// renamed over it), so that a script polling it never reads half a number.
+pub fn write_progress(path: &std::path::Path, k: u64) {
+    let tmp = path.with_extension("tmp");
+    if let Err(e) = std::fs::write(&tmp, format!("{k}\n")).and_then(|()| std::fs::rename(&tmp, path)) {
+        tracing::warn!("progress file {}: {e}", path.display());
+    }
+}
+
 /// `--nice N` of a node that nobody waits for within a step (the recorder): the nice value its
 /// threads take while it keeps up ([`Yielder`]); 0 leaves them.
 pub fn parse_nice(s: &str) -> Result<i32, String> {

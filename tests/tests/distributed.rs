@@ -161,6 +161,98 @@ fn start_up_timeout_names_the_missing_nodes() {
     }
 }
 
+/// The yardstick bench.sh measures real time against: a ping on the clock to several pongs
+/// counts every echo, prints its latencies and writes its progress; a fan-out without a clock
+/// is refused.
+#[test]
+fn the_fan_out_ping_pong_counts_every_echo() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let pp = bin("examples/pingpong");
+    let pongs: Vec<Group> = (1..=2)
+        .map(|i| {
+            let mut cmd = Command::new(&pp);
+            cmd.args(["--role", "pong", "--id", &i.to_string()]);
+            cmd.stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null());
+            Group::spawn(&format!("pong {i}"), cmd, d)
+        })
+        .collect();
+    let progress = tmp.path().join("round");
+    let mut cmd = Command::new(&pp);
+    cmd.args([
+        "--role",
+        "ping",
+        "--fanout",
+        "2",
+        "--period-us",
+        "2000",
+        "--count",
+        "200",
+        "--warmup",
+        "50",
+    ])
+    .arg("--progress")
+    .arg(&progress)
+    .stdout(std::process::Stdio::piped())
+    .stderr(std::process::Stdio::piped());
+    let mut ping = Group::spawn("ping", cmd, d);
+    let status = ping.wait_timeout(Duration::from_secs(60));
+    let mut out = String::new();
+    std::io::Read::read_to_string(ping.child.stdout.as_mut().unwrap(), &mut out).unwrap();
+    let mut err = String::new();
+    std::io::Read::read_to_string(ping.child.stderr.as_mut().unwrap(), &mut err).unwrap();
+    assert!(status.success(), "ping failed: {err}\n{out}");
+    // reliable (the default QoS): every echo of the 200 measured rounds comes back
+    assert!(
+        out.contains("rounds: 200 measured (after 50 warm-up), one every 2000 us to 2 pongs (reliable)"),
+        "{out}"
+    );
+    assert!(out.contains("echoes: 400 of 400 came back"), "{out}");
+    let field = |k: &str| -> f64 {
+        let at = out
+            .find(&format!("{k} "))
+            .unwrap_or_else(|| panic!("no '{k}' in {out}"))
+            + k.len()
+            + 1;
+        out[at..]
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap_or_else(|e| panic!("{k}: {e} in {out}"))
+    };
+    let (min, p50, p99, max) = (field("min"), field("median"), field("p99"), field("max"));
+    assert!(
+        0.0 < min && min <= p50 && p50 <= p99 && p99 <= max,
+        "latencies out of order: {out}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&progress).unwrap(),
+        "250\n",
+        "the last round written"
+    );
+    drop(pongs);
+
+    let o = Command::new(&pp)
+        .args(["--role", "ping", "--fanout", "2"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("--fanout N > 1 needs --period-us"), "{e}");
+    let o = Command::new(&pp)
+        .args(["--role", "pong", "--period-us", "0"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("--period-us '0': expected an integer in 1..=10000000"),
+        "{e}"
+    );
+}
+
 #[test]
 fn each_follower_subscribes_exactly_to_its_in_neighbours() {
     let d = domain(BASE);

@@ -2,9 +2,10 @@
 //!
 //! Layer: node.
 
-use super::{check, write_progress, Checkpoint, Checkpointing, Outage, Plant};
+use super::{check, Checkpoint, Checkpointing, Outage, Plant};
 use crate::node::{wall_ns, StepStats};
 use mas_msgs::lockstep::{Change, Liveness};
+use mas_msgs::node::write_progress;
 use mas_msgs::runtime::{drain_ready, next_before};
 use mas_msgs::topics;
 use tokio::time::Instant;

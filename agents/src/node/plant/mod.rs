@@ -394,13 +394,6 @@ impl Checkpoint {
 }
 
 /// Replaces `path` with "step\n" (write + rename, so a reader never sees half a file).
-fn write_progress(path: &std::path::Path, k: u64) {
-    let tmp = path.with_extension("tmp");
-    if let Err(e) = std::fs::write(&tmp, format!("{k}\n")).and_then(|()| std::fs::rename(&tmp, path)) {
-        tracing::warn!("progress file {}: {e}", path.display());
-    }
-}
-
 /// [`Divergence::check_x`] for every follower, as `mas simulate` words it.
 fn check(sc: &Scenario, k: u64, x: &[f64]) -> Result<(), String> {
     for (j, xj) in x.chunks_exact(sc.n).enumerate() {

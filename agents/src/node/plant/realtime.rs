@@ -2,9 +2,10 @@
 //!
 //! Layer: node.
 
-use super::{check, write_progress, Plant};
+use super::{check, Plant};
 use crate::node::{percentiles_us, wall_ns, StepStats};
 use futures::stream::StreamExt;
+use mas_msgs::node::write_progress;
 use mas_msgs::topics;
 use std::time::Duration;
 
