@@ -3,7 +3,9 @@
 #  - ping-pong round trip of two plain ros2-client processes (the yardstick)
 #  - lockstep steps/s of the paper's example (7 processes) and the per-step time split, and of
 #    the same example written with expressions (paper_expr.toml)
-#  - real time at dt = 1 ms: achieved rate and measurement-to-control latency
+#  - real time at dt = 1 ms: achieved rate, measurement-to-control latency and CPU per step, and
+#    the transport alone doing the same: ping-pong on the clock, one ping to 4 (and 8) pongs
+#    every 1 ms, best effort, placed as the plant and the followers are
 #  - the same lockstep run with --no-pin (the kernel places every node)
 #  - lockstep steps/s with 16 and 32 generated followers (19 and 35 processes), and 32 across
 #    four network-namespace hosts (tests/netns/hosts.sh; needs root, else the row says why)
@@ -16,7 +18,7 @@ t_end=10
 while [ $# -gt 0 ]; do
   case "$1" in
     --t-end) t_end="${2:?}"; shift 2 ;;
-    -h|--help) sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "bench.sh: unknown argument '$1'" >&2; exit 2 ;;
   esac
 done
@@ -37,6 +39,9 @@ cpu_window() {
   echo "$a|$b|$k1|$k|$t1|$(date +%s%N)" >"$1.cpu"
 }
 steps=$(python3 -c "print(round($t_end / 1e-3))")
+# cores and priorities as launch.sh gives them: on_core K, niced
+pin=1
+. launch_scripts/placement.sh
 
 # 1. ping-pong yardstick
 ROS_DOMAIN_ID=200 target/release/examples/pingpong --role pong --count 3000 >/dev/null 2>&1 &
@@ -53,8 +58,22 @@ ROS_DOMAIN_ID=208 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml -
 ROS_DOMAIN_ID=207 launch_scripts/launch.sh launch_scripts/scenarios/paper_expr.toml --out "$dir/lockstep_expr" --stats \
   --set "timing.t_end=$t_end" >/dev/null 2>&1
 # 3. real time, dt = 1 ms
+cpu_window "$dir/realtime" "$steps" &
 ROS_DOMAIN_ID=202 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml --out "$dir/realtime" --stats \
   --set 'timing.mode="realtime"' --set "timing.t_end=$t_end" >/dev/null 2>&1 || true
+# 3a. the transport alone in the real-time pattern: a ping (the plant's core) sends a round to
+# n pongs (the followers' cores) every 1 ms; each pong echoes it at once
+for n in 4 8; do
+  pp=target/release/examples/pingpong
+  for i in $(seq 1 "$n"); do
+    ROS_DOMAIN_ID=213 $(on_core "$i") $pp --role pong --id "$i" --qos best_effort >/dev/null 2>&1 &
+  done
+  mkdir -p "$dir/fan$n/run"
+  cpu_window "$dir/fan$n" "$steps" &
+  ROS_DOMAIN_ID=213 $(on_core 0) $pp --role ping --fanout "$n" --period-us 1000 --count "$steps" --warmup 100 \
+    --qos best_effort --progress "$dir/fan$n/run/step" 2>/dev/null >"$dir/fan$n.txt" || true
+  wait
+done
 # 4. 16 followers: 19 participants on one host. RustDDS finds at most 12 same-host peers by
 # unicast; beyond that discovery needs multicast on the loopback interface.
 if ! ip link show lo | grep -q MULTICAST; then
@@ -78,13 +97,13 @@ ROS_DOMAIN_ID=209 launch_scripts/launch.sh "$dir/chain32.toml" --out "$dir/chain
 if [ "$(id -u)" = 0 ] && tests/netns/hosts.sh up "bn$$" 4 78 >/dev/null 2>&1; then
   netns="bn$$"
   on() { local h=$1; shift; ip netns exec "$netns-h$h" env ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET ROS_DOMAIN_ID=210 "$@"; }
-  mkdir -p "$dir/hosts32/stats"; b=target/release; sc32="$dir/chain32.toml"; ncpu=$(nproc)
-  on 1 $b/recorder --scenario "$sc32" --out "$dir/hosts32" --nice 19 >/dev/null 2>&1 & rec=$!
+  mkdir -p "$dir/hosts32/stats"; b=target/release; sc32="$dir/chain32.toml"
+  on 1 $b/recorder --scenario "$sc32" --out "$dir/hosts32" $(niced) >/dev/null 2>&1 & rec=$!
   on 2 $b/leader --scenario "$sc32" >/dev/null 2>&1 &
   for j in $(seq 1 32); do
-    on $(( (j - 1) % 4 + 1 )) taskset -c $((j % ncpu)) $b/follower --scenario "$sc32" --index "$j" --stats="$dir/hosts32/stats/follower_$j.csv" >/dev/null 2>&1 &
+    on $(( (j - 1) % 4 + 1 )) $(on_core "$j") $b/follower --scenario "$sc32" --index "$j" --stats="$dir/hosts32/stats/follower_$j.csv" >/dev/null 2>&1 &
   done
-  on 1 taskset -c 0 $b/plant --scenario "$sc32" --stats="$dir/hosts32/stats/plant.csv" >/dev/null 2>"$dir/hosts32.log" || true
+  on 1 $(on_core 0) $b/plant --scenario "$sc32" --stats="$dir/hosts32/stats/plant.csv" >/dev/null 2>"$dir/hosts32.log" || true
   wait "$rec" || true
   wait
 fi
@@ -182,6 +201,20 @@ print(f"{'real time dt = 1 ms: achieved rate':<58} | {rt['achieved_rate_hz']:>7.
 print(f"{'  measurement -> control latency p50 / p90 / p99':<58} | {lat['p50']:>9.0f} us | p90 {lat['p90']:.0f}, p99 {lat['p99']:.0f}, max {lat['max']:.0f} us")
 print(f"{'  controls received / expected':<58} | {rt['controls_received']:>12} | of {rt['controls_expected']}")
 print(f"{'  tracking, 4 followers':<58} | {'':>12} | {tracks('realtime')}")
+c = cpu_per_step("realtime")
+if c:
+    print(f"{'  CPU per step, all 7 processes (20-80 % of the run)':<58} | {c[0]:>9.0f} us | busy {c[1] * 100:.0f} % of {ncpu} cores")
+# the transport alone in the same pattern: its p99 is what the control path cannot beat
+for n in (4, 8):
+    try:
+        f = open(f"{d}/fan{n}.txt").read()
+        g = lambda k: float(re.search(k + r" ([0-9.]+)", f).group(1))
+        back = re.search(r"echoes: (\d+) of (\d+)", f)
+        c = cpu_per_step(f"fan{n}")
+        cpu = f"; CPU {c[0]:.0f} us per round, busy {c[1] * 100:.0f} %" if c else ""
+        print(f"{f'  transport alone: 1 ping -> {n} pongs every 1 ms, p50 / p99':<58} | {g('median'):>9.0f} us | p99 {g('p99'):.0f} us = {g('p99') / rtt:.1f} x RTT; echoes {back.group(1)} of {back.group(2)}{cpu}")
+    except (OSError, AttributeError):
+        print(f"{f'  transport alone: 1 ping -> {n} pongs every 1 ms':<58} | {'failed':>12} |")
 print(f"{'lockstep, 16 followers (19 processes)':<58} | {r16:>7.0f} st/s | {r16 / steps_s:.2f} x the 4-follower rate")
 r32, _ = rate(load(f"{d}/chain32/stats/plant.csv"))
 print(f"{'lockstep, 32 followers (35 processes)':<58} | {r32:>7.0f} st/s | {r32 / steps_s:.2f} x the 4-follower rate")

@@ -88,13 +88,8 @@ fi
 # each node's enclave, when secured
 enclave() { [ -n "$secure" ] && printf '%s\n' --ros-args --enclave "/$1" --; }
 statarg() { [ "$stats" = 1 ] && echo "--stats=$out/stats/$1.csv"; }
-# where a node runs (--no-pin): core K of the ones we may use (plant 0, follower j: j); the
-# recorder's nice while it keeps up
-cores=($(taskset -c -p $$ 2>/dev/null | sed 's/.*: //' | tr ',' '\n' |
-  awk -F- '{ for (c = $1; c <= ($2 == "" ? $1 : $2); c++) print c }'))
-[ "${#cores[@]}" -gt 0 ] || pin=0
-on_core() { [ "$pin" = 1 ] && printf '%s\n' taskset -c "${cores[$(($1 % ${#cores[@]}))]}"; }
-niced() { [ "$pin" = 1 ] && printf '%s\n' --nice 19; }
+# where a node runs: on_core K, niced (pin, --no-pin)
+. "$root/launch_scripts/placement.sh"
 
 declare -A name_of=() cmd_of=() pid_of=()
 step_now() { cat "$out/run/step" 2>/dev/null || echo "-"; }
