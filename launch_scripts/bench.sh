@@ -72,7 +72,8 @@ for n in 4 8; do
   cpu_window "$dir/fan$n" "$steps" &
   ROS_DOMAIN_ID=213 $(on_core 0) $pp --role ping --fanout "$n" --period-us 1000 --count "$steps" --warmup 100 \
     --qos best_effort --progress "$dir/fan$n/run/step" 2>/dev/null >"$dir/fan$n.txt" || true
-  wait
+  # a pong whose stop was lost, or the CPU window of a ping that failed early, would wait on
+  kill $(jobs -p) 2>/dev/null || true; wait
 done
 # 4. 16 followers: 19 participants on one host. RustDDS finds at most 12 same-host peers by
 # unicast; beyond that discovery needs multicast on the loopback interface.

@@ -393,7 +393,6 @@ impl Checkpoint {
     }
 }
 
-/// Replaces `path` with "step\n" (write + rename, so a reader never sees half a file).
 /// [`Divergence::check_x`] for every follower, as `mas simulate` words it.
 fn check(sc: &Scenario, k: u64, x: &[f64]) -> Result<(), String> {
     for (j, xj) in x.chunks_exact(sc.n).enumerate() {
