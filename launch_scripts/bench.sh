@@ -26,7 +26,8 @@ cargo build --release --workspace --bins >/dev/null 2>&1 || cargo build --releas
 cargo build --release -p mas_msgs --example pingpong >/dev/null 2>&1
 dir=$(mktemp -d)
 netns=
-trap 'kill $(jobs -p) 2>/dev/null; [ -n "$netns" ] && tests/netns/hosts.sh down "$netns" >/dev/null 2>&1; rm -rf "$dir"' EXIT
+# (under set -e a failing command would end the trap early: kill fails when no job is left)
+trap 'kill $(jobs -p) 2>/dev/null || true; if [ -n "$netns" ]; then tests/netns/hosts.sh down "$netns" >/dev/null 2>&1 || true; fi; rm -rf "$dir"' EXIT
 
 # The machine's CPU between 20 % and 80 % of a run's steps (DIR/run/step, the plant's progress),
 # into DIR.cpu: the two /proc/stat lines, the two steps and the two times. Nothing else may run.
