@@ -189,8 +189,27 @@ fn a_killed_follower_is_restarted_and_rejoins_at_the_current_step() {
         ev.contains("exit follower_3") && ev.contains("rc=137") && ev.contains("restart follower_3"),
         "{ev}"
     );
-    // before the crash the run is the in-process computation, to the bit
-    assert_rows_equal(&rows, &twin, a as usize, &h);
+    // before the crash the run is the in-process computation, to the bit. The kill can land
+    // after follower 3 checkpointed step a - 1 and before that step's state reached follower 4,
+    // its only out-neighbour: follower 4 then went on without it (on_absent = "zero", after one
+    // deadline), and the restarted follower 3 sends step a - 1 again, so the record has all of
+    // follower 3's step a - 1. In that step only follower 4's controller may differ.
+    assert_rows_equal(&rows, &twin, a as usize - 1, &h);
+    let k = a as usize - 1;
+    for (c, name) in h.iter().enumerate() {
+        let of_4 = name
+            .trim_start_matches(|ch: char| ch.is_ascii_alphabetic() || ch == '_')
+            .starts_with('4');
+        if !(of_4 && !name.starts_with('x')) {
+            assert_eq!(
+                rows[k][c].to_bits(),
+                twin[k][c].to_bits(),
+                "step {k}, column {name}: {} vs in-process {}",
+                rows[k][c],
+                twin[k][c]
+            );
+        }
+    }
     // the plant kept integrating follower 3 (its measurement is complete) ...
     for (k, row) in rows.iter().enumerate() {
         for c in cols(&h, "x3_") {
