@@ -200,7 +200,7 @@ fn a_killed_follower_is_restarted_and_rejoins_at_the_current_step() {
         let of_4 = name
             .trim_start_matches(|ch: char| ch.is_ascii_alphabetic() || ch == '_')
             .starts_with('4');
-        if !(of_4 && !name.starts_with('x')) {
+        if !of_4 || name.starts_with('x') {
             assert_eq!(
                 rows[k][c].to_bits(),
                 twin[k][c].to_bits(),
