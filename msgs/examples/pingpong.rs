@@ -192,6 +192,20 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[rank.clamp(1, sorted.len()) - 1]
 }
 
+/// "min ..  median ..  p90 ..  p99 ..  max ..  (mean ..)" of sorted microseconds.
+fn summary(sorted: &[f64]) -> String {
+    let mean = sorted.iter().sum::<f64>() / sorted.len().max(1) as f64;
+    format!(
+        "min {:.1}  median {:.1}  p90 {:.1}  p99 {:.1}  max {:.1}  (mean {:.1})",
+        percentile(sorted, 0.0),
+        percentile(sorted, 50.0),
+        percentile(sorted, 90.0),
+        percentile(sorted, 99.0),
+        percentile(sorted, 100.0),
+        mean
+    )
+}
+
 fn msg(step: u64, u: f64) -> Control {
     Control {
         stamp: Time::ZERO,
@@ -358,7 +372,6 @@ async fn paced(
     }
     let expected = n * args.count;
     lat_us.sort_by(f64::total_cmp);
-    let mean = lat_us.iter().sum::<f64>() / lat_us.len().max(1) as f64;
     let late = lat_us.iter().filter(|l| **l > period.as_secs_f64() * 1e6).count();
     println!(
         "rounds: {} measured (after {} warm-up), one every {} us to {n} pongs ({})",
@@ -372,15 +385,7 @@ async fn paced(
         lat_us.len(),
         late
     );
-    println!(
-        "latency us: min {:.1}  median {:.1}  p90 {:.1}  p99 {:.1}  max {:.1}  (mean {:.1})",
-        percentile(&lat_us, 0.0),
-        percentile(&lat_us, 50.0),
-        percentile(&lat_us, 90.0),
-        percentile(&lat_us, 99.0),
-        percentile(&lat_us, 100.0),
-        mean
-    );
+    println!("latency us: {}", summary(&lat_us));
     println!(
         "CPU us per round (ping process, all its threads): {:.1}; busy {:.0} % of one core",
         cpu.0 / args.count.max(1) as f64 * 1e6,
@@ -482,7 +487,6 @@ async fn exchange(
                 Some(f) => Err(f),
                 None => {
                     rtts_us.sort_by(f64::total_cmp);
-                    let mean = rtts_us.iter().sum::<f64>() / rtts_us.len().max(1) as f64;
                     println!(
                         "round trips: {} measured (after {} warm-up), {} timed out (> {:?})",
                         rtts_us.len(),
@@ -490,15 +494,7 @@ async fn exchange(
                         timeouts,
                         REPLY_TIMEOUT
                     );
-                    println!(
-                        "RTT us: min {:.1}  median {:.1}  p90 {:.1}  p99 {:.1}  max {:.1}  (mean {:.1})",
-                        percentile(&rtts_us, 0.0),
-                        percentile(&rtts_us, 50.0),
-                        percentile(&rtts_us, 90.0),
-                        percentile(&rtts_us, 99.0),
-                        percentile(&rtts_us, 100.0),
-                        mean
-                    );
+                    println!("RTT us: {}", summary(&rtts_us));
                     // what one sample costs this process: per round trip it writes one and takes one
                     println!(
                         "CPU us per round trip (ping process, all its threads): {:.1}; busy {:.0} % of one core",

@@ -234,23 +234,18 @@ fn the_fan_out_ping_pong_counts_every_echo() {
     );
     drop(pongs);
 
-    let o = Command::new(&pp)
-        .args(["--role", "ping", "--fanout", "2"])
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2));
-    let e = String::from_utf8_lossy(&o.stderr);
-    assert!(e.contains("--fanout N > 1 needs --period-us"), "{e}");
-    let o = Command::new(&pp)
-        .args(["--role", "pong", "--period-us", "0"])
-        .output()
-        .unwrap();
-    assert_eq!(o.status.code(), Some(2));
-    let e = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        e.contains("--period-us '0': expected an integer in 1..=10000000"),
-        "{e}"
-    );
+    for (args, error) in [
+        (["--role", "ping", "--fanout", "2"], "--fanout N > 1 needs --period-us"),
+        (
+            ["--role", "pong", "--period-us", "0"],
+            "--period-us '0': expected an integer in 1..=10000000",
+        ),
+    ] {
+        let o = Command::new(&pp).args(args).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(e.contains(error), "{args:?}: {e}");
+    }
 }
 
 #[test]
