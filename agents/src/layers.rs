@@ -11,6 +11,8 @@ const RANKS: &[(&str, u32)] = &[
     ("scenario", 2),
     ("record", 3),
     ("sim", 4),
+    ("protocol", 4),
+    ("dst", 5),
     ("report", 5),
     ("node", 6),
 ];

@@ -12,6 +12,8 @@
 //! | [`scenario`] | a scenario file, validated and resolved |
 //! | [`record`] | the run record: row layout, metrics, CSV / summary / MCAP writers |
 //! | [`sim`] | the in-process simulator and its studies (convergence, sweep) |
+//! | [`protocol`] | the node protocols as sans-IO machines (same rank as `sim`) |
+//! | [`dst`] | deterministic simulation of whole runs over the protocol machines |
 //! | [`report`] | plots and comparison tables of records |
 //! | [`node`] | the node runtime over DDS (follower, plant, recorder) |
 //!
@@ -19,9 +21,11 @@
 
 pub mod bounds;
 pub mod control;
+pub mod dst;
 pub mod error;
 pub mod node;
 pub mod plant;
+pub mod protocol;
 pub mod record;
 pub mod report;
 pub mod scenario;

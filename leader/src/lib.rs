@@ -7,6 +7,7 @@
 //! against finite differences when the scenario loads.
 
 pub mod node;
+pub mod protocol;
 
 use mas_msgs::expr::Expr;
 use serde::{Deserialize, Serialize};

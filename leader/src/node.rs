@@ -4,16 +4,17 @@
 //! small window of steps ahead of it; followers buffer early steps. Real time: one state per
 //! `/clock` tick. It exits by itself once the plant's clock reaches t_end.
 
+use crate::protocol::{LeaderAction, LeaderEvent, LeaderMachine};
 use crate::Trajectory;
-use futures::StreamExt;
 use mas_msgs::discovery::Requirement;
+use mas_msgs::drive::Driver;
+use mas_msgs::machine::Machine;
 use mas_msgs::node::NodeSettings;
 use mas_msgs::observers::{Need, Writer};
 use mas_msgs::runtime::NodeRuntime;
 use mas_msgs::timing::{Mode, TimingSpec};
 use mas_msgs::{qos, topics, AgentState, Clock, Time};
 use serde::Deserialize;
-use std::time::Duration;
 
 /// The part of a scenario file the leader reads (the rest is the agents' business).
 #[derive(Clone, Debug, Deserialize)]
@@ -155,44 +156,14 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> 
     )
     .await?;
     tracing::info!(steps = timing.steps(), mode = ?timing.mode, "leader discovered its peers");
-    let n = view.order();
-    let last = timing.steps();
-    // lockstep: at most two clock periods (plus slack) ahead of the plant's clock
-    let window = timing.leader_window();
-    let mut next = 0u64; // next step to publish
+    let mut m = LeaderMachine::new(view.leader.clone(), timing.clone(), view.order());
     let mut outlet = mas_msgs::publish::Outlet::default();
     let on_full = match timing.mode {
         Mode::Lockstep => mas_msgs::publish::OnFull::Retry(timing.absent_timeout()),
         Mode::Realtime => mas_msgs::publish::OnFull::Drop,
     };
-    let mut publish_up_to = |upto: u64, next: &mut u64| -> Result<(), String> {
-        while *next <= upto.min(last) {
-            outlet.publish(
-                &publisher,
-                topics::LEADER_STATE,
-                state_message(&view.leader, timing, n, *next),
-                on_full,
-            )?;
-            *next += 1;
-        }
-        Ok(())
-    };
-    // Silence for this long means the plant is gone.
-    let idle = timing.silence_limit(Duration::from_secs_f64((timing.deadline_ms / 1e3 * 20.0).max(5.0)));
-    let mut clock_step = 0u64;
-    // A restarted leader joins where the run is: a first /clock beyond the window says so. A
-    // fresh run's plant waits at step 0 for us, so a first /clock (or none within `sniff`) at or
-    // before the window means: start at step 0.
-    let sniff = Duration::from_millis(100);
-    let (mut started, mut sniffed) = (false, false);
-    let mut rejections = mas_msgs::validate::Rejections::default();
-    let mut last_repeat: Option<std::time::Instant> = None;
-    // the plant's /clock advances clock_every steps per message; allow a few lost ones
-    let max_jump = match timing.mode {
-        Mode::Lockstep => 4 * timing.clock_every() + 2,
-        Mode::Realtime => u64::MAX,
-    };
     let prov = rt.provenance()?.clone();
+    let d = Driver::new();
     {
         // only the plant's clock
         let stream = prov.gate(
@@ -201,67 +172,35 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> 
             &topics::peer(node_name, topics::PLANT_NODE),
         );
         futures::pin_mut!(stream);
-        while clock_step < last {
-            let wait = match (started, sniffed) {
-                (true, _) => idle,
-                (false, false) => sniff,
-                // the plant may still be discovering its own peers before its first /clock
-                (false, true) => idle + timing.discovery_timeout(),
-            };
-            match tokio::time::timeout(wait, stream.next()).await {
-                Ok(Some(Ok((c, _)))) => {
-                    let s = timing.step_at(c.clock.to_secs_f64());
-                    if let Err(why) = clock_check(s, clock_step, started, last, max_jump) {
-                        rejections.reject_other(topics::CLOCK, &why);
-                        continue;
+        'run: loop {
+            while let Some(a) = m.poll_action(d.now()) {
+                match a {
+                    LeaderAction::Publish(msg) => {
+                        outlet.publish(&publisher, topics::LEADER_STATE, msg, on_full)?;
                     }
-                    if !started && s > window {
-                        next = next.max(s);
-                        tracing::warn!(step = s, "joined the run at step {s}");
-                    }
-                    // the same clock again: the plant waits at step s (for a restarted node, or
-                    // it was restarted itself): say our steps from s on again, at most every
-                    // 100 ms (receivers drop duplicates)
-                    if started && s == clock_step && s < next && timing.mode == Mode::Lockstep {
-                        if last_repeat.is_none_or(|t: std::time::Instant| t.elapsed() >= Duration::from_millis(100)) {
-                            last_repeat = Some(std::time::Instant::now());
-                            let mut again = s;
-                            publish_up_to(next - 1, &mut again)?;
-                        }
-                        continue;
-                    }
-                    started = true;
-                    clock_step = s;
-                    match timing.mode {
-                        Mode::Lockstep => publish_up_to(clock_step + window, &mut next)?,
-                        // every step up to the clock (a best-effort /clock may skip ticks)
-                        Mode::Realtime => publish_up_to(clock_step, &mut next)?,
-                    }
+                    LeaderAction::Finished { .. } => break 'run,
+                    LeaderAction::Failed(e) => return Err(e.to_string()),
                 }
-                Ok(Some(Err(e))) => tracing::warn!("bad /clock sample: {e:?}"),
-                Ok(None) => break,
-                Err(_) if !sniffed => {
-                    // no run under way: a fresh start, whose plant waits at step 0 for us
-                    sniffed = true;
-                    if timing.mode == Mode::Lockstep {
-                        publish_up_to(window, &mut next)?;
-                    }
-                }
-                Err(_) => {
-                    return Err(format!(
-                        "no /clock from {} for {:.1} s (last sim time step {clock_step} of {last})",
-                        topics::PLANT_NODE,
-                        wait.as_secs_f64()
-                    ))
-                }
+            }
+            let got = d
+                .wait(&mut m, &mut stream, |r| match r {
+                    Ok((c, _)) => Some(LeaderEvent::Clock(c)),
+                    Err(e) => Some(LeaderEvent::Undecodable {
+                        error: format!("{e:?}"),
+                    }),
+                })
+                .await;
+            if got.is_err() {
+                break;
             }
         }
     }
+    let mut rejections = mas_msgs::validate::Rejections::default();
+    rejections.absorb(m.rejections());
     rejections.absorb(&prov.rejections.lock().unwrap());
     if rejections.total() > 0 {
         tracing::warn!(rejected = rejections.total(), counts = ?rejections.counts(), "messages rejected during the run");
     }
-    tracing::info!(published = next, "leader done");
     // the clock reached the last step, but the recorder and observers may still need a repair
     // of the last window (seen: the recorder lacked the last 8 leader states under load)
     rt.shutdown(mas_msgs::runtime::LINGER, (clock, publisher)).await

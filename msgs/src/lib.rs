@@ -36,8 +36,10 @@
 pub mod cdr;
 pub mod discovery;
 pub mod domain;
+pub mod drive;
 pub mod expr;
 pub mod lockstep;
+pub mod machine;
 pub mod msg;
 pub mod node;
 pub mod observers;

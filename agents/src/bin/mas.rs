@@ -127,6 +127,26 @@ enum Cmd {
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
     },
+    /// Deterministic simulation: run the scenario's protocol machines (leader, plant, followers)
+    /// in one thread over a simulated network under seeded fault schedules and check every run's
+    /// invariants (it ends; under on_absent = "wait" the record equals `mas simulate` to the bit;
+    /// nothing recorded twice differently; no panic). Prints failing seeds with their schedule;
+    /// exits 4 if any failed.
+    Dst {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// How many schedules, from --first-seed on.
+        #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+        seeds: u64,
+        #[arg(long, default_value_t = 0)]
+        first_seed: u64,
+        /// Replay one schedule (prints it, and what it broke).
+        #[arg(long, conflicts_with_all = ["seeds", "first_seed"])]
+        seed: Option<u64>,
+        /// Which faults schedules may hold: some of kill, pause, duplicate, loss, malformed, all, none.
+        #[arg(long, default_value = "all")]
+        faults: String,
+    },
     /// Run many random initial conditions in parallel and report the settling-time distribution.
     Sweep {
         #[command(flatten)]
@@ -157,11 +177,17 @@ fn io_fail(what: &str, path: &Path, e: impl std::fmt::Display) -> ExitCode {
 }
 
 fn main() -> ExitCode {
+    let cli = Cli::parse();
+    // the simulated nodes' warnings (thousands of deadlines, restarts) only with RUST_LOG
+    let quiet = if matches!(cli.cmd, Cmd::Dst { .. }) {
+        "error"
+    } else {
+        "warn"
+    };
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| quiet.into()))
         .with_writer(std::io::stderr)
         .init();
-    let cli = Cli::parse();
     let r = match cli.cmd {
         Cmd::Simulate {
             scenario,
@@ -198,6 +224,18 @@ fn main() -> ExitCode {
             seed,
             out,
         } => sweep(&scenario, initial, runs, seed, out),
+        Cmd::Dst {
+            scenario,
+            seeds,
+            first_seed,
+            seed,
+            faults,
+        } => dst(
+            &scenario,
+            seed.map_or((first_seed, seeds), |s| (s, 1)),
+            seed.is_some(),
+            &faults,
+        ),
     };
     r.unwrap_or_else(|code| code)
 }
@@ -443,4 +481,42 @@ fn generate(topology: &str, nf: usize, n: usize, seed: u64, t_end: f64, out: &Pa
     }
     std::fs::write(out, text).map_err(|e| io_fail("scenario", out, e))?;
     Ok(ExitCode::SUCCESS)
+}
+
+fn dst(a: &ScenarioArgs, (first, count): (u64, u64), replay: bool, faults: &str) -> Result<ExitCode, ExitCode> {
+    use agents::dst;
+    let mix = dst::schedule::FaultMix::parse(faults).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    })?;
+    let r = dst::Reference::new(load(a)?);
+    let began = std::time::Instant::now();
+    let (events, failed) = dst::run_many(&r, mix, first, count);
+    let secs = began.elapsed().as_secs_f64();
+    if replay {
+        println!("{}", dst::Schedule::draw(first, mix, &r.nodes, r.sc.timing.steps()));
+    }
+    for o in &failed {
+        println!("FAILED {}", o.schedule);
+        for v in &o.violations {
+            println!("  -> {v}");
+        }
+        println!(
+            "  replay: mas dst --seed {} --faults {faults} (with the same scenario and --set)",
+            o.schedule.seed
+        );
+    }
+    println!(
+        "dst: {} schedules ({} failed) of {} followers x {} steps, {events} events, in {secs:.2} s: {:.0} schedules/s",
+        count,
+        failed.len(),
+        r.sc.followers(),
+        r.sc.timing.steps() + 1,
+        count as f64 / secs.max(1e-9)
+    );
+    Ok(if failed.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(4)
+    })
 }

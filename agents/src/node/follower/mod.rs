@@ -21,9 +21,8 @@ mod inbox;
 mod lockstep;
 mod realtime;
 
+use crate::protocol::follower::{ahead, Inbox, Links, Src};
 use inbox::Item;
-pub use inbox::{Channel, Inbox, Src};
-pub use lockstep::{FollowerCheckpoint, MAX_CATCH_UP, RESYNC};
 
 /// Runs follower j (0-based) until the run ends.
 pub async fn run(
@@ -191,17 +190,6 @@ struct Follower<'s, 'n> {
     stats_path: Option<PathBuf>,
 }
 
-/// How long ahead of a switch (in simulated time) a follower subscribes to its new
-/// in-neighbours: in real time a new link delivers only once discovery has matched it (a few
-/// ms, more under load), and until then it is left out. Lockstep does not need it (the writers
-/// hand a new subscription the steps it missed, `mas_msgs::qos::state_writer`).
-pub const AHEAD_S: f64 = 0.1;
-
-/// [`AHEAD_S`] in steps of `dt`, at least one.
-pub fn ahead(dt: f64) -> u64 {
-    ((AHEAD_S / dt).ceil() as u64).max(1)
-}
-
 impl<'s, 'n> Follower<'s, 'n> {
     /// Its parts, borrowed apart, for a loop.
     #[allow(clippy::type_complexity)]
@@ -249,9 +237,8 @@ impl Wiring<'_> {
         &self.rt.node
     }
 
-    /// Before step k: on a switching graph, subscriptions to the sources of steps k..=k+ahead
-    /// (new ones [`AHEAD_S`] early, old ones dropped at the switch), inbox channels to match, and
-    /// the controller and in-links on step k's graph.
+    /// Before step k: on a switching graph, the inbox, controller and in-links on step k's
+    /// graph ([`crate::protocol::follower::follow_graph`]) and the subscriptions to match.
     fn follow_graph(
         &mut self,
         sc: &Scenario,
@@ -260,38 +247,13 @@ impl Wiring<'_> {
         ctrl: &mut FollowerController,
         links: &mut InLinks,
     ) -> Result<(), String> {
-        let g = &sc.graphs;
-        if !g.switches() {
-            return Ok(());
-        }
-        let mut sources = g.sources(self.j, k, ahead(sc.dt));
-        if self.keep {
-            let kept: Vec<u32> = inbox
-                .links
-                .iter()
-                .map(|c| c.agent)
-                .filter(|a| !sources.contains(a))
-                .collect();
-            sources.extend(kept);
-        }
-        let (added, removed) = inbox.set_sources(&sources, k);
+        let (added, removed) =
+            crate::protocol::follower::follow_graph(sc, self.j, self.keep, k, inbox, &mut self.interval, ctrl, links);
         for &a in &removed {
-            if let Some(gid) = self.subs.remove(a) {
-                self.rt.node.forget_reader(gid);
-            }
+            self.unsubscribe(a);
         }
         for &a in &added {
-            let sub = self.rt.subscription(&topics::agent_state(a), &self.subs.profile)?;
-            self.subs
-                .add(Src::Link(a), &topics::agent_state(a), &topics::agent_node(a), sub);
-        }
-        if !added.is_empty() || !removed.is_empty() {
-            tracing::info!(step = k, subscribed = ?added, dropped = ?removed, "the graph switches: in-links follow");
-        }
-        let i = g.interval(k);
-        if i != self.interval {
-            self.interval = i;
-            links.rewire(ctrl, &g.graphs[i], self.j);
+            self.subscribe(a)?;
         }
         Ok(())
     }
@@ -336,13 +298,6 @@ impl Subscriptions {
     }
 }
 
-/// Link faults in force: sources to ignore and the policy for missing or ignored links.
-#[derive(Debug, Clone, Default)]
-pub struct Links {
-    pub dropped: std::collections::BTreeSet<u32>,
-    pub policy: LinkPolicy,
-}
-
 /// Parameters that apply while the node runs (set through the rcl_interfaces services).
 struct Live {
     watch: params::ParamWatch,
@@ -350,32 +305,20 @@ struct Live {
 }
 
 impl Live {
-    /// Re-reads the parameters of `node` if any was set since the last look (one atomic load
+    /// The gains and link faults, if any parameter was set since the last look (one atomic load
     /// otherwise).
-    fn refresh(&mut self, node: &ros2_client::Node, sc: &Scenario, ctrl: &mut FollowerController) {
-        if !self.watch.changed() {
-            return;
-        }
+    fn changed(&mut self, node: &ros2_client::Node, sc: &Scenario) -> Option<(crate::control::law::LawParams, Links)> {
+        self.watch.changed().then(|| Self::current(node, sc))
+    }
+
+    /// The gains and link faults the parameters say now.
+    fn current(node: &ros2_client::Node, sc: &Scenario) -> (crate::control::law::LawParams, Links) {
         let t = params::get_f64(node, "T").unwrap_or(sc.t_pred);
         let nu = params::get_string(node, "nu")
             .and_then(|s| crate::scenario::NuFraction::parse(&s).ok())
             .map_or(sc.law.nu, |f| f.value());
         let omega = params::get_f64(node, "omega").unwrap_or(sc.law.omega);
         let varpi = params::get_f64(node, "varpi").unwrap_or(sc.law.varpi);
-        let law = sc.law_with(t, nu, omega, varpi);
-        if law != ctrl.config.law {
-            tracing::info!(
-                T = t,
-                nu,
-                omega,
-                varpi,
-                "gains changed: mu1 = {}, mu2 = {}, mu3 = {}",
-                law.mu1,
-                law.mu2,
-                law.mu3
-            );
-            ctrl.config.law = law;
-        }
         let dropped: std::collections::BTreeSet<u32> = match node.get_parameter("dropped_links") {
             Some(ros2_client::ParameterValue::IntegerArray(v)) => v.iter().map(|k| *k as u32).collect(),
             _ => Default::default(),
@@ -383,10 +326,22 @@ impl Live {
         let policy = params::get_string(node, "link_policy")
             .and_then(|s| LinkPolicy::parse(&s).ok())
             .unwrap_or(LinkPolicy::Hold);
-        if dropped != self.links.dropped || policy != self.links.policy {
-            tracing::info!(dropped = ?dropped, policy = ?policy, "in-links changed");
+        (sc.law_with(t, nu, omega, varpi), Links { dropped, policy })
+    }
+
+    /// Real time: [`Self::changed`] applied to the controller and the link faults.
+    fn refresh(&mut self, node: &ros2_client::Node, sc: &Scenario, ctrl: &mut FollowerController) {
+        let Some((law, links)) = self.changed(node, sc) else {
+            return;
+        };
+        if law != ctrl.config.law {
+            tracing::info!("gains changed: mu1 = {}, mu2 = {}, mu3 = {}", law.mu1, law.mu2, law.mu3);
+            ctrl.config.law = law;
         }
-        self.links = Links { dropped, policy };
+        if links != self.links {
+            tracing::info!(dropped = ?links.dropped, policy = ?links.policy, "in-links changed");
+        }
+        self.links = links;
     }
 }
 
@@ -427,27 +382,26 @@ impl Publishers<'_> {
         dropped: Vec<u32>,
         misses: u64,
     ) -> (Control, ControllerState) {
-        let stamp = Time::from_secs_f64_clamped(t);
-        let c = Control {
-            stamp,
-            step: k,
-            agent: self.agent,
-            u: s.u,
+        let r = crate::control::links::Resolved {
+            used: active,
+            down: dropped,
+            missing: Vec::new(),
         };
-        let cs = ControllerState {
-            stamp,
-            step: k,
-            agent: self.agent,
-            z: s.z.clone(),
-            alpha: s.alpha.clone(),
-            zeta: s.zeta.clone(),
-            chi_hat: s.chi_hat.clone(),
-            u: s.u,
-            active_links: active,
-            dropped_links: dropped,
-            deadline_misses: misses,
-        };
-        (c, cs)
+        crate::protocol::follower::messages(self.agent, k, t, s, r, misses)
+    }
+
+    /// Lockstep: a state the machine made.
+    fn publish_state(&mut self, m: AgentState) -> Result<(), String> {
+        self.outlet
+            .publish(self.state, &topics::follower_state(self.agent), m, self.on_full)
+            .map(drop)
+    }
+
+    /// Lockstep: a control the machine made.
+    fn publish_control(&mut self, c: Control) -> Result<(), String> {
+        self.outlet
+            .publish(self.control, &topics::follower_control(self.agent), c, self.on_full)
+            .map(drop)
     }
 
     fn controller_state(&mut self, cs: ControllerState) -> Result<(), String> {

@@ -10,8 +10,9 @@ use futures::FutureExt;
 use mas_msgs::ControllerState;
 use std::time::Duration;
 
-use super::inbox::{dispatch, Inbox, Item, Src};
+use super::inbox::{dispatch, Item};
 use super::{Follower, Links};
+use crate::protocol::follower::{Inbox, Src};
 
 /// Real time: resolves follower `me`'s in-links at its measurement step k (time t) on the newest
 /// state received, or for a link delayed by m steps the newest one of step <= k - m; a link that

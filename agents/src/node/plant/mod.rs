@@ -4,17 +4,12 @@
 //! applies the latest u_j it holds (zero-order hold).
 
 use super::params;
-use super::Rejections;
-use crate::bounds::MAX_ABS_U;
-use crate::record::Divergence;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
 use mas_msgs::discovery::Requirement;
-use mas_msgs::lockstep::{Change, Liveness, StepBuffer};
 use mas_msgs::observers::{Need, Writer};
 use mas_msgs::rosargs::RosArgs;
 use mas_msgs::runtime::LINGER;
-use mas_msgs::validate::{validate_control, Expect, MsgKind, ValidationError};
 use mas_msgs::{qos, topics, AgentState, Clock, Control, Time};
 use ros2_client::{MessageInfo, Publisher, Subscription};
 use std::path::PathBuf;
@@ -24,97 +19,7 @@ mod realtime;
 
 type Item = (usize, ros2_client::ReadResult<(Control, MessageInfo)>);
 
-/// Received controls, validated and classified by step (pure).
-#[derive(Debug)]
-pub struct Controls {
-    pub bufs: Vec<StepBuffer<f64>>,
-    pub held: Vec<f64>,
-    pub rejections: Rejections,
-    topics: Vec<String>,
-    /// The run's last step: controls beyond it are rejected.
-    pub last: u64,
-}
-
-impl Controls {
-    pub fn new(followers: usize, lookahead: u64) -> Self {
-        Controls {
-            bufs: (0..followers).map(|_| StepBuffer::new(0, lookahead)).collect(),
-            held: vec![0.0; followers],
-            rejections: Rejections::default(),
-            topics: (0..followers).map(|j| topics::follower_control(j as u32 + 1)).collect(),
-            last: u64::MAX,
-        }
-    }
-
-    /// Lockstep: validates and buffers `c`, received on follower j's control topic. Returns
-    /// whether it was a valid control (stored, or for a step already past: the sender is alive).
-    pub fn offer(&mut self, j: usize, c: Control) -> bool {
-        let expect = Expect::new()
-            .agent(j as u32 + 1)
-            .max_abs(MAX_ABS_U)
-            .last_step(self.last);
-        let step = c.step;
-        let mut valid = false;
-        let r = validate_control(&c, &expect).and_then(|()| {
-            valid = true;
-            let offer = self.bufs[j].offer(step, c.u);
-            match offer.problem(step, &self.bufs[j]) {
-                None => Ok(()),
-                Some(problem) => Err(ValidationError {
-                    msg: MsgKind::Control,
-                    agent: j as u32 + 1,
-                    problem,
-                }),
-            }
-        });
-        if let Err(e) = r {
-            self.rejections.reject(&self.topics[j], &e);
-        }
-        valid
-    }
-
-    /// Lockstep: files one received item; a valid control marks its follower alive. Returns
-    /// the follower that came back, if this did it.
-    fn receive(&mut self, (j, r): Item, alive: &mut [Liveness], k: u64) -> Option<usize> {
-        match r {
-            Ok((c, _)) => {
-                let step = c.step;
-                if self.offer(j, c) && alive[j].heard() == Change::CameBack {
-                    tracing::warn!(step = k, follower = j + 1, from_step = step, "follower is back");
-                    return Some(j);
-                }
-                None
-            }
-            Err(err) => {
-                self.rejections.reject_other(
-                    &topics::follower_control(j as u32 + 1),
-                    &format!("undecodable sample: {err:?}"),
-                );
-                None
-            }
-        }
-    }
-
-    /// Real time: holds the newest valid u_j; returns the step it was computed for.
-    pub fn offer_latest(&mut self, j: usize, c: Control, newest: &mut [Option<u64>]) -> Option<u64> {
-        let expect = Expect::new().agent(j as u32 + 1).max_abs(MAX_ABS_U);
-        match validate_control(&c, &expect) {
-            Ok(()) if newest[j].is_none_or(|s| c.step > s) => {
-                newest[j] = Some(c.step);
-                self.held[j] = c.u;
-                Some(c.step)
-            }
-            Ok(()) => {
-                self.rejections.reject_other(&self.topics[j], "stale or repeated step");
-                None
-            }
-            Err(e) => {
-                self.rejections.reject(&self.topics[j], &e);
-                None
-            }
-        }
-    }
-}
+pub use crate::protocol::plant::Controls;
 
 /// Runs the plant until t_end.
 pub async fn run(
@@ -280,12 +185,20 @@ struct PlantLive<'a> {
 }
 
 impl PlantLive<'_> {
-    /// Re-reads the parameters if any was set since the last look.
-    fn refresh(&mut self) {
+    /// The disturbance amplitudes, if any parameter was set since the last look.
+    fn changed(&mut self) -> Option<Vec<f64>> {
         if !self.watch.changed() {
-            return;
+            return None;
         }
-        if let Some(ros2_client::ParameterValue::DoubleArray(d)) = self.node.get_parameter("disturbance") {
+        match self.node.get_parameter("disturbance") {
+            Some(ros2_client::ParameterValue::DoubleArray(d)) => Some(d),
+            _ => None,
+        }
+    }
+
+    /// Real time: [`Self::changed`] applied to the model.
+    fn refresh(&mut self) {
+        if let Some(d) = self.changed() {
             if d.as_slice() != self.model.disturbance_amplitudes() {
                 tracing::info!(disturbance = ?d, "disturbance amplitudes changed");
                 self.model.set_disturbance_amplitudes(&d);
@@ -331,121 +244,42 @@ impl PlantIo<'_> {
     /// Follower j's step-k measurement.
     fn measure(&mut self, sc: &Scenario, j: usize, k: u64, x: &[f64]) -> Result<(), String> {
         let n = sc.n;
-        let m = AgentState {
+        self.publish_measurement(AgentState {
             stamp: Time::from_secs_f64_clamped(sc.timing.t(k)),
             step: k,
             agent: j as u32 + 1,
             x: x[j * n..j * n + n].to_vec(),
-        };
+        })
+    }
+
+    /// A measurement, on its follower's topic.
+    fn publish_measurement(&mut self, m: AgentState) -> Result<(), String> {
+        let j = m.agent as usize - 1;
+        let topic = topics::follower_measurement(m.agent);
+        self.outlet.publish(&self.meas[j], &topic, m, self.on_full).map(drop)
+    }
+
+    fn publish_clock(&mut self, c: Clock) -> Result<(), String> {
         self.outlet
-            .publish(
-                &self.meas[j],
-                &topics::follower_measurement(j as u32 + 1),
-                m,
-                self.on_full,
-            )
+            .publish(self.clock, topics::CLOCK, c, self.on_full)
             .map(drop)
     }
 }
 
-/// The plant at the start of step `step`, before that step's measurements go out: what a
-/// restarted plant resumes from (`plant --checkpoint FILE --resume`). Floats round-trip exactly
-/// through JSON, so a resumed run is the same computation.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Checkpoint {
-    pub step: u64,
-    /// x_{j,i}, follower by follower.
-    pub x: Vec<f64>,
-    /// The last control received from each follower.
-    pub held: Vec<f64>,
-    /// Disturbance amplitudes in force (a run-time parameter).
-    pub disturbance: Vec<f64>,
-    pub deadline_misses: Vec<u64>,
-}
+/// What a restarted plant resumes from ([`crate::protocol::plant::PlantCheckpoint`]).
+pub use crate::protocol::plant::PlantCheckpoint as Checkpoint;
 
 pub use super::Checkpointing;
-use super::{read_checkpoint, write_checkpoint};
 
-impl Checkpoint {
-    /// Replaces the file atomically (write, then rename).
-    pub fn write(&self, path: &std::path::Path) -> Result<(), String> {
-        write_checkpoint(path, self)
-    }
-
-    /// Reads a checkpoint and checks it against the scenario; errors name the file and field.
-    pub fn read(path: &std::path::Path, sc: &Scenario) -> Result<Checkpoint, String> {
-        let c: Checkpoint = read_checkpoint(path)?;
-        let nf = sc.followers();
-        let bad = |field: &str, want: String| Err(format!("checkpoint {}: {field}: expected {want}", path.display()));
-        if c.step > sc.timing.steps() {
-            return bad(
-                "step",
-                format!("a step of the run (0..={}), got {}", sc.timing.steps(), c.step),
-            );
-        }
-        if c.x.len() != nf * sc.n || c.x.iter().any(|v| !v.is_finite()) {
-            return bad("x", format!("{} finite values", nf * sc.n));
-        }
-        if c.held.len() != nf || c.deadline_misses.len() != nf {
-            return bad("held / deadline_misses", format!("{nf} values each"));
-        }
-        Ok(c)
-    }
+/// Reads a checkpoint and checks it against the scenario; errors name the file and field.
+pub fn read_checkpoint(path: &std::path::Path, sc: &Scenario) -> Result<Checkpoint, String> {
+    let c: Checkpoint = super::read_checkpoint(path)?;
+    c.check(sc)
+        .map_err(|(field, want)| format!("checkpoint {}: {field}: expected {want}", path.display()))?;
+    Ok(c)
 }
 
-/// [`Divergence::check_x`] for every follower, as `mas simulate` words it.
+/// [`crate::protocol::check_divergence`], as `mas simulate` words it.
 fn check(sc: &Scenario, k: u64, x: &[f64]) -> Result<(), String> {
-    for (j, xj) in x.chunks_exact(sc.n).enumerate() {
-        if let Some(reason) = Divergence::check_x(sc.divergence_bound, xj) {
-            return Err(format!(
-                "diverged: follower {} at t = {} s (step {k}): {reason}",
-                j + 1,
-                sc.timing.t(k)
-            ));
-        }
-    }
-    Ok(())
-}
-
-/// A follower's outage as the plant saw it: from the step it went absent, for how long.
-#[derive(Debug)]
-struct Outage {
-    follower: usize,
-    step: u64,
-    since: std::time::Instant,
-    end_step: Option<u64>,
-    seconds: Option<f64>,
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn c(step: u64, agent: u32, u: f64) -> Control {
-        Control {
-            stamp: Time::ZERO,
-            step,
-            agent,
-            u,
-        }
-    }
-
-    #[test]
-    fn controls_are_validated_and_held() {
-        let mut cs = Controls::new(2, 8);
-        assert!(cs.offer(0, c(0, 1, 3.0)));
-        assert!(
-            cs.offer(0, c(0, 1, 4.0)),
-            "a duplicate is rejected, but its sender is alive"
-        );
-        assert!(!cs.offer(1, c(0, 1, 4.0)), "agent 1 on follower 2's topic");
-        assert!(!cs.offer(1, c(0, 2, f64::INFINITY)));
-        assert!(!cs.offer(1, c(0, 2, 1e300)));
-        assert_eq!(cs.bufs[0].take(0), Some(3.0));
-        assert_eq!(cs.rejections.total(), 4);
-        let mut newest = vec![None, None];
-        assert_eq!(cs.offer_latest(1, c(7, 2, 1.5), &mut newest), Some(7));
-        assert_eq!(cs.offer_latest(1, c(6, 2, 2.5), &mut newest), None);
-        assert_eq!(cs.held, vec![0.0, 1.5]);
-    }
+    crate::protocol::check_divergence(sc, k, x).map_err(|e| e.to_string())
 }

@@ -16,9 +16,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-mod assembly;
 mod csv;
-pub use assembly::{Assembler, Missing, Part};
+pub use crate::protocol::assembly::{Assembler, Missing, Part};
 pub use csv::CsvStream;
 
 /// The run as MCAP (ROS 2 CDR, ros2msg schemas): every sample the record accepted. A bag

@@ -1,11 +1,11 @@
 //! Rows of a distributed run, built from the parts as they arrive (pure): every step of every
 //! follower stored exactly once, what never arrived reported as missing.
 //!
-//! Layer: node.
+//! Layer: protocol.
 
-use crate::node::Rejections;
 use crate::record::{Divergence, Metrics, Quantity, RowLayout, RunResult};
 use crate::scenario::Scenario;
+use mas_msgs::validate::Rejections;
 use mas_msgs::validate::{validate_agent_state, validate_controller_state, ControllerDims, Expect};
 use mas_msgs::{topics, AgentState, ControllerState};
 use serde::Serialize;
@@ -236,6 +236,11 @@ impl Assembler {
             }
         }
         Ok(())
+    }
+
+    /// Whether part `p` of step k is in.
+    pub fn has(&self, p: Part, k: u64) -> bool {
+        self.seen[self.slot(p)].get(k as usize).copied().unwrap_or(false)
     }
 
     pub fn complete(&self, k: u64) -> bool {

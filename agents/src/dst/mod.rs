@@ -1,0 +1,225 @@
+//! Deterministic simulation of whole runs (`mas dst`): the leader's, the plant's and every
+//! follower's protocol machine in one thread over a simulated network, one seeded
+//! [`Schedule`] of delays, repairs, duplicates, malformed samples, kills and pauses per run, and
+//! the run's invariants checked on each: it ends; under `on_absent = "wait"` the record equals
+//! `mas simulate` to the bit; no step is recorded twice with different values; nothing panics.
+//! A failing seed prints its schedule and replays bit for bit (`mas dst --seed S`).
+//!
+//! Layer: dst (imports `protocol`, `sim`, `scenario`, `record`).
+
+pub mod schedule;
+mod world;
+
+use crate::protocol::assembly::{Assembler, Part};
+use crate::record::RunResult;
+use crate::scenario::Scenario;
+use mas_msgs::machine::Nanos;
+pub use schedule::{Fault, Schedule};
+use schedule::{FaultMix, NodeId, Rng};
+use world::{Payload, World};
+
+/// What every simulated run of a scenario is held against.
+pub struct Reference {
+    pub sc: Scenario,
+    /// `mas simulate` of the scenario.
+    pub result: RunResult,
+    /// The run's nodes, in the order schedules pick them.
+    pub nodes: Vec<NodeId>,
+}
+
+impl Reference {
+    pub fn new(sc: Scenario) -> Self {
+        let result = crate::sim::run(&sc, &crate::sim::RunOptions::default());
+        let mut nodes = vec![NodeId::Leader, NodeId::Plant];
+        nodes.extend((0..sc.followers()).map(NodeId::Follower));
+        Reference { sc, result, nodes }
+    }
+}
+
+/// One simulated run: its schedule, what it broke, and how it went.
+#[derive(Debug)]
+pub struct Outcome {
+    pub schedule: Schedule,
+    /// The invariants it broke; empty when it passed.
+    pub violations: Vec<String>,
+    pub sim_s: f64,
+    pub events: u64,
+    pub restarts: u32,
+}
+
+/// How long a run may take in simulated time before "it did not end" [ns]: every step's hops
+/// at the slowest delay with repairs, every fault's time, and the absent time-out twice.
+fn limit(r: &Reference, s: &Schedule) -> Nanos {
+    let t = &r.sc.timing;
+    let steps = t.steps() + 1;
+    let hop = s.delay.1 + s.repair;
+    let faults: Nanos = s
+        .faults
+        .iter()
+        .map(|f| match f {
+            Fault::Kill { down, .. } => down + s.match_delay.1 + s.repair,
+            Fault::Pause { for_ns, .. } => *for_ns,
+        })
+        .sum();
+    steps * 4 * hop + faults + 2 * mas_msgs::machine::nanos(t.absent_timeout()) + 10_000_000_000
+}
+
+/// Runs one schedule of `r`'s scenario and checks the invariants.
+pub fn run_schedule(r: &Reference, schedule: Schedule) -> Outcome {
+    let lim = limit(r, &schedule);
+    let ran = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let mut w = World::new(&r.sc, &schedule)?;
+        w.run(lim);
+        Ok::<_, String>((w.ending, w.recorder))
+    }));
+    let mut violations = Vec::new();
+    let (ending, recorder) = match ran {
+        Ok(Ok(x)) => x,
+        Ok(Err(e)) => {
+            violations.push(format!("a node could not start: {e}"));
+            return outcome(schedule, violations, Default::default());
+        }
+        Err(p) => {
+            let what = p
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default();
+            violations.push(format!("panicked: {what}"));
+            return outcome(schedule, violations, Default::default());
+        }
+    };
+    for (id, e) in &ending.failed {
+        violations.push(format!("{id} failed: {e}"));
+    }
+    if !ending.unfinished.is_empty() {
+        let who: Vec<String> = ending.unfinished.iter().map(|n| n.to_string()).collect();
+        violations.push(format!(
+            "did not end within {:.1} s of simulated time: {} unfinished",
+            lim as f64 / 1e9,
+            who.join(", ")
+        ));
+    }
+    for (step, topic) in ending.conflicts.iter().take(3) {
+        violations.push(format!("step {step} of {topic} recorded twice with different values"));
+    }
+    if r.sc.timing.waits_for_absent() && violations.is_empty() {
+        if let Some(d) = first_difference(&r.result, &recorder) {
+            violations.push(d);
+        }
+    }
+    outcome(schedule, violations, ending)
+}
+
+fn outcome(schedule: Schedule, violations: Vec<String>, e: world::Ending) -> Outcome {
+    Outcome {
+        schedule,
+        violations,
+        sim_s: e.sim_ns as f64 / 1e9,
+        events: e.events,
+        restarts: e.restarts,
+    }
+}
+
+/// The first cell where the record differs from `mas simulate` (bit for bit), or a missing row.
+pub fn first_difference(reference: &RunResult, rec: &Assembler) -> Option<String> {
+    let last = rec.last();
+    if reference.row_count() as u64 != last + 1 {
+        return Some(format!(
+            "the reference has {} rows, the run {}",
+            reference.row_count(),
+            last + 1
+        ));
+    }
+    for k in 0..=last {
+        if !rec.complete(k) {
+            return Some(format!("row {k} incomplete: {:?}", rec.missing().first()));
+        }
+        let (a, b) = (reference.row(k as usize), rec.row(k));
+        if let Some(c) = (0..a.len()).find(|&c| a[c].to_bits() != b[c].to_bits()) {
+            return Some(format!(
+                "row {k} column {} ({}): simulate {:e}, run {:e}",
+                c, reference.columns[c], a[c], b[c]
+            ));
+        }
+    }
+    None
+}
+
+/// A sample recorded again: it must equal the first one, cell for cell.
+fn check_duplicate(rec: &Assembler, part: Part, step: u64, values: &[f64], conflicts: &mut Vec<(u64, String)>) {
+    use crate::record::Quantity;
+    if !rec.has(part, step) {
+        return; // rejected, not a duplicate
+    }
+    let row = rec.row(step);
+    let lay = &rec.layout;
+    let cells: Vec<f64> = match part {
+        Part::Leader => vec![row[crate::record::RowLayout::Y0]],
+        Part::Measurement(j) => row[lay.cells(Quantity::X, j)].to_vec(),
+        Part::ControllerState(j) => [
+            Quantity::Z,
+            Quantity::Alpha,
+            Quantity::Zeta,
+            Quantity::ChiHat,
+            Quantity::U,
+        ]
+        .iter()
+        .flat_map(|q| row[lay.cells(*q, j)].to_vec())
+        .collect(),
+    };
+    let same = cells.len() == values.len() && cells.iter().zip(values).all(|(a, b)| a.to_bits() == b.to_bits());
+    if !same {
+        conflicts.push((step, part.topic()));
+    }
+}
+
+/// A malformed copy of a sample, as a broken or hostile owner's writer would send it.
+fn malformed(rng: &mut Rng, p: &Payload, last: u64) -> Payload {
+    let bend = |rng: &mut Rng, m: &mut mas_msgs::AgentState| match rng.range(0, 4) {
+        0 => m.agent += 7,
+        1 => m.x[0] = f64::NAN,
+        2 => m.x.push(1.0),
+        3 => m.step += 1_000_000,
+        _ => m.step = last + 1,
+    };
+    match p {
+        Payload::State(m) => {
+            let mut m = m.clone();
+            bend(rng, &mut m);
+            Payload::State(m)
+        }
+        Payload::Meas(m) => {
+            let mut m = m.clone();
+            bend(rng, &mut m);
+            Payload::Meas(m)
+        }
+        Payload::Control(c) => {
+            let mut c = c.clone();
+            match rng.range(0, 2) {
+                0 => c.u = f64::INFINITY,
+                1 => c.step += 1_000_000,
+                _ => c.step = last + 1,
+            }
+            Payload::Control(c)
+        }
+        Payload::Clock(c) => Payload::Clock(mas_msgs::Clock {
+            clock: mas_msgs::Time::from_secs_f64_clamped(c.clock.to_secs_f64() + 1e3),
+        }),
+        Payload::Acked => Payload::Acked,
+    }
+}
+
+/// Runs `count` schedules from `first_seed` on; the failing ones.
+pub fn run_many(r: &Reference, mix: FaultMix, first_seed: u64, count: u64) -> (u64, Vec<Outcome>) {
+    let mut failed = Vec::new();
+    let mut events = 0;
+    for seed in first_seed..first_seed + count {
+        let o = run_schedule(r, Schedule::draw(seed, mix, &r.nodes, r.sc.timing.steps()));
+        events += o.events;
+        if !o.violations.is_empty() {
+            failed.push(o);
+        }
+    }
+    (events, failed)
+}

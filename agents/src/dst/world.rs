@@ -1,0 +1,592 @@
+//! One simulated run: every node's machine in one thread over a simulated network, driven by
+//! a [`Schedule`]. Reliable links deliver in order per writer and reader (a lost sample holds
+//! back the ones after it until it is repaired); a killed node loses its in-flight work and
+//! comes back from its last checkpoint; a paused one handles nothing until it is continued;
+//! a node's readers and writers match `match_delay` after it starts; state writers of a
+//! switching graph hand a new reader their history (transient local).
+//!
+//! Layer: dst.
+
+use super::schedule::{Fault, NodeId, Rng, Schedule};
+use crate::protocol::assembly::{Assembler, Part};
+use crate::protocol::follower::{FollowerAction, FollowerCheckpoint, FollowerEvent, FollowerMachine, FollowerSetup};
+use crate::protocol::plant::{PlantAction, PlantCheckpoint, PlantEvent, PlantMachine};
+use crate::scenario::Scenario;
+use leader::protocol::{LeaderAction, LeaderEvent, LeaderMachine};
+use mas_msgs::machine::{Machine, Nanos};
+use mas_msgs::{AgentState, Clock, Control, ControllerState};
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, BinaryHeap, VecDeque};
+
+/// What travels on a simulated link.
+#[derive(Debug, Clone)]
+pub(super) enum Payload {
+    /// An agent's state (agent 0 = the leader) to a follower.
+    State(AgentState),
+    Meas(AgentState),
+    Control(Control),
+    Clock(Clock),
+    Acked,
+}
+
+/// What the recorder is sent.
+#[derive(Debug, Clone)]
+pub(super) enum Recorded {
+    Leader(AgentState),
+    Meas(AgentState),
+    Cs(ControllerState),
+}
+
+#[derive(Debug)]
+enum Ev {
+    Deliver {
+        to: NodeId,
+        inc: u32,
+        payload: Payload,
+    },
+    Record(Recorded),
+    Timer {
+        node: NodeId,
+        inc: u32,
+        at: Nanos,
+    },
+    Fault(usize),
+    Restart(NodeId),
+    /// Follower j's new subscription to agent a matched: the writer's history arrives.
+    Matched {
+        j: usize,
+        inc: u32,
+        a: u32,
+    },
+}
+
+enum Proto {
+    Leader(LeaderMachine),
+    Follower(Box<FollowerMachine>),
+    Plant(Box<PlantMachine>),
+}
+
+/// A node's machine and what the world knows of it.
+struct Slot {
+    id: NodeId,
+    proto: Option<Proto>,
+    inc: u32,
+    paused_until: Nanos,
+    dying_after: Option<usize>,
+    timer_at: Option<Nanos>,
+    done: bool,
+    failed: Option<String>,
+    follower_cp: Option<FollowerCheckpoint>,
+    plant_cp: Option<PlantCheckpoint>,
+    /// A follower's subscriptions: source agent -> matched from.
+    subs: BTreeMap<u32, Nanos>,
+    restarts: u32,
+    /// How long the kill under way keeps it down.
+    down: Nanos,
+}
+
+/// How a simulated run ended.
+#[derive(Debug, Default)]
+pub struct Ending {
+    pub sim_ns: Nanos,
+    pub events: u64,
+    /// Nodes that failed, with their error.
+    pub failed: Vec<(NodeId, String)>,
+    /// Nodes that never finished.
+    pub unfinished: Vec<NodeId>,
+    pub restarts: u32,
+    /// (step, topic) recorded twice with different values.
+    pub conflicts: Vec<(u64, String)>,
+}
+
+pub(super) struct World<'a> {
+    sc: &'a Scenario,
+    s: &'a Schedule,
+    rng: Rng,
+    now: Nanos,
+    seq: u64,
+    queue: BinaryHeap<Reverse<(Nanos, u64)>>,
+    evs: BTreeMap<u64, Ev>,
+    slots: Vec<Slot>,
+    /// In-order delivery: the last arrival per (writer, reader).
+    links: BTreeMap<(NodeId, NodeId), Nanos>,
+    /// State writers' history (switching graphs): agent -> last samples.
+    history: BTreeMap<u32, VecDeque<AgentState>>,
+    depth: usize,
+    pub recorder: Assembler,
+    pub ending: Ending,
+}
+
+fn idx(sc: &Scenario, id: NodeId) -> usize {
+    match id {
+        NodeId::Leader => 0,
+        NodeId::Plant => 1,
+        NodeId::Follower(j) => 2 + j.min(sc.followers()),
+    }
+}
+
+impl<'a> World<'a> {
+    pub fn new(sc: &'a Scenario, s: &'a Schedule) -> Result<Self, String> {
+        let mut ids = vec![NodeId::Leader, NodeId::Plant];
+        ids.extend((0..sc.followers()).map(NodeId::Follower));
+        let slots = ids
+            .into_iter()
+            .map(|id| Slot {
+                id,
+                proto: None,
+                inc: 0,
+                paused_until: 0,
+                dying_after: None,
+                timer_at: None,
+                done: false,
+                failed: None,
+                follower_cp: None,
+                plant_cp: None,
+                subs: BTreeMap::new(),
+                restarts: 0,
+                down: 0,
+            })
+            .collect();
+        let mut w = World {
+            sc,
+            s,
+            rng: super::schedule::Rng::new(s.seed.wrapping_mul(31).wrapping_add(7)),
+            now: 0,
+            seq: 0,
+            queue: BinaryHeap::new(),
+            evs: BTreeMap::new(),
+            slots,
+            links: BTreeMap::new(),
+            history: BTreeMap::new(),
+            depth: sc.timing.leader_window() as usize + 2,
+            recorder: Assembler::new(sc),
+            ending: Ending::default(),
+        };
+        for (i, f) in s.faults.iter().enumerate() {
+            let at = match f {
+                Fault::Kill { at, .. } | Fault::Pause { at, .. } => *at,
+            };
+            w.push(at, Ev::Fault(i));
+        }
+        for i in 0..w.slots.len() {
+            let id = w.slots[i].id;
+            w.start(id, false)?;
+        }
+        Ok(w)
+    }
+
+    fn push(&mut self, at: Nanos, ev: Ev) {
+        self.seq += 1;
+        self.queue.push(Reverse((at, self.seq)));
+        self.evs.insert(self.seq, ev);
+    }
+
+    fn slot(&mut self, id: NodeId) -> &mut Slot {
+        let i = idx(self.sc, id);
+        &mut self.slots[i]
+    }
+
+    /// Starts (or restarts) a node: a follower or the plant from its last checkpoint. Its
+    /// machine starts once its discovery wait is over: every link to a live peer is matched.
+    fn start(&mut self, id: NodeId, restart: bool) -> Result<(), String> {
+        let sc = self.sc;
+        let now = self.now;
+        let slot = self.slot(id);
+        slot.timer_at = None;
+        let proto = match id {
+            NodeId::Leader => {
+                let n = sc.n;
+                Proto::Leader(LeaderMachine::new(sc.leader.clone(), sc.timing.clone(), n))
+            }
+            NodeId::Plant => Proto::Plant(Box::new(
+                PlantMachine::new(sc, slot.plant_cp.clone()).map_err(|e| e.to_string())?,
+            )),
+            NodeId::Follower(j) => {
+                let f = FollowerMachine::new(
+                    sc,
+                    FollowerSetup {
+                        j,
+                        keep_subscriptions: false,
+                        resume: slot.follower_cp.clone(),
+                    },
+                )
+                .map_err(|e| e.to_string())?;
+                slot.subs = f.sources().into_iter().map(|a| (a, now)).collect();
+                Proto::Follower(Box::new(f))
+            }
+        };
+        slot.proto = Some(proto);
+        if restart {
+            slot.restarts += 1;
+            let subs: Vec<u32> = slot.subs.keys().copied().collect();
+            if let NodeId::Follower(j) = id {
+                let inc = slot.inc;
+                for a in subs {
+                    self.push(now, Ev::Matched { j, inc, a });
+                }
+            }
+        }
+        self.run_node(id);
+        Ok(())
+    }
+
+    /// Schedules `payload` from `from` to `to`, in order on that link, unless `to` is dead.
+    fn send(&mut self, from: NodeId, to: NodeId, payload: Payload) {
+        let now = self.now;
+        let to_slot = self.slot(to);
+        if to_slot.proto.is_none() {
+            return;
+        }
+        let inc = to_slot.inc;
+        let mut at = now + self.rng.range(self.s.delay.0, self.s.delay.1);
+        if self.rng.chance(self.s.loss) {
+            at += self.s.repair;
+        }
+        let last = self.links.entry((from, to)).or_insert(0);
+        at = at.max(*last + 1);
+        *last = at;
+        if self.rng.chance(self.s.duplicate) {
+            let again = at + self.rng.range(0, self.s.repair);
+            self.push(
+                again,
+                Ev::Deliver {
+                    to,
+                    inc,
+                    payload: payload.clone(),
+                },
+            );
+        }
+        if self.rng.chance(self.s.malformed) {
+            let bad = super::malformed(&mut self.rng, &payload, self.sc.timing.steps());
+            self.push(at, Ev::Deliver { to, inc, payload: bad });
+        }
+        self.push(at, Ev::Deliver { to, inc, payload });
+    }
+
+    fn record(&mut self, r: Recorded) {
+        let at = self.now + self.rng.range(self.s.delay.0, self.s.delay.1);
+        self.push(at, Ev::Record(r));
+    }
+
+    /// An agent's state to every follower subscribed to it, into the writer's history.
+    fn publish_state(&mut self, from: NodeId, agent: u32, st: AgentState) {
+        if self.sc.graphs.switches() {
+            let h = self.history.entry(agent).or_default();
+            h.push_back(st.clone());
+            while h.len() > self.depth {
+                h.pop_front();
+            }
+        }
+        let now = self.now;
+        let to: Vec<NodeId> = self
+            .slots
+            .iter()
+            .filter(|s| s.subs.get(&agent).is_some_and(|&m| now >= m))
+            .map(|s| s.id)
+            .collect();
+        for t in to {
+            self.send(from, t, Payload::State(st.clone()));
+        }
+    }
+
+    /// Runs node `id`'s machine until it has nothing to do, carrying out its actions.
+    fn run_node(&mut self, id: NodeId) {
+        let now = self.now;
+        loop {
+            let slot = self.slot(id);
+            let Some(proto) = slot.proto.as_mut() else { return };
+            let act = match proto {
+                Proto::Leader(m) => m.poll_action(now).map(Act::Leader),
+                Proto::Follower(m) => m.poll_action(now).map(Act::Follower),
+                Proto::Plant(m) => m.poll_action(now).map(Act::Plant),
+            };
+            let Some(act) = act else { break };
+            if let Some(n) = slot.dying_after.as_mut() {
+                if *n == 0 {
+                    self.die(id);
+                    return;
+                }
+                *n -= 1;
+            }
+            self.carry_out(id, act);
+        }
+        self.arm(id);
+    }
+
+    fn arm(&mut self, id: NodeId) {
+        let slot = self.slot(id);
+        let Some(proto) = slot.proto.as_ref() else { return };
+        let t = match proto {
+            Proto::Leader(m) => m.poll_timeout(),
+            Proto::Follower(m) => m.poll_timeout(),
+            Proto::Plant(m) => m.poll_timeout(),
+        };
+        if t.is_some() && t != slot.timer_at {
+            slot.timer_at = t;
+            let (inc, at) = (slot.inc, t.unwrap_or(0));
+            self.push(at.max(self.now), Ev::Timer { node: id, inc, at });
+        }
+    }
+
+    fn die(&mut self, id: NodeId) {
+        let now = self.now;
+        let slot = self.slot(id);
+        let down = slot.down;
+        slot.proto = None;
+        slot.dying_after = None;
+        slot.inc += 1;
+        slot.subs.clear();
+        // up again after `down`, and its discovery wait
+        let wait = self.rng.range(self.s.match_delay.0, self.s.match_delay.1);
+        self.push(now + down + wait, Ev::Restart(id));
+    }
+
+    fn carry_out(&mut self, id: NodeId, act: Act) {
+        match act {
+            Act::Leader(a) => match a {
+                LeaderAction::Publish(st) => {
+                    self.record(Recorded::Leader(st.clone()));
+                    self.publish_state(id, 0, st);
+                }
+                LeaderAction::Finished { .. } => self.slot(id).done = true,
+                LeaderAction::Failed(e) => self.failed(id, e.to_string()),
+            },
+            Act::Follower(a) => self.follower_action(id, a),
+            Act::Plant(a) => self.plant_action(id, a),
+        }
+    }
+
+    fn failed(&mut self, id: NodeId, e: String) {
+        let slot = self.slot(id);
+        slot.done = true;
+        slot.failed = Some(e);
+    }
+
+    fn follower_action(&mut self, id: NodeId, a: FollowerAction) {
+        let NodeId::Follower(j) = id else { return };
+        match a {
+            FollowerAction::PublishState(st) => self.publish_state(id, j as u32 + 1, st),
+            FollowerAction::PublishControl(c) => self.send(id, NodeId::Plant, Payload::Control(c)),
+            FollowerAction::PublishControllerState(cs) => self.record(Recorded::Cs(cs)),
+            FollowerAction::Checkpoint(cp) => self.slot(id).follower_cp = Some(*cp),
+            FollowerAction::Subscribe(a) => {
+                let m = self.now + self.rng.range(self.s.match_delay.0, self.s.match_delay.1);
+                let slot = self.slot(id);
+                slot.subs.insert(a, m);
+                let inc = slot.inc;
+                self.push(m, Ev::Matched { j, inc, a });
+            }
+            FollowerAction::Unsubscribe(a) => {
+                self.slot(id).subs.remove(&a);
+            }
+            FollowerAction::Step(_) => {}
+            FollowerAction::Finished { .. } => self.slot(id).done = true,
+            FollowerAction::Failed(e) => self.failed(id, e.to_string()),
+        }
+    }
+
+    fn plant_action(&mut self, id: NodeId, a: PlantAction) {
+        match a {
+            PlantAction::Checkpoint(cp) => self.slot(id).plant_cp = Some(*cp),
+            PlantAction::PublishMeasurement(m) => {
+                let j = m.agent as usize - 1;
+                self.record(Recorded::Meas(m.clone()));
+                self.send(id, NodeId::Follower(j), Payload::Meas(m));
+            }
+            PlantAction::PublishClock(c) => self.send(id, NodeId::Leader, Payload::Clock(c)),
+            PlantAction::AwaitAcknowledgement => {
+                let (at, inc) = (self.now + 2 * self.s.delay.1, self.slot(id).inc);
+                self.push(
+                    at,
+                    Ev::Deliver {
+                        to: id,
+                        inc,
+                        payload: Payload::Acked,
+                    },
+                );
+            }
+            PlantAction::Progress(_) | PlantAction::Step { .. } => {}
+            PlantAction::Finished(_) => self.slot(id).done = true,
+            PlantAction::Failed(e) => self.failed(id, e.to_string()),
+        }
+    }
+
+    /// Hands `payload` to node `to`'s machine.
+    fn deliver(&mut self, to: NodeId, payload: Payload) {
+        let now = self.now;
+        let Some(proto) = self.slot(to).proto.as_mut() else {
+            return;
+        };
+        match (proto, payload) {
+            (Proto::Leader(m), Payload::Clock(c)) => m.handle(now, LeaderEvent::Clock(c)),
+            (Proto::Follower(m), Payload::Meas(msg)) => m.handle(now, FollowerEvent::Measurement { msg, late_ns: 0 }),
+            (Proto::Follower(m), Payload::State(msg)) => {
+                let from = msg.agent;
+                m.handle(now, FollowerEvent::State { from, msg })
+            }
+            (Proto::Plant(m), Payload::Control(msg)) => {
+                let j = (msg.agent as usize).wrapping_sub(1);
+                m.handle(now, PlantEvent::Control { j, msg })
+            }
+            (Proto::Plant(m), Payload::Acked) => m.handle(now, PlantEvent::Acknowledged),
+            _ => {}
+        }
+        self.run_node(to);
+    }
+
+    fn fault(&mut self, i: usize) {
+        let f = self.s.faults[i].clone();
+        let plant_done = self.slot(NodeId::Plant).done;
+        match f {
+            Fault::Kill { node, cut, down, .. } => {
+                let slot = self.slot(node);
+                if slot.done || slot.proto.is_none() || plant_done {
+                    return;
+                }
+                slot.down = down;
+                slot.dying_after = Some(cut);
+                if cut == 0 {
+                    self.die(node);
+                }
+            }
+            Fault::Pause { node, for_ns, .. } => {
+                let now = self.now;
+                let slot = self.slot(node);
+                slot.paused_until = slot.paused_until.max(now + for_ns);
+            }
+        }
+    }
+
+    /// Runs the world until nothing is left to happen (every node done, its last samples
+    /// delivered) or `limit`.
+    pub fn run(&mut self, limit: Nanos) {
+        while let Some(Reverse((at, seq))) = self.queue.pop() {
+            let ev = self.evs.remove(&seq).expect("every queued event is stored");
+            if at > limit {
+                break;
+            }
+            self.now = at;
+            self.ending.events += 1;
+            if let Some(node) = ev_node(&ev) {
+                let slot = self.slot(node);
+                if slot.paused_until > at {
+                    let until = slot.paused_until;
+                    self.push(until, ev);
+                    continue;
+                }
+            }
+            match ev {
+                Ev::Deliver { to, inc, payload } => {
+                    if self.slot(to).inc == inc {
+                        self.deliver(to, payload);
+                    }
+                }
+                Ev::Record(r) => self.recorded(r),
+                Ev::Timer { node, inc, at } => {
+                    let slot = self.slot(node);
+                    if slot.inc == inc && slot.timer_at == Some(at) {
+                        slot.timer_at = None;
+                        if let Some(p) = slot.proto.as_mut() {
+                            match p {
+                                Proto::Leader(m) => m.handle_timeout(at),
+                                Proto::Follower(m) => m.handle_timeout(at),
+                                Proto::Plant(m) => m.handle_timeout(at),
+                            }
+                        }
+                        self.run_node(node);
+                    }
+                }
+                Ev::Fault(i) => self.fault(i),
+                Ev::Restart(node) => {
+                    if !self.slot(NodeId::Plant).done || node == NodeId::Plant {
+                        if let Err(e) = self.start(node, true) {
+                            self.failed(node, e);
+                        }
+                    }
+                }
+                Ev::Matched { j, inc, a } => self.matched(j, inc, a),
+            }
+        }
+        self.finish();
+    }
+
+    /// A new subscription of follower j to agent a matched: the writer's history (transient
+    /// local on a switching graph).
+    fn matched(&mut self, j: usize, inc: u32, a: u32) {
+        let id = NodeId::Follower(j);
+        if self.slot(id).inc != inc || !self.sc.graphs.switches() {
+            return;
+        }
+        let from = if a == 0 {
+            NodeId::Leader
+        } else {
+            NodeId::Follower(a as usize - 1)
+        };
+        let h: Vec<AgentState> = self
+            .history
+            .get(&a)
+            .map(|h| h.iter().cloned().collect())
+            .unwrap_or_default();
+        for st in h {
+            self.send(from, id, Payload::State(st));
+        }
+    }
+
+    fn recorded(&mut self, r: Recorded) {
+        let rec = &mut self.recorder;
+        let (part, step, ok, values) = match r {
+            Recorded::Leader(m) => {
+                let v = vec![m.x.first().copied().unwrap_or(f64::NAN)];
+                (Part::Leader, m.step, rec.offer_leader(m.clone()), v)
+            }
+            Recorded::Meas(m) => {
+                let (j, v) = (m.agent as usize - 1, m.x.clone());
+                (Part::Measurement(j), m.step, rec.offer_measurement(j, m.clone()), v)
+            }
+            Recorded::Cs(m) => {
+                let j = m.agent as usize - 1;
+                let mut v = m.z.clone();
+                v.extend(&m.alpha);
+                v.extend(&m.zeta);
+                v.extend(&m.chi_hat);
+                v.push(m.u);
+                (
+                    Part::ControllerState(j),
+                    m.step,
+                    rec.offer_controller_state(j, m.clone()),
+                    v,
+                )
+            }
+        };
+        if !ok && step <= rec.last() {
+            super::check_duplicate(rec, part, step, &values, &mut self.ending.conflicts);
+        }
+    }
+
+    fn finish(&mut self) {
+        self.ending.sim_ns = self.now;
+        for s in &self.slots {
+            self.ending.restarts += s.restarts;
+            if let Some(e) = &s.failed {
+                self.ending.failed.push((s.id, e.clone()));
+            } else if !s.done && !(s.proto.is_none() && self.slots[1].done) {
+                self.ending.unfinished.push(s.id);
+            }
+        }
+    }
+}
+
+enum Act {
+    Leader(LeaderAction),
+    Follower(FollowerAction),
+    Plant(PlantAction),
+}
+
+fn ev_node(ev: &Ev) -> Option<NodeId> {
+    match ev {
+        Ev::Deliver { to, .. } => Some(*to),
+        Ev::Timer { node, .. } => Some(*node),
+        Ev::Matched { j, .. } => Some(NodeId::Follower(*j)),
+        _ => None,
+    }
+}

@@ -1,0 +1,60 @@
+//! The node protocols as sans-IO machines ([`mas_msgs::machine::Machine`]): events in (a sample
+//! with its writer's node and step, a timer, a parameter change, start or resume from a
+//! checkpoint), actions out (publish, checkpoint, subscribe, report, finish or fail). The DDS
+//! drivers (`node`) and the deterministic simulation (`dst`) run the same machines.
+//!
+//! Layer: imports `bounds`, `control`, `plant`, `scenario` and `record`.
+
+pub mod assembly;
+pub mod follower;
+pub mod plant;
+
+use crate::record::Divergence;
+use crate::scenario::Scenario;
+
+/// Why a node's protocol ended its run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ProtocolError {
+    /// A peer sent nothing for the step within `timing.absent_timeout_s` under `on_absent = "wait"`.
+    #[error(
+        "no {what} from {} for step {step} within timing.absent_timeout_s = {timeout_s} s \
+         (timing.on_absent = \"wait\"): giving up", nodes.join(", ")
+    )]
+    Absent {
+        nodes: Vec<String>,
+        what: &'static str,
+        step: u64,
+        timeout_s: f64,
+    },
+    /// The plant, the clock master, sent no measurement for that long.
+    #[error("no measurement from /plant for {waited_s:.1} s while waiting for step {step}: the plant is gone")]
+    PlantGone { step: u64, waited_s: f64 },
+    /// A state left the divergence bound.
+    #[error("diverged: follower {follower} at t = {t} s (step {step}): {reason}")]
+    Diverged {
+        follower: usize,
+        t: f64,
+        step: u64,
+        reason: String,
+    },
+    /// A checkpoint that does not fit this node.
+    #[error("checkpoint: {0}")]
+    Checkpoint(String),
+    #[error("internal: {0}")]
+    Internal(String),
+}
+
+/// [`Divergence::check_x`] for every follower's state at step k, as `mas simulate` words it.
+pub fn check_divergence(sc: &Scenario, k: u64, x: &[f64]) -> Result<(), ProtocolError> {
+    for (j, xj) in x.chunks_exact(sc.n).enumerate() {
+        if let Some(reason) = Divergence::check_x(sc.divergence_bound, xj) {
+            return Err(ProtocolError::Diverged {
+                follower: j + 1,
+                t: sc.timing.t(k),
+                step: k,
+                reason,
+            });
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,481 @@
+//! The plant's lockstep protocol as a sans-IO machine ([`PlantMachine`]): publishes x(t_k),
+//! waits for every u_j(k) up to the deadline (absent followers under `timing.on_absent`), says
+//! the step again while it waits, integrates one RK4 step, and resumes from a checkpoint.
+//!
+//! Layer: protocol.
+
+use crate::plant::PlantModel;
+use crate::protocol::{check_divergence, ProtocolError};
+use crate::scenario::Scenario;
+use mas_msgs::lockstep::{Change, Liveness};
+use mas_msgs::machine::{nanos, Machine, Nanos};
+use mas_msgs::timing::OnAbsent;
+use mas_msgs::{topics, AgentState, Clock, Control, Time};
+use std::collections::VecDeque;
+
+mod controls;
+#[cfg(test)]
+mod tests;
+
+pub use controls::Controls;
+
+/// The plant at the start of step `step`, before that step's measurements go out: what a
+/// restarted plant resumes from (`plant --checkpoint FILE --resume`). Floats round-trip exactly
+/// through JSON, so a resumed run is the same computation.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PlantCheckpoint {
+    pub step: u64,
+    /// x_{j,i}, follower by follower.
+    pub x: Vec<f64>,
+    /// The last control received from each follower.
+    pub held: Vec<f64>,
+    /// Disturbance amplitudes in force (a run-time parameter).
+    pub disturbance: Vec<f64>,
+    pub deadline_misses: Vec<u64>,
+}
+
+impl PlantCheckpoint {
+    /// Checks a checkpoint against the scenario: the field that does not fit, and what it must be.
+    pub fn check(&self, sc: &Scenario) -> Result<(), (&'static str, String)> {
+        let nf = sc.followers();
+        if self.step > sc.timing.steps() {
+            let want = format!("a step of the run (0..={}), got {}", sc.timing.steps(), self.step);
+            return Err(("step", want));
+        }
+        if self.x.len() != nf * sc.n || self.x.iter().any(|v| !v.is_finite()) {
+            return Err(("x", format!("{} finite values", nf * sc.n)));
+        }
+        if self.held.len() != nf || self.deadline_misses.len() != nf {
+            return Err(("held / deadline_misses", format!("{nf} values each")));
+        }
+        Ok(())
+    }
+}
+
+/// What arrives at the plant.
+#[derive(Debug, Clone)]
+pub enum PlantEvent {
+    /// Follower j's (0-based) control, from its owner's writer.
+    Control {
+        j: usize,
+        msg: Control,
+    },
+    Undecodable {
+        topic: String,
+        error: String,
+    },
+    /// The run-time `disturbance` parameter.
+    Disturbance(Vec<f64>),
+    /// Every reliable subscription acknowledged the first step's measurements (or the driver
+    /// gave up waiting: `timing.observer_wait_s`).
+    Acknowledged,
+}
+
+/// A follower's outage as the plant saw it: from the step it went absent, to the step it was
+/// back at.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outage {
+    /// 0-based.
+    pub follower: usize,
+    pub step: u64,
+    pub since: Nanos,
+    pub end_step: Option<u64>,
+    pub seconds: Option<f64>,
+}
+
+/// The end of a plant's run, for its report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantReport {
+    pub first: u64,
+    pub resumed: bool,
+    pub deadline_misses: Vec<u64>,
+    pub outages: Vec<Outage>,
+    pub ended: Nanos,
+}
+
+/// What the plant asks its driver for, in order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlantAction {
+    Checkpoint(Box<PlantCheckpoint>),
+    PublishMeasurement(AgentState),
+    PublishClock(Clock),
+    /// Tell once the step's measurements are acknowledged ([`PlantEvent::Acknowledged`]).
+    AwaitAcknowledgement,
+    /// The run is at step k (`--progress`).
+    Progress(u64),
+    /// Step k's measurements went out at `published`, its controls were in at `done`.
+    Step {
+        step: u64,
+        published: Nanos,
+        done: Nanos,
+    },
+    Finished(Box<PlantReport>),
+    Failed(ProtocolError),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    /// Step k is next to publish.
+    Publish(u64),
+    /// Step k published; waiting for the acknowledgement of the first step.
+    Acks {
+        k: u64,
+        published: Nanos,
+    },
+    /// Waiting for step k's controls.
+    Collect {
+        k: u64,
+        published: Nanos,
+        began: Nanos,
+        deadline: Nanos,
+    },
+    Over,
+}
+
+/// The plant's lockstep protocol (pure: no I/O, no clock).
+pub struct PlantMachine {
+    sc: Scenario,
+    model: PlantModel,
+    x: Vec<f64>,
+    u: Vec<f64>,
+    misses: Vec<u64>,
+    first: u64,
+    resumed: bool,
+    controls: Controls,
+    alive: Vec<Liveness>,
+    outages: Vec<Outage>,
+    /// A disturbance set while a step is under way applies from the next one.
+    disturbance: Option<Vec<f64>>,
+    phase: Phase,
+    out: VecDeque<PlantAction>,
+}
+
+impl PlantMachine {
+    /// The plant of `sc` at step 0, or at a checkpoint's step (checked against the scenario).
+    pub fn new(sc: &Scenario, resume: Option<PlantCheckpoint>) -> Result<Self, ProtocolError> {
+        let timing = &sc.timing;
+        let nf = sc.followers();
+        let mut controls = Controls::new(nf, timing.depth as u64);
+        controls.last = timing.steps();
+        let waits = timing.waits_for_absent();
+        let alive = (0..nf)
+            .map(|_| {
+                if waits {
+                    Liveness::always_waited(timing.absent_after)
+                } else {
+                    Liveness::new(timing.absent_after)
+                }
+            })
+            .collect();
+        let mut m = PlantMachine {
+            sc: sc.clone(),
+            model: sc.plant.clone(),
+            x: sc.x0.iter().flatten().copied().collect(),
+            u: vec![0.0; nf],
+            misses: vec![0; nf],
+            first: 0,
+            resumed: false,
+            controls,
+            alive,
+            outages: Vec::new(),
+            disturbance: None,
+            phase: Phase::Publish(0),
+            out: VecDeque::new(),
+        };
+        if let Some(cp) = resume {
+            cp.check(sc)
+                .map_err(|(field, want)| ProtocolError::Checkpoint(format!("{field}: expected {want}")))?;
+            tracing::warn!(step = cp.step, "resuming the run from the checkpoint");
+            m.first = cp.step;
+            m.resumed = true;
+            m.x = cp.x;
+            m.controls.held = cp.held;
+            m.misses = cp.deadline_misses;
+            if cp.disturbance.as_slice() != m.model.disturbance_amplitudes() {
+                m.model.set_disturbance_amplitudes(&cp.disturbance);
+            }
+            for b in m.controls.bufs.iter_mut() {
+                b.advance_to(cp.step);
+            }
+            m.phase = Phase::Publish(cp.step);
+        }
+        Ok(m)
+    }
+
+    pub fn rejections(&self) -> &mas_msgs::validate::Rejections {
+        &self.controls.rejections
+    }
+
+    fn deadline(&self) -> Nanos {
+        nanos(self.sc.timing.deadline())
+    }
+
+    fn fail(&mut self, e: ProtocolError) {
+        self.phase = Phase::Over;
+        self.out.push_back(PlantAction::Failed(e));
+    }
+
+    /// Step k's measurements, and /clock when `clock`.
+    fn publish(&mut self, k: u64, clock: bool) {
+        let n = self.sc.n;
+        let stamp = Time::from_secs_f64_clamped(self.sc.timing.t(k));
+        for j in 0..self.sc.followers() {
+            self.out.push_back(PlantAction::PublishMeasurement(AgentState {
+                stamp,
+                step: k,
+                agent: j as u32 + 1,
+                x: self.x[j * n..j * n + n].to_vec(),
+            }));
+        }
+        if clock {
+            self.out.push_back(PlantAction::PublishClock(Clock { clock: stamp }));
+        }
+    }
+
+    fn start_step(&mut self, now: Nanos, k: u64) {
+        if let Some(d) = self.disturbance.take() {
+            if d.as_slice() != self.model.disturbance_amplitudes() {
+                tracing::info!(disturbance = ?d, "disturbance amplitudes changed");
+                self.model.set_disturbance_amplitudes(&d);
+            }
+        }
+        if let Err(e) = check_divergence(&self.sc, k, &self.x) {
+            return self.fail(e);
+        }
+        self.out.push_back(PlantAction::Checkpoint(Box::new(PlantCheckpoint {
+            step: k,
+            x: self.x.clone(),
+            held: self.controls.held.clone(),
+            disturbance: self.model.disturbance_amplitudes().to_vec(),
+            deadline_misses: self.misses.clone(),
+        })));
+        let timing = &self.sc.timing;
+        let (every, last) = (timing.clock_every(), timing.steps());
+        self.publish(k, k % every == 0 || k == last || k == self.first);
+        if k % every == 0 || k == last {
+            self.out.push_back(PlantAction::Progress(k));
+        }
+        if k == self.first {
+            self.out.push_back(PlantAction::AwaitAcknowledgement);
+            self.phase = Phase::Acks { k, published: now };
+        } else {
+            self.collect(now, k, now);
+        }
+    }
+
+    fn collect(&mut self, now: Nanos, k: u64, published: Nanos) {
+        self.phase = Phase::Collect {
+            k,
+            published,
+            began: now,
+            deadline: now + self.deadline(),
+        };
+    }
+
+    /// Whether every follower waited for has sent its control of step k.
+    fn all_in(&self, k: u64) -> bool {
+        (0..self.sc.followers()).all(|j| !self.alive[j].wait_for() || self.controls.bufs[j].is_ready(k))
+    }
+
+    fn went_absent(&mut self, now: Nanos, j: usize, k: u64) {
+        self.outages.push(Outage {
+            follower: j,
+            step: k,
+            since: now,
+            end_step: None,
+            seconds: None,
+        });
+        tracing::warn!(
+            step = k,
+            follower = j + 1,
+            misses_in_row = self.sc.timing.absent_after,
+            "follower absent: {}",
+            match self.sc.timing.on_absent {
+                OnAbsent::Wait => "simulated time stops until it is back",
+                OnAbsent::Hold => "not waiting for it, its last control held until it is back",
+                OnAbsent::Zero => "not waiting for it, u = 0 until it is back",
+            }
+        );
+    }
+
+    /// Step k's controls are in (or its deadline passed): apply them, step the model.
+    fn finish_step(&mut self, now: Nanos, k: u64, published: Nanos) {
+        let zero = self.sc.timing.on_absent == OnAbsent::Zero;
+        for j in 0..self.sc.followers() {
+            match self.controls.bufs[j].take(k) {
+                Some(v) => {
+                    self.u[j] = v;
+                    self.controls.held[j] = v;
+                }
+                None => {
+                    self.misses[j] += 1;
+                    let was_absent = self.alive[j].is_absent();
+                    if self.alive[j].missed() == Change::WentAbsent {
+                        self.went_absent(now, j, k);
+                    }
+                    // hold through single misses; an absent follower's actuator is released under
+                    // on_absent = "zero"
+                    self.u[j] = if self.alive[j].is_absent() && zero {
+                        0.0
+                    } else {
+                        self.controls.held[j]
+                    };
+                    if !was_absent {
+                        tracing::warn!(step = k, follower = j + 1, u = self.u[j], "deadline: no control");
+                    }
+                }
+            }
+            self.controls.bufs[j].advance_to(k + 1);
+        }
+        self.out.push_back(PlantAction::Step {
+            step: k,
+            published,
+            done: now,
+        });
+        let timing = &self.sc.timing;
+        if k == timing.steps() {
+            let counts: Vec<u32> = self.alive.iter().map(|l| l.outages).collect();
+            tracing::info!(steps = k + 1, deadline_misses = ?self.misses, outages = ?counts, "plant done");
+            self.out.push_back(PlantAction::Finished(Box::new(PlantReport {
+                first: self.first,
+                resumed: self.resumed,
+                deadline_misses: self.misses.clone(),
+                outages: self.outages.clone(),
+                ended: now,
+            })));
+            self.phase = Phase::Over;
+            return;
+        }
+        self.model.rk4_step_all(timing.t(k), timing.dt, &mut self.x, &self.u);
+        self.phase = Phase::Publish(k + 1);
+    }
+
+    fn progress(&mut self, now: Nanos) {
+        loop {
+            let before = self.phase;
+            match self.phase {
+                Phase::Publish(k) => self.start_step(now, k),
+                Phase::Collect { k, published, .. } if self.all_in(k) => self.finish_step(now, k, published),
+                Phase::Acks { .. } | Phase::Collect { .. } | Phase::Over => return,
+            }
+            if self.phase == before {
+                return;
+            }
+        }
+    }
+
+    fn on_timeout(&mut self, now: Nanos) {
+        let Phase::Collect {
+            k,
+            published,
+            began,
+            deadline,
+        } = self.phase
+        else {
+            return;
+        };
+        if now < deadline {
+            return;
+        }
+        if !self.sc.timing.waits_for_absent() {
+            return self.finish_step(now, k, published);
+        }
+        // on_absent = "wait": a deadline without the control counts a miss; time stands still
+        // until it comes or the absent time-out ends the run
+        let nf = self.sc.followers();
+        let late: Vec<usize> = (0..nf).filter(|&j| !self.controls.bufs[j].is_ready(k)).collect();
+        for &j in &late {
+            self.misses[j] += 1;
+            if self.alive[j].missed() == Change::WentAbsent {
+                self.went_absent(now, j, k);
+            } else if !self.alive[j].is_absent() {
+                tracing::warn!(step = k, follower = j + 1, "deadline: no control yet, waiting");
+            }
+        }
+        // a restarted follower (or the neighbours it needs) missed this step's messages: say the
+        // step again (who has answered it answers again)
+        self.publish(k, true);
+        if now - began >= nanos(self.sc.timing.absent_timeout()) {
+            return self.fail(ProtocolError::Absent {
+                nodes: late.iter().map(|j| topics::follower_node(*j as u32 + 1)).collect(),
+                what: "control",
+                step: k,
+                timeout_s: self.sc.timing.absent_timeout_s,
+            });
+        }
+        self.phase = Phase::Collect {
+            k,
+            published,
+            began,
+            deadline: deadline + self.deadline(),
+        };
+    }
+
+    fn came_back(&mut self, now: Nanos, j: usize, k: u64) {
+        if let Some(o) = self
+            .outages
+            .iter_mut()
+            .rev()
+            .find(|o| o.follower == j && o.end_step.is_none())
+        {
+            o.end_step = Some(k);
+            o.seconds = Some(now.saturating_sub(o.since) as f64 / 1e9);
+        }
+    }
+}
+
+impl Machine for PlantMachine {
+    type Event = PlantEvent;
+    type Action = PlantAction;
+
+    fn handle(&mut self, now: Nanos, ev: PlantEvent) {
+        if self.phase == Phase::Over {
+            return;
+        }
+        match ev {
+            PlantEvent::Control { j, msg } => {
+                if j >= self.controls.bufs.len() {
+                    return;
+                }
+                let step = msg.step;
+                if self.controls.offer(j, msg) && self.alive[j].heard() == Change::CameBack {
+                    let k = match self.phase {
+                        Phase::Publish(k) | Phase::Acks { k, .. } | Phase::Collect { k, .. } => k,
+                        Phase::Over => step,
+                    };
+                    tracing::warn!(step = k, follower = j + 1, from_step = step, "follower is back");
+                    self.came_back(now, j, k);
+                }
+            }
+            PlantEvent::Undecodable { topic, error } => {
+                self.controls
+                    .rejections
+                    .reject_other(&topic, &format!("undecodable sample: {error}"));
+            }
+            PlantEvent::Disturbance(d) => self.disturbance = Some(d),
+            PlantEvent::Acknowledged => {
+                if let Phase::Acks { k, published } = self.phase {
+                    self.collect(now, k, published);
+                }
+            }
+        }
+    }
+
+    fn handle_timeout(&mut self, now: Nanos) {
+        self.on_timeout(now);
+    }
+
+    fn poll_action(&mut self, now: Nanos) -> Option<PlantAction> {
+        if self.out.is_empty() {
+            self.progress(now);
+        }
+        self.out.pop_front()
+    }
+
+    fn poll_timeout(&self) -> Option<Nanos> {
+        match self.phase {
+            Phase::Collect { deadline, .. } => Some(deadline),
+            _ => None,
+        }
+    }
+}
