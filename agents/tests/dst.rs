@@ -58,6 +58,40 @@ fn a_16_follower_swarm_is_exact_under_1000_fault_schedules() {
     check("swarm", &r, FaultMix::ALL, 0, 1000);
 }
 
+/// Under hold and zero the record is not the simulator's (absent followers are left out), but
+/// every run still ends, with every node done and nothing recorded twice differently.
+#[test]
+fn under_hold_and_zero_every_run_ends_under_1000_schedules_each() {
+    for policy in ["hold", "zero"] {
+        let sc = Scenario::load(None, &["timing.t_end=0.1".into(), format!("timing.on_absent={policy}")]).unwrap();
+        check(policy, &Reference::new(sc), FaultMix::ALL, 0, 1000);
+    }
+}
+
+/// Every seed the simulation found a bug with, kept (scenario, on_absent, seed):
+/// - hold 989 (and 970, 986, 991, 994): a follower far behind whose newest measurement was the
+///   run's last read its backlog, then waited for a step beyond the run ("no measurement from
+///   /plant for 40 s while waiting for step 101").
+/// - hold 633: a leader restarted after the last /clock went out waited for a clock that never
+///   came; hold 1690: the same for a follower restarted after the last measurement.
+#[test]
+fn every_seed_that_found_a_bug_passes() {
+    let hold =
+        Reference::new(Scenario::load(None, &["timing.t_end=0.1".into(), "timing.on_absent=hold".into()]).unwrap());
+    for seed in [633u64, 970, 986, 989, 991, 994, 1690] {
+        let o = run_schedule(
+            &hold,
+            Schedule::draw(seed, FaultMix::ALL, &hold.nodes, hold.sc.timing.steps()),
+        );
+        assert!(
+            o.violations.is_empty(),
+            "{}\n  -> {}",
+            o.schedule,
+            o.violations.join("\n  -> ")
+        );
+    }
+}
+
 /// A schedule replays bit for bit: the same seed, the same events and the same record.
 #[test]
 fn a_seed_replays_exactly() {

@@ -113,6 +113,8 @@ pub(super) struct World<'a> {
     /// State writers' history (switching graphs): agent -> last samples.
     history: BTreeMap<u32, VecDeque<AgentState>>,
     depth: usize,
+    /// Print every event (`MAS_DST_TRACE=1`, for a seed being replayed).
+    trace: bool,
     pub recorder: Assembler,
     pub ending: Ending,
 }
@@ -159,6 +161,7 @@ impl<'a> World<'a> {
             links: BTreeMap::new(),
             history: BTreeMap::new(),
             depth: sc.timing.leader_window() as usize + 2,
+            trace: std::env::var_os("MAS_DST_TRACE").is_some(),
             recorder: Assembler::new(sc),
             ending: Ending::default(),
         };
@@ -467,6 +470,9 @@ impl<'a> World<'a> {
             }
             self.now = at;
             self.ending.events += 1;
+            if self.trace {
+                eprintln!("{:.9} {ev:?}", at as f64 / 1e9);
+            }
             if let Some(node) = ev_node(&ev) {
                 let slot = self.slot(node);
                 if slot.paused_until > at {

@@ -315,10 +315,15 @@ impl FollowerMachine {
                 }
                 Phase::Resync { until } => {
                     if now >= until {
+                        // the newest measurement now, at least the one that sent us here (which
+                        // may be the run's last: waiting for a newer one would wait for ever)
                         self.resynced = true;
                         let s = self.pos.unwrap_or(0);
-                        self.inbox.advance_past(s);
-                        self.phase = self.measure_phase(now);
+                        self.phase = Phase::Measure {
+                            want: s,
+                            deadline: now + self.deadline(),
+                            waited: 0,
+                        };
                     }
                 }
                 Phase::Inputs { k, meas_recv, .. } => {

@@ -194,11 +194,29 @@ fn behind_it_catches_up_or_starts_afresh() {
     m.handle(2, meas(&sc, 2, 5 + MAX_CATCH_UP + 2, &[0.6, -0.9]));
     assert!(drain(&mut m, 2).is_empty(), "far behind: reads its backlog first");
     assert_eq!(m.poll_timeout(), Some(2 + RESYNC));
-    m.handle_timeout(2 + RESYNC);
-    assert!(drain(&mut m, 2 + RESYNC).is_empty(), "waits for a newer measurement");
     let k = 5 + MAX_CATCH_UP + 3;
-    m.handle(3 + RESYNC, meas(&sc, 2, k, &[0.6, -0.9]));
-    m.handle(3 + RESYNC, leader(&sc, k));
-    let a = drain(&mut m, 3 + RESYNC);
-    assert_eq!(control(&a).unwrap().step, k, "answers the newest step");
+    m.handle(3, meas(&sc, 2, k, &[0.6, -0.9]));
+    m.handle(3, leader(&sc, k));
+    m.handle_timeout(2 + RESYNC);
+    let a = drain(&mut m, 2 + RESYNC);
+    assert_eq!(control(&a).unwrap().step, k, "answers the newest step of its backlog");
+}
+
+/// Far behind when the plant's last measurement is the newest (the run has ended without it):
+/// it answers that one instead of waiting for a step beyond the run (`mas dst` seed 989 under
+/// hold: "no measurement from /plant for 40 s while waiting for step 101").
+#[test]
+fn far_behind_at_the_last_step_it_answers_the_last_step() {
+    let sc = paper(&["timing.on_absent=hold", "timing.t_end=0.1"]);
+    let mut m = machine(&sc, 1, None);
+    m.handle(0, meas(&sc, 2, 0, &[0.6, -0.9]));
+    m.handle(0, leader(&sc, 0));
+    drain(&mut m, 0);
+    m.handle(1, meas(&sc, 2, 100, &[0.6, -0.9]));
+    m.handle(1, leader(&sc, 100));
+    assert!(drain(&mut m, 1).is_empty(), "reads its backlog first");
+    m.handle_timeout(1 + RESYNC);
+    let a = drain(&mut m, 1 + RESYNC);
+    assert_eq!(kinds(&a), ["state", "checkpoint", "control", "cs", "step", "finished"]);
+    assert_eq!(control(&a).unwrap().step, 100);
 }

@@ -334,6 +334,10 @@ impl PlantMachine {
         });
         let timing = &self.sc.timing;
         if k == timing.steps() {
+            // the last step again: a follower or leader restarted after it went out (volatile
+            // topics, /clock best effort) learns that the run is over instead of waiting for a
+            // step that never comes (`mas dst` seeds 633 and 1690 under hold)
+            self.publish(k, true);
             let counts: Vec<u32> = self.alive.iter().map(|l| l.outages).collect();
             tracing::info!(steps = k + 1, deadline_misses = ?self.misses, outages = ?counts, "plant done");
             self.out.push_back(PlantAction::Finished(Box::new(PlantReport {
