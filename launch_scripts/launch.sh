@@ -124,15 +124,39 @@ echo "launch.sh: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $((followers + 3)) processes${sec
 
 status=0
 plant_done=0
-while [ "${#pid_of[@]}" -gt 0 ]; do
-  wait -n -p done_pid; rc=$?
-  [ -n "${done_pid:-}" ] || break
-  name=${name_of[$done_pid]}
+# The supervisor polls every node (kill -0, then `wait PID` for the status bash kept) instead
+# of `wait -n`: bash 5.2's `wait -n` returns one of the children that died together and drops
+# the others (two followers killed at once: only the first was restarted). A node to restart
+# waits in `due` (its restart time in us, or "hold" while RUN_DIR/run/NAME.hold exists) while
+# the others are watched, so deaths during another node's delay or hold are seen too.
+declare -A due=()
+delay_us=$(awk -v d="$delay" 'BEGIN { printf "%d", d * 1e6 }')
+tick=$(mktemp -u); mkfifo "$tick" && exec 3<>"$tick"; rm -f "$tick"
+restart_node() { # name
+  local name=$1 cmd
+  unset "due[$name]"
+  if [ "$plant_done" = 1 ]; then
+    event "not restarting $name: the plant is done"
+    return
+  fi
+  cmd=${cmd_of[$name]}
+  [ "$name" = recorder ] && cmd="$cmd --resume"
+  # the plant and the followers checkpointed: a restarted one resumes from its checkpoint
+  # (if it got as far as writing one)
+  if [[ "$name" =~ ^(plant|follower_[0-9]+)$ ]] && [[ "$cmd" != *--resume* ]] &&
+     [ -f "$out/run/$name.checkpoint.json" ]; then
+    cmd="$cmd --resume"
+  fi
+  eval "start \"\$name\" $cmd"
+  event "restart $name"
+}
+on_exit() { # name pid rc; returns 1 when the run is to stop
+  local name=$1 p=$2 rc=$3
   unset "pid_of[$name]"
-  event "exit $name pid=$done_pid rc=$rc"
+  event "exit $name pid=$p rc=$rc"
   if [ "$rc" -eq 0 ]; then
     [ "$name" = plant ] && plant_done=1
-    continue
+    return 0
   fi
   # killed by a signal (rc > 128), a Rust panic (101), or continued after a stop (75, see
   # mas_msgs::node::block_on): restartable; 1-3 are the node's verdict
@@ -140,23 +164,13 @@ while [ "${#pid_of[@]}" -gt 0 ]; do
     echo "launch.sh: $name died (exit $rc) at step $(step_now); restarting it" >&2
     if [ -e "$out/run/$name.hold" ]; then
       event "hold $name"
-      while [ -e "$out/run/$name.hold" ] && [ "${#pid_of[@]}" -gt 0 ]; do
-        sleep 0.02
-      done
+      due[$name]=hold
     elif [ "$rc" -ne 75 ]; then
-      sleep "$delay"
+      due[$name]=$((${EPOCHREALTIME/./} + delay_us))
+    else
+      due[$name]=0
     fi
-    cmd=${cmd_of[$name]}
-    [ "$name" = recorder ] && cmd="$cmd --resume"
-    # the plant and the followers checkpointed: a restarted one resumes from its checkpoint
-    # (if it got as far as writing one)
-    if [[ "$name" =~ ^(plant|follower_[0-9]+)$ ]] && [[ "$cmd" != *--resume* ]] &&
-       [ -f "$out/run/$name.checkpoint.json" ]; then
-      cmd="$cmd --resume"
-    fi
-    eval "start \"\$name\" $cmd"
-    event "restart $name"
-    continue
+    return 0
   fi
   echo "launch.sh: $name failed (exit $rc); see $out/logs/$name.log:" >&2
   tail -n 5 "$out/logs/$name.log" >&2
@@ -164,8 +178,28 @@ while [ "${#pid_of[@]}" -gt 0 ]; do
   if [ "$restart" = 0 ] || [ "$name" = plant ]; then
     echo "launch.sh: stopping the others" >&2
     stop_all
-    break
+    return 1
   fi
+}
+running=1
+while [ "$running" = 1 ] && [ $((${#pid_of[@]} + ${#due[@]})) -gt 0 ]; do
+  for name in "${!pid_of[@]}"; do
+    p=${pid_of[$name]}
+    kill -0 "$p" 2>/dev/null && continue
+    wait "$p"; rc=$?
+    on_exit "$name" "$p" "$rc" || { running=0; break; }
+  done
+  [ "$running" = 1 ] || break
+  for name in "${!due[@]}"; do
+    if [ "${due[$name]}" = hold ]; then
+      # held until released (or nobody else is left)
+      [ -e "$out/run/$name.hold" ] && [ "${#pid_of[@]}" -gt 0 ] && continue
+    elif [ "${EPOCHREALTIME/./}" -lt "${due[$name]}" ]; then
+      continue
+    fi
+    restart_node "$name"
+  done
+  read -r -t 0.02 -u 3 _
 done
 if [ -f "$out/summary.json" ]; then
   "$bin/mas" node-reports --run "$out" || status=1

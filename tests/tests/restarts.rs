@@ -1,0 +1,193 @@
+//! `launch.sh --restart` under the default on_absent = "wait" when nodes die together, again, or
+//! while another one is down (issue 27): every death is seen and restarted, a restarted node
+//! whose peers are dead rejoins anyway, and the record is `mas simulate`'s to the bit. Each
+//! test on its own ROS_DOMAIN_ID; every process spawned is killed at the end.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use systest::*;
+
+const BASE: u32 = 190;
+const LIMIT: Duration = Duration::from_secs(180);
+
+/// The paper's example for `t_end` s with `--restart` (and `args`), in the background.
+struct Run {
+    tmp: tempfile::TempDir,
+    launch: Group,
+    rows: usize,
+}
+
+impl Run {
+    fn start(t_end: u32, args: &[&str]) -> Run {
+        let tmp = tempfile::tempdir().unwrap();
+        let t = format!("timing.t_end={t_end}");
+        let mut all = vec!["--restart", "--set", t.as_str()];
+        all.extend_from_slice(args);
+        let launch = launch_bg(&scenario("paper.toml"), &tmp.path().join("dist"), &all, domain(BASE));
+        Run {
+            tmp,
+            launch,
+            rows: t_end as usize * 1000 + 1,
+        }
+    }
+
+    fn out(&self) -> PathBuf {
+        self.tmp.path().join("dist")
+    }
+
+    fn at(&mut self, k: u64) -> u64 {
+        let out = self.out();
+        wait_for_step(&mut self.launch, &out, k, LIMIT)
+    }
+
+    /// kill -9 of every one of `names` at once (one loop of kill(2), no script in between).
+    fn kill_together(&self, names: &[&str]) {
+        let pids: Vec<i32> = names.iter().map(|n| pid_of(&self.out(), n)).collect();
+        for p in pids {
+            // SAFETY: a signal to a process this test started (through launch.sh).
+            unsafe { libc::kill(p, libc::SIGKILL) };
+        }
+    }
+
+    /// Waits until events.log says `name` was restarted `times` times.
+    fn restarted(&mut self, name: &str, times: usize) {
+        let since = Instant::now();
+        while restarts(&self.out(), name) < times {
+            assert!(
+                since.elapsed() < LIMIT,
+                "{name} not restarted {times} time(s):\n{}",
+                events(&self.out())
+            );
+            if let Some(st) = self.launch.child.try_wait().unwrap() {
+                panic!("launch.sh ended ({st}):\n{}", events(&self.out()));
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// Waits for the end: launch.sh succeeded, and the record is the in-process run to the bit
+    /// with no sample missing. Returns summary.json.
+    fn finish_exact(&mut self) -> Value {
+        let st = self.launch.wait_timeout(LIMIT);
+        let out = self.out();
+        let said = || {
+            format!(
+                "{}\n{}",
+                std::fs::read_to_string(out.with_extension("stderr")).unwrap_or_default(),
+                events(&out)
+            )
+        };
+        assert!(st.success(), "launch.sh {st}:\n{}", said());
+        let s: Value = read_json(&out.join("summary.json"));
+        let sim = self.tmp.path().join("sim");
+        simulate(&out.join("scenario.toml"), &sim);
+        let (h, rows) = read_csv(&out.join("trajectories.csv"));
+        let (_, twin) = read_csv(&sim.join("trajectories.csv"));
+        assert_eq!(rows.len(), self.rows, "every step has a row");
+        for (k, (r, t)) in rows.iter().zip(&twin).enumerate() {
+            for c in 0..h.len() {
+                assert_eq!(
+                    r[c].to_bits(),
+                    t[c].to_bits(),
+                    "step {k}, column {}: {} vs in-process {}",
+                    h[c],
+                    r[c],
+                    t[c]
+                );
+            }
+        }
+        assert_eq!(
+            s["distributed"]["missing_samples"], 0,
+            "{}",
+            s["distributed"]["missing"]
+        );
+        s
+    }
+}
+
+fn pid_of(out: &Path, name: &str) -> i32 {
+    std::fs::read_to_string(out.join(format!("run/{name}.pid")))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap()
+}
+
+fn events(out: &Path) -> String {
+    std::fs::read_to_string(out.join("run/events.log")).unwrap_or_default()
+}
+
+/// How many times events.log says `name` was restarted.
+fn restarts(out: &Path, name: &str) -> usize {
+    let line = format!(" restart {name}");
+    events(out).lines().filter(|l| l.ends_with(&line)).count()
+}
+
+#[allow(dead_code)]
+fn log(out: &Path, name: &str) -> String {
+    std::fs::read_to_string(out.join("logs").join(format!("{name}.log"))).unwrap_or_default()
+}
+
+#[test]
+fn two_followers_killed_at_once_are_both_restarted() {
+    // bash's `wait -n` returned one of two children that died together and dropped the other:
+    // follower 3 was never restarted and the run waited for it until absent_timeout_s
+    let mut run = Run::start(6, &[]);
+    run.at(2500);
+    run.kill_together(&["follower_2", "follower_3"]);
+    run.finish_exact();
+    let out = run.out();
+    for f in ["follower_2", "follower_3"] {
+        assert_eq!(restarts(&out, f), 1, "{}", events(&out));
+        assert!(
+            log(&out, f).contains("resuming from the checkpoint"),
+            "{f}: {}",
+            log(&out, f)
+        );
+    }
+}
+
+#[test]
+fn three_nodes_killed_at_once_are_all_restarted() {
+    // the plant too: it and two followers rejoin one another
+    let mut run = Run::start(6, &[]);
+    run.at(2500);
+    run.kill_together(&["plant", "follower_1", "follower_4"]);
+    let s = run.finish_exact();
+    let out = run.out();
+    for n in ["plant", "follower_1", "follower_4"] {
+        assert_eq!(restarts(&out, n), 1, "{}", events(&out));
+    }
+    assert_eq!(s["distributed"]["plant_resumes"], 1, "{}", s["distributed"]["nodes"]);
+}
+
+#[test]
+fn the_same_follower_killed_twice_is_restarted_twice() {
+    // the second kill soon after the first restart, while it rejoins
+    let mut run = Run::start(6, &[]);
+    run.at(2000);
+    run.kill_together(&["follower_1"]);
+    run.restarted("follower_1", 1);
+    std::thread::sleep(Duration::from_millis(300));
+    run.kill_together(&["follower_1"]);
+    run.restarted("follower_1", 2);
+    run.finish_exact();
+}
+
+#[test]
+fn a_node_killed_while_another_is_held_down_is_restarted_meanwhile() {
+    // the supervisor used to sit in follower 2's hold loop: follower 3's death was only seen
+    // (if at all) once follower 2 was released
+    let mut run = Run::start(6, &[]);
+    let out = run.out();
+    run.at(2500);
+    kill_agent(&out, "follower_2", Some("--hold"));
+    std::thread::sleep(Duration::from_millis(200));
+    run.kill_together(&["follower_3"]);
+    run.restarted("follower_3", 1);
+    assert_eq!(restarts(&out, "follower_2"), 0, "follower 2 is held: {}", events(&out));
+    kill_agent(&out, "follower_2", Some("--release"));
+    run.finish_exact();
+    assert_eq!(restarts(&out, "follower_2"), 1, "{}", events(&out));
+}
