@@ -141,6 +141,7 @@ restart_node() { # name
   fi
   cmd=${cmd_of[$name]}
   [ "$name" = recorder ] && cmd="$cmd --resume"
+  [ "$name" = leader ] && cmd="$cmd --rejoin"
   # the plant and the followers checkpointed: a restarted one resumes from its checkpoint
   # (if it got as far as writing one)
   if [[ "$name" =~ ^(plant|follower_[0-9]+)$ ]] && [[ "$cmd" != *--resume* ]] &&

@@ -110,14 +110,16 @@ pub fn clock_check(s: u64, prev: u64, started: bool, last: u64, max_jump: u64) -
     }
 }
 
-/// Runs the leader node until the run ends.
-pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> Result<(), String> {
+/// Runs the leader node until the run ends; `rejoin`: restarted into a running run (its
+/// start-up waits warn instead of failing, [`NodeRuntime::rejoining`]).
+pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>, rejoin: bool) -> Result<(), String> {
     let mut rt = NodeRuntime::create(
         &NodeSettings::new(node_name)
             .parameter_services(true)
             .use_sim_time(true)
             .enclave(enclave),
     )?;
+    rt.rejoining = rejoin;
     let timing = &view.timing;
     let profile = mas_msgs::qos::state_writer(
         timing.qos_kind(),

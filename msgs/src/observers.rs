@@ -332,7 +332,7 @@ fn snapshot(ctx: &Context, node: &Node, prov: &Provenance, writers: &[Writer<'_>
 }
 
 /// How the wait went.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Waited {
     pub waited: Duration,
     /// What was still missing of items 1-3 when `timing.observer_wait_s` ran out (empty: none).

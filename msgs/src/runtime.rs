@@ -36,6 +36,12 @@ pub struct NodeRuntime {
     pub node: Node,
     spinner: Option<SpinnerHandle>,
     provenance: Option<Provenance>,
+    /// A node restarted into a running run (`launch.sh --restart`): its start-up waits
+    /// ([`Self::discover`], [`Self::wait_for_observers`]) do not fail when they time out, they
+    /// warn and let the node go on. Its peers may be dead at that moment (two nodes killed
+    /// together): the lockstep protocol waits for them as for any absent source
+    /// (`timing.absent_timeout_s`), and a first start that cannot find its peers still fails.
+    pub rejoining: bool,
 }
 
 impl NodeRuntime {
@@ -53,6 +59,7 @@ impl NodeRuntime {
             node,
             spinner: None,
             provenance: None,
+            rejoining: false,
         }
     }
 
@@ -100,9 +107,21 @@ impl NodeRuntime {
     /// missing.
     pub async fn discover(&mut self, reqs: &[Requirement<'_>], timeout: Duration) -> Result<(), String> {
         self.start()?;
-        wait_for_matches(&self.node, reqs, timeout)
+        let r = wait_for_matches(&self.node, reqs, timeout)
             .await
-            .map_err(|e| e.to_string())
+            .map_err(|e| e.to_string());
+        self.lenient(r, ())
+    }
+
+    /// `r`, or for a [rejoining](Self::rejoining) node `Ok(otherwise)` with a warning.
+    fn lenient<T>(&self, r: Result<T, String>, otherwise: T) -> Result<T, String> {
+        match r {
+            Err(e) if self.rejoining => {
+                tracing::warn!("rejoining the run without them (the run waits for absent peers): {e}");
+                Ok(otherwise)
+            }
+            r => r,
+        }
     }
 
     /// Before the first sample: waits until this node's `writers` have matched every
@@ -118,7 +137,7 @@ impl NodeRuntime {
     ) -> Result<Waited, String> {
         self.start()?;
         let prov = self.provenance()?;
-        observers::wait_for_observers(
+        let r = observers::wait_for_observers(
             &self.ctx,
             &self.node,
             prov,
@@ -128,7 +147,8 @@ impl NodeRuntime {
             timing.observer_wait(),
             timing.discovery_timeout(),
         )
-        .await
+        .await;
+        self.lenient(r, Waited::default())
     }
 
     /// Shutdown, in the one order that loses nothing: waits (at most `linger`) until every

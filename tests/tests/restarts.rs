@@ -124,7 +124,6 @@ fn restarts(out: &Path, name: &str) -> usize {
     events(out).lines().filter(|l| l.ends_with(&line)).count()
 }
 
-#[allow(dead_code)]
 fn log(out: &Path, name: &str) -> String {
     std::fs::read_to_string(out.join("logs").join(format!("{name}.log"))).unwrap_or_default()
 }
@@ -190,4 +189,27 @@ fn a_node_killed_while_another_is_held_down_is_restarted_meanwhile() {
     kill_agent(&out, "follower_2", Some("--release"));
     run.finish_exact();
     assert_eq!(restarts(&out, "follower_2"), 1, "{}", events(&out));
+}
+
+#[test]
+fn a_restarted_follower_whose_out_neighbour_is_still_dead_rejoins() {
+    // follower 2's state is read by followers 1 and 3. Both 2 and 3 die; 3 stays down for
+    // longer than the discovery wait: the restarted follower 2 used to fail its start-up
+    // ("/follower_2/state: publisher has 1 matched subscriptions, expected at least 2", exit 1)
+    let mut run = Run::start(6, &["--set", "timing.discovery_timeout_s=6"]);
+    let out = run.out();
+    run.at(2500);
+    kill_agent(&out, "follower_3", Some("--hold"));
+    run.kill_together(&["follower_2"]);
+    run.restarted("follower_2", 1);
+    std::thread::sleep(Duration::from_secs(9));
+    kill_agent(&out, "follower_3", Some("--release"));
+    run.finish_exact();
+    let l2 = log(&out, "follower_2");
+    assert!(l2.contains("rejoining the run without them"), "{l2}");
+    assert!(
+        !events(&out).lines().any(|l| l.ends_with(" rc=1")),
+        "a node failed: {}",
+        events(&out)
+    );
 }

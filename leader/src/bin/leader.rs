@@ -16,6 +16,10 @@ struct Args {
     /// Scenario file (TOML), the same one every node of the run reads.
     #[arg(long, value_name = "FILE")]
     scenario: PathBuf,
+    /// Restarted into a running run (launch.sh --restart): followers or a plant that are dead
+    /// now are waited for by the run, not by the start-up discovery wait.
+    #[arg(long)]
+    rejoin: bool,
 }
 
 fn main() -> ExitCode {
@@ -38,5 +42,8 @@ fn main() -> ExitCode {
     };
     let ns = ros.namespace.clone().unwrap_or_default();
     let name = ros.node_name.clone().unwrap_or_else(|| "leader".into());
-    mas_msgs::node::block_on("leader", run(view, &format!("{ns}/{name}"), ros.enclave.clone()))
+    mas_msgs::node::block_on(
+        "leader",
+        run(view, &format!("{ns}/{name}"), ros.enclave.clone(), args.rejoin),
+    )
 }

@@ -55,6 +55,8 @@ pub async fn run(
         true,
         move |n: &str, v: &ros2_client::ParameterValue| params::check_follower_param(&in_links, n, v),
     )?;
+    // restarted: peers that are dead now are waited for by the lockstep loop, not by start-up
+    rt.rejoining = checkpoint.as_ref().is_some_and(|c| c.resume);
     let profile = timing.qos_kind().profile(timing.depth);
     let (state_profile, state_writer) = super::state_profiles(&sc);
     let state_pub = rt.publisher::<AgentState>(&topics::follower_state(agent), &state_writer)?;

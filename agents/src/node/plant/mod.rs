@@ -136,6 +136,8 @@ pub async fn run(
         false,
         move |n: &str, v: &ros2_client::ParameterValue| params::check_plant_param(&sc_check, n, v),
     )?;
+    // restarted: followers that are dead now are waited for by the lockstep loop
+    rt.rejoining = checkpoint.as_ref().is_some_and(|c| c.resume);
     let profile = timing.qos_kind().profile(timing.depth);
     let mut meas_pubs: Vec<Publisher<AgentState>> = Vec::new();
     let mut control_subs: Vec<Subscription<Control>> = Vec::new();
