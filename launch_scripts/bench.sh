@@ -6,19 +6,20 @@
 #  - real time at dt = 1 ms: achieved rate, measurement-to-control latency and CPU per step, and
 #    the transport alone doing the same: ping-pong on the clock, one ping to 4 (and 8) pongs
 #    every 1 ms, best effort, placed as the plant and the followers are
-#  - the same lockstep run with --no-pin (the kernel places every node)
+#  - the same lockstep run with --no-pin (the kernel places every node), and with --restart (the
+#    plant and every follower checkpoint every step)
 #  - lockstep steps/s with 16 and 32 generated followers (19 and 35 processes), and 32 across
 #    four network-namespace hosts (tests/netns/hosts.sh; needs root, else the row says why)
 #  - real time at dt = 1 ms with 8 and 16 generated followers
 #  - lockstep steps/s secured (DDS Security, keystore.sh: signed, and --encrypt)
-# Usage: launch_scripts/bench.sh [--t-end SECONDS]   (default 10; ROS_DOMAIN_ID 200..213 are used)
+# Usage: launch_scripts/bench.sh [--t-end SECONDS]   (default 10; ROS_DOMAIN_ID 200..214 are used)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 t_end=10
 while [ $# -gt 0 ]; do
   case "$1" in
     --t-end) t_end="${2:?}"; shift 2 ;;
-    -h|--help) sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "bench.sh: unknown argument '$1'" >&2; exit 2 ;;
   esac
 done
@@ -54,6 +55,9 @@ ROS_DOMAIN_ID=201 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml -
   --set "timing.t_end=$t_end" >/dev/null 2>&1
 # 2a. the same, every node placed by the kernel
 ROS_DOMAIN_ID=208 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml --out "$dir/nopin" --stats --no-pin \
+  --set "timing.t_end=$t_end" >/dev/null 2>&1
+# 2c. the same with --restart: the plant and every follower checkpoint each step
+ROS_DOMAIN_ID=214 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml --out "$dir/restart" --stats --restart \
   --set "timing.t_end=$t_end" >/dev/null 2>&1
 # 2b. lockstep, the paper example written with expressions (plant and leader)
 ROS_DOMAIN_ID=207 launch_scripts/launch.sh launch_scripts/scenarios/paper_expr.toml --out "$dir/lockstep_expr" --stats \
@@ -176,6 +180,8 @@ print(f"{'  CPU per round trip of one side (writes 1, takes 1 sample)':<58} | {r
 print(f"{'lockstep, paper example, 7 processes':<58} | {steps_s:>7.0f} st/s | step = {step_us / rtt:.1f} x RTT ({step_us:.0f} us)")
 nopin_s, _ = rate(load(f"{d}/nopin/stats/plant.csv"))
 print(f"{'  the same, --no-pin (the kernel places every node)':<58} | {nopin_s:>7.0f} st/s | {nopin_s / steps_s:.2f} x pinned; step = {1e6 / nopin_s / rtt:.1f} x RTT")
+restart_s, _ = rate(load(f"{d}/restart/stats/plant.csv"))
+print(f"{'  the same, --restart (plant, followers checkpoint each step)':<58} | {restart_s:>7.0f} st/s | {restart_s / steps_s:.2f} x without --restart")
 expr_s, _ = rate(load(f"{d}/lockstep_expr/stats/plant.csv"))
 print(f"{'lockstep, paper_expr.toml (plant, leader as expressions)':<58} | {expr_s:>7.0f} st/s | {expr_s / steps_s:.3f} x the built-in model's rate")
 print(f"{'  plant -> follower (measurement, median)':<58} | {p2f:>9.1f} us | {p2f / (rtt / 2):.1f} x one-way (RTT/2)")

@@ -5,6 +5,7 @@
 //! Layer: the top of the library; imports every layer below (`report`, `record`, `scenario`,
 //! `control`, `plant`, `bounds`) and `mas_msgs`.
 
+pub mod checkpoint;
 pub mod follower;
 pub mod keystore;
 pub mod params;
@@ -24,6 +25,7 @@ pub fn load_scenario(path: &Path) -> Result<Scenario, ExitCode> {
     })
 }
 
+pub use checkpoint::CheckpointError;
 pub use mas_msgs::node::block_on;
 
 /// Wall-clock nanoseconds since the Unix epoch (what DDS source timestamps use), so latencies
@@ -130,21 +132,15 @@ impl CheckpointArgs {
     }
 }
 
-/// Replaces `path` with `value` as JSON atomically (write, then rename): a reader never sees
-/// half a checkpoint. Floats round-trip exactly.
-pub fn write_checkpoint<T: serde::Serialize>(path: &Path, value: &T) -> Result<(), String> {
-    let tmp = path.with_extension("tmp");
-    let text = serde_json::to_string(value).map_err(|e| format!("checkpoint: {e}"))?;
-    std::fs::write(&tmp, text)
-        .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(|e| format!("cannot write the checkpoint {}: {e}", path.display()))
+/// Replaces the checkpoint at `path` with `value` (JSON, floats round-trip exactly): a reader
+/// never sees half a checkpoint. In place, one write per call ([`checkpoint`]: two slots).
+pub fn write_checkpoint<T: serde::Serialize>(path: &Path, value: &T) -> Result<(), CheckpointError> {
+    checkpoint::write(path, value)
 }
 
 /// Reads a checkpoint written by [`write_checkpoint`]; errors name the file.
-pub fn read_checkpoint<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, String> {
-    let text =
-        std::fs::read_to_string(path).map_err(|e| format!("cannot read the checkpoint {}: {e}", path.display()))?;
-    serde_json::from_str(&text).map_err(|e| format!("checkpoint {}: {e}", path.display()))
+pub fn read_checkpoint<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, CheckpointError> {
+    checkpoint::read(path)
 }
 
 /// The profiles of this run's agent state topics, subscription and writer: transient local on

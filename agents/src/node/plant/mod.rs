@@ -369,8 +369,8 @@ pub use super::Checkpointing;
 use super::{read_checkpoint, write_checkpoint};
 
 impl Checkpoint {
-    /// Replaces the file atomically (write, then rename).
-    pub fn write(&self, path: &std::path::Path) -> Result<(), String> {
+    /// Replaces the checkpoint (in place; a reader never sees half of it).
+    pub fn write(&self, path: &std::path::Path) -> Result<(), super::CheckpointError> {
         write_checkpoint(path, self)
     }
 
