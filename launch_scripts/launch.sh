@@ -97,7 +97,7 @@ event() { echo "$(date -u +%H:%M:%S.%3N) step=$(step_now) $*" >>"$out/run/events
 start() { # name, command...
   local name=$1; shift
   cmd_of[$name]=$(printf '%q ' "$@")   # quoted, so paths with spaces survive a restart
-  "$@" >>"$out/logs/$name.out" 2>>"$out/logs/$name.log" &
+  "$@" >>"$out/logs/$name.out" 2>>"$out/logs/$name.log" 3>&- &
   local p=$!
   name_of[$p]=$name; pid_of[$name]=$p
   echo "$p" >"$out/run/$name.pid"
