@@ -19,7 +19,9 @@
 #                is removed (launch_scripts/kill_agent.sh). A restarted leader joins at the
 #                current step; a restarted recorder resumes its record; the plant and
 #                the followers checkpoint every step (DIR/run/NAME.checkpoint.json) and a
-#                restarted one resumes from its checkpoint.
+#                restarted one resumes from its checkpoint. A node that is stopped (SIGSTOP,
+#                Ctrl-Z) and continued needs none of this: it carries on (with or without
+#                --restart).
 #   --secure KS  DDS Security for every node: ROS_SECURITY_ENABLE=true, ROS_SECURITY_STRATEGY=Enforce,
 #                ROS_SECURITY_KEYSTORE=KS, and each node's enclave /NAME (`--ros-args --enclave`);
 #                make KS with launch_scripts/keystore.sh for this scenario and domain.
@@ -39,7 +41,7 @@ set -uo pipefail
 {
 root=$(cd "$(dirname "$0")/.." && pwd)
 bin=${MAS_BIN:-$root/target/release}
-usage() { sed -n '2,35p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { awk 'NR == 1 { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' "$0"; }
 [ $# -ge 1 ] || { usage >&2; exit 2; }
 case "$1" in -h|--help) usage; exit 0 ;; esac
 scenario=$1; shift
@@ -134,16 +136,16 @@ while [ "${#pid_of[@]}" -gt 0 ]; do
     [ "$name" = plant ] && plant_done=1
     continue
   fi
-  # killed by a signal (rc > 128), a Rust panic (101), or continued after a stop (75, see
-  # mas_msgs::node::block_on): restartable; 1-3 are the node's verdict
-  if [ "$restart" = 1 ] && [ "$plant_done" = 0 ] && { [ "$rc" -gt 128 ] || [ "$rc" -eq 101 ] || [ "$rc" -eq 75 ]; }; then
+  # killed by a signal (rc > 128) or a Rust panic (101): restartable; 1-3 are the node's
+  # verdict. (A node stopped and continued just carries on: it does not exit.)
+  if [ "$restart" = 1 ] && [ "$plant_done" = 0 ] && { [ "$rc" -gt 128 ] || [ "$rc" -eq 101 ]; }; then
     echo "launch.sh: $name died (exit $rc) at step $(step_now); restarting it" >&2
     if [ -e "$out/run/$name.hold" ]; then
       event "hold $name"
       while [ -e "$out/run/$name.hold" ] && [ "${#pid_of[@]}" -gt 0 ]; do
         sleep 0.02
       done
-    elif [ "$rc" -ne 75 ]; then
+    else
       sleep "$delay"
     fi
     cmd=${cmd_of[$name]}

@@ -314,20 +314,14 @@ pub fn init_tracing(node: &str) {
     tracing::debug!(node, "logging ready");
 }
 
-/// Exit status of a node that was stopped (SIGSTOP) and continued: it cannot go on (see
-/// [`block_on`]) and asks to be restarted (`EX_TEMPFAIL`); `launch.sh --restart` does, and the
-/// node resumes from its checkpoint.
-pub const EXIT_RESTART: u8 = 75;
-
 /// Runs a node's future on a current-thread runtime: `Ok` exits 0, an error is printed
 /// (`error: NAME: ...`) and exits 1.
 ///
-/// A node that is stopped and continued (SIGSTOP/SIGTSTP, then SIGCONT) exits at once with
-/// [`EXIT_RESTART`]: on Linux `epoll_wait` fails with EINTR after a stop even without a signal
-/// handler (signal(7)), and RustDDS 0.15.1 ends its event loop on any poll error
-/// (`src/rtps/dp_event_loop.rs`: `Err(e) => { error!("dp_event_loop poll failed ..."); break; }`;
-/// its discovery loop in `src/discovery/discovery.rs` likewise), so the participant would
-/// neither send nor receive again. (The fix belongs there: retry on `ErrorKind::Interrupted`.)
+/// A node that is stopped and continued (SIGSTOP/SIGTSTP, then SIGCONT) just carries on: on
+/// Linux `epoll_wait` fails with EINTR after a stop even without a signal handler (signal(7)),
+/// and the vendored RustDDS takes that for a wake-up without events (its patch 14; 0.15.1 as
+/// published ended its event and discovery loops on it, and the participant never sent or
+/// received again).
 pub fn block_on(name: &str, fut: impl std::future::Future<Output = Result<(), String>>) -> std::process::ExitCode {
     use std::process::ExitCode;
     let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
@@ -337,45 +331,12 @@ pub fn block_on(name: &str, fut: impl std::future::Future<Output = Result<(), St
             return ExitCode::from(1);
         }
     };
-    let stopped = async {
-        use tokio::signal::unix::{signal, SignalKind};
-        match signal(SignalKind::from_raw(libc_sigcont())) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(e) => {
-                tracing::warn!("cannot watch SIGCONT ({e}): a stopped node will not restart itself");
-                std::future::pending::<()>().await;
-            }
+    match rt.block_on(fut) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {name}: {e}");
+            ExitCode::from(1)
         }
-    };
-    rt.block_on(async {
-        tokio::select! {
-            r = fut => match r {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("error: {name}: {e}");
-                    ExitCode::from(1)
-                }
-            },
-            () = stopped => {
-                eprintln!(
-                    "error: {name}: continued after a stop (SIGCONT): RustDDS's network threads end on the \
-                     EINTR a stop causes, so this node exits with status {EXIT_RESTART} to be restarted \
-                     (launch.sh --restart resumes it from its checkpoint)"
-                );
-                ExitCode::from(EXIT_RESTART)
-            }
-        }
-    })
-}
-
-/// SIGCONT's number on Linux (x86, ARM, RISC-V; Alpha, MIPS, SPARC and PA-RISC differ).
-const fn libc_sigcont() -> i32 {
-    if cfg!(any(target_arch = "mips", target_arch = "mips64")) {
-        25
-    } else {
-        18
     }
 }
 

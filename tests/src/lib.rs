@@ -209,8 +209,14 @@ pub fn launch(scenario: &Path, out: &Path, sets: &[&str], domain: u32, limit: Du
 /// Starts `launch.sh SCENARIO --out OUT ARGS...` on `domain` in the background (stdout and
 /// stderr to OUT.stdout / OUT.stderr); the group is killed on drop.
 pub fn launch_bg(scenario: &Path, out: &Path, args: &[&str], domain: u32) -> Group {
+    launch_bg_env(scenario, out, args, domain, &[])
+}
+
+/// [`launch_bg`] with `env` (NAME, VALUE) added to the environment of launch.sh and its nodes.
+pub fn launch_bg_env(scenario: &Path, out: &Path, args: &[&str], domain: u32, env: &[(&str, &str)]) -> Group {
     let mut cmd = Command::new("bash");
     cmd.arg(launch_script()).arg(scenario).arg("--out").arg(out).args(args);
+    cmd.envs(env.iter().copied());
     cmd.stdout(Stdio::from(
         std::fs::File::create(out.with_extension("stdout")).unwrap(),
     ))

@@ -309,8 +309,7 @@ fn a_killed_recorder_resumes_and_keeps_every_row_it_wrote() {
 fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
     // on_absent = "hold": the plant goes on with follower 2's last control; a pause shorter than
     // the writers' history (timing.depth = 1000 steps)
-    // --restart: a node continued after a stop exits 75 to be restarted (RustDDS cannot go on
-    // after the EINTR a stop causes) and resumes from its checkpoint
+    // (--restart is for nothing here: a node stopped and continued carries on, it does not exit)
     let mut run = Run::start(&["--restart", "--set", "timing.on_absent=\"hold\""]);
     let out = run.out();
     wait_for_step(&mut run.launch, &out, 2000, LIMIT);
@@ -365,26 +364,127 @@ fn plant_report(s: &Value) -> Value {
         .unwrap_or_else(|| panic!("no plant report: {}", s["distributed"]))
 }
 
+/// How long each node stays stopped in [`every_node_kind_stopped_and_continued_carries_on_and_the_run_stays_exact`].
+const STOP: Duration = Duration::from_secs(5);
+
 #[test]
-fn under_wait_a_paused_follower_is_a_pause_and_the_run_stays_exact() {
-    // the default on_absent = "wait": simulated time stops while follower 2 is stopped; on
-    // SIGCONT it exits 75 and launch.sh --restart brings it back from its checkpoint
-    let mut run = Run::start(&["--restart"]);
-    let out = run.out();
-    wait_for_step(&mut run.launch, &out, 2000, LIMIT);
-    let pid = pid_of(&out, "follower_2");
-    // SAFETY: signals to a process this test started.
-    unsafe { libc::kill(pid, libc::SIGSTOP) };
-    std::thread::sleep(Duration::from_secs(3));
-    let during = std::fs::read_to_string(out.join("run/step")).unwrap();
-    unsafe { libc::kill(pid, libc::SIGCONT) };
-    let (s, rows, twin, h) = run.finish();
-    let during: u64 = during.trim().parse().unwrap();
-    assert!(
-        during < 2200,
-        "simulated time went on while follower 2 was stopped: step {during}"
+fn every_node_kind_stopped_and_continued_carries_on_and_the_run_stays_exact() {
+    // No --restart: a node stopped (SIGSTOP) and continued (SIGCONT) just carries on. On Linux
+    // its epoll_wait fails with EINTR on SIGCONT (signal(7)); RustDDS patch 14 takes that for a
+    // wake-up, where 0.15.1 ended its event and discovery loops (the participant never sent or
+    // received again). In turn, each for STOP: the recorder at step 1000, the plant at 2000,
+    // follower 2 at 3000, the leader at 4000. Under on_absent = "wait" a stopped plant,
+    // follower or leader stops simulated time; the recorder is waited for by nobody, so the
+    // run goes on while it is stopped (until the plant's own stop, which may then overlap it),
+    // and timing.depth keeps every sample of the run for its repair.
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("dist");
+    let mut launch = launch_bg_env(
+        &scenario("paper.toml"),
+        &out,
+        &["--set", "timing.t_end=6", "--set", "timing.depth=6001"],
+        domain(BASE),
+        // RustDDS's own errors in the node logs (its loops said there why they ended), and the
+        // patched poll's word that it was interrupted and polls again
+        &[(
+            "RUST_LOG",
+            "info,rustdds=error,rustdds::polling=debug,ros2_client=error",
+        )],
     );
-    assert_rows_equal(&rows, &twin, rows.len(), &h);
+    let plan = [
+        ("recorder", 1000u64),
+        ("plant", 2000),
+        ("follower_2", 3000),
+        ("leader", 4000),
+    ];
+    let mut pids = Vec::new();
+    // (name, pid, stopped at, step when stopped, step just before SIGCONT)
+    let mut stops: Vec<(&str, i32, std::time::Instant, u64, Option<u64>)> = Vec::new();
+    let step_now = || {
+        std::fs::read_to_string(out.join("run/step"))
+            .ok()
+            .and_then(|t| t.trim().parse::<u64>().ok())
+            .unwrap_or(0)
+    };
+    let start = std::time::Instant::now();
+    loop {
+        let k = step_now();
+        if let Some(&(name, _)) = plan.iter().find(|(n, at)| k >= *at && !stops.iter().any(|s| s.0 == *n)) {
+            let pid = pid_of(&out, name);
+            // SAFETY: signals to a process this test started.
+            unsafe { libc::kill(pid, libc::SIGSTOP) };
+            eprintln!("stopped {name} (pid {pid}) at step {k}");
+            pids.push((name, pid));
+            stops.push((name, pid, std::time::Instant::now(), k, None));
+        }
+        for s in stops.iter_mut().filter(|s| s.4.is_none() && s.2.elapsed() >= STOP) {
+            s.4 = Some(step_now());
+            unsafe { libc::kill(s.1, libc::SIGCONT) };
+            eprintln!("continued {} at step {}", s.0, s.4.unwrap());
+        }
+        if stops.len() == plan.len() && stops.iter().all(|s| s.4.is_some()) {
+            break;
+        }
+        if let Some(st) = launch.child.try_wait().unwrap() {
+            for s in &stops {
+                unsafe { libc::kill(s.1, libc::SIGCONT) };
+            }
+            panic!(
+                "the launch ended ({st}) with {stops:?} done of {plan:?}:\n{}",
+                std::fs::read_to_string(out.with_extension("stderr")).unwrap_or_default()
+            );
+        }
+        assert!(
+            start.elapsed() < LIMIT,
+            "the plan did not complete: {stops:?} at step {k}"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let st = launch.wait_timeout(LIMIT);
+    let said = std::fs::read_to_string(out.with_extension("stderr")).unwrap_or_default();
+    assert!(st.success(), "launch.sh {st}:\n{said}");
+    // every node is the process it was: nobody exited early or was restarted
+    for (name, pid) in &pids {
+        assert_eq!(pid_of(&out, name), *pid, "{name} was replaced");
+        let l = log(&out, name);
+        assert!(
+            !l.contains("poll failed") && !l.contains("Failed in waiting of poll"),
+            "{name}: a RustDDS loop ended on its poll:\n{l}"
+        );
+        // the mechanism: SIGCONT made its polls fail with EINTR, and they polled again
+        assert!(
+            l.contains("poll interrupted"),
+            "{name}: no interrupted poll logged (RUST_LOG rustdds::polling=debug):\n{l}"
+        );
+    }
+    let ev = std::fs::read_to_string(out.join("run/events.log")).unwrap();
+    assert!(!ev.contains("restart"), "{ev}");
+    for (name, _) in &pids {
+        let exits: Vec<&str> = ev.lines().filter(|l| l.contains(&format!("exit {name} "))).collect();
+        assert!(
+            exits.len() == 1 && exits[0].contains("rc=0"),
+            "{name} exits once, at the end, with 0: {exits:?}"
+        );
+    }
+    // a stopped plant, follower 2 or leader stops simulated time (the leader runs a few steps
+    // ahead of the plant, within its look-ahead window)
+    for s in stops.iter().filter(|s| s.0 != "recorder") {
+        let (at, before_cont) = (s.3, s.4.unwrap());
+        assert!(
+            before_cont < at + 200,
+            "simulated time went on while {} was stopped: step {at} to {before_cont}",
+            s.0
+        );
+    }
+    // the record is the in-process computation to the bit, with nothing missing
+    let summary = out.join("summary.json");
+    let ctx = misses_context(&summary);
+    let sim = tmp.path().join("sim");
+    simulate(&out.join("scenario.toml"), &sim);
+    assert_same_record(&out.join("trajectories.csv"), &sim.join("trajectories.csv"), &ctx);
+    let (_, rows) = read_csv(&out.join("trajectories.csv"));
+    assert_eq!(rows.len(), 6001, "every step has a row; {ctx}");
+    let s = read_json(&summary);
     assert_eq!(
         s["distributed"]["missing_samples"], 0,
         "{}",
@@ -392,24 +492,13 @@ fn under_wait_a_paused_follower_is_a_pause_and_the_run_stays_exact() {
     );
     let p = plant_report(&s);
     assert_eq!(p["on_absent"], "wait");
-    // follower 2 stopped; 1 and 3 (which hear it) waited for it: the plant saw all three late
+    // the plant saw follower 2 away for most of its stop
     let o = p["outages"].as_array().unwrap();
-    let two: Vec<&Value> = o.iter().filter(|o| o["follower"] == 2).collect();
     assert!(
-        two.len() == 1 && two[0]["seconds"].as_f64().unwrap() > 1.0,
-        "one outage of follower 2 reported: {p}"
+        o.iter()
+            .any(|o| o["follower"] == 2 && o["seconds"].as_f64().unwrap() > 1.0),
+        "an outage of follower 2 reported: {p}"
     );
-    assert!(
-        o.iter().all(|o| [1, 2, 3].contains(&o["follower"].as_u64().unwrap())),
-        "{p}"
-    );
-    assert!(p["deadline_misses"][1].as_u64().unwrap() >= 3, "{p}");
-    let ev = std::fs::read_to_string(out.join("run/events.log")).unwrap();
-    assert!(
-        ev.contains("exit follower_2") && ev.contains("rc=75") && ev.contains("restart follower_2"),
-        "continued, it restarted itself: {ev}"
-    );
-    assert!(log(&out, "follower_2").contains("resuming from the checkpoint"));
 }
 
 #[test]
