@@ -3,6 +3,7 @@
 # Multi-process tests spawn the real binaries, each on its own ROS_DOMAIN_ID.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+root=$PWD
 # the several-hosts test (tests/tests/netns.rs) needs ip and nft; as root, install what is missing
 if [ "$(id -u)" = 0 ] && { ! command -v nft >/dev/null || ! command -v ip >/dev/null; }; then
   export DEBIAN_FRONTEND=noninteractive
@@ -15,6 +16,30 @@ cargo build --release --workspace --bins
 mkdir -p target && : >target/test-notes.txt
 status=0
 cargo test --release --workspace --no-fail-fast "$@" || status=$?
+# the vendored crates (outside the workspace): each is its crates.io release plus its numbered
+# patches, and their own unit tests pass. They are tested from a copy under target/ (their own
+# directories stay as vendored) with the workspace's lock, features and release profile, so the
+# dependencies built above are the ones tested. Which tests run: vendor/*/PATCHED.md, "Unit tests".
+bash vendor/check_patches.sh || status=$?
+vendor_unit_tests() { # NAME CARGO-TEST-ARGS...
+  local name=$1 copy="$root/target/vendor-tests/$1"; shift
+  mkdir -p "$copy"
+  # only files whose content changed are copied (and so get a newer time than the last build):
+  # an unchanged crate is not rebuilt, a changed one always is
+  (cd "vendor/$name" && find . -path ./target -prune -o -type f -print) | while IFS= read -r f; do
+    case "$f" in ./Cargo.toml | ./Cargo.lock) continue ;; esac
+    cmp -s "vendor/$name/$f" "$copy/$f" || { mkdir -p "$(dirname "$copy/$f")" && cp "vendor/$name/$f" "$copy/$f"; }
+  done
+  # its manifest, in a workspace of its own (not a stray member of ours)
+  { cat "vendor/$name/Cargo.toml"; printf '\n[workspace]\n'; } >"$copy/Cargo.toml.new"
+  if cmp -s "$copy/Cargo.toml.new" "$copy/Cargo.toml"; then rm "$copy/Cargo.toml.new"; else mv "$copy/Cargo.toml.new" "$copy/Cargo.toml"; fi
+  # the workspace's lock (cargo adds the crate's dev-dependencies to the copy): again only when ours changed
+  cmp -s Cargo.lock "$copy/Cargo.lock.workspace" || { cp Cargo.lock "$copy/Cargo.lock" && cp Cargo.lock "$copy/Cargo.lock.workspace"; }
+  (cd "$copy" && CARGO_PROFILE_RELEASE_DEBUG=1 CARGO_PROFILE_RELEASE_CODEGEN_UNITS=4 \
+    cargo test --release --lib --target-dir "$root/target" "$@") || status=$?
+}
+vendor_unit_tests rustdds --features mio_1,security
+vendor_unit_tests ros2-client --features security --config "patch.crates-io.rustdds.path=\"$root/vendor/rustdds\""
 echo
 echo "== tests that were retried, skipped or noted a measurement (target/test-notes.txt) =="
 if [ -s target/test-notes.txt ]; then cat target/test-notes.txt; else echo "(none)"; fi
