@@ -23,7 +23,7 @@ while [ $# -gt 0 ]; do
   esac
 done
 cargo build --release --workspace --bins >/dev/null 2>&1 || cargo build --release --workspace --bins
-cargo build --release -p mas_msgs --example pingpong >/dev/null 2>&1
+cargo build --release -p mas_node --example pingpong >/dev/null 2>&1
 dir=$(mktemp -d)
 netns=
 # (under set -e a failing command would end the trap early: kill fails when no job is left)

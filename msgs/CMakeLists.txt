@@ -1,5 +1,6 @@
 # ROS 2 interface package mas_msgs (colcon / ament_cmake).
-# This directory is also the Rust crate mas_msgs (Cargo.toml, src/, examples/);
+# This directory is also the Rust crate mas_msgs (Cargo.toml, src/, tests/; node/ and expr/
+# are the crates mas_node and mas_expr);
 # ament only looks at package.xml, this file and msg/*.msg.
 cmake_minimum_required(VERSION 3.16)
 project(mas_msgs C CXX)

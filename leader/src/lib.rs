@@ -8,7 +8,7 @@
 
 pub mod node;
 
-use mas_msgs::expr::Expr;
+use mas_expr::Expr;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 

@@ -6,12 +6,12 @@
 
 use crate::Trajectory;
 use futures::StreamExt;
-use mas_msgs::discovery::Requirement;
-use mas_msgs::node::NodeSettings;
-use mas_msgs::observers::{Need, Writer};
-use mas_msgs::runtime::NodeRuntime;
-use mas_msgs::timing::{Mode, TimingSpec};
 use mas_msgs::{qos, topics, AgentState, Clock, Time};
+use mas_node::discovery::Requirement;
+use mas_node::node::NodeSettings;
+use mas_node::observers::{Need, Writer};
+use mas_node::runtime::NodeRuntime;
+use mas_node::timing::{Mode, TimingSpec};
 use serde::Deserialize;
 use std::time::Duration;
 
@@ -160,10 +160,10 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> 
     // lockstep: at most two clock periods (plus slack) ahead of the plant's clock
     let window = timing.leader_window();
     let mut next = 0u64; // next step to publish
-    let mut outlet = mas_msgs::publish::Outlet::default();
+    let mut outlet = mas_node::publish::Outlet::default();
     let on_full = match timing.mode {
-        Mode::Lockstep => mas_msgs::publish::OnFull::Retry(timing.absent_timeout()),
-        Mode::Realtime => mas_msgs::publish::OnFull::Drop,
+        Mode::Lockstep => mas_node::publish::OnFull::Retry(timing.absent_timeout()),
+        Mode::Realtime => mas_node::publish::OnFull::Drop,
     };
     let mut publish_up_to = |upto: u64, next: &mut u64| -> Result<(), String> {
         while *next <= upto.min(last) {
@@ -264,7 +264,7 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> 
     tracing::info!(published = next, "leader done");
     // the clock reached the last step, but the recorder and observers may still need a repair
     // of the last window (seen: the recorder lacked the last 8 leader states under load)
-    rt.shutdown(mas_msgs::runtime::LINGER, (clock, publisher)).await
+    rt.shutdown(mas_node::runtime::LINGER, (clock, publisher)).await
 }
 
 #[cfg(test)]

@@ -30,7 +30,7 @@ pub const SENSOR_DATA_DEPTH: usize = 5;
 pub const LOCKSTEP_MAX_BLOCKING: Duration = Duration::from_millis(100);
 
 /// Send window of every reliable writer (`ResourceLimits.max_samples`, set on the topic by
-/// [`crate::node::create_publisher`]): how many unacknowledged samples a writer admits before
+/// `mas_node::node::create_publisher`): how many unacknowledged samples a writer admits before
 /// `publish` blocks. A killed participant's readers stay matched until its lease runs out
 /// (RustDDS announces 50 s and checks every 2 s), and they hold the window: it must cover 52 s of
 /// samples at the fastest rate a topic runs (one sample a step; 2^18 covers 5 000 steps/s).

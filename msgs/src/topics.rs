@@ -10,7 +10,7 @@
 //! | `/clock`                         | `rosgraph_msgs/Clock`       | plant     | all |
 //!
 //! A topic's publisher is its owner: nodes take its samples only from that node's writers
-//! ([`crate::provenance`], [`peer`]), and a secure run's permissions allow only it to publish.
+//! (`mas_node::provenance`, [`peer`]), and a secure run's permissions allow only it to publish.
 //!
 //! Agent ids: 0 is the leader, `j >= 1` is follower `j`. Nodes: `/leader`,
 //! `/follower_{j}`, `/plant`, `/recorder`, all in the root namespace.
@@ -53,7 +53,7 @@ pub fn follower_node(j: u32) -> String {
 }
 
 /// Node `default_fqn` (e.g. `/plant`) in the namespace of `own_fqn` (e.g. `/fleet/follower_1`
-/// gives `/fleet/plant`): the node a topic's samples must come from ([`crate::provenance`]).
+/// gives `/fleet/plant`): the node a topic's samples must come from (`mas_node::provenance`).
 pub fn peer(own_fqn: &str, default_fqn: &str) -> String {
     let ns = own_fqn.rsplit_once('/').map_or("", |(ns, _)| ns);
     format!("{ns}/{}", default_fqn.trim_start_matches('/'))

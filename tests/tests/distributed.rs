@@ -1,8 +1,8 @@
 //! The distributed system as separate processes over DDS (each test on its own
 //! ROS_DOMAIN_ID; every process spawned is killed at the end).
 
-use mas_msgs::domain::{create_context, DiscoveryRange, DomainConfig};
-use mas_msgs::node::{create_node, spawn_spinner, NodeSettings};
+use mas_node::domain::{create_context, DiscoveryRange, DomainConfig};
+use mas_node::node::{create_node, spawn_spinner, NodeSettings};
 use std::process::Command;
 use std::time::{Duration, Instant};
 use systest::*;

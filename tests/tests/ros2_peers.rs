@@ -37,7 +37,7 @@ fn num(v: &Value) -> f64 {
 
 /// Issue 12 item 4: a subscriber that exists before the run gets every step from step 0 on every
 /// topic (each node waits before its first sample until its writers matched every subscription of
-/// the participants already there; mas_msgs::observers). No retry: one run must deliver all.
+/// the participants already there; mas_node::observers). No retry: one run must deliver all.
 #[test]
 fn an_rclpy_subscriber_started_before_the_run_receives_every_step_from_step_0() {
     let (run, o, _tmp) = observed_run();

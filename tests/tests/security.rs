@@ -411,7 +411,7 @@ fn the_keystore_has_sros2s_layout_and_verifiable_signatures() {
         "plant",
     ] {
         let e = ks.join("enclaves").join(node);
-        for f in mas_msgs::security::ENCLAVE_FILES.iter().chain(&["permissions.xml"]) {
+        for f in mas_node::security::ENCLAVE_FILES.iter().chain(&["permissions.xml"]) {
             assert!(e.join(f).is_file(), "{node}/{f}");
         }
         for doc in ["permissions.p7s", "governance.p7s"] {

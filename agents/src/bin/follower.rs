@@ -27,9 +27,9 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let (argv, ros) = mas_msgs::rosargs::from_env_or_exit();
+    let (argv, ros) = mas_node::rosargs::from_env_or_exit();
     let args = Args::parse_from(argv);
-    mas_msgs::node::init_tracing("follower");
+    mas_node::node::init_tracing("follower");
     let sc = match node::load_scenario(&args.scenario) {
         Ok(sc) => sc,
         Err(code) => return code,

@@ -324,7 +324,7 @@ fn policy(
     [not_before, not_after]: [&String; 2],
     out: &Path,
 ) -> Result<ExitCode, ExitCode> {
-    use mas_msgs::security::{governance_xml, permissions_xml, Protection};
+    use mas_node::security::{governance_xml, permissions_xml, Protection};
     let sc = load(a)?;
     for (flag, d) in [("--not-before", not_before), ("--not-after", not_after)] {
         let ok = d.len() == 19
@@ -341,7 +341,7 @@ fn policy(
     }
     let domain = match domain {
         Some(d) => d,
-        None => mas_msgs::domain::domain_id_from_env().map_err(|e| {
+        None => mas_node::domain::domain_id_from_env().map_err(|e| {
             eprintln!("error: {e}");
             ExitCode::from(2)
         })?,

@@ -27,14 +27,14 @@ struct Args {
     /// While it keeps up with the run, its loop thread runs at this nice value (0-19; 0 leaves
     /// it), back at 0 when it falls behind: nobody waits for the recorder within a step, so the
     /// plant and the followers get the cores. launch.sh passes 19 (see its --no-pin).
-    #[arg(long, value_name = "N", default_value_t = 0, value_parser = mas_msgs::node::parse_nice)]
+    #[arg(long, value_name = "N", default_value_t = 0, value_parser = mas_node::node::parse_nice)]
     nice: i32,
 }
 
 fn main() -> ExitCode {
-    let (argv, ros) = mas_msgs::rosargs::from_env_or_exit();
+    let (argv, ros) = mas_node::rosargs::from_env_or_exit();
     let args = Args::parse_from(argv);
-    mas_msgs::node::init_tracing("recorder");
+    mas_node::node::init_tracing("recorder");
     let sc = match node::load_scenario(&args.scenario) {
         Ok(sc) => sc,
         Err(code) => return code,

@@ -5,8 +5,8 @@
 //! the leader crate), built with the same [`topics`] functions and the same graph.
 
 use crate::scenario::Scenario;
-use mas_msgs::security::Grant;
 use mas_msgs::topics;
+use mas_node::security::Grant;
 
 /// The grant of every node of a run of `sc`: recorder, leader, followers, plant.
 ///

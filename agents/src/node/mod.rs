@@ -1,6 +1,6 @@
 //! The node runtime: thin loops around the pure core, over DDS (ros2-client / RustDDS).
 //! Every binary (follower, plant, recorder) runs one node in one current-thread tokio runtime,
-//! on the node skeleton [`mas_msgs::runtime::NodeRuntime`] (the leader's too).
+//! on the node skeleton [`mas_node::runtime::NodeRuntime`] (the leader's too).
 //!
 //! Layer: the top of the library; imports every layer below (`report`, `record`, `scenario`,
 //! `control`, `plant`, `bounds`) and `mas_msgs`.
@@ -24,7 +24,7 @@ pub fn load_scenario(path: &Path) -> Result<Scenario, ExitCode> {
     })
 }
 
-pub use mas_msgs::node::block_on;
+pub use mas_node::node::block_on;
 
 /// Wall-clock nanoseconds since the Unix epoch (what DDS source timestamps use), so latencies
 /// between processes on one machine can be measured.
@@ -44,7 +44,7 @@ pub use mas_msgs::validate::Rejections;
 
 /// The end-of-run warnings of a node that published and received: writes a full send window
 /// refused, messages rejected.
-pub fn warn_refused(outlet: &mas_msgs::publish::Outlet, rejections: &Rejections) {
+pub fn warn_refused(outlet: &mas_node::publish::Outlet, rejections: &Rejections) {
     if outlet.total() > 0 {
         tracing::warn!(refusals = ?outlet.would_block, dropped = ?outlet.dropped, "writes refused by a full send window");
     }

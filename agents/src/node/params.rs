@@ -2,10 +2,10 @@
 //! the ROS command-line conventions (`--ros-args -p name:=value -r __ns:=/ns -r __node:=name`).
 
 use crate::scenario::{NuFraction, Scenario};
-use mas_msgs::node::{create_node_with_options, NodeSettings};
-use mas_msgs::rosargs::RosArgs;
-use mas_msgs::runtime::NodeRuntime;
 use mas_msgs::topics::node_name;
+use mas_node::node::{create_node_with_options, NodeSettings};
+use mas_node::rosargs::RosArgs;
+use mas_node::runtime::NodeRuntime;
 use ros2_client::{Node, NumericRange, ParameterDescriptor, ParameterValue};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;

@@ -20,7 +20,7 @@
 
 use std::collections::BTreeMap;
 
-use mas_msgs::expr::{Expr, ExprSet};
+use mas_expr::{Expr, ExprSet};
 use serde::{Deserialize, Serialize};
 
 use crate::bounds::MAX_ORDER;
@@ -164,14 +164,10 @@ impl ExprPlant {
                 ),
             ));
         }
-        if s.params.len() > mas_msgs::expr::MAX_VARS {
+        if s.params.len() > mas_expr::MAX_VARS {
             return Err(FieldError::new(
                 "plant.params",
-                format!(
-                    "at most {} parameters, got {}",
-                    mas_msgs::expr::MAX_VARS,
-                    s.params.len()
-                ),
+                format!("at most {} parameters, got {}", mas_expr::MAX_VARS, s.params.len()),
             ));
         }
         for (name, p) in &s.params {
@@ -325,7 +321,7 @@ impl ExprPlant {
         let Some(c) = &self.compiled else {
             return Err(FieldError::new("plant", "not prepared"));
         };
-        let mut vars = [0.0; mas_msgs::expr::MAX_VARS + MAX_ORDER + 1];
+        let mut vars = [0.0; mas_expr::MAX_VARS + MAX_ORDER + 1];
         let tau = self.disturbance(0.0);
         self.fill(c, j, 0.0, x0, &mut vars);
         let set = c.set_of[j];
@@ -375,7 +371,7 @@ impl ExprPlant {
     pub fn disturbance(&self, t: f64) -> [f64; MAX_ORDER] {
         let mut tau = [0.0; MAX_ORDER];
         if let Some(c) = &self.compiled {
-            let mut vars = [0.0; mas_msgs::expr::MAX_VARS + MAX_ORDER + 1];
+            let mut vars = [0.0; mas_expr::MAX_VARS + MAX_ORDER + 1];
             let m = c.shared.len();
             vars[..m].copy_from_slice(&c.shared);
             vars[self.order()] = t;
@@ -397,7 +393,7 @@ impl ExprPlant {
             return;
         };
         let n = x.len();
-        let mut vars = [0.0; mas_msgs::expr::MAX_VARS + MAX_ORDER + 1];
+        let mut vars = [0.0; mas_expr::MAX_VARS + MAX_ORDER + 1];
         self.fill(c, j, t, x, &mut vars);
         let mut f = [0.0; MAX_ORDER];
         c.sets[c.set_of[j]].eval_into(&vars, &mut f[..n]);

@@ -3,7 +3,7 @@
 //! The disturbances of these models depend on t only, so they are evaluated once per time and
 //! shared by all followers.
 //!
-//! Layer: imports only `bounds` and `error` (and `mas_msgs::expr`).
+//! Layer: imports only `bounds` and `error` (and `mas_expr`).
 
 pub mod expr;
 

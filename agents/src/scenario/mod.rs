@@ -12,7 +12,7 @@ use crate::control::law::{LawKind, LawParams};
 use crate::error::FieldError;
 use crate::plant::PlantModel;
 use leader::Trajectory;
-pub use mas_msgs::timing::{Mode, TimingSpec};
+pub use mas_node::timing::{Mode, TimingSpec};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};

@@ -19,9 +19,9 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let (argv, ros) = mas_msgs::rosargs::from_env_or_exit();
+    let (argv, ros) = mas_node::rosargs::from_env_or_exit();
     let args = Args::parse_from(argv);
-    mas_msgs::node::init_tracing("leader");
+    mas_node::node::init_tracing("leader");
     let text = match std::fs::read_to_string(&args.scenario) {
         Ok(t) => t,
         Err(e) => {
@@ -38,5 +38,5 @@ fn main() -> ExitCode {
     };
     let ns = ros.namespace.clone().unwrap_or_default();
     let name = ros.node_name.clone().unwrap_or_else(|| "leader".into());
-    mas_msgs::node::block_on("leader", run(view, &format!("{ns}/{name}"), ros.enclave.clone()))
+    mas_node::node::block_on("leader", run(view, &format!("{ns}/{name}"), ros.enclave.clone()))
 }

@@ -12,8 +12,8 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use futures::StreamExt;
-use mas_msgs::node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings};
 use mas_msgs::{qos, topics, AgentState, Time};
+use mas_node::node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings};
 use ros2_client::dds::rustdds::{DomainParticipantBuilder, DomainParticipantSecurityConfigFiles};
 
 struct Args {
@@ -62,7 +62,7 @@ fn main() -> std::process::ExitCode {
             return std::process::ExitCode::from(2);
         }
     };
-    let domain = mas_msgs::domain::domain_id_from_env().unwrap_or(0);
+    let domain = mas_node::domain::domain_id_from_env().unwrap_or(0);
     let mut files = DomainParticipantSecurityConfigFiles::with_ros_default_names(&a.enclave, String::new());
     if let Some(g) = &a.governance {
         files.domain_governance_document = g.clone();

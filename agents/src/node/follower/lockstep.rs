@@ -7,8 +7,8 @@ use crate::control::links::{Arrival, InLinks, Resolved};
 use crate::node::params::LinkPolicy;
 use crate::node::{wall_ns, StepStats};
 use mas_msgs::lockstep::Change;
-use mas_msgs::runtime::{drain_ready, next_before};
 use mas_msgs::{topics, AgentState, Control, ControllerState};
+use mas_node::runtime::{drain_ready, next_before};
 use std::time::Duration;
 use tokio::time::Instant;
 

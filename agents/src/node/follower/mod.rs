@@ -7,12 +7,12 @@ use crate::control::controller::FollowerController;
 use crate::control::links::InLinks;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
-use mas_msgs::discovery::Requirement;
-use mas_msgs::observers::{Need, Writer};
-use mas_msgs::rosargs::RosArgs;
-use mas_msgs::runtime::NodeRuntime;
-use mas_msgs::runtime::LINGER;
 use mas_msgs::{topics, AgentState, Control, ControllerState, Time};
+use mas_node::discovery::Requirement;
+use mas_node::observers::{Need, Writer};
+use mas_node::rosargs::RosArgs;
+use mas_node::runtime::NodeRuntime;
+use mas_node::runtime::LINGER;
 use ros2_client::Subscription;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -76,7 +76,7 @@ pub async fn run(
     )
     .await?;
     // the inputs only now: the plant's step 0 waits for the measurement reader, so for this
-    // node's wait for observers (mas_msgs::observers)
+    // node's wait for observers (mas_node::observers)
     let meas_sub: Subscription<AgentState> = rt.subscription(&topics::follower_measurement(agent), &profile)?;
     let sources = sc.graphs.sources(j, 0, ahead(sc.dt));
     let link_subs: Vec<(u32, Subscription<AgentState>)> = sources
@@ -129,10 +129,10 @@ pub async fn run(
         state: &state_pub,
         control: &control_pub,
         cs: &cs_pub,
-        outlet: mas_msgs::publish::Outlet::default(),
+        outlet: mas_node::publish::Outlet::default(),
         on_full: match timing.mode {
-            Mode::Lockstep => mas_msgs::publish::OnFull::Retry(timing.absent_timeout()),
-            Mode::Realtime => mas_msgs::publish::OnFull::Drop,
+            Mode::Lockstep => mas_node::publish::OnFull::Retry(timing.absent_timeout()),
+            Mode::Realtime => mas_node::publish::OnFull::Drop,
         },
         last_control: None,
         last_state: None,
@@ -153,7 +153,7 @@ pub async fn run(
                 rt: &mut rt,
                 subs,
                 interval: 0,
-                keep: mas_msgs::security::SecurityEnv::from_env().enable.as_deref() == Some("true"),
+                keep: mas_node::security::SecurityEnv::from_env().enable.as_deref() == Some("true"),
             },
             p: publishers,
             live,
@@ -170,7 +170,7 @@ pub async fn run(
         )
     };
     rejections.absorb(&prov.rejections.lock().unwrap());
-    mas_msgs::report::append(
+    mas_node::report::append(
         name.trim_start_matches('/'),
         &serde_json::json!({"publish": outlet.to_json(), "rejected": rejections.total(), "writers": prov.report()}),
     );
@@ -305,7 +305,7 @@ struct Subscriptions {
     fqn: String,
     /// Of the state topics.
     profile: ros2_client::QosProfile,
-    prov: mas_msgs::provenance::Provenance,
+    prov: mas_node::provenance::Provenance,
     /// Per in-link source, what ends its stream and its reader's gid.
     handles: std::collections::BTreeMap<u32, (futures::stream::AbortHandle, ros2_client::Gid)>,
     merged: Merged,
@@ -395,8 +395,8 @@ struct Publishers<'a> {
     state: &'a ros2_client::Publisher<AgentState>,
     control: &'a ros2_client::Publisher<Control>,
     cs: &'a ros2_client::Publisher<ControllerState>,
-    outlet: mas_msgs::publish::Outlet,
-    on_full: mas_msgs::publish::OnFull,
+    outlet: mas_node::publish::Outlet,
+    on_full: mas_node::publish::OnFull,
     /// The last state and control published (the plant may ask for them again).
     last_control: Option<Control>,
     last_state: Option<AgentState>,

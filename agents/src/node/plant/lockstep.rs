@@ -5,15 +5,15 @@
 use super::{check, Checkpoint, Checkpointing, Outage, Plant};
 use crate::node::{wall_ns, StepStats};
 use mas_msgs::lockstep::{Change, Liveness};
-use mas_msgs::node::write_progress;
-use mas_msgs::runtime::{drain_ready, next_before};
 use mas_msgs::topics;
+use mas_node::node::write_progress;
+use mas_node::runtime::{drain_ready, next_before};
 use tokio::time::Instant;
 
 pub(super) async fn run(plant: &mut Plant<'_, '_>, checkpoint: Option<&Checkpointing>) -> Result<(), String> {
     let prov = plant.prov.clone();
     let (sc, io, controls, merged, live, stats_path, progress) = plant.parts();
-    use mas_msgs::timing::OnAbsent;
+    use mas_node::timing::OnAbsent;
     let timing = &sc.timing;
     let nf = sc.followers();
     let last = timing.steps();
@@ -196,7 +196,7 @@ pub(super) async fn run(plant: &mut Plant<'_, '_>, checkpoint: Option<&Checkpoin
             })
         })
         .collect();
-    mas_msgs::report::append(
+    mas_node::report::append(
         topics::PLANT_NODE.trim_start_matches('/'),
         &serde_json::json!({
             "on_absent": timing.on_absent.as_str(),

@@ -9,13 +9,13 @@ use crate::bounds::MAX_ABS_U;
 use crate::record::Divergence;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
-use mas_msgs::discovery::Requirement;
 use mas_msgs::lockstep::{Change, Liveness, StepBuffer};
-use mas_msgs::observers::{Need, Writer};
-use mas_msgs::rosargs::RosArgs;
-use mas_msgs::runtime::LINGER;
 use mas_msgs::validate::{validate_control, Expect, MsgKind, ValidationError};
 use mas_msgs::{qos, topics, AgentState, Clock, Control, Time};
+use mas_node::discovery::Requirement;
+use mas_node::observers::{Need, Writer};
+use mas_node::rosargs::RosArgs;
+use mas_node::runtime::LINGER;
 use ros2_client::{MessageInfo, Publisher, Subscription};
 use std::path::PathBuf;
 
@@ -199,10 +199,10 @@ pub async fn run(
     let io = PlantIo {
         meas: &meas_pubs,
         clock: &clock_pub,
-        outlet: mas_msgs::publish::Outlet::default(),
+        outlet: mas_node::publish::Outlet::default(),
         on_full: match timing.mode {
-            Mode::Lockstep => mas_msgs::publish::OnFull::Retry(timing.absent_timeout()),
-            Mode::Realtime => mas_msgs::publish::OnFull::Drop,
+            Mode::Lockstep => mas_node::publish::OnFull::Retry(timing.absent_timeout()),
+            Mode::Realtime => mas_node::publish::OnFull::Drop,
         },
     };
     let (result, outlet, mut rejections) = {
@@ -241,7 +241,7 @@ struct Plant<'s, 'n> {
     live: PlantLive<'n>,
     stats_path: Option<PathBuf>,
     progress: Option<PathBuf>,
-    prov: mas_msgs::provenance::Provenance,
+    prov: mas_node::provenance::Provenance,
 }
 
 type Merged<'n> = futures::stream::SelectAll<futures::stream::BoxStream<'n, Item>>;
@@ -297,8 +297,8 @@ impl PlantLive<'_> {
 struct PlantIo<'a> {
     meas: &'a [Publisher<AgentState>],
     clock: &'a Publisher<Clock>,
-    outlet: mas_msgs::publish::Outlet,
-    on_full: mas_msgs::publish::OnFull,
+    outlet: mas_node::publish::Outlet,
+    on_full: mas_node::publish::OnFull,
 }
 
 impl PlantIo<'_> {
@@ -318,8 +318,8 @@ impl PlantIo<'_> {
     /// has acknowledged them, so a reader that matched only just before has them before the
     /// step's deadline starts (ros2-client `Publisher::wait_for_acknowledgments`).
     async fn first_acked(&self, limit: std::time::Duration) {
-        let writers: Vec<&dyn mas_msgs::runtime::Acknowledge> = self.meas.iter().map(|p| p as _).collect();
-        match mas_msgs::runtime::acknowledged(&writers, limit).await {
+        let writers: Vec<&dyn mas_node::runtime::Acknowledge> = self.meas.iter().map(|p| p as _).collect();
+        match mas_node::runtime::acknowledged(&writers, limit).await {
             Some(took) => tracing::debug!(waited_ms = took.as_millis() as u64, "first step acknowledged"),
             None => tracing::warn!(
                 waited_s = limit.as_secs_f64(),

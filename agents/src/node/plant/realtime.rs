@@ -5,8 +5,8 @@
 use super::{check, Plant};
 use crate::node::{percentiles_us, wall_ns, StepStats};
 use futures::stream::StreamExt;
-use mas_msgs::node::write_progress;
 use mas_msgs::topics;
+use mas_node::node::write_progress;
 use std::time::Duration;
 
 pub(super) async fn run(plant: &mut Plant<'_, '_>) -> Result<(), String> {
@@ -96,7 +96,7 @@ pub(super) async fn run(plant: &mut Plant<'_, '_>) -> Result<(), String> {
     }
     let wall = start.elapsed().as_secs_f64();
     let rate = last as f64 / wall;
-    mas_msgs::report::append(
+    mas_node::report::append(
         topics::PLANT_NODE.trim_start_matches('/'),
         &serde_json::json!({"publish": io.outlet.to_json(), "writers": prov.report()}),
     );

@@ -7,10 +7,10 @@ use crate::record::output;
 use crate::scenario::Scenario;
 use futures::stream::{select_all, StreamExt};
 use futures::FutureExt;
-use mas_msgs::node::NodeSettings;
-use mas_msgs::runtime::NodeRuntime;
 use mas_msgs::RosMessageType;
 use mas_msgs::{topics, AgentState, ControllerState};
+use mas_node::node::NodeSettings;
+use mas_node::runtime::NodeRuntime;
 use ros2_client::{MessageInfo, Subscription};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -115,7 +115,7 @@ pub async fn run(
     what: &str,
     resume: bool,
     nice: i32,
-    ros: mas_msgs::rosargs::RosArgs,
+    ros: mas_node::rosargs::RosArgs,
 ) -> Result<(), String> {
     std::fs::create_dir_all(&out).map_err(|x| format!("cannot create {}: {x}", out.display()))?;
     let timing = sc.timing.clone();
@@ -215,7 +215,7 @@ pub async fn run(
     let idle = timing.silence_limit(straggle);
     let mut any = false;
     let mut since_flush = 0usize;
-    let mut cores = mas_msgs::node::Yielder::new(nice);
+    let mut cores = mas_node::node::Yielder::new(nice);
     while !asm.all_complete() {
         let wait = match (any, newest) {
             (_, Some(k)) if k >= asm.last() => straggle,

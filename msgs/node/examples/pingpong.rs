@@ -26,11 +26,11 @@ use std::{
 };
 
 use futures::{pin_mut, StreamExt};
-use mas_msgs::{
+use mas_msgs::{qos, Control, Time};
+use mas_node::{
     discovery::{wait_for_matches, Requirement},
     domain::DomainConfig,
     node::{create_node, create_publisher, create_subscription, spawn_spinner, write_progress, NodeSettings},
-    qos, Control, Time,
 };
 use ros2_client::{Publisher, Subscription};
 
@@ -217,7 +217,7 @@ fn msg(step: u64, u: f64) -> Control {
 
 async fn run(args: Args) -> Result<(), String> {
     let cfg = DomainConfig::from_env().map_err(|e| e.to_string())?;
-    let ctx = mas_msgs::domain::create_context(cfg).map_err(|e| e.to_string())?;
+    let ctx = mas_node::domain::create_context(cfg).map_err(|e| e.to_string())?;
     // this node's name, and per peer: (topic out, topic in, peer)
     let (name, links): (String, Vec<(String, String, String)>) = match args.role {
         Role::Ping => {

@@ -255,7 +255,7 @@ fn joined(cfg: DomainConfig, s: settle::Settled) {
 /// `enclave` is `--ros-args --enclave`.
 pub fn context_from_env(enclave: Option<&str>) -> Result<Context, ContextError> {
     // before any endpoint: each announces its type's RIHS01 hash, as rmw does
-    crate::typehash::announce_all().map_err(ContextError::TypeHash)?;
+    mas_msgs::typehash::announce_all().map_err(ContextError::TypeHash)?;
     let security = security::resolve(&SecurityEnv::from_env(), enclave)?;
     create_secured_context(DomainConfig::from_env()?, &security)
 }

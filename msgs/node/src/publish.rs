@@ -1,7 +1,7 @@
 //! Publishing that a full send window cannot stop.
 //!
 //! A reliable RustDDS writer refuses a sample (`WriteError::WouldBlock`, after the profile's
-//! max blocking time) while [`crate::qos::WRITER_WINDOW`] samples are unacknowledged by some
+//! max blocking time) while [`mas_msgs::qos::WRITER_WINDOW`] samples are unacknowledged by some
 //! matched reader, e.g. one of a killed process that stays matched until its lease runs out.
 //! That is never fatal here: [`Outlet::publish`] counts it per topic and, in lockstep
 //! ([`OnFull::Retry`]), tries again until the sample is admitted or the retry budget is spent;

@@ -16,11 +16,11 @@ use futures::{FutureExt, Stream, StreamExt};
 use ros2_client::{Context, Node, Publisher, QosProfile, Subscription};
 
 use crate::discovery::{wait_for_matches, Requirement};
-use crate::msg::RosMessageType;
 use crate::node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings, SpinnerHandle};
 use crate::observers::{self, Need, Waited, Writer};
 use crate::provenance::Provenance;
 use crate::timing::TimingSpec;
+use mas_msgs::msg::RosMessageType;
 
 /// How long a node keeps its DDS participant after its last publication at most, waiting for
 /// every reliable reader (the recorder, rclpy tools, bags) to acknowledge the final samples.

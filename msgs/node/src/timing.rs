@@ -2,7 +2,7 @@
 //! time, deadlines and QoS. One definition, shared by the leader (which cannot depend on the
 //! controller crate) and the agents.
 
-use crate::qos::QosKind;
+use mas_msgs::qos::QosKind;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -162,7 +162,7 @@ impl TimingSpec {
         }
         for (topic, &count) in &self.wait_for_subscribers {
             let field = format!("timing.wait_for_subscribers.\"{topic}\"");
-            if crate::topics::TopicId::parse(topic).is_none() {
+            if mas_msgs::topics::TopicId::parse(topic).is_none() {
                 return Err((
                     field,
                     "is not a topic of the run: expected /leader/state, /clock or /follower_J/state, \

@@ -31,7 +31,7 @@ use futures::{Stream, StreamExt};
 use ros2_client::{Gid, MessageInfo, Node};
 use serde::{Deserialize, Serialize};
 
-use crate::validate::Rejections;
+use mas_msgs::validate::Rejections;
 
 /// How long a sample from a writer nobody has announced is held before it is rejected.
 pub const HOLD: Duration = Duration::from_secs(5);

@@ -16,7 +16,7 @@ use ros2_client::{
 };
 use tokio::task::JoinHandle;
 
-use crate::{
+use mas_msgs::{
     msg::RosMessageType,
     topics::{node_name, topic_name, BadName},
 };
@@ -244,7 +244,7 @@ fn entity_error<M: RosMessageType>(
 }
 
 /// The topic, created on `ctx`'s participant with `qos` plus
-/// [`crate::qos::WRITER_WINDOW`] as `ResourceLimits.max_samples`: RustDDS 0.15 takes a
+/// [`mas_msgs::qos::WRITER_WINDOW`] as `ResourceLimits.max_samples`: RustDDS 0.15 takes a
 /// reliable writer's send window from the writer's ResourceLimits (default 8192), which a
 /// writer inherits from its topic; ros2-client's `QosProfile` cannot carry it.
 fn make_topic<M: RosMessageType>(
@@ -257,7 +257,7 @@ fn make_topic<M: RosMessageType>(
     use ros2_client::dds::rustdds::{policy::ResourceLimits, QosPolicies, TopicKind};
     let name: Name = topic_name(topic)?;
     let dds_name = name.to_dds_name("rt", &node_name(&node.fully_qualified_name())?, "");
-    let window = crate::qos::WRITER_WINDOW as i32;
+    let window = mas_msgs::qos::WRITER_WINDOW as i32;
     let policies = QosPolicies::from(qos).modify_by(
         &ros2_client::dds::rustdds::QosPolicyBuilder::new()
             .resource_limits(ResourceLimits {
@@ -273,7 +273,7 @@ fn make_topic<M: RosMessageType>(
 }
 
 /// Creates a publisher of `M` on `topic` (fully qualified name) with `qos`, on `node` of
-/// `ctx`. Its reliable send window is [`crate::qos::WRITER_WINDOW`] samples.
+/// `ctx`. Its reliable send window is [`mas_msgs::qos::WRITER_WINDOW`] samples.
 pub fn create_publisher<M: RosMessageType>(
     ctx: &Context,
     node: &mut Node,

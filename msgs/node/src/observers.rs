@@ -424,7 +424,7 @@ pub async fn wait_for_observers(
 mod tests {
     use super::*;
     use crate::provenance::tests::gid;
-    use crate::qos;
+    use mas_msgs::qos;
 
     fn reader(participant: u8, entity: u8, topic: &str, q: &ros2_client::QosProfile) -> Reader {
         Reader {

@@ -4,11 +4,11 @@
 use std::{fmt::Debug, time::Duration};
 
 use futures::{pin_mut, StreamExt};
-use mas_msgs::{
+use mas_msgs::{qos, topics, AgentState, Clock, Control, ControllerState, RosMessageType, Time};
+use mas_node::{
     discovery::{self, DiscoveryError, Requirement},
     domain::{create_context, DiscoveryRange, DomainConfig},
     node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings},
-    qos, topics, AgentState, Clock, Control, ControllerState, RosMessageType, Time,
 };
 use ros2_client::{Publisher, Subscription};
 
@@ -76,7 +76,7 @@ async fn pubsub_body() -> Result<(), String> {
     let cs_t = topics::follower_controller_state(1);
     let clock_t = topics::CLOCK;
 
-    let e = |e: mas_msgs::node::NodeError| e.to_string();
+    let e = |e: mas_node::node::NodeError| e.to_string();
     let p_state = create_publisher::<AgentState>(&ctx_pub, &mut pn, state_t, &lock).map_err(e)?;
     let p_control = create_publisher::<Control>(&ctx_pub, &mut pn, &control_t, &lock).map_err(e)?;
     let p_cs = create_publisher::<ControllerState>(&ctx_pub, &mut pn, &cs_t, &lock).map_err(e)?;
@@ -159,7 +159,7 @@ async fn pubsub_body() -> Result<(), String> {
     // what shutdown waits for: acknowledged means the reliable reader holds every sample
     let entities = (&p_state, &s_cs, vec![&p_control]);
     let mut writers = Vec::new();
-    mas_msgs::runtime::Entities::writers(&entities, &mut writers);
+    mas_node::runtime::Entities::writers(&entities, &mut writers);
     assert_eq!(
         writers.len(),
         2,
@@ -177,7 +177,7 @@ async fn pubsub_body() -> Result<(), String> {
             .await
             .map_err(|e| format!("publish {k}: {e}"))?;
     }
-    if mas_msgs::runtime::acknowledged(&writers, Duration::from_secs(10))
+    if mas_node::runtime::acknowledged(&writers, Duration::from_secs(10))
         .await
         .is_none()
     {
@@ -279,7 +279,7 @@ fn handles_and_futures_are_send() {
     send_sync::<ros2_client::Node>();
     send_sync::<Publisher<AgentState>>();
     send_sync::<Subscription<ControllerState>>();
-    send_sync::<mas_msgs::node::SpinnerHandle>();
+    send_sync::<mas_node::node::SpinnerHandle>();
     #[allow(unused)]
     fn check(n: &ros2_client::Node, p: &Publisher<Control>) {
         let reqs = [Requirement::new(p, "/x", 1)];
