@@ -135,7 +135,7 @@ while [ "${#pid_of[@]}" -gt 0 ]; do
     continue
   fi
   # killed by a signal (rc > 128), a Rust panic (101), or continued after a stop (75, see
-  # mas_node::node::block_on): restartable; 1-3 are the node's verdict
+  # mas_node::exit::block_on): restartable; 1-4 are the node's verdict (README.md, "Exit statuses")
   if [ "$restart" = 1 ] && [ "$plant_done" = 0 ] && { [ "$rc" -gt 128 ] || [ "$rc" -eq 101 ] || [ "$rc" -eq 75 ]; }; then
     echo "launch.sh: $name died (exit $rc) at step $(step_now); restarting it" >&2
     if [ -e "$out/run/$name.hold" ]; then

@@ -12,6 +12,7 @@ use mas_node::node::NodeSettings;
 use mas_node::observers::{Need, Writer};
 use mas_node::runtime::NodeRuntime;
 use mas_node::timing::{Mode, TimingSpec};
+use mas_node::RunError;
 use serde::Deserialize;
 use std::time::Duration;
 
@@ -111,7 +112,7 @@ pub fn clock_check(s: u64, prev: u64, started: bool, last: u64, max_jump: u64) -
 }
 
 /// Runs the leader node until the run ends.
-pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> Result<(), String> {
+pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> Result<(), RunError> {
     let mut rt = NodeRuntime::create(
         &NodeSettings::new(node_name)
             .parameter_services(true)
@@ -165,7 +166,7 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> 
         Mode::Lockstep => mas_node::publish::OnFull::Retry(timing.absent_timeout()),
         Mode::Realtime => mas_node::publish::OnFull::Drop,
     };
-    let mut publish_up_to = |upto: u64, next: &mut u64| -> Result<(), String> {
+    let mut publish_up_to = |upto: u64, next: &mut u64| -> Result<(), RunError> {
         while *next <= upto.min(last) {
             outlet.publish(
                 &publisher,
@@ -248,11 +249,11 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>) -> 
                     }
                 }
                 Err(_) => {
-                    return Err(format!(
+                    return Err(RunError::PeerAbsent(format!(
                         "no /clock from {} for {:.1} s (last sim time step {clock_step} of {last})",
                         topics::PLANT_NODE,
                         wait.as_secs_f64()
-                    ))
+                    )))
                 }
             }
         }

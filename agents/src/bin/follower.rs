@@ -1,8 +1,10 @@
 //! `follower --scenario FILE --index J`: follower J's node. Honours `ROS_DOMAIN_ID` and
-//! `RUST_LOG`. Exit status: 0 done, 1 runtime failure, 2 bad input.
+//! `RUST_LOG`. Exit status (README.md, "Exit statuses"): 0 done, 1 DDS or I/O failure, 2 bad
+//! input, 4 a peer absent past its time-out, 75 continued after a stop.
 
 use agents::node;
 use clap::Parser;
+use mas_node::RunError;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -30,26 +32,16 @@ fn main() -> ExitCode {
     let (argv, ros) = mas_node::rosargs::from_env_or_exit();
     let args = Args::parse_from(argv);
     mas_node::node::init_tracing("follower");
-    let sc = match node::load_scenario(&args.scenario) {
-        Ok(sc) => sc,
-        Err(code) => return code,
-    };
-    if args.index as usize > sc.followers() {
-        eprintln!(
-            "error: --index {}: the scenario has followers 1..{}",
-            args.index,
-            sc.followers()
-        );
-        return ExitCode::from(2);
-    }
-    node::block_on(
-        "follower",
-        node::follower::run(
-            sc,
-            args.index as usize - 1,
-            args.stats,
-            args.checkpoint.checkpointing(),
-            ros,
-        ),
-    )
+    node::block_on("follower", async move {
+        let sc = node::load_scenario(&args.scenario)?;
+        if args.index as usize > sc.followers() {
+            return Err(RunError::Input(format!(
+                "--index {}: the scenario has followers 1..{}",
+                args.index,
+                sc.followers()
+            )));
+        }
+        let checkpoint = args.checkpoint.checkpointing();
+        node::follower::run(sc, args.index as usize - 1, args.stats, checkpoint, ros).await
+    })
 }

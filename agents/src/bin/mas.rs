@@ -7,6 +7,7 @@ use agents::scenario::Scenario;
 use agents::sim::study;
 use agents::sim::{self, Integrator, RunOptions};
 use clap::{Args, Parser, Subcommand};
+use mas_node::exit::EXIT_DIVERGED;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -243,7 +244,7 @@ fn simulate(
     print!("{}", output::summary_table(&sc, &res));
     println!("wrote {}", out.display());
     Ok(if res.divergence.is_some() {
-        ExitCode::from(3)
+        ExitCode::from(EXIT_DIVERGED)
     } else {
         ExitCode::SUCCESS
     })
@@ -257,7 +258,7 @@ fn convergence(a: &ScenarioArgs, levels: u32) -> Result<ExitCode, ExitCode> {
     })?;
     print!("{}", table.render());
     Ok(if table.diverged() {
-        ExitCode::from(3)
+        ExitCode::from(EXIT_DIVERGED)
     } else {
         ExitCode::SUCCESS
     })

@@ -1,6 +1,7 @@
 //! `plant --scenario FILE`: the plant simulator node (integrates the followers, owns `/clock`).
-//! Honours `ROS_DOMAIN_ID` and `RUST_LOG`. Exit status: 0 done, 1 runtime failure (or
-//! divergence), 2 bad input.
+//! Honours `ROS_DOMAIN_ID` and `RUST_LOG`. Exit status (README.md, "Exit statuses"): 0 done,
+//! 1 DDS or I/O failure, 2 bad input, 3 diverged, 4 a follower absent past its time-out, 75
+//! continued after a stop.
 
 use agents::node;
 use clap::Parser;
@@ -32,12 +33,8 @@ fn main() -> ExitCode {
     let (argv, ros) = mas_node::rosargs::from_env_or_exit();
     let args = Args::parse_from(argv);
     mas_node::node::init_tracing("plant");
-    let sc = match node::load_scenario(&args.scenario) {
-        Ok(sc) => sc,
-        Err(code) => return code,
-    };
-    node::block_on(
-        "plant",
-        node::plant::run(sc, args.stats, args.progress, args.checkpoint.checkpointing(), ros),
-    )
+    node::block_on("plant", async move {
+        let sc = node::load_scenario(&args.scenario)?;
+        node::plant::run(sc, args.stats, args.progress, args.checkpoint.checkpointing(), ros).await
+    })
 }

@@ -1,6 +1,7 @@
 //! `recorder --scenario FILE --out DIR`: records a distributed run into DIR
-//! (trajectories.csv, summary.json, plots). Exit status: 0 complete record, 1 samples missing
-//! or runtime failure, 2 bad input.
+//! (trajectories.csv, summary.json, plots). Exit status (README.md, "Exit statuses"): 0 record
+//! written (samples that never arrived are in it, not a failure), 1 DDS or I/O failure, 2 bad
+//! input, 75 continued after a stop.
 
 use agents::node;
 use clap::Parser;
@@ -35,16 +36,12 @@ fn main() -> ExitCode {
     let (argv, ros) = mas_node::rosargs::from_env_or_exit();
     let args = Args::parse_from(argv);
     mas_node::node::init_tracing("recorder");
-    let sc = match node::load_scenario(&args.scenario) {
-        Ok(sc) => sc,
-        Err(code) => return code,
-    };
-    let what = match sc.timing.mode {
-        agents::scenario::Mode::Lockstep => "distributed-lockstep",
-        agents::scenario::Mode::Realtime => "distributed-realtime",
-    };
-    node::block_on(
-        "recorder",
-        node::recorder::run(sc, args.out, what, args.resume, args.nice, ros),
-    )
+    node::block_on("recorder", async move {
+        let sc = node::load_scenario(&args.scenario)?;
+        let what = match sc.timing.mode {
+            agents::scenario::Mode::Lockstep => "distributed-lockstep",
+            agents::scenario::Mode::Realtime => "distributed-realtime",
+        };
+        node::recorder::run(sc, args.out, what, args.resume, args.nice, ros).await
+    })
 }

@@ -12,19 +12,16 @@ pub mod plant;
 pub mod recorder;
 
 use crate::scenario::Scenario;
+use mas_node::RunError;
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 use std::time::{SystemTime, UNIX_EPOCH};
 
-/// Loads the scenario a node was given; prints the error and returns exit status 2 otherwise.
-pub fn load_scenario(path: &Path) -> Result<Scenario, ExitCode> {
-    Scenario::load(Some(path), &[]).map_err(|e| {
-        eprintln!("error: {e}");
-        ExitCode::from(2)
-    })
+/// Loads the scenario a node was given (bad input otherwise).
+pub fn load_scenario(path: &Path) -> Result<Scenario, RunError> {
+    Scenario::load(Some(path), &[]).map_err(|e| RunError::Input(e.to_string()))
 }
 
-pub use mas_node::node::block_on;
+pub use mas_node::exit::block_on;
 
 /// Wall-clock nanoseconds since the Unix epoch (what DDS source timestamps use), so latencies
 /// between processes on one machine can be measured.
@@ -84,9 +81,11 @@ impl StepStats {
     }
 
     /// Writes to `path` if one was asked for (`--stats`); the error names the file.
-    pub fn write_to(&self, path: Option<&Path>) -> Result<(), String> {
+    pub fn write_to(&self, path: Option<&Path>) -> Result<(), RunError> {
         match path {
-            Some(p) => self.write(p).map_err(|e| format!("cannot write {}: {e}", p.display())),
+            Some(p) => self
+                .write(p)
+                .map_err(|e| RunError::Io(format!("cannot write {}: {e}", p.display()))),
             None => Ok(()),
         }
     }
@@ -132,19 +131,20 @@ impl CheckpointArgs {
 
 /// Replaces `path` with `value` as JSON atomically (write, then rename): a reader never sees
 /// half a checkpoint. Floats round-trip exactly.
-pub fn write_checkpoint<T: serde::Serialize>(path: &Path, value: &T) -> Result<(), String> {
+pub fn write_checkpoint<T: serde::Serialize>(path: &Path, value: &T) -> Result<(), RunError> {
     let tmp = path.with_extension("tmp");
-    let text = serde_json::to_string(value).map_err(|e| format!("checkpoint: {e}"))?;
+    let text = serde_json::to_string(value).map_err(|e| RunError::Internal(format!("checkpoint: {e}")))?;
     std::fs::write(&tmp, text)
         .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(|e| format!("cannot write the checkpoint {}: {e}", path.display()))
+        .map_err(|e| RunError::Io(format!("cannot write the checkpoint {}: {e}", path.display())))
 }
 
-/// Reads a checkpoint written by [`write_checkpoint`]; errors name the file.
-pub fn read_checkpoint<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, String> {
-    let text =
-        std::fs::read_to_string(path).map_err(|e| format!("cannot read the checkpoint {}: {e}", path.display()))?;
-    serde_json::from_str(&text).map_err(|e| format!("checkpoint {}: {e}", path.display()))
+/// Reads a checkpoint written by [`write_checkpoint`]; errors name the file (one that cannot
+/// be read: I/O; one that does not parse: bad input).
+pub fn read_checkpoint<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, RunError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| RunError::Io(format!("cannot read the checkpoint {}: {e}", path.display())))?;
+    serde_json::from_str(&text).map_err(|e| RunError::Input(format!("checkpoint {}: {e}", path.display())))
 }
 
 /// The profiles of this run's agent state topics, subscription and writer: transient local on

@@ -3,9 +3,10 @@
 
 use crate::scenario::{NuFraction, Scenario};
 use mas_msgs::topics::node_name;
-use mas_node::node::{create_node_with_options, NodeSettings};
+use mas_node::node::{create_node_with_options, NodeError, NodeSettings};
 use mas_node::rosargs::RosArgs;
 use mas_node::runtime::NodeRuntime;
+use mas_node::RunError;
 use ros2_client::{Node, NumericRange, ParameterDescriptor, ParameterValue};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -195,15 +196,19 @@ pub fn create_param_node(
     enclave: Option<&str>,
     use_sim_time: bool,
     check: impl Fn(&str, &ParameterValue) -> Result<(), String> + Send + Sync + Clone + 'static,
-) -> Result<(NodeRuntime, ParamWatch), String> {
+) -> Result<(NodeRuntime, ParamWatch), RunError> {
     for (name, v) in overrides {
         if name == "use_sim_time" {
             continue;
         }
-        check(name, v).map_err(|e| format!("--ros-args -p {name}: {e}"))?;
+        check(name, v).map_err(|e| RunError::Input(format!("--ros-args -p {name}: {e}")))?;
         match params.iter_mut().find(|p| p.name() == name) {
             Some(slot) => slot.value = v.clone(),
-            None => return Err(format!("--ros-args -p {name}: not a parameter of this node")),
+            None => {
+                return Err(RunError::Input(format!(
+                    "--ros-args -p {name}: not a parameter of this node"
+                )))
+            }
         }
     }
     let mut settings = NodeSettings::new(fqn).parameter_services(true);
@@ -222,16 +227,16 @@ pub fn create_param_node(
             g.fetch_add(1, Ordering::SeqCst);
             Ok(())
         }));
-    let name = node_name(fqn).map_err(|e| e.to_string())?;
+    let name = node_name(fqn).map_err(NodeError::from)?;
     let ctx = NodeRuntime::context(enclave)?;
-    let node = create_node_with_options(&ctx, name, options).map_err(|e| e.to_string())?;
+    let node = create_node_with_options(&ctx, name, options)?;
     let sim = overrides
         .iter()
         .find(|(n, _)| n == "use_sim_time")
         .map(|(_, v)| matches!(v, ParameterValue::Boolean(true)))
         .unwrap_or(use_sim_time);
     node.set_parameter("use_sim_time", ParameterValue::Boolean(sim))
-        .map_err(|e| format!("use_sim_time: {e}"))?;
+        .map_err(|e| RunError::Input(format!("use_sim_time: {e}")))?;
     Ok((NodeRuntime::new(ctx, node), ParamWatch { generation, seen: None }))
 }
 

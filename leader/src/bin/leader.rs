@@ -1,8 +1,11 @@
 //! `leader --scenario FILE`: the leader node (publishes `/leader/state`). Honours
-//! `ROS_DOMAIN_ID` and `RUST_LOG`. Exit status: 0 done, 1 runtime failure, 2 bad input.
+//! `ROS_DOMAIN_ID` and `RUST_LOG`. Exit status (README.md, "Exit statuses"): 0 done, 1 DDS or
+//! I/O failure, 2 bad input, 4 the plant absent past its time-out, 75 continued after a stop.
 
 use clap::Parser;
 use leader::node::{run, LeaderView};
+use mas_node::exit::block_on;
+use mas_node::RunError;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -22,21 +25,13 @@ fn main() -> ExitCode {
     let (argv, ros) = mas_node::rosargs::from_env_or_exit();
     let args = Args::parse_from(argv);
     mas_node::node::init_tracing("leader");
-    let text = match std::fs::read_to_string(&args.scenario) {
-        Ok(t) => t,
-        Err(e) => {
-            eprintln!("error: cannot read scenario {}: {e}", args.scenario.display());
-            return ExitCode::from(2);
-        }
-    };
-    let view = match LeaderView::parse(&text) {
-        Ok(v) => v,
-        Err(e) => {
-            eprintln!("error: scenario {}: {e}", args.scenario.display());
-            return ExitCode::from(2);
-        }
-    };
-    let ns = ros.namespace.clone().unwrap_or_default();
-    let name = ros.node_name.clone().unwrap_or_else(|| "leader".into());
-    mas_node::node::block_on("leader", run(view, &format!("{ns}/{name}"), ros.enclave.clone()))
+    block_on("leader", async move {
+        let shown = args.scenario.display();
+        let text = std::fs::read_to_string(&args.scenario)
+            .map_err(|e| RunError::Input(format!("cannot read scenario {shown}: {e}")))?;
+        let view = LeaderView::parse(&text).map_err(|e| RunError::Input(format!("scenario {shown}: {e}")))?;
+        let ns = ros.namespace.clone().unwrap_or_default();
+        let name = ros.node_name.clone().unwrap_or_else(|| "leader".into());
+        run(view, &format!("{ns}/{name}"), ros.enclave.clone()).await
+    })
 }

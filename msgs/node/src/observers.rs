@@ -341,6 +341,16 @@ pub struct Waited {
     pub outside: usize,
 }
 
+/// What a writer still lacked after `timing.discovery_timeout_s` (items 4-5); names the node
+/// and topics.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{node}: no first sample after {:.1} s (timing.discovery_timeout_s): {missing}", waited.as_secs_f64())]
+pub struct ObserverTimeout {
+    pub node: String,
+    pub waited: Duration,
+    pub missing: String,
+}
+
 /// Waits as the module doc says: items 1-3 at most `existing`, items 4-5 at most `required`;
 /// the error names what items 4-5 still lack. Needs the node's Spinner and [`Provenance`]
 /// running.
@@ -354,7 +364,7 @@ pub async fn wait_for_observers(
     run_nodes: &[String],
     existing: Duration,
     required: Duration,
-) -> Result<Waited, String> {
+) -> Result<Waited, ObserverTimeout> {
     let start = Instant::now();
     let specs: Vec<(&str, &QosPolicies, u32)> = writers.iter().map(|w| (w.topic.as_str(), &w.qos, w.outside)).collect();
     let mut seen = vec![false; writers.len()];
@@ -410,11 +420,11 @@ pub async fn wait_for_observers(
                 outside: m.outside,
                 ..Missing::default()
             };
-            return Err(format!(
-                "{}: no first sample after {:.1} s (timing.discovery_timeout_s): {short}",
-                node.fully_qualified_name(),
-                waited.as_secs_f64()
-            ));
+            return Err(ObserverTimeout {
+                node: node.fully_qualified_name(),
+                waited,
+                missing: short.to_string(),
+            });
         }
         tokio::time::sleep(POLL).await;
     }

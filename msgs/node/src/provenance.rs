@@ -33,6 +33,19 @@ use serde::{Deserialize, Serialize};
 
 use mas_msgs::validate::Rejections;
 
+use crate::node::NodeError;
+
+/// A failure to create the `ros_discovery_info` subscription of node `name`.
+fn entity_error(name: &str, source: ros2_client::CreateError) -> NodeError {
+    NodeError::Entity {
+        what: "subscription",
+        topic: "ros_discovery_info".into(),
+        type_name: "rmw_dds_common/msg/ParticipantEntitiesInfo".into(),
+        node: name.to_owned(),
+        source,
+    }
+}
+
 /// How long a sample from a writer nobody has announced is held before it is rejected.
 pub const HOLD: Duration = Duration::from_secs(5);
 
@@ -204,7 +217,7 @@ pub struct Provenance {
 impl Provenance {
     /// Subscribes `node` to `ros_discovery_info` (transient local: the announcements made
     /// before we joined too) and spawns the task that files them (call inside the runtime).
-    pub fn start(ctx: &ros2_client::Context, node: &mut Node) -> Result<Provenance, String> {
+    pub fn start(ctx: &ros2_client::Context, node: &mut Node) -> Result<Provenance, NodeError> {
         use ros2_client::dds::rustdds::{QosPolicies, TopicKind};
         use ros2_client::qos::{Durability, History, WhenFull};
         let qos = ros2_client::QosProfile::publisher_default()
@@ -212,6 +225,7 @@ impl Provenance {
             .durability(Durability::TransientLocal)
             .history(History::KeepLast { depth: 1000 });
         let policies = QosPolicies::from(&qos);
+        let name = node.fully_qualified_name();
         let topic = ctx
             .domain_participant()
             .create_topic(
@@ -220,10 +234,10 @@ impl Provenance {
                 &policies,
                 TopicKind::NoKey,
             )
-            .map_err(|e| format!("cannot create topic ros_discovery_info: {e}"))?;
+            .map_err(|e| entity_error(&name, e.into()))?;
         let sub = node
             .create_subscription::<ParticipantEntitiesInfo>(&topic, Some(qos))
-            .map_err(|e| format!("cannot subscribe to ros_discovery_info: {e:?}"))?;
+            .map_err(|e| entity_error(&name, e))?;
         let p = Provenance {
             registry: Arc::default(),
             generation: Arc::default(),

@@ -12,6 +12,8 @@ use std::time::{Duration, Instant};
 
 use ros2_client::{Publisher, WriteError};
 
+use crate::exit::RunError;
+
 /// What to do when a writer's window is full.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum OnFull {
@@ -40,7 +42,7 @@ impl Outlet {
         topic: &str,
         m: M,
         on_full: OnFull,
-    ) -> Result<bool, String> {
+    ) -> Result<bool, RunError> {
         let start = Instant::now();
         let mut m = m;
         loop {
@@ -68,7 +70,7 @@ impl Outlet {
                         }
                     }
                 }
-                Err(e) => return Err(format!("publish {topic}: {e}")),
+                Err(e) => return Err(RunError::Io(format!("publish {topic}: {e}"))),
             }
         }
     }

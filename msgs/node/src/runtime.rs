@@ -16,6 +16,7 @@ use futures::{FutureExt, Stream, StreamExt};
 use ros2_client::{Context, Node, Publisher, QosProfile, Subscription};
 
 use crate::discovery::{wait_for_matches, Requirement};
+use crate::exit::{Closed, RunError};
 use crate::node::{create_node, create_publisher, create_subscription, spawn_spinner, NodeSettings, SpinnerHandle};
 use crate::observers::{self, Need, Waited, Writer};
 use crate::provenance::Provenance;
@@ -29,8 +30,8 @@ pub const LINGER: Duration = Duration::from_millis(1500);
 /// How long [`NodeRuntime::shutdown`] waits for the spinner to stop.
 const SPINNER_STOP: Duration = Duration::from_secs(2);
 
-/// One node of one process, from start-up to shutdown. Errors are the messages a node exits
-/// with (they name the node, topic and type).
+/// One node of one process, from start-up to shutdown. Errors are what a node exits with
+/// ([`RunError`]: they name the node, topic and type).
 pub struct NodeRuntime {
     pub ctx: Context,
     pub node: Node,
@@ -42,8 +43,8 @@ impl NodeRuntime {
     /// The DDS context of this process (`ROS_DOMAIN_ID`, discovery range, `ROS_SECURITY_*` with
     /// `enclave`): made first when the node itself needs it to be created (parameters with
     /// validators).
-    pub fn context(enclave: Option<&str>) -> Result<Context, String> {
-        crate::domain::context_from_env(enclave).map_err(|e| e.to_string())
+    pub fn context(enclave: Option<&str>) -> Result<Context, RunError> {
+        Ok(crate::domain::context_from_env(enclave)?)
     }
 
     /// A node made on `ctx` (by [`Self::context`]).
@@ -57,15 +58,15 @@ impl NodeRuntime {
     }
 
     /// The context, and a node from `settings` on it.
-    pub fn create(settings: &NodeSettings) -> Result<NodeRuntime, String> {
+    pub fn create(settings: &NodeSettings) -> Result<NodeRuntime, RunError> {
         let ctx = Self::context(settings.enclave.as_deref())?;
-        let node = create_node(&ctx, settings).map_err(|e| e.to_string())?;
+        let node = create_node(&ctx, settings)?;
         Ok(Self::new(ctx, node))
     }
 
     /// A publisher of `M` on `topic` (the project's writer window, [`create_publisher`]).
-    pub fn publisher<M: RosMessageType>(&mut self, topic: &str, qos: &QosProfile) -> Result<Publisher<M>, String> {
-        create_publisher(&self.ctx, &mut self.node, topic, qos).map_err(|e| e.to_string())
+    pub fn publisher<M: RosMessageType>(&mut self, topic: &str, qos: &QosProfile) -> Result<Publisher<M>, RunError> {
+        Ok(create_publisher(&self.ctx, &mut self.node, topic, qos)?)
     }
 
     /// A subscription to `M` on `topic`.
@@ -73,36 +74,34 @@ impl NodeRuntime {
         &mut self,
         topic: &str,
         qos: &QosProfile,
-    ) -> Result<Subscription<M>, String> {
-        create_subscription(&self.ctx, &mut self.node, topic, qos).map_err(|e| e.to_string())
+    ) -> Result<Subscription<M>, RunError> {
+        Ok(create_subscription(&self.ctx, &mut self.node, topic, qos)?)
     }
 
     /// Starts the spinner, once every entity exists (a node that waits for no one: the
     /// recorder). Idempotent.
-    pub fn start(&mut self) -> Result<(), String> {
+    pub fn start(&mut self) -> Result<(), RunError> {
         if self.provenance.is_none() {
             self.provenance = Some(Provenance::start(&self.ctx, &mut self.node)?);
         }
         if self.spinner.is_none() {
-            self.spinner = Some(spawn_spinner(&mut self.node).map_err(|e| e.to_string())?);
+            self.spinner = Some(spawn_spinner(&mut self.node)?);
         }
         Ok(())
     }
 
     /// Who owns which writer ([`crate::provenance`]); there once [`Self::start`] ran.
-    pub fn provenance(&self) -> Result<&Provenance, String> {
+    pub fn provenance(&self) -> Result<&Provenance, RunError> {
         self.provenance
             .as_ref()
-            .ok_or_else(|| "the node runtime was not started".to_string())
+            .ok_or_else(|| RunError::Internal("the node runtime was not started".into()))
     }
 
     /// [`Self::start`], then waits until every requirement is met; the time-out names what is
     /// missing.
-    pub async fn discover(&mut self, reqs: &[Requirement<'_>], timeout: Duration) -> Result<(), String> {
+    pub async fn discover(&mut self, reqs: &[Requirement<'_>], timeout: Duration) -> Result<(), RunError> {
         self.start()?;
-        wait_for_matches(&self.node, reqs, timeout)
-            .await
-            .map_err(|e| e.to_string())
+        Ok(wait_for_matches(&self.node, reqs, timeout).await?)
     }
 
     /// Before the first sample: waits until this node's `writers` have matched every
@@ -115,10 +114,10 @@ impl NodeRuntime {
         needs: &[Need],
         run_nodes: &[String],
         timing: &TimingSpec,
-    ) -> Result<Waited, String> {
+    ) -> Result<Waited, RunError> {
         self.start()?;
         let prov = self.provenance()?;
-        observers::wait_for_observers(
+        Ok(observers::wait_for_observers(
             &self.ctx,
             &self.node,
             prov,
@@ -128,7 +127,7 @@ impl NodeRuntime {
             timing.observer_wait(),
             timing.discovery_timeout(),
         )
-        .await
+        .await?)
     }
 
     /// Shutdown, in the one order that loses nothing: waits (at most `linger`) until every
@@ -137,7 +136,7 @@ impl NodeRuntime {
     /// they were lost; drops `entities` (the node's publishers and subscriptions, as one value,
     /// a `Vec`, an `Option` or a tuple), then stops the spinner and drops the node before the
     /// context, so peers hear that it leaves.
-    pub async fn shutdown<E: Entities>(self, linger: Duration, entities: E) -> Result<(), String> {
+    pub async fn shutdown<E: Entities>(self, linger: Duration, entities: E) -> Result<(), RunError> {
         let mut writers = Vec::new();
         entities.writers(&mut writers);
         if acknowledged(&writers, linger).await.is_none() {
@@ -149,7 +148,7 @@ impl NodeRuntime {
         drop(writers);
         drop(entities);
         match self.spinner {
-            Some(s) => s.shutdown(self.node, SPINNER_STOP).await.map_err(|e| e.to_string()),
+            Some(s) => Ok(s.shutdown(self.node, SPINNER_STOP).await?),
             None => Ok(()),
         }
     }
@@ -234,14 +233,14 @@ tuple_entities!(A.0, B.1, C.2, D.3, E.4);
 tuple_entities!(A.0, B.1, C.2, D.3, E.4, F.5);
 
 /// Receives with a deadline: the next item of `stream` if it comes before `deadline`, `None`
-/// once the deadline has passed. An error when every subscription behind `stream` has closed.
+/// once the deadline has passed. [`Closed`] when every subscription behind `stream` has closed.
 pub async fn next_before<S: Stream + Unpin>(
     stream: &mut S,
     deadline: tokio::time::Instant,
-) -> Result<Option<S::Item>, String> {
+) -> Result<Option<S::Item>, Closed> {
     match tokio::time::timeout_at(deadline, stream.next()).await {
         Ok(Some(item)) => Ok(Some(item)),
-        Ok(None) => Err("all subscriptions closed".into()),
+        Ok(None) => Err(Closed),
         Err(_) => Ok(None),
     }
 }
@@ -279,7 +278,8 @@ mod tests {
         drop(tx);
         assert_eq!(
             next_before(&mut rx, Instant::now() + Duration::from_secs(1)).await,
-            Err("all subscriptions closed".to_string())
+            Err(Closed)
         );
+        assert_eq!(Closed.to_string(), "all subscriptions closed");
     }
 }

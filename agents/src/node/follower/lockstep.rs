@@ -9,6 +9,7 @@ use crate::node::{wall_ns, StepStats};
 use mas_msgs::lockstep::Change;
 use mas_msgs::{topics, AgentState, Control, ControllerState};
 use mas_node::runtime::{drain_ready, next_before};
+use mas_node::RunError;
 use std::time::Duration;
 use tokio::time::Instant;
 
@@ -90,7 +91,7 @@ pub struct FollowerCheckpoint {
 pub(super) async fn run(
     f: &mut Follower<'_, '_>,
     checkpoint: Option<&crate::node::Checkpointing>,
-) -> Result<(), String> {
+) -> Result<(), RunError> {
     let (sc, ctrl, inbox, w, p, live, stats_path) = f.parts();
     let timing = &sc.timing;
     let n = sc.n;
@@ -120,7 +121,7 @@ pub(super) async fn run(
     let mut steps_done = 0u64;
     if let Some(c) = checkpoint.filter(|c| c.resume) {
         let cp: FollowerCheckpoint = crate::node::read_checkpoint(&c.path)?;
-        let bad = |e: String| format!("checkpoint {}: {e}", c.path.display());
+        let bad = |e: String| RunError::Input(format!("checkpoint {}: {e}", c.path.display()));
         ctrl.restore(&cp.memory).map_err(bad)?;
         w.follow_graph(sc, cp.step, inbox, ctrl, &mut links)?;
         let count = links.sources().len();
@@ -168,11 +169,11 @@ pub(super) async fn run(
                         tracing::warn!(step = want, "deadline: no measurement from /plant yet, waiting");
                     }
                     if waited >= gone {
-                        return Err(format!(
+                        return Err(RunError::PeerAbsent(format!(
                             "no measurement from {} for {:.1} s while waiting for step {want}: the plant is gone",
                             topics::PLANT_NODE,
                             waited.as_secs_f64()
-                        ));
+                        )));
                     }
                 }
             }
@@ -242,9 +243,9 @@ pub(super) async fn run(
         let t = timing.t(k_now);
         let meas_recv = wall_ns();
         let Some(x) = inbox.meas.buf.take(k_now) else {
-            return Err(format!(
-                "internal: measurement of step {k_now} vanished from its buffer"
-            ));
+            return Err(RunError::Internal(format!(
+                "measurement of step {k_now} vanished from its buffer"
+            )));
         };
         inbox.meas.newest = Some((k_now, x.clone()));
         p.state(k_now, t, &x)?;
@@ -264,11 +265,11 @@ pub(super) async fn run(
                     let late = inbox.note_deadline(&wants, k_now);
                     misses += late.len() as u64;
                     if began.elapsed() >= timing.absent_timeout() {
-                        return Err(format!(
+                        return Err(RunError::PeerAbsent(format!(
                             "no state from agent(s) {late:?} for step {k_now} within timing.absent_timeout_s = {} s \
                              (timing.on_absent = \"wait\"): giving up",
                             timing.absent_timeout_s
-                        ));
+                        )));
                     }
                     deadline += timing.deadline();
                 }
@@ -292,7 +293,7 @@ pub(super) async fn run(
                     memory: ctrl.memory(),
                     held: links.held.clone(),
                     deadline_misses: misses,
-                    state: st.ok_or("internal: no state message of this step")?,
+                    state: st.ok_or_else(|| RunError::Internal("no state message of this step".into()))?,
                     control: control.clone(),
                     controller_state: cs.clone(),
                 },

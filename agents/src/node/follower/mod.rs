@@ -13,6 +13,7 @@ use mas_node::observers::{Need, Writer};
 use mas_node::rosargs::RosArgs;
 use mas_node::runtime::NodeRuntime;
 use mas_node::runtime::LINGER;
+use mas_node::RunError;
 use ros2_client::Subscription;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -32,7 +33,7 @@ pub async fn run(
     stats_path: Option<PathBuf>,
     checkpoint: Option<super::Checkpointing>,
     ros: RosArgs,
-) -> Result<(), String> {
+) -> Result<(), RunError> {
     let agent = j as u32 + 1;
     let name = topics::follower_node(agent);
     let timing = sc.timing.clone();
@@ -82,7 +83,7 @@ pub async fn run(
     let link_subs: Vec<(u32, Subscription<AgentState>)> = sources
         .iter()
         .map(|&a| Ok((a, rt.subscription(&topics::agent_state(a), &state_profile)?)))
-        .collect::<Result<_, String>>()?;
+        .collect::<Result<_, RunError>>()?;
 
     // who listens to us: followers k with a_kj > 0 (on a switching graph, a late subscription
     // gets our history: nobody is waited for)
@@ -259,7 +260,7 @@ impl Wiring<'_> {
         inbox: &mut Inbox,
         ctrl: &mut FollowerController,
         links: &mut InLinks,
-    ) -> Result<(), String> {
+    ) -> Result<(), RunError> {
         let g = &sc.graphs;
         if !g.switches() {
             return Ok(());
@@ -404,7 +405,7 @@ struct Publishers<'a> {
 }
 
 impl Publishers<'_> {
-    fn state(&mut self, k: u64, t: f64, x: &[f64]) -> Result<(), String> {
+    fn state(&mut self, k: u64, t: f64, x: &[f64]) -> Result<(), RunError> {
         let m = AgentState {
             stamp: Time::from_secs_f64_clamped(t),
             step: k,
@@ -450,7 +451,7 @@ impl Publishers<'_> {
         (c, cs)
     }
 
-    fn controller_state(&mut self, cs: ControllerState) -> Result<(), String> {
+    fn controller_state(&mut self, cs: ControllerState) -> Result<(), RunError> {
         self.outlet
             .publish(
                 self.cs,
@@ -461,7 +462,7 @@ impl Publishers<'_> {
             .map(drop)
     }
 
-    fn send(&mut self, c: Control, cs: ControllerState) -> Result<(), String> {
+    fn send(&mut self, c: Control, cs: ControllerState) -> Result<(), RunError> {
         self.last_control = Some(c.clone());
         self.outlet
             .publish(self.control, &topics::follower_control(self.agent), c, self.on_full)?;
@@ -471,7 +472,7 @@ impl Publishers<'_> {
     /// The plant repeats the measurement of step k, which we have answered (it was restarted,
     /// or it waits for a follower that was): send our state and control of step k again, for a
     /// restarted node that missed them (receivers drop duplicates). At most every 100 ms.
-    fn repeat_step(&mut self, k: u64) -> Result<(), String> {
+    fn repeat_step(&mut self, k: u64) -> Result<(), RunError> {
         if self
             .last_repeat
             .is_some_and(|t| t.elapsed() < Duration::from_millis(100))

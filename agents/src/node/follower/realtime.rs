@@ -8,6 +8,7 @@ use crate::node::{latency_ns, wall_ns, StepStats};
 use futures::stream::StreamExt;
 use futures::FutureExt;
 use mas_msgs::ControllerState;
+use mas_node::exit::{Closed, RunError};
 use std::time::Duration;
 
 use super::inbox::{dispatch, Inbox, Item, Src};
@@ -53,7 +54,7 @@ fn realtime_links(
 }
 
 /// Runs the real-time loop until the plant stops.
-pub(super) async fn run(f: &mut Follower<'_, '_>) -> Result<(), String> {
+pub(super) async fn run(f: &mut Follower<'_, '_>) -> Result<(), RunError> {
     let (sc, ctrl, inbox, w, p, live, stats_path) = f.parts();
     let timing = &sc.timing;
     let n = sc.n;
@@ -75,7 +76,7 @@ pub(super) async fn run(f: &mut Follower<'_, '_>) -> Result<(), String> {
     loop {
         let item = match tokio::time::timeout(idle, w.merged().next()).await {
             Ok(Some(item)) => item,
-            Ok(None) => return Err("all subscriptions closed".into()),
+            Ok(None) => return Err(Closed.into()),
             Err(_) if prev.is_some() => {
                 tracing::info!(last_step = ?prev, "no measurement for {:.1} s: the plant has stopped", idle.as_secs_f64());
                 break;

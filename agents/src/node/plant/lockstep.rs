@@ -8,9 +8,10 @@ use mas_msgs::lockstep::{Change, Liveness};
 use mas_msgs::topics;
 use mas_node::node::write_progress;
 use mas_node::runtime::{drain_ready, next_before};
+use mas_node::RunError;
 use tokio::time::Instant;
 
-pub(super) async fn run(plant: &mut Plant<'_, '_>, checkpoint: Option<&Checkpointing>) -> Result<(), String> {
+pub(super) async fn run(plant: &mut Plant<'_, '_>, checkpoint: Option<&Checkpointing>) -> Result<(), RunError> {
     let prov = plant.prov.clone();
     let (sc, io, controls, merged, live, stats_path, progress) = plant.parts();
     use mas_node::timing::OnAbsent;
@@ -134,12 +135,12 @@ pub(super) async fn run(plant: &mut Plant<'_, '_>, checkpoint: Option<&Checkpoin
                     io.publish(sc, k, &x, true)?;
                     if began.elapsed() >= timing.absent_timeout() {
                         let who: Vec<String> = late.iter().map(|j| topics::follower_node(*j as u32 + 1)).collect();
-                        return Err(format!(
+                        return Err(RunError::PeerAbsent(format!(
                             "no control from {} for step {k} within timing.absent_timeout_s = {} s \
                              (timing.on_absent = \"wait\"): giving up",
                             who.join(", "),
                             timing.absent_timeout_s
-                        ));
+                        )));
                     }
                     deadline += timing.deadline();
                 }

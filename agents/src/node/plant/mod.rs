@@ -16,6 +16,7 @@ use mas_node::discovery::Requirement;
 use mas_node::observers::{Need, Writer};
 use mas_node::rosargs::RosArgs;
 use mas_node::runtime::LINGER;
+use mas_node::RunError;
 use ros2_client::{MessageInfo, Publisher, Subscription};
 use std::path::PathBuf;
 
@@ -123,7 +124,7 @@ pub async fn run(
     progress: Option<PathBuf>,
     checkpoint: Option<Checkpointing>,
     ros: RosArgs,
-) -> Result<(), String> {
+) -> Result<(), RunError> {
     let timing = sc.timing.clone();
     let nf = sc.followers();
     let sc_check = sc.clone();
@@ -302,7 +303,7 @@ struct PlantIo<'a> {
 }
 
 impl PlantIo<'_> {
-    fn publish(&mut self, sc: &Scenario, k: u64, x: &[f64], clock: bool) -> Result<(), String> {
+    fn publish(&mut self, sc: &Scenario, k: u64, x: &[f64], clock: bool) -> Result<(), RunError> {
         for j in 0..self.meas.len() {
             self.measure(sc, j, k, x)?;
         }
@@ -329,7 +330,7 @@ impl PlantIo<'_> {
     }
 
     /// Follower j's step-k measurement.
-    fn measure(&mut self, sc: &Scenario, j: usize, k: u64, x: &[f64]) -> Result<(), String> {
+    fn measure(&mut self, sc: &Scenario, j: usize, k: u64, x: &[f64]) -> Result<(), RunError> {
         let n = sc.n;
         let m = AgentState {
             stamp: Time::from_secs_f64_clamped(sc.timing.t(k)),
@@ -368,15 +369,20 @@ use super::{read_checkpoint, write_checkpoint};
 
 impl Checkpoint {
     /// Replaces the file atomically (write, then rename).
-    pub fn write(&self, path: &std::path::Path) -> Result<(), String> {
+    pub fn write(&self, path: &std::path::Path) -> Result<(), RunError> {
         write_checkpoint(path, self)
     }
 
     /// Reads a checkpoint and checks it against the scenario; errors name the file and field.
-    pub fn read(path: &std::path::Path, sc: &Scenario) -> Result<Checkpoint, String> {
+    pub fn read(path: &std::path::Path, sc: &Scenario) -> Result<Checkpoint, RunError> {
         let c: Checkpoint = read_checkpoint(path)?;
         let nf = sc.followers();
-        let bad = |field: &str, want: String| Err(format!("checkpoint {}: {field}: expected {want}", path.display()));
+        let bad = |field: &str, want: String| {
+            Err(RunError::Input(format!(
+                "checkpoint {}: {field}: expected {want}",
+                path.display()
+            )))
+        };
         if c.step > sc.timing.steps() {
             return bad(
                 "step",
@@ -394,14 +400,14 @@ impl Checkpoint {
 }
 
 /// [`Divergence::check_x`] for every follower, as `mas simulate` words it.
-fn check(sc: &Scenario, k: u64, x: &[f64]) -> Result<(), String> {
+fn check(sc: &Scenario, k: u64, x: &[f64]) -> Result<(), RunError> {
     for (j, xj) in x.chunks_exact(sc.n).enumerate() {
         if let Some(reason) = Divergence::check_x(sc.divergence_bound, xj) {
-            return Err(format!(
+            return Err(RunError::Divergence(format!(
                 "diverged: follower {} at t = {} s (step {k}): {reason}",
                 j + 1,
                 sc.timing.t(k)
-            ));
+            )));
         }
     }
     Ok(())

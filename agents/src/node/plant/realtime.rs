@@ -6,10 +6,11 @@ use super::{check, Plant};
 use crate::node::{percentiles_us, wall_ns, StepStats};
 use futures::stream::StreamExt;
 use mas_msgs::topics;
+use mas_node::exit::{Closed, RunError};
 use mas_node::node::write_progress;
 use std::time::Duration;
 
-pub(super) async fn run(plant: &mut Plant<'_, '_>) -> Result<(), String> {
+pub(super) async fn run(plant: &mut Plant<'_, '_>) -> Result<(), RunError> {
     let prov = plant.prov.clone();
     let (sc, io, controls, merged, live, stats_path, progress) = plant.parts();
     let timing = &sc.timing;
@@ -41,16 +42,16 @@ pub(super) async fn run(plant: &mut Plant<'_, '_>) -> Result<(), String> {
                 Some((j, Err(err))) => controls
                     .rejections
                     .reject_other(&topics::follower_control(j as u32 + 1), &format!("undecodable sample: {err:?}")),
-                None => return Err("all control subscriptions closed".into()),
+                None => return Err(Closed.into()),
             },
             _ = again.tick() => {
                 if std::time::Instant::now() > answered_by {
                     let silent: Vec<String> = (0..nf).filter(|&j| newest[j].is_none()).map(|j| format!("follower {}", j + 1)).collect();
-                    return Err(format!(
+                    return Err(RunError::PeerAbsent(format!(
                         "real time: no control of step 0 from {} within timing.absent_timeout_s = {} s",
                         silent.join(", "),
                         timing.absent_timeout().as_secs_f64()
-                    ));
+                    )));
                 }
                 for j in (0..nf).filter(|&j| newest[j].is_none()) {
                     io.measure(sc, j, 0, &x)?;
@@ -77,7 +78,7 @@ pub(super) async fn run(plant: &mut Plant<'_, '_>) -> Result<(), String> {
                 Some((j, Err(err))) => controls
                     .rejections
                     .reject_other(&topics::follower_control(j as u32 + 1), &format!("undecodable sample: {err:?}")),
-                None => return Err("all control subscriptions closed".into()),
+                None => return Err(Closed.into()),
             },
             tick = ticker.tick() => {
                 lateness.push(tick.elapsed().as_nanos() as i64);
@@ -128,7 +129,7 @@ pub(super) async fn run(plant: &mut Plant<'_, '_>) -> Result<(), String> {
         });
         let jpath = path.with_extension("json");
         std::fs::write(&jpath, summary.to_string() + "\n")
-            .map_err(|e| format!("cannot write {}: {e}", jpath.display()))?;
+            .map_err(|e| RunError::Io(format!("cannot write {}: {e}", jpath.display())))?;
     }
     Ok(())
 }

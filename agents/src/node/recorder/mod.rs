@@ -11,6 +11,7 @@ use mas_msgs::RosMessageType;
 use mas_msgs::{topics, AgentState, ControllerState};
 use mas_node::node::NodeSettings;
 use mas_node::runtime::NodeRuntime;
+use mas_node::RunError;
 use ros2_client::{MessageInfo, Subscription};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -116,8 +117,8 @@ pub async fn run(
     resume: bool,
     nice: i32,
     ros: mas_node::rosargs::RosArgs,
-) -> Result<(), String> {
-    std::fs::create_dir_all(&out).map_err(|x| format!("cannot create {}: {x}", out.display()))?;
+) -> Result<(), RunError> {
+    std::fs::create_dir_all(&out).map_err(|x| RunError::Io(format!("cannot create {}: {x}", out.display())))?;
     let timing = sc.timing.clone();
     let nf = sc.followers();
     let fqn = super::params::node_fqn(topics::RECORDER_NODE, &ros);
@@ -186,11 +187,12 @@ pub async fn run(
     let mut asm = Assembler::new(&sc);
     let csv_path = out.join("trajectories.csv");
     let mut csv = if resume && csv_path.exists() {
-        let c = CsvStream::resume(&csv_path, &mut asm)?;
+        let c = CsvStream::resume(&csv_path, &mut asm).map_err(RunError::Input)?;
         tracing::warn!(rows = c.written(), "resuming the record of {}", csv_path.display());
         c
     } else {
-        CsvStream::create(&csv_path, &asm.columns).map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?
+        CsvStream::create(&csv_path, &asm.columns)
+            .map_err(|x| RunError::Io(format!("cannot write {}: {x}", csv_path.display())))?
     };
     csv.horizon = timing.depth as u64;
     let resumed_rows = csv.written();
@@ -277,14 +279,14 @@ pub async fn run(
         since_flush += 1;
         if since_flush > 2 * nf {
             csv.advance(&asm, newest)
-                .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+                .map_err(|x| RunError::Io(format!("cannot write {}: {x}", csv_path.display())))?;
             since_flush = 0;
         }
     }
     csv.advance(&asm, newest)
-        .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+        .map_err(|x| RunError::Io(format!("cannot write {}: {x}", csv_path.display())))?;
     csv.finish(&asm)
-        .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+        .map_err(|x| RunError::Io(format!("cannot write {}: {x}", csv_path.display())))?;
     if nice > 0 {
         tracing::info!(
             nice,
@@ -316,7 +318,7 @@ pub async fn run(
     summary.distributed = Some(distributed);
     summary
         .write(&summary_path)
-        .map_err(|x| format!("cannot write {}: {x}", summary_path.display()))?;
+        .map_err(|x| RunError::Io(format!("cannot write {}: {x}", summary_path.display())))?;
     if res.row_count() > 1 {
         let mut shaded = crate::report::dropped_intervals(&asm.dropped, sc.followers(), sc.dt);
         // a follower that sent no controller state (dead, restarting) is shaded too
