@@ -4,8 +4,8 @@
 //! | status | meaning | [`RunError`] |
 //! | --- | --- | --- |
 //! | 0 | done | |
-//! | 1 | DDS or I/O failure: domain, security, entities, start-up time-outs, files | `Context`, `Node`, `Spinner`, `Discovery`, `Observers`, `Closed`, `Internal`, `Io` |
-//! | 2 | bad input or configuration: scenario, arguments, parameters, checkpoint | `Input` |
+//! | 1 | DDS or I/O failure: joining the domain, security, entities, start-up time-outs, files | `Context`, `Node`, `Spinner`, `Discovery`, `Observers`, `Closed`, `Internal`, `Io` |
+//! | 2 | bad input or configuration: scenario, arguments, parameters, checkpoint, `ROS_DOMAIN_ID` and the discovery range | `Input`, `Context` of those two |
 //! | 3 | the run diverged (as `mas simulate` says it) | `Divergence` |
 //! | 4 | a peer was absent past its time-out (`timing.absent_timeout_s`, the plant gone) | `PeerAbsent` |
 //! | 75 | continued after a stop: restart it ([`EXIT_RESTART`]) | |
@@ -77,7 +77,9 @@ impl RunError {
     /// The exit status that says what went wrong (module doc).
     pub fn exit_code(&self) -> u8 {
         match self {
-            RunError::Input(_) => EXIT_INPUT,
+            RunError::Input(_) | RunError::Context(ContextError::DomainId(_) | ContextError::DiscoveryRange(_)) => {
+                EXIT_INPUT
+            }
             RunError::Divergence(_) => EXIT_DIVERGED,
             RunError::PeerAbsent(_) => EXIT_PEER_ABSENT,
             RunError::Context(_)
@@ -159,6 +161,12 @@ mod tests {
     fn each_kind_of_failure_has_its_exit_status() {
         let s = |e: RunError| e.exit_code();
         assert_eq!(s(RunError::Input("bad".into())), 2);
+        let domain = crate::domain::DomainIdError::OutOfRange(999);
+        assert_eq!(
+            s(ContextError::from(domain).into()),
+            2,
+            "a bad ROS_DOMAIN_ID is bad configuration"
+        );
         assert_eq!(s(RunError::Io("disk".into())), 1);
         assert_eq!(s(RunError::Closed(Closed)), 1);
         assert_eq!(s(RunError::Divergence("diverged".into())), 3);
