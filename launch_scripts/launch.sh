@@ -161,8 +161,8 @@ on_exit() { # name pid rc; returns 1 when the run is to stop
     [ "$name" = plant ] && plant_done=1
     return 0
   fi
-  # killed by a signal (rc > 128) or a Rust panic (101): restartable; 1-3 are the node's
-  # verdict. (A node stopped and continued just carries on: it does not exit.)
+  # killed by a signal (rc > 128) or a Rust panic (101): restartable; 1-4 are the node's
+  # verdict (README.md, "Exit statuses"). A node stopped and continued just carries on.
   if [ "$restart" = 1 ] && [ "$plant_done" = 0 ] && { [ "$rc" -gt 128 ] || [ "$rc" -eq 101 ]; }; then
     echo "launch.sh: $name died (exit $rc) at step $(step_now); restarting it" >&2
     if [ -e "$out/run/$name.hold" ]; then

@@ -9,7 +9,7 @@
 pub mod node;
 pub mod protocol;
 
-use mas_msgs::expr::Expr;
+use mas_expr::Expr;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 

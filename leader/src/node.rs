@@ -6,14 +6,15 @@
 
 use crate::protocol::{LeaderAction, LeaderEvent, LeaderMachine};
 use crate::Trajectory;
-use mas_msgs::discovery::Requirement;
-use mas_msgs::drive::Driver;
 use mas_msgs::machine::Machine;
-use mas_msgs::node::NodeSettings;
-use mas_msgs::observers::{Need, Writer};
-use mas_msgs::runtime::NodeRuntime;
-use mas_msgs::timing::{Mode, TimingSpec};
 use mas_msgs::{qos, topics, AgentState, Clock, Time};
+use mas_node::discovery::Requirement;
+use mas_node::drive::Driver;
+use mas_node::node::NodeSettings;
+use mas_node::observers::{Need, Writer};
+use mas_node::runtime::NodeRuntime;
+use mas_node::timing::{Mode, TimingSpec};
+use mas_node::RunError;
 use serde::Deserialize;
 
 /// The part of a scenario file the leader reads (the rest is the agents' business).
@@ -113,7 +114,7 @@ pub fn clock_check(s: u64, prev: u64, started: bool, last: u64, max_jump: u64) -
 
 /// Runs the leader node until the run ends; `rejoin`: restarted into a running run (its
 /// start-up waits warn instead of failing, [`NodeRuntime::rejoining`]).
-pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>, rejoin: bool) -> Result<(), String> {
+pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>, rejoin: bool) -> Result<(), RunError> {
     let mut rt = NodeRuntime::create(
         &NodeSettings::new(node_name)
             .parameter_services(true)
@@ -159,10 +160,10 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>, rej
     .await?;
     tracing::info!(steps = timing.steps(), mode = ?timing.mode, "leader discovered its peers");
     let mut m = LeaderMachine::new(view.leader.clone(), timing.clone(), view.order());
-    let mut outlet = mas_msgs::publish::Outlet::default();
+    let mut outlet = mas_node::publish::Outlet::default();
     let on_full = match timing.mode {
-        Mode::Lockstep => mas_msgs::publish::OnFull::Retry(timing.absent_timeout()),
-        Mode::Realtime => mas_msgs::publish::OnFull::Drop,
+        Mode::Lockstep => mas_node::publish::OnFull::Retry(timing.absent_timeout()),
+        Mode::Realtime => mas_node::publish::OnFull::Drop,
     };
     let prov = rt.provenance()?.clone();
     let d = Driver::new();
@@ -181,7 +182,7 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>, rej
                         outlet.publish(&publisher, topics::LEADER_STATE, msg, on_full)?;
                     }
                     LeaderAction::Finished { .. } => break 'run,
-                    LeaderAction::Failed(e) => return Err(e.to_string()),
+                    LeaderAction::Failed(e) => return Err(RunError::PeerAbsent(e.to_string())),
                 }
             }
             let got = d
@@ -205,7 +206,7 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>, rej
     }
     // the clock reached the last step, but the recorder and observers may still need a repair
     // of the last window (seen: the recorder lacked the last 8 leader states under load)
-    rt.shutdown(mas_msgs::runtime::LINGER, (clock, publisher)).await
+    rt.shutdown(mas_node::runtime::LINGER, (clock, publisher)).await
 }
 
 #[cfg(test)]

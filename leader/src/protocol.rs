@@ -7,9 +7,9 @@
 use crate::node::{clock_check, state_message};
 use crate::Trajectory;
 use mas_msgs::machine::{nanos, Machine, Nanos};
-use mas_msgs::timing::{Mode, TimingSpec};
 use mas_msgs::validate::Rejections;
 use mas_msgs::{topics, AgentState, Clock};
+use mas_node::timing::{Mode, TimingSpec};
 use std::collections::VecDeque;
 use std::time::Duration;
 

@@ -1,7 +1,7 @@
 //! The shape of every node's protocol: a sans-IO state machine (as quinn-proto is for QUIC).
 //! Events in, actions out, time an argument: nothing in a machine touches tokio, DDS, files or
 //! the wall clock. Two callers drive the same machines: the DDS driver of each node
-//! (the node runtime's `drive`) and the deterministic simulation (`mas dst`).
+//! (`mas_node::drive`) and the deterministic simulation (`mas dst`).
 //!
 //! ```
 //! use mas_msgs::machine::{Machine, Nanos};

@@ -7,6 +7,7 @@ use agents::scenario::Scenario;
 use agents::sim::study;
 use agents::sim::{self, Integrator, RunOptions};
 use clap::{Args, Parser, Subcommand};
+use mas_node::exit::EXIT_DIVERGED;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -131,7 +132,7 @@ enum Cmd {
     /// in one thread over a simulated network under seeded fault schedules and check every run's
     /// invariants (it ends; under on_absent = "wait" the record equals `mas simulate` to the bit;
     /// nothing recorded twice differently; no panic). Prints failing seeds with their schedule;
-    /// exits 4 if any failed.
+    /// exits 5 if any failed.
     Dst {
         #[command(flatten)]
         scenario: ScenarioArgs,
@@ -281,7 +282,7 @@ fn simulate(
     print!("{}", output::summary_table(&sc, &res));
     println!("wrote {}", out.display());
     Ok(if res.divergence.is_some() {
-        ExitCode::from(3)
+        ExitCode::from(EXIT_DIVERGED)
     } else {
         ExitCode::SUCCESS
     })
@@ -295,7 +296,7 @@ fn convergence(a: &ScenarioArgs, levels: u32) -> Result<ExitCode, ExitCode> {
     })?;
     print!("{}", table.render());
     Ok(if table.diverged() {
-        ExitCode::from(3)
+        ExitCode::from(EXIT_DIVERGED)
     } else {
         ExitCode::SUCCESS
     })
@@ -362,7 +363,7 @@ fn policy(
     [not_before, not_after]: [&String; 2],
     out: &Path,
 ) -> Result<ExitCode, ExitCode> {
-    use mas_msgs::security::{governance_xml, permissions_xml, Protection};
+    use mas_node::security::{governance_xml, permissions_xml, Protection};
     let sc = load(a)?;
     for (flag, d) in [("--not-before", not_before), ("--not-after", not_after)] {
         let ok = d.len() == 19
@@ -379,7 +380,7 @@ fn policy(
     }
     let domain = match domain {
         Some(d) => d,
-        None => mas_msgs::domain::domain_id_from_env().map_err(|e| {
+        None => mas_node::domain::domain_id_from_env().map_err(|e| {
             eprintln!("error: {e}");
             ExitCode::from(2)
         })?,

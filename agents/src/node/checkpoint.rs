@@ -43,9 +43,15 @@ pub enum CheckpointError {
     Decode { path: PathBuf, source: serde_json::Error },
 }
 
-impl From<CheckpointError> for String {
-    fn from(e: CheckpointError) -> String {
-        e.to_string()
+impl From<CheckpointError> for mas_node::RunError {
+    /// A file that cannot be read or written: I/O (1); one that does not decode: bad input (2).
+    fn from(e: CheckpointError) -> Self {
+        use mas_node::RunError;
+        match e {
+            CheckpointError::Write { .. } | CheckpointError::Read { .. } => RunError::Io(e.to_string()),
+            CheckpointError::Encode(_) => RunError::Internal(e.to_string()),
+            CheckpointError::NoSlot { .. } | CheckpointError::Decode { .. } => RunError::Input(e.to_string()),
+        }
     }
 }
 

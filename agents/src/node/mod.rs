@@ -1,6 +1,6 @@
 //! The node runtime: thin loops around the pure core, over DDS (ros2-client / RustDDS).
 //! Every binary (follower, plant, recorder) runs one node in one current-thread tokio runtime,
-//! on the node skeleton [`mas_msgs::runtime::NodeRuntime`] (the leader's too).
+//! on the node skeleton [`mas_node::runtime::NodeRuntime`] (the leader's too).
 //!
 //! Layer: the top of the library; imports every layer below (`report`, `record`, `scenario`,
 //! `control`, `plant`, `bounds`) and `mas_msgs`.
@@ -13,20 +13,17 @@ pub mod plant;
 pub mod recorder;
 
 use crate::scenario::Scenario;
+use mas_node::RunError;
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 use std::time::{SystemTime, UNIX_EPOCH};
 
-/// Loads the scenario a node was given; prints the error and returns exit status 2 otherwise.
-pub fn load_scenario(path: &Path) -> Result<Scenario, ExitCode> {
-    Scenario::load(Some(path), &[]).map_err(|e| {
-        eprintln!("error: {e}");
-        ExitCode::from(2)
-    })
+/// Loads the scenario a node was given (bad input otherwise).
+pub fn load_scenario(path: &Path) -> Result<Scenario, RunError> {
+    Scenario::load(Some(path), &[]).map_err(|e| RunError::Input(e.to_string()))
 }
 
 pub use checkpoint::CheckpointError;
-pub use mas_msgs::node::block_on;
+pub use mas_node::exit::block_on;
 
 /// Wall-clock nanoseconds since the Unix epoch (what DDS source timestamps use), so latencies
 /// between processes on one machine can be measured.
@@ -46,7 +43,7 @@ pub use mas_msgs::validate::Rejections;
 
 /// The end-of-run warnings of a node that published and received: writes a full send window
 /// refused, messages rejected.
-pub fn warn_refused(outlet: &mas_msgs::publish::Outlet, rejections: &Rejections) {
+pub fn warn_refused(outlet: &mas_node::publish::Outlet, rejections: &Rejections) {
     if outlet.total() > 0 {
         tracing::warn!(refusals = ?outlet.would_block, dropped = ?outlet.dropped, "writes refused by a full send window");
     }
@@ -86,9 +83,11 @@ impl StepStats {
     }
 
     /// Writes to `path` if one was asked for (`--stats`); the error names the file.
-    pub fn write_to(&self, path: Option<&Path>) -> Result<(), String> {
+    pub fn write_to(&self, path: Option<&Path>) -> Result<(), RunError> {
         match path {
-            Some(p) => self.write(p).map_err(|e| format!("cannot write {}: {e}", p.display())),
+            Some(p) => self
+                .write(p)
+                .map_err(|e| RunError::Io(format!("cannot write {}: {e}", p.display()))),
             None => Ok(()),
         }
     }

@@ -58,3 +58,17 @@ pub fn check_divergence(sc: &Scenario, k: u64, x: &[f64]) -> Result<(), Protocol
     }
     Ok(())
 }
+
+impl From<ProtocolError> for mas_node::RunError {
+    /// A peer absent past its time-out or the plant gone: exit 4; a divergence: 3; a
+    /// checkpoint that does not fit: 2; a bug: 1.
+    fn from(e: ProtocolError) -> Self {
+        use mas_node::RunError;
+        match e {
+            ProtocolError::Absent { .. } | ProtocolError::PlantGone { .. } => RunError::PeerAbsent(e.to_string()),
+            ProtocolError::Diverged { .. } => RunError::Divergence(e.to_string()),
+            ProtocolError::Checkpoint(_) => RunError::Input(e.to_string()),
+            ProtocolError::Internal(m) => RunError::Internal(m),
+        }
+    }
+}

@@ -4,9 +4,9 @@
 
 use crate::node::StepStats;
 use crate::protocol::follower::{FollowerAction, FollowerCheckpoint, FollowerEvent, FollowerMachine, FollowerSetup};
-use mas_msgs::drive::Driver;
 use mas_msgs::machine::Machine;
 use mas_msgs::topics;
+use mas_node::drive::Driver;
 
 use super::inbox::to_event;
 use super::{Follower, Src};
@@ -15,7 +15,7 @@ use super::{Follower, Src};
 pub(super) async fn run(
     f: &mut Follower<'_, '_>,
     checkpoint: Option<&crate::node::Checkpointing>,
-) -> Result<(), String> {
+) -> Result<(), mas_node::RunError> {
     let sc = f.sc;
     let last = sc.timing.steps();
     let resume = match checkpoint.filter(|c| c.resume) {
@@ -30,9 +30,11 @@ pub(super) async fn run(
             resume,
         },
     )
-    .map_err(|e| match checkpoint {
-        Some(c) => format!("{}: {e}", c.path.display()),
-        None => e.to_string(),
+    .map_err(|e| match (checkpoint, e) {
+        (Some(c), crate::protocol::ProtocolError::Checkpoint(m)) => {
+            mas_node::RunError::Input(format!("checkpoint {}: {m}", c.path.display()))
+        }
+        (_, e) => e.into(),
     })?;
     f.wiring.subscribe_exactly(&m.sources())?;
     let names = vec![
@@ -47,7 +49,7 @@ pub(super) async fn run(
     let agent = f.p.agent;
     let mut fastest = i64::MAX;
     let mut state_pub = 0i64;
-    let mut result = Ok(());
+    let mut result: Result<(), mas_node::RunError> = Ok(());
     let (law, links) = super::Live::current(f.wiring.node(), sc);
     m.handle(d.now(), FollowerEvent::Params { law, links });
     'run: loop {
@@ -78,7 +80,7 @@ pub(super) async fn run(
                 ]),
                 FollowerAction::Finished { .. } => break 'run,
                 FollowerAction::Failed(e) => {
-                    result = Err(e.to_string());
+                    result = Err(e.into());
                     break 'run;
                 }
             }
@@ -86,8 +88,7 @@ pub(super) async fn run(
         d.wait(&mut m, f.wiring.merged(), |item| {
             Some(to_event(agent, &mut fastest, item))
         })
-        .await
-        .map_err(|e| e.to_string())?;
+        .await?;
     }
     f.inbox.rejections.absorb(m.rejections());
     result?;
@@ -96,7 +97,7 @@ pub(super) async fn run(
 
 impl super::Wiring<'_> {
     /// Subscriptions to exactly `sources` (a resumed follower on a switching graph).
-    fn subscribe_exactly(&mut self, sources: &[u32]) -> Result<(), String> {
+    fn subscribe_exactly(&mut self, sources: &[u32]) -> Result<(), mas_node::RunError> {
         let have: Vec<u32> = self.subs.handles.keys().copied().collect();
         for &a in have.iter().filter(|a| !sources.contains(a)) {
             self.unsubscribe(a);
@@ -107,7 +108,7 @@ impl super::Wiring<'_> {
         Ok(())
     }
 
-    pub(super) fn subscribe(&mut self, a: u32) -> Result<(), String> {
+    pub(super) fn subscribe(&mut self, a: u32) -> Result<(), mas_node::RunError> {
         let sub = self.rt.subscription(&topics::agent_state(a), &self.subs.profile)?;
         self.subs
             .add(Src::Link(a), &topics::agent_state(a), &topics::agent_node(a), sub);

@@ -7,12 +7,13 @@ use crate::control::controller::FollowerController;
 use crate::control::links::InLinks;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
-use mas_msgs::discovery::Requirement;
-use mas_msgs::observers::{Need, Writer};
-use mas_msgs::rosargs::RosArgs;
-use mas_msgs::runtime::NodeRuntime;
-use mas_msgs::runtime::LINGER;
 use mas_msgs::{topics, AgentState, Control, ControllerState, Time};
+use mas_node::discovery::Requirement;
+use mas_node::observers::{Need, Writer};
+use mas_node::rosargs::RosArgs;
+use mas_node::runtime::NodeRuntime;
+use mas_node::runtime::LINGER;
+use mas_node::RunError;
 use ros2_client::Subscription;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -31,7 +32,7 @@ pub async fn run(
     stats_path: Option<PathBuf>,
     checkpoint: Option<super::Checkpointing>,
     ros: RosArgs,
-) -> Result<(), String> {
+) -> Result<(), RunError> {
     let agent = j as u32 + 1;
     let name = topics::follower_node(agent);
     let timing = sc.timing.clone();
@@ -77,13 +78,13 @@ pub async fn run(
     )
     .await?;
     // the inputs only now: the plant's step 0 waits for the measurement reader, so for this
-    // node's wait for observers (mas_msgs::observers)
+    // node's wait for observers (mas_node::observers)
     let meas_sub: Subscription<AgentState> = rt.subscription(&topics::follower_measurement(agent), &profile)?;
     let sources = sc.graphs.sources(j, 0, ahead(sc.dt));
     let link_subs: Vec<(u32, Subscription<AgentState>)> = sources
         .iter()
         .map(|&a| Ok((a, rt.subscription(&topics::agent_state(a), &state_profile)?)))
-        .collect::<Result<_, String>>()?;
+        .collect::<Result<_, RunError>>()?;
 
     // who listens to us: followers k with a_kj > 0 (on a switching graph, a late subscription
     // gets our history: nobody is waited for)
@@ -130,10 +131,10 @@ pub async fn run(
         state: &state_pub,
         control: &control_pub,
         cs: &cs_pub,
-        outlet: mas_msgs::publish::Outlet::default(),
+        outlet: mas_node::publish::Outlet::default(),
         on_full: match timing.mode {
-            Mode::Lockstep => mas_msgs::publish::OnFull::Retry(timing.absent_timeout()),
-            Mode::Realtime => mas_msgs::publish::OnFull::Drop,
+            Mode::Lockstep => mas_node::publish::OnFull::Retry(timing.absent_timeout()),
+            Mode::Realtime => mas_node::publish::OnFull::Drop,
         },
         last_control: None,
         last_state: None,
@@ -154,7 +155,7 @@ pub async fn run(
                 rt: &mut rt,
                 subs,
                 interval: 0,
-                keep: mas_msgs::security::SecurityEnv::from_env().enable.as_deref() == Some("true"),
+                keep: mas_node::security::SecurityEnv::from_env().enable.as_deref() == Some("true"),
             },
             p: publishers,
             live,
@@ -171,7 +172,7 @@ pub async fn run(
         )
     };
     rejections.absorb(&prov.rejections.lock().unwrap());
-    mas_msgs::report::append(
+    mas_node::report::append(
         name.trim_start_matches('/'),
         &serde_json::json!({"publish": outlet.to_json(), "rejected": rejections.total(), "writers": prov.report()}),
     );
@@ -248,7 +249,7 @@ impl Wiring<'_> {
         inbox: &mut Inbox,
         ctrl: &mut FollowerController,
         links: &mut InLinks,
-    ) -> Result<(), String> {
+    ) -> Result<(), RunError> {
         let (added, removed) =
             crate::protocol::follower::follow_graph(sc, self.j, self.keep, k, inbox, &mut self.interval, ctrl, links);
         for &a in &removed {
@@ -269,7 +270,7 @@ struct Subscriptions {
     fqn: String,
     /// Of the state topics.
     profile: ros2_client::QosProfile,
-    prov: mas_msgs::provenance::Provenance,
+    prov: mas_node::provenance::Provenance,
     /// Per in-link source, what ends its stream and its reader's gid.
     handles: std::collections::BTreeMap<u32, (futures::stream::AbortHandle, ros2_client::Gid)>,
     merged: Merged,
@@ -352,8 +353,8 @@ struct Publishers<'a> {
     state: &'a ros2_client::Publisher<AgentState>,
     control: &'a ros2_client::Publisher<Control>,
     cs: &'a ros2_client::Publisher<ControllerState>,
-    outlet: mas_msgs::publish::Outlet,
-    on_full: mas_msgs::publish::OnFull,
+    outlet: mas_node::publish::Outlet,
+    on_full: mas_node::publish::OnFull,
     /// The last state and control published (the plant may ask for them again).
     last_control: Option<Control>,
     last_state: Option<AgentState>,
@@ -361,7 +362,7 @@ struct Publishers<'a> {
 }
 
 impl Publishers<'_> {
-    fn state(&mut self, k: u64, t: f64, x: &[f64]) -> Result<(), String> {
+    fn state(&mut self, k: u64, t: f64, x: &[f64]) -> Result<(), RunError> {
         let m = AgentState {
             stamp: Time::from_secs_f64_clamped(t),
             step: k,
@@ -393,20 +394,20 @@ impl Publishers<'_> {
     }
 
     /// Lockstep: a state the machine made.
-    fn publish_state(&mut self, m: AgentState) -> Result<(), String> {
+    fn publish_state(&mut self, m: AgentState) -> Result<(), RunError> {
         self.outlet
             .publish(self.state, &topics::follower_state(self.agent), m, self.on_full)
             .map(drop)
     }
 
     /// Lockstep: a control the machine made.
-    fn publish_control(&mut self, c: Control) -> Result<(), String> {
+    fn publish_control(&mut self, c: Control) -> Result<(), RunError> {
         self.outlet
             .publish(self.control, &topics::follower_control(self.agent), c, self.on_full)
             .map(drop)
     }
 
-    fn controller_state(&mut self, cs: ControllerState) -> Result<(), String> {
+    fn controller_state(&mut self, cs: ControllerState) -> Result<(), RunError> {
         self.outlet
             .publish(
                 self.cs,
@@ -417,7 +418,7 @@ impl Publishers<'_> {
             .map(drop)
     }
 
-    fn send(&mut self, c: Control, cs: ControllerState) -> Result<(), String> {
+    fn send(&mut self, c: Control, cs: ControllerState) -> Result<(), RunError> {
         self.last_control = Some(c.clone());
         self.outlet
             .publish(self.control, &topics::follower_control(self.agent), c, self.on_full)?;
@@ -427,7 +428,7 @@ impl Publishers<'_> {
     /// The plant repeats the measurement of step k, which we have answered (it was restarted,
     /// or it waits for a follower that was): send our state and control of step k again, for a
     /// restarted node that missed them (receivers drop duplicates). At most every 100 ms.
-    fn repeat_step(&mut self, k: u64) -> Result<(), String> {
+    fn repeat_step(&mut self, k: u64) -> Result<(), RunError> {
         if self
             .last_repeat
             .is_some_and(|t| t.elapsed() < Duration::from_millis(100))

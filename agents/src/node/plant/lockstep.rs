@@ -5,12 +5,15 @@
 use super::{Checkpointing, Plant};
 use crate::node::StepStats;
 use crate::protocol::plant::{PlantAction, PlantEvent, PlantMachine, PlantReport};
-use mas_msgs::drive::Driver;
 use mas_msgs::machine::Machine;
-use mas_msgs::node::write_progress;
 use mas_msgs::topics;
+use mas_node::drive::Driver;
+use mas_node::node::write_progress;
 
-pub(super) async fn run(plant: &mut Plant<'_, '_>, checkpoint: Option<&Checkpointing>) -> Result<(), String> {
+pub(super) async fn run(
+    plant: &mut Plant<'_, '_>,
+    checkpoint: Option<&Checkpointing>,
+) -> Result<(), mas_node::RunError> {
     let prov = plant.prov.clone();
     let (sc, io, controls, merged, live, stats_path, progress) = plant.parts();
     let timing = &sc.timing;
@@ -19,7 +22,7 @@ pub(super) async fn run(plant: &mut Plant<'_, '_>, checkpoint: Option<&Checkpoin
         None => None,
     };
     let resume_step = resume.as_ref().map(|c| c.step);
-    let mut m = PlantMachine::new(sc, resume).map_err(|e| e.to_string())?;
+    let mut m = PlantMachine::new(sc, resume)?;
     let d = Driver::new();
     let mut stats = StepStats::new(vec!["step", "meas_pub_ns", "controls_done_ns"], timing.steps());
     let report: Option<Box<PlantReport>>;
@@ -66,10 +69,10 @@ pub(super) async fn run(plant: &mut Plant<'_, '_>, checkpoint: Option<&Checkpoin
                     report = Some(r);
                     break 'run;
                 }
-                PlantAction::Failed(e) => return Err(e.to_string()),
+                PlantAction::Failed(e) => return Err(e.into()),
             }
         }
-        d.wait(&mut m, merged, to_event).await.map_err(|e| e.to_string())?;
+        d.wait(&mut m, merged, to_event).await?;
     }
     controls.rejections.absorb(m.rejections());
     if let Some(r) = report {
@@ -86,7 +89,7 @@ pub(super) async fn run(plant: &mut Plant<'_, '_>, checkpoint: Option<&Checkpoin
                 })
             })
             .collect();
-        mas_msgs::report::append(
+        mas_node::report::append(
             topics::PLANT_NODE.trim_start_matches('/'),
             &serde_json::json!({
                 "on_absent": timing.on_absent.as_str(),

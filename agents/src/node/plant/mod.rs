@@ -6,11 +6,12 @@
 use super::params;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
-use mas_msgs::discovery::Requirement;
-use mas_msgs::observers::{Need, Writer};
-use mas_msgs::rosargs::RosArgs;
-use mas_msgs::runtime::LINGER;
 use mas_msgs::{qos, topics, AgentState, Clock, Control, Time};
+use mas_node::discovery::Requirement;
+use mas_node::observers::{Need, Writer};
+use mas_node::rosargs::RosArgs;
+use mas_node::runtime::LINGER;
+use mas_node::RunError;
 use ros2_client::{MessageInfo, Publisher, Subscription};
 use std::path::PathBuf;
 
@@ -28,7 +29,7 @@ pub async fn run(
     progress: Option<PathBuf>,
     checkpoint: Option<Checkpointing>,
     ros: RosArgs,
-) -> Result<(), String> {
+) -> Result<(), RunError> {
     let timing = sc.timing.clone();
     let nf = sc.followers();
     let sc_check = sc.clone();
@@ -106,10 +107,10 @@ pub async fn run(
     let io = PlantIo {
         meas: &meas_pubs,
         clock: &clock_pub,
-        outlet: mas_msgs::publish::Outlet::default(),
+        outlet: mas_node::publish::Outlet::default(),
         on_full: match timing.mode {
-            Mode::Lockstep => mas_msgs::publish::OnFull::Retry(timing.absent_timeout()),
-            Mode::Realtime => mas_msgs::publish::OnFull::Drop,
+            Mode::Lockstep => mas_node::publish::OnFull::Retry(timing.absent_timeout()),
+            Mode::Realtime => mas_node::publish::OnFull::Drop,
         },
     };
     let (result, outlet, mut rejections) = {
@@ -148,7 +149,7 @@ struct Plant<'s, 'n> {
     live: PlantLive<'n>,
     stats_path: Option<PathBuf>,
     progress: Option<PathBuf>,
-    prov: mas_msgs::provenance::Provenance,
+    prov: mas_node::provenance::Provenance,
 }
 
 type Merged<'n> = futures::stream::SelectAll<futures::stream::BoxStream<'n, Item>>;
@@ -212,12 +213,12 @@ impl PlantLive<'_> {
 struct PlantIo<'a> {
     meas: &'a [Publisher<AgentState>],
     clock: &'a Publisher<Clock>,
-    outlet: mas_msgs::publish::Outlet,
-    on_full: mas_msgs::publish::OnFull,
+    outlet: mas_node::publish::Outlet,
+    on_full: mas_node::publish::OnFull,
 }
 
 impl PlantIo<'_> {
-    fn publish(&mut self, sc: &Scenario, k: u64, x: &[f64], clock: bool) -> Result<(), String> {
+    fn publish(&mut self, sc: &Scenario, k: u64, x: &[f64], clock: bool) -> Result<(), RunError> {
         for j in 0..self.meas.len() {
             self.measure(sc, j, k, x)?;
         }
@@ -233,8 +234,8 @@ impl PlantIo<'_> {
     /// has acknowledged them, so a reader that matched only just before has them before the
     /// step's deadline starts (ros2-client `Publisher::wait_for_acknowledgments`).
     async fn first_acked(&self, limit: std::time::Duration) {
-        let writers: Vec<&dyn mas_msgs::runtime::Acknowledge> = self.meas.iter().map(|p| p as _).collect();
-        match mas_msgs::runtime::acknowledged(&writers, limit).await {
+        let writers: Vec<&dyn mas_node::runtime::Acknowledge> = self.meas.iter().map(|p| p as _).collect();
+        match mas_node::runtime::acknowledged(&writers, limit).await {
             Some(took) => tracing::debug!(waited_ms = took.as_millis() as u64, "first step acknowledged"),
             None => tracing::warn!(
                 waited_s = limit.as_secs_f64(),
@@ -244,7 +245,7 @@ impl PlantIo<'_> {
     }
 
     /// Follower j's step-k measurement.
-    fn measure(&mut self, sc: &Scenario, j: usize, k: u64, x: &[f64]) -> Result<(), String> {
+    fn measure(&mut self, sc: &Scenario, j: usize, k: u64, x: &[f64]) -> Result<(), RunError> {
         let n = sc.n;
         self.publish_measurement(AgentState {
             stamp: Time::from_secs_f64_clamped(sc.timing.t(k)),
@@ -255,13 +256,13 @@ impl PlantIo<'_> {
     }
 
     /// A measurement, on its follower's topic.
-    fn publish_measurement(&mut self, m: AgentState) -> Result<(), String> {
+    fn publish_measurement(&mut self, m: AgentState) -> Result<(), RunError> {
         let j = m.agent as usize - 1;
         let topic = topics::follower_measurement(m.agent);
         self.outlet.publish(&self.meas[j], &topic, m, self.on_full).map(drop)
     }
 
-    fn publish_clock(&mut self, c: Clock) -> Result<(), String> {
+    fn publish_clock(&mut self, c: Clock) -> Result<(), RunError> {
         self.outlet
             .publish(self.clock, topics::CLOCK, c, self.on_full)
             .map(drop)
@@ -274,14 +275,14 @@ pub use crate::protocol::plant::PlantCheckpoint as Checkpoint;
 pub use super::Checkpointing;
 
 /// Reads a checkpoint and checks it against the scenario; errors name the file and field.
-pub fn read_checkpoint(path: &std::path::Path, sc: &Scenario) -> Result<Checkpoint, String> {
+pub fn read_checkpoint(path: &std::path::Path, sc: &Scenario) -> Result<Checkpoint, RunError> {
     let c: Checkpoint = super::read_checkpoint(path)?;
     c.check(sc)
-        .map_err(|(field, want)| format!("checkpoint {}: {field}: expected {want}", path.display()))?;
+        .map_err(|(field, want)| RunError::Input(format!("checkpoint {}: {field}: expected {want}", path.display())))?;
     Ok(c)
 }
 
 /// [`crate::protocol::check_divergence`], as `mas simulate` words it.
-fn check(sc: &Scenario, k: u64, x: &[f64]) -> Result<(), String> {
-    crate::protocol::check_divergence(sc, k, x).map_err(|e| e.to_string())
+fn check(sc: &Scenario, k: u64, x: &[f64]) -> Result<(), RunError> {
+    crate::protocol::check_divergence(sc, k, x).map_err(RunError::from)
 }

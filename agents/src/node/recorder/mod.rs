@@ -7,10 +7,11 @@ use crate::record::output;
 use crate::scenario::Scenario;
 use futures::stream::{select_all, StreamExt};
 use futures::FutureExt;
-use mas_msgs::node::NodeSettings;
-use mas_msgs::runtime::NodeRuntime;
 use mas_msgs::RosMessageType;
 use mas_msgs::{topics, AgentState, ControllerState};
+use mas_node::node::NodeSettings;
+use mas_node::runtime::NodeRuntime;
+use mas_node::RunError;
 use ros2_client::{MessageInfo, Subscription};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -114,9 +115,9 @@ pub async fn run(
     what: &str,
     resume: bool,
     nice: i32,
-    ros: mas_msgs::rosargs::RosArgs,
-) -> Result<(), String> {
-    std::fs::create_dir_all(&out).map_err(|x| format!("cannot create {}: {x}", out.display()))?;
+    ros: mas_node::rosargs::RosArgs,
+) -> Result<(), RunError> {
+    std::fs::create_dir_all(&out).map_err(|x| RunError::Io(format!("cannot create {}: {x}", out.display())))?;
     let timing = sc.timing.clone();
     let nf = sc.followers();
     let fqn = super::params::node_fqn(topics::RECORDER_NODE, &ros);
@@ -185,11 +186,12 @@ pub async fn run(
     let mut asm = Assembler::new(&sc);
     let csv_path = out.join("trajectories.csv");
     let mut csv = if resume && csv_path.exists() {
-        let c = CsvStream::resume(&csv_path, &mut asm)?;
+        let c = CsvStream::resume(&csv_path, &mut asm).map_err(RunError::Input)?;
         tracing::warn!(rows = c.written(), "resuming the record of {}", csv_path.display());
         c
     } else {
-        CsvStream::create(&csv_path, &asm.columns).map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?
+        CsvStream::create(&csv_path, &asm.columns)
+            .map_err(|x| RunError::Io(format!("cannot write {}: {x}", csv_path.display())))?
     };
     csv.horizon = timing.depth as u64;
     let resumed_rows = csv.written();
@@ -214,7 +216,7 @@ pub async fn run(
     let idle = timing.silence_limit(straggle);
     let mut any = false;
     let mut since_flush = 0usize;
-    let mut cores = mas_msgs::node::Yielder::new(nice);
+    let mut cores = mas_node::node::Yielder::new(nice);
     while !asm.all_complete() {
         let wait = match (any, newest) {
             (_, Some(k)) if k >= asm.last() => straggle,
@@ -276,14 +278,14 @@ pub async fn run(
         since_flush += 1;
         if since_flush > 2 * nf {
             csv.advance(&asm, newest)
-                .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+                .map_err(|x| RunError::Io(format!("cannot write {}: {x}", csv_path.display())))?;
             since_flush = 0;
         }
     }
     csv.advance(&asm, newest)
-        .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+        .map_err(|x| RunError::Io(format!("cannot write {}: {x}", csv_path.display())))?;
     csv.finish(&asm)
-        .map_err(|x| format!("cannot write {}: {x}", csv_path.display()))?;
+        .map_err(|x| RunError::Io(format!("cannot write {}: {x}", csv_path.display())))?;
     if nice > 0 {
         tracing::info!(
             nice,
@@ -315,7 +317,7 @@ pub async fn run(
     summary.distributed = Some(distributed);
     summary
         .write(&summary_path)
-        .map_err(|x| format!("cannot write {}: {x}", summary_path.display()))?;
+        .map_err(|x| RunError::Io(format!("cannot write {}: {x}", summary_path.display())))?;
     if res.row_count() > 1 {
         let mut shaded = crate::report::dropped_intervals(&asm.dropped, sc.followers(), sc.dt);
         // a follower that sent no controller state (dead, restarting) is shaded too

@@ -110,15 +110,14 @@ fn a_silent_leader_is_waited_for_then_named() {
     m.handle(0, meas(&sc, 2, 0, &[0.6, -0.9]));
     assert_eq!(kinds(&drain(&mut m, 0)), ["state"]);
     let d = 500_000_000;
-    let mut now = 0;
     for i in 1..=3 {
-        now = m.poll_timeout().unwrap();
+        let now = m.poll_timeout().unwrap();
         assert_eq!(now, i * d);
         m.handle_timeout(now);
         assert!(drain(&mut m, now).is_empty(), "deadline {i}: still waiting");
         assert_eq!(m.deadline_misses(), i);
     }
-    now = m.poll_timeout().unwrap();
+    let now = m.poll_timeout().unwrap();
     m.handle_timeout(now);
     let a = drain(&mut m, now);
     let [FollowerAction::Failed(e)] = a.as_slice() else {

@@ -9,8 +9,8 @@ use crate::protocol::{check_divergence, ProtocolError};
 use crate::scenario::Scenario;
 use mas_msgs::lockstep::{Change, Liveness};
 use mas_msgs::machine::{nanos, Machine, Nanos};
-use mas_msgs::timing::OnAbsent;
 use mas_msgs::{topics, AgentState, Clock, Control, Time};
+use mas_node::timing::OnAbsent;
 use std::collections::VecDeque;
 
 mod controls;

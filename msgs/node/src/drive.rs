@@ -8,14 +8,10 @@
 //! }
 //! ```
 
-use crate::machine::{Machine, Nanos};
+use crate::exit::Closed;
 use futures::{FutureExt, Stream, StreamExt};
+use mas_msgs::machine::{Machine, Nanos};
 use std::time::{Duration, Instant};
-
-/// Every subscription behind a node's stream has closed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-#[error("all subscriptions closed")]
-pub struct Closed;
 
 /// A node's clock (monotonic, from the driver's start) and its wait.
 #[derive(Debug, Clone, Copy)]
@@ -44,7 +40,7 @@ impl Driver {
 
     /// Now on the machine's clock.
     pub fn now(&self) -> Nanos {
-        crate::machine::nanos(self.origin.elapsed())
+        mas_msgs::machine::nanos(self.origin.elapsed())
     }
 
     /// A machine time as wall-clock ns since the Unix epoch (per-step stats across processes).

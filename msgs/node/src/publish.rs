@@ -1,7 +1,7 @@
 //! Publishing that a full send window cannot stop.
 //!
 //! A reliable RustDDS writer refuses a sample (`WriteError::WouldBlock`, after the profile's
-//! max blocking time) while [`crate::qos::WRITER_WINDOW`] samples are unacknowledged by some
+//! max blocking time) while [`mas_msgs::qos::WRITER_WINDOW`] samples are unacknowledged by some
 //! matched reader, e.g. one of a killed process that stays matched until its lease runs out.
 //! That is never fatal here: [`Outlet::publish`] counts it per topic and, in lockstep
 //! ([`OnFull::Retry`]), tries again until the sample is admitted or the retry budget is spent;
@@ -11,6 +11,8 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 use ros2_client::{Publisher, WriteError};
+
+use crate::exit::RunError;
 
 /// What to do when a writer's window is full.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,7 +42,7 @@ impl Outlet {
         topic: &str,
         m: M,
         on_full: OnFull,
-    ) -> Result<bool, String> {
+    ) -> Result<bool, RunError> {
         let start = Instant::now();
         let mut m = m;
         loop {
@@ -68,7 +70,7 @@ impl Outlet {
                         }
                     }
                 }
-                Err(e) => return Err(format!("publish {topic}: {e}")),
+                Err(e) => return Err(RunError::Io(format!("publish {topic}: {e}"))),
             }
         }
     }
