@@ -61,7 +61,7 @@ enum Ev {
 }
 
 enum Proto {
-    Leader(LeaderMachine),
+    Leader(Box<LeaderMachine>),
     Follower(Box<FollowerMachine>),
     Plant(Box<PlantMachine>),
 }
@@ -199,7 +199,7 @@ impl<'a> World<'a> {
         let proto = match id {
             NodeId::Leader => {
                 let n = sc.n;
-                Proto::Leader(LeaderMachine::new(sc.leader.clone(), sc.timing.clone(), n))
+                Proto::Leader(Box::new(LeaderMachine::new(sc.leader.clone(), sc.timing.clone(), n)))
             }
             NodeId::Plant => Proto::Plant(Box::new(
                 PlantMachine::new(sc, slot.plant_cp.clone()).map_err(|e| e.to_string())?,
@@ -575,7 +575,7 @@ impl<'a> World<'a> {
             self.ending.restarts += s.restarts;
             if let Some(e) = &s.failed {
                 self.ending.failed.push((s.id, e.clone()));
-            } else if !s.done && !(s.proto.is_none() && self.slots[1].done) {
+            } else if !(s.done || s.proto.is_none() && self.slots[1].done) {
                 self.ending.unfinished.push(s.id);
             }
         }

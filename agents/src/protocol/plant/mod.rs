@@ -251,8 +251,8 @@ impl PlantMachine {
         })));
         let timing = &self.sc.timing;
         let (every, last) = (timing.clock_every(), timing.steps());
-        self.publish(k, k % every == 0 || k == last || k == self.first);
-        if k % every == 0 || k == last {
+        self.publish(k, k.is_multiple_of(every) || k == last || k == self.first);
+        if k.is_multiple_of(every) || k == last {
             self.out.push_back(PlantAction::Progress(k));
         }
         if k == self.first {
