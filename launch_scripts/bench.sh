@@ -12,6 +12,7 @@
 #    four network-namespace hosts (tests/netns/hosts.sh; needs root, else the row says why)
 #  - real time at dt = 1 ms with 8 and 16 generated followers
 #  - lockstep steps/s secured (DDS Security, keystore.sh: signed, and --encrypt)
+#  - `mas dst`: simulated fault schedules per second (paper example, 16 followers)
 # Usage: launch_scripts/bench.sh [--t-end SECONDS]   (default 10; ROS_DOMAIN_ID 200..214 are used)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,7 +20,7 @@ t_end=10
 while [ $# -gt 0 ]; do
   case "$1" in
     --t-end) t_end="${2:?}"; shift 2 ;;
-    -h|--help) sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "bench.sh: unknown argument '$1'" >&2; exit 2 ;;
   esac
 done
@@ -130,6 +131,11 @@ ROS_DOMAIN_ID=206 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml -
 start=$(date +%s%N)
 target/release/mas simulate --no-plots --set "timing.t_end=$t_end" --out "$dir/sim" >/dev/null
 sim_ns=$(( $(date +%s%N) - start ))
+# 7. the deterministic simulation: schedules per second, paper example (101 steps) and the
+#    16-follower chain (51 steps), every fault kind
+target/release/mas dst --seeds 2000 --set timing.t_end=0.1 >"$dir/dst_paper.txt" 2>&1 || true
+target/release/mas generate --followers 16 --topology chain --seed 5 --t-end 0.05 --out "$dir/chain16_dst.toml"
+target/release/mas dst --scenario "$dir/chain16_dst.toml" --seeds 300 >"$dir/dst_chain16.txt" 2>&1 || true
 
 python3 - "$dir" "$sim_ns" "$t_end" <<'PY'
 import csv, json, re, statistics as st, sys
@@ -193,6 +199,12 @@ for run, label in (("lockstep", "7 processes"), ("chain16", "19 processes")):
     if c:
         print(f"{f'  CPU per step, all {label} (20-80 % of the run)':<58} | {c[0]:>9.0f} us | busy {c[1] * 100:.0f} % of {ncpu} cores; floor = CPU / {ncpu} cores = {c[0] / ncpu / rtt:.1f} x RTT")
 print(f"{'in-process simulator, same scenario':<58} | {sim_steps / (sim_ns / 1e9):>7.0f} st/s | {sim_steps / (sim_ns / 1e9) / steps_s:.0f} x lockstep (incl. start-up, CSV)")
+for name, label in [("paper", "4 followers x 101 steps"), ("chain16", "16 followers x 51 steps")]:
+    m = re.search(r"dst: (\d+) schedules \((\d+) failed\).* ([0-9.]+) schedules/s", open(f"{d}/dst_{name}.txt").read())
+    if m:
+        print(f"{f'mas dst, {label}, all faults':<58} | {float(m.group(3)):>7.0f} /s   | schedules per second, one core; {m.group(2)} of {m.group(1)} failed")
+    else:
+        print(f"{f'mas dst, {label}':<58} | {'failed':>12} |")
 def tracks(run):
     # did every follower enter the band and stay in it for the last second? else why not
     try:
