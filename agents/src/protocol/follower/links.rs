@@ -1,11 +1,16 @@
-//! Step k's in-links in lockstep: what each wanted source delivered, and the deadline misses.
+//! Step k's in-links: what each wanted source delivered and the deadline misses (lockstep),
+//! the graph a switching run is on, and the messages the step's answer makes.
 //!
 //! Layer: protocol.
 
+use super::ahead;
 use super::inbox::{Inbox, Src};
+use crate::control::controller::{FollowerController, Signals};
 use crate::control::faults::LinkPolicy;
 use crate::control::links::{Arrival, InLinks, Resolved};
+use crate::scenario::Scenario;
 use mas_msgs::lockstep::Change;
+use mas_msgs::{Control, ControllerState, Time};
 
 /// Resolves step k's in-links as `wants` says (see [`Inbox::wants`]). A wanted state that did
 /// not arrive in time counts a deadline miss and, like a link that is down, falls back per the
@@ -55,4 +60,70 @@ pub(super) fn lockstep_links(
         }
     }
     r
+}
+
+/// Before step k, on a switching graph: the inbox's channels for the sources of steps
+/// k..=k+ahead (new ones [`super::AHEAD_S`] early, old ones dropped at the switch; with `keep`, none
+/// dropped) and the controller and in-links on step k's graph (`interval` is the one they are
+/// on). Returns the sources to subscribe to and to drop.
+#[allow(clippy::too_many_arguments)]
+pub fn follow_graph(
+    sc: &Scenario,
+    j: usize,
+    keep: bool,
+    k: u64,
+    inbox: &mut Inbox,
+    interval: &mut usize,
+    ctrl: &mut FollowerController,
+    links: &mut InLinks,
+) -> (Vec<u32>, Vec<u32>) {
+    let g = &sc.graphs;
+    if !g.switches() {
+        return (Vec::new(), Vec::new());
+    }
+    let mut sources = g.sources(j, k, ahead(sc.dt));
+    if keep {
+        let kept: Vec<u32> = inbox
+            .links
+            .iter()
+            .map(|c| c.agent)
+            .filter(|a| !sources.contains(a))
+            .collect();
+        sources.extend(kept);
+    }
+    let (added, removed) = inbox.set_sources(&sources, k);
+    if !added.is_empty() || !removed.is_empty() {
+        tracing::info!(step = k, subscribed = ?added, dropped = ?removed, "the graph switches: in-links follow");
+    }
+    let i = g.interval(k);
+    if i != *interval {
+        *interval = i;
+        links.rewire(ctrl, &g.graphs[i], j);
+    }
+    (added, removed)
+}
+
+/// Follower j's control and controller state of step k.
+pub fn messages(agent: u32, k: u64, t: f64, s: &Signals, r: Resolved, misses: u64) -> (Control, ControllerState) {
+    let stamp = Time::from_secs_f64_clamped(t);
+    let c = Control {
+        stamp,
+        step: k,
+        agent,
+        u: s.u,
+    };
+    let cs = ControllerState {
+        stamp,
+        step: k,
+        agent,
+        z: s.z.clone(),
+        alpha: s.alpha.clone(),
+        zeta: s.zeta.clone(),
+        chi_hat: s.chi_hat.clone(),
+        u: s.u,
+        active_links: r.used,
+        dropped_links: r.down,
+        deadline_misses: misses,
+    };
+    (c, cs)
 }

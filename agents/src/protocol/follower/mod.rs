@@ -5,22 +5,24 @@
 //!
 //! Layer: protocol.
 
-use crate::control::controller::{ControllerMemory, FollowerController, Signals};
-use crate::control::faults::LinkPolicy;
+use crate::control::controller::FollowerController;
 use crate::control::law::LawParams;
-use crate::control::links::{InLinks, Resolved};
+use crate::control::links::InLinks;
 use crate::protocol::ProtocolError;
 use crate::scenario::Scenario;
 use mas_msgs::machine::{nanos, Machine, Nanos};
-use mas_msgs::{topics, AgentState, Control, ControllerState, Time};
-use std::collections::{BTreeSet, VecDeque};
+use mas_msgs::{topics, AgentState, Control, Time};
+use std::collections::VecDeque;
 
+mod events;
 pub mod inbox;
 mod links;
 #[cfg(test)]
 mod tests;
 
+pub use events::{FollowerAction, FollowerCheckpoint, FollowerEvent, FollowerSetup, Links, StepTimes};
 pub use inbox::{Channel, Inbox, Src};
+pub use links::{follow_graph, messages};
 
 /// A follower this many steps behind the plant or less integrates over the gap; further behind
 /// it re-initialises its filter and estimates as a restarted one does.
@@ -41,78 +43,6 @@ pub const AHEAD_S: f64 = 0.1;
 /// [`AHEAD_S`] in steps of `dt`, at least one.
 pub fn ahead(dt: f64) -> u64 {
     ((AHEAD_S / dt).ceil() as u64).max(1)
-}
-
-/// Follower j after answering step `step`: what a restarted follower resumes from
-/// (`follower --checkpoint FILE --resume`), written before its control of that step goes out.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct FollowerCheckpoint {
-    pub step: u64,
-    pub memory: ControllerMemory,
-    /// The last value of each in-link (neighbours in order, then the leader): what `hold` uses.
-    pub held: Vec<Option<(u64, Vec<f64>)>>,
-    pub deadline_misses: u64,
-    pub state: AgentState,
-    pub control: Control,
-    pub controller_state: ControllerState,
-}
-
-/// Link faults set at run time: sources to ignore and the policy for missing or ignored links.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Links {
-    pub dropped: BTreeSet<u32>,
-    pub policy: LinkPolicy,
-}
-
-/// What arrives at follower j.
-#[derive(Debug, Clone)]
-pub enum FollowerEvent {
-    /// Its own measurement from the plant, `late_ns` longer on the way than the fastest one.
-    Measurement { msg: AgentState, late_ns: i64 },
-    /// An in-link source's state (agent `from`, 0 = the leader), from its owner's writer.
-    State { from: u32, msg: AgentState },
-    /// A sample that could not be decoded, on `topic`.
-    Undecodable { topic: String, error: String },
-    /// Run-time parameters: the law's gains and the link faults.
-    Params { law: LawParams, links: Links },
-}
-
-/// Per-step event times of the step just answered [driver ns].
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct StepTimes {
-    pub step: u64,
-    pub meas_recv: Nanos,
-    pub inputs_ready: Nanos,
-}
-
-/// What follower j asks its driver for, in order.
-#[derive(Debug, Clone, PartialEq)]
-pub enum FollowerAction {
-    PublishState(AgentState),
-    PublishControl(Control),
-    PublishControllerState(ControllerState),
-    /// Write this checkpoint (before the control that follows it goes out).
-    Checkpoint(Box<FollowerCheckpoint>),
-    /// Subscribe to agent a's state topic (a switching graph), or drop that subscription.
-    Subscribe(u32),
-    Unsubscribe(u32),
-    Step(StepTimes),
-    /// The run's last step is answered.
-    Finished {
-        steps: u64,
-        deadline_misses: u64,
-    },
-    Failed(ProtocolError),
-}
-
-/// How follower j is set up: what its driver knows before the first event.
-#[derive(Debug, Clone)]
-pub struct FollowerSetup {
-    /// 0-based.
-    pub j: usize,
-    /// Keep every subscription once made (secured runs, see the node driver).
-    pub keep_subscriptions: bool,
-    pub resume: Option<FollowerCheckpoint>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -583,72 +513,6 @@ impl FollowerMachine {
             _ => {}
         }
     }
-}
-
-/// Before step k, on a switching graph: the inbox's channels for the sources of steps
-/// k..=k+ahead (new ones [`AHEAD_S`] early, old ones dropped at the switch; with `keep`, none
-/// dropped) and the controller and in-links on step k's graph (`interval` is the one they are
-/// on). Returns the sources to subscribe to and to drop.
-#[allow(clippy::too_many_arguments)]
-pub fn follow_graph(
-    sc: &Scenario,
-    j: usize,
-    keep: bool,
-    k: u64,
-    inbox: &mut Inbox,
-    interval: &mut usize,
-    ctrl: &mut FollowerController,
-    links: &mut InLinks,
-) -> (Vec<u32>, Vec<u32>) {
-    let g = &sc.graphs;
-    if !g.switches() {
-        return (Vec::new(), Vec::new());
-    }
-    let mut sources = g.sources(j, k, ahead(sc.dt));
-    if keep {
-        let kept: Vec<u32> = inbox
-            .links
-            .iter()
-            .map(|c| c.agent)
-            .filter(|a| !sources.contains(a))
-            .collect();
-        sources.extend(kept);
-    }
-    let (added, removed) = inbox.set_sources(&sources, k);
-    if !added.is_empty() || !removed.is_empty() {
-        tracing::info!(step = k, subscribed = ?added, dropped = ?removed, "the graph switches: in-links follow");
-    }
-    let i = g.interval(k);
-    if i != *interval {
-        *interval = i;
-        links.rewire(ctrl, &g.graphs[i], j);
-    }
-    (added, removed)
-}
-
-/// Follower j's control and controller state of step k.
-pub fn messages(agent: u32, k: u64, t: f64, s: &Signals, r: Resolved, misses: u64) -> (Control, ControllerState) {
-    let stamp = Time::from_secs_f64_clamped(t);
-    let c = Control {
-        stamp,
-        step: k,
-        agent,
-        u: s.u,
-    };
-    let cs = ControllerState {
-        stamp,
-        step: k,
-        agent,
-        z: s.z.clone(),
-        alpha: s.alpha.clone(),
-        zeta: s.zeta.clone(),
-        chi_hat: s.chi_hat.clone(),
-        u: s.u,
-        active_links: r.used,
-        dropped_links: r.down,
-        deadline_misses: misses,
-    };
-    (c, cs)
 }
 
 impl Machine for FollowerMachine {
