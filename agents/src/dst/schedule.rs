@@ -3,24 +3,21 @@
 //!
 //! Layer: dst.
 
+use crate::sim::study::SplitMix64;
 use serde::Serialize;
 use std::fmt;
 
-/// SplitMix64: the simulation's only source of randomness.
+/// The simulation's only source of randomness ([`SplitMix64`], as the sweep's).
 #[derive(Debug, Clone)]
-pub struct Rng(u64);
+pub struct Rng(SplitMix64);
 
 impl Rng {
     pub fn new(seed: u64) -> Self {
-        Rng(seed ^ 0x9E37_79B9_7F4A_7C15)
+        Rng(SplitMix64::new(seed ^ 0x9E37_79B9_7F4A_7C15))
     }
 
     pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
 
     /// Uniform in lo..=hi.
@@ -30,7 +27,7 @@ impl Rng {
 
     /// True with probability p.
     pub fn chance(&mut self, p: f64) -> bool {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64 <= p && p > 0.0
+        self.0.next_f64() <= p && p > 0.0
     }
 }
 
