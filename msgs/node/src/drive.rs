@@ -82,3 +82,58 @@ impl Driver {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Counts events; wants to be woken 20 ms after its start.
+    struct Counter {
+        got: Vec<u32>,
+        timeouts: u32,
+        at: Option<Nanos>,
+    }
+
+    impl Machine for Counter {
+        type Event = u32;
+        type Action = ();
+        fn handle(&mut self, _now: Nanos, ev: u32) {
+            self.got.push(ev);
+        }
+        fn handle_timeout(&mut self, _now: Nanos) {
+            self.timeouts += 1;
+            self.at = None;
+        }
+        fn poll_action(&mut self, _now: Nanos) -> Option<()> {
+            None
+        }
+        fn poll_timeout(&self) -> Option<Nanos> {
+            self.at
+        }
+    }
+
+    #[tokio::test]
+    async fn a_wait_hands_over_everything_that_is_there_then_the_timeout_then_closed() {
+        let d = Driver::new();
+        let mut m = Counter {
+            got: vec![],
+            timeouts: 0,
+            at: Some(20_000_000),
+        };
+        let (tx, mut rx) = futures::channel::mpsc::unbounded::<u32>();
+        for v in [1, 2, 3] {
+            tx.unbounded_send(v).unwrap();
+        }
+        d.wait(&mut m, &mut rx, |v| (v != 2).then_some(v * 10)).await.unwrap();
+        assert_eq!(
+            (m.got.clone(), m.timeouts),
+            (vec![10, 30], 0),
+            "all three in one wait, 2 dropped"
+        );
+        d.wait(&mut m, &mut rx, Some).await.unwrap();
+        assert_eq!(m.timeouts, 1, "nothing more came: the timeout");
+        assert!(d.now() >= 20_000_000, "not before its time: {} ns", d.now());
+        drop(tx);
+        assert_eq!(d.wait(&mut m, &mut rx, Some).await, Err(Closed));
+    }
+}
