@@ -334,10 +334,16 @@ impl PlantMachine {
         });
         let timing = &self.sc.timing;
         if k == timing.steps() {
-            // the last step again: a follower or leader restarted after it went out (volatile
-            // topics, /clock best effort) learns that the run is over instead of waiting for a
-            // step that never comes (`mas dst` seeds 633 and 1690 under hold)
-            self.publish(k, true);
+            // the last /clock again: a leader restarted after it went out (best effort) learns
+            // that the run is over instead of waiting for a clock that never comes (`mas dst`
+            // seed 633); not under wait, where every follower has answered the last step, the
+            // last measurements again too, for a follower restarted after they went out (1690)
+            if timing.waits_for_absent() {
+                let stamp = Time::from_secs_f64_clamped(timing.t(k));
+                self.out.push_back(PlantAction::PublishClock(Clock { clock: stamp }));
+            } else {
+                self.publish(k, true);
+            }
             let counts: Vec<u32> = self.alive.iter().map(|l| l.outages).collect();
             tracing::info!(steps = k + 1, deadline_misses = ?self.misses, outages = ?counts, "plant done");
             self.out.push_back(PlantAction::Finished(Box::new(PlantReport {
