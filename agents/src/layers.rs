@@ -11,10 +11,10 @@ const RANKS: &[(&str, u32)] = &[
     ("scenario", 2),
     ("record", 3),
     ("sim", 4),
-    ("protocol", 4),
-    ("dst", 5),
+    ("protocol", 5),
     ("report", 5),
-    ("node", 6),
+    ("dst", 6),
+    ("node", 7),
 ];
 
 fn rank(module: &str) -> Option<u32> {

@@ -12,9 +12,9 @@
 //! | [`scenario`] | a scenario file, validated and resolved |
 //! | [`record`] | the run record: row layout, metrics, CSV / summary / MCAP writers |
 //! | [`sim`] | the in-process simulator and its studies (convergence, sweep) |
-//! | [`protocol`] | the node protocols as sans-IO machines (same rank as `sim`) |
-//! | [`dst`] | deterministic simulation of whole runs over the protocol machines |
+//! | [`protocol`] | the node protocols as sans-IO machines (above `sim`, which its tests hold them against) |
 //! | [`report`] | plots and comparison tables of records |
+//! | [`dst`] | deterministic simulation of whole runs over the protocol machines |
 //! | [`node`] | the node runtime over DDS (follower, plant, recorder) |
 //!
 //! The binaries (`src/bin`) sit on top.

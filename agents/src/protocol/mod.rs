@@ -3,7 +3,7 @@
 //! checkpoint), actions out (publish, checkpoint, subscribe, report, finish or fail). The DDS
 //! drivers (`node`) and the deterministic simulation (`dst`) run the same machines.
 //!
-//! Layer: imports `bounds`, `control`, `plant`, `scenario` and `record`.
+//! Layer: imports `bounds`, `control`, `plant`, `scenario` and `record` (its tests `sim`).
 
 pub mod assembly;
 pub mod follower;
