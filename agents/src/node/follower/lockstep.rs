@@ -22,6 +22,7 @@ pub(super) async fn run(
         Some(c) => Some(crate::node::read_checkpoint::<FollowerCheckpoint>(&c.path)?),
         None => None,
     };
+    let resumed = resume.as_ref().map(|c| c.step);
     let mut m = FollowerMachine::new(
         sc,
         FollowerSetup {
@@ -36,6 +37,13 @@ pub(super) async fn run(
         }
         (_, e) => e.into(),
     })?;
+    if let (Some(c), Some(step)) = (checkpoint, resumed) {
+        tracing::warn!(
+            step,
+            "resuming from the checkpoint {}: step {step} was answered",
+            c.path.display()
+        );
+    }
     f.wiring.subscribe_exactly(&m.sources())?;
     let names = vec![
         "step",

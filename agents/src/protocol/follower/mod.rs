@@ -191,11 +191,6 @@ impl FollowerMachine {
         self.started = true;
         self.phase = self.measure_phase(now);
         if let Some(cp) = self.resume.take() {
-            tracing::warn!(
-                step = cp.step,
-                "resuming from the checkpoint: step {} was answered",
-                cp.step
-            );
             self.last_state = Some(cp.state.clone());
             self.last_control = Some(cp.control.clone());
             self.out.push_back(FollowerAction::PublishState(cp.state));
