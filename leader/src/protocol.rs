@@ -87,11 +87,6 @@ impl LeaderMachine {
         &self.rejections
     }
 
-    /// Steps published so far.
-    pub fn published(&self) -> u64 {
-        self.next
-    }
-
     /// Silence for this long means the plant is gone.
     fn idle(&self) -> Nanos {
         let t = &self.timing;

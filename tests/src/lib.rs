@@ -26,6 +26,15 @@ pub fn bin(name: &str) -> PathBuf {
     p
 }
 
+/// The current pid of node `name` of the launch.sh run in `out` (`run/NAME.pid`).
+pub fn pid_of(out: &Path, name: &str) -> i32 {
+    std::fs::read_to_string(out.join(format!("run/{name}.pid")))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap()
+}
+
 pub fn launch_script() -> PathBuf {
     root().join("launch_scripts/launch.sh")
 }

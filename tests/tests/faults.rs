@@ -348,14 +348,6 @@ fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
     assert_in_band(&rows, &h, end as usize + 1000, "1 s after follower 2 came back");
 }
 
-fn pid_of(out: &Path, name: &str) -> i32 {
-    std::fs::read_to_string(out.join(format!("run/{name}.pid")))
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap()
-}
-
 /// The plant's report (its last incarnation) in summary.json.
 fn plant_report(s: &Value) -> Value {
     s["distributed"]["nodes"]["plant"]

@@ -106,14 +106,6 @@ impl Run {
     }
 }
 
-fn pid_of(out: &Path, name: &str) -> i32 {
-    std::fs::read_to_string(out.join(format!("run/{name}.pid")))
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap()
-}
-
 fn events(out: &Path) -> String {
     std::fs::read_to_string(out.join("run/events.log")).unwrap_or_default()
 }
