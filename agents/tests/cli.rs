@@ -266,3 +266,34 @@ fn a_bad_expression_exits_2_naming_the_field_the_expression_and_the_position() {
         "plant: params.c: must be a number, or an array of numbers (one per follower), got \"x\"",
     );
 }
+
+#[test]
+fn dst_exits_0_when_every_schedule_holds_and_5_with_the_failing_seeds() {
+    let ok = mas(&["dst", "--seeds", "30", "--set", "timing.t_end=0.05"]);
+    let out = String::from_utf8_lossy(&ok.stdout).to_string();
+    assert_eq!(ok.status.code(), Some(0), "{out}{}", stderr(&ok));
+    assert!(
+        out.contains("dst: 30 schedules (0 failed) of 4 followers x 51 steps")
+            && out.contains("30 held against mas simulate in full, 1530 rows to the bit"),
+        "{out}"
+    );
+    // a killed follower is down 1-3 s: past a 0.6 s absent time-out under wait, the run fails
+    let bad = mas(&[
+        "dst",
+        "--seeds",
+        "20",
+        "--faults",
+        "kill",
+        "--set",
+        "timing.t_end=0.05",
+        "--set",
+        "timing.absent_timeout_s=0.6",
+    ]);
+    let out = String::from_utf8_lossy(&bad.stdout).to_string();
+    assert_eq!(bad.status.code(), Some(5), "{out}{}", stderr(&bad));
+    assert!(
+        out.contains("FAILED seed ") && out.contains("replay: mas dst --seed "),
+        "{out}"
+    );
+    assert!(out.contains("/plant failed: no control from /follower_"), "{out}");
+}

@@ -24,48 +24,141 @@ fn swarm() -> Scenario {
     Scenario::from_toml("generated", &text, &[]).unwrap()
 }
 
-fn check(name: &str, r: &Reference, mix: FaultMix, first: u64, count: u64) {
-    let (events, failed) = run_many(r, mix, first, count);
-    let report: Vec<String> = failed
+/// Runs `count` schedules; every one passes, and the records were held against `mas simulate`:
+/// in full under `wait`, and under hold and zero in full for at least `min_exact` of them.
+fn check(name: &str, r: &Reference, mix: FaultMix, first: u64, count: u64, min_exact: u64) -> agents::dst::Summary {
+    let sum = run_many(r, mix, first, count);
+    let report: Vec<String> = sum
+        .failed
         .iter()
         .take(5)
         .map(|o| format!("{}\n  -> {}", o.schedule, o.violations.join("\n  -> ")))
         .collect();
     assert!(
-        failed.is_empty(),
+        sum.failed.is_empty(),
         "{name}: {} of {count} schedules failed (replay: mas dst --seed S); first ones:\n{}",
-        failed.len(),
+        sum.failed.len(),
         report.join("\n")
     );
-    assert!(events > count * 100, "{name}: only {events} events in {count} runs");
+    assert!(
+        sum.events > count * 100,
+        "{name}: only {} events in {count} runs",
+        sum.events
+    );
+    assert!(
+        sum.exact >= min_exact,
+        "{name}: only {} of {count} records held against mas simulate in full, expected at least {min_exact}",
+        sum.exact
+    );
+    sum
 }
 
 #[test]
 fn the_paper_run_is_exact_under_7000_fault_schedules() {
     let r = Reference::new(paper("0.1"));
-    check("paper", &r, FaultMix::ALL, 0, 7000);
+    check("paper", &r, FaultMix::ALL, 0, 7000, 7000);
 }
 
 #[test]
 fn a_switching_graph_is_exact_under_2000_fault_schedules() {
     let r = Reference::new(switching());
-    check("switching", &r, FaultMix::ALL, 0, 2000);
+    check("switching", &r, FaultMix::ALL, 0, 2000, 2000);
 }
 
 #[test]
 fn a_16_follower_swarm_is_exact_under_1000_fault_schedules() {
     let r = Reference::new(swarm());
-    check("swarm", &r, FaultMix::ALL, 0, 1000);
+    check("swarm", &r, FaultMix::ALL, 0, 1000, 1000);
 }
 
-/// Under hold and zero the record is not the simulator's (absent followers are left out), but
-/// every run still ends, with every node done and nothing recorded twice differently.
+fn under(sc: Scenario, policy: &str) -> Scenario {
+    use mas_node::timing::OnAbsent;
+    let mut sc = sc;
+    sc.timing.on_absent = if policy == "hold" {
+        OnAbsent::Hold
+    } else {
+        OnAbsent::Zero
+    };
+    sc
+}
+
+/// Under hold and zero an absent source is left out, so the record is the simulator's only up
+/// to the schedule's first fault that can cost a deadline (a kill, a pause, a sample or a match
+/// slower than a third of it): every fallback the record shows is one the schedule caused. Every
+/// run still ends, every measurement is recorded, nothing is recorded twice differently.
 #[test]
-fn under_hold_and_zero_every_run_ends_under_1000_schedules_each() {
+fn under_hold_and_zero_every_fallback_is_caused_by_the_schedule() {
     for policy in ["hold", "zero"] {
-        let sc = Scenario::load(None, &["timing.t_end=0.1".into(), format!("timing.on_absent={policy}")]).unwrap();
-        check(policy, &Reference::new(sc), FaultMix::ALL, 0, 1000);
+        let r = Reference::new(under(paper("0.1"), policy));
+        let sum = check(&format!("paper, {policy}"), &r, FaultMix::ALL, 0, 1000, 100);
+        assert!(
+            sum.exact_rows > 20_000,
+            "{policy}: only {} rows held to the bit",
+            sum.exact_rows
+        );
+        check(
+            &format!("switching, {policy}"),
+            &Reference::new(under(switching(), policy)),
+            FaultMix::ALL,
+            0,
+            300,
+            30,
+        );
+        check(
+            &format!("swarm, {policy}"),
+            &Reference::new(under(swarm(), policy)),
+            FaultMix::ALL,
+            0,
+            300,
+            30,
+        );
     }
+}
+
+/// The check can fail: held against another run's reference, a schedule without faults shows
+/// a fallback the schedule did not cause.
+#[test]
+fn under_hold_a_fallback_without_a_cause_is_named() {
+    let r = Reference::new(under(paper("0.05"), "hold"));
+    let other = under(
+        Scenario::load(
+            None,
+            &["timing.t_end=0.05".into(), "plant.disturbance=[0.5, 0.5]".into()],
+        )
+        .unwrap(),
+        "hold",
+    );
+    let wrong = Reference {
+        result: agents::sim::run(&other, &agents::sim::RunOptions::default()),
+        ..r
+    };
+    let s = Schedule::draw(
+        3,
+        FaultMix::parse("none").unwrap(),
+        &wrong.nodes,
+        wrong.sc.timing.steps(),
+    );
+    let o = run_schedule(&wrong, s);
+    assert_eq!(o.violations.len(), 1, "{:?}", o.violations);
+    assert!(
+        o.violations[0].contains("simulate") && o.violations[0].ends_with("the schedule causes no fallback"),
+        "{:?}",
+        o.violations
+    );
+}
+
+/// Under hold a follower killed for 2.6 s (seed 20: follower 3 at step 30) keeps its last control
+/// on its plant for 209 steps; back at step 239, its fresh start (u ~ 6300) drives its
+/// out-neighbours off, and the plant ends the run with the divergence (exit 3 on a real run):
+/// an outcome of the fault, not a protocol failure. The record before the kill is still the
+/// simulator's to the bit.
+#[test]
+fn under_hold_a_loop_left_open_by_a_fault_may_diverge_and_the_plant_says_where() {
+    let r = Reference::new(under(switching(), "hold"));
+    let o = run_schedule(&r, Schedule::draw(20, FaultMix::ALL, &r.nodes, r.sc.timing.steps()));
+    assert!(o.violations.is_empty(), "{:?}", o.violations);
+    assert!(o.diverged, "seed 20 no longer diverges: {}", o.schedule);
+    assert_eq!(o.exact_rows, 30, "rows held to the bit before the kill at step 30");
 }
 
 /// Every seed the simulation found a bug with, kept (scenario, on_absent, seed):
@@ -74,11 +167,14 @@ fn under_hold_and_zero_every_run_ends_under_1000_schedules_each() {
 ///   /plant for 40 s while waiting for step 101").
 /// - hold 633: a leader restarted after the last /clock went out waited for a clock that never
 ///   came; hold 1690: the same for a follower restarted after the last measurement.
+/// - hold 996 (and 181 others of the first 1000): the simulation itself started the plant
+///   before the followers, whose readers then missed step 0; the plant's discovery waits for
+///   them, so the world now starts it last.
 #[test]
 fn every_seed_that_found_a_bug_passes() {
     let hold =
         Reference::new(Scenario::load(None, &["timing.t_end=0.1".into(), "timing.on_absent=hold".into()]).unwrap());
-    for seed in [633u64, 970, 986, 989, 991, 994, 1690] {
+    for seed in [633u64, 970, 986, 989, 991, 994, 996, 1690] {
         let o = run_schedule(
             &hold,
             Schedule::draw(seed, FaultMix::ALL, &hold.nodes, hold.sc.timing.steps()),

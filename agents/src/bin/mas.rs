@@ -492,7 +492,13 @@ fn dst(a: &ScenarioArgs, (first, count): (u64, u64), replay: bool, faults: &str)
     })?;
     let r = dst::Reference::new(load(a)?);
     let began = std::time::Instant::now();
-    let (events, failed) = dst::run_many(&r, mix, first, count);
+    let dst::Summary {
+        events,
+        failed,
+        exact,
+        exact_rows,
+        diverged,
+    } = dst::run_many(&r, mix, first, count);
     let secs = began.elapsed().as_secs_f64();
     if replay {
         println!("{}", dst::Schedule::draw(first, mix, &r.nodes, r.sc.timing.steps()));
@@ -508,16 +514,19 @@ fn dst(a: &ScenarioArgs, (first, count): (u64, u64), replay: bool, faults: &str)
         );
     }
     println!(
-        "dst: {} schedules ({} failed) of {} followers x {} steps, {events} events, in {secs:.2} s: {:.0} schedules/s",
+        "dst: {} schedules ({} failed) of {} followers x {} steps, {events} events, in {secs:.2} s: {:.0} schedules/s; \
+         {exact} held against mas simulate in full, {exact_rows} rows to the bit, \
+         {diverged} diverged after a fault (hold, zero)",
         count,
         failed.len(),
         r.sc.followers(),
         r.sc.timing.steps() + 1,
         count as f64 / secs.max(1e-9)
     );
+    // 5: a schedule broke an invariant (README, exit statuses)
     Ok(if failed.is_empty() {
         ExitCode::SUCCESS
     } else {
-        ExitCode::from(4)
+        ExitCode::from(5)
     })
 }

@@ -45,6 +45,10 @@ pub struct Outcome {
     pub sim_s: f64,
     pub events: u64,
     pub restarts: u32,
+    /// How many rows were held against `mas simulate` to the bit.
+    pub exact_rows: u64,
+    /// Under hold or zero: the loop, left open by a fault, diverged and the plant ended the run.
+    pub diverged: bool,
 }
 
 /// How long a run may take in simulated time before "it did not end" [ns]: every step's hops
@@ -89,10 +93,13 @@ pub fn run_schedule(r: &Reference, schedule: Schedule) -> Outcome {
             return outcome(schedule, violations, Default::default());
         }
     };
-    for (id, e) in &ending.failed {
+    // under hold and zero a fault can leave the loop open long enough to diverge: the plant
+    // ends the run saying where, and every other node's failure follows from that
+    let diverged = !r.sc.timing.waits_for_absent() && ending.diverged.is_some() && ending.first_cause.is_some();
+    for (id, e) in ending.failed.iter().filter(|_| !diverged) {
         violations.push(format!("{id} failed: {e}"));
     }
-    if !ending.unfinished.is_empty() {
+    if !ending.unfinished.is_empty() && !diverged {
         let who: Vec<String> = ending.unfinished.iter().map(|n| n.to_string()).collect();
         violations.push(format!(
             "did not end within {:.1} s of simulated time: {} unfinished",
@@ -103,12 +110,17 @@ pub fn run_schedule(r: &Reference, schedule: Schedule) -> Outcome {
     for (step, topic) in ending.conflicts.iter().take(3) {
         violations.push(format!("step {step} of {topic} recorded twice with different values"));
     }
-    if r.sc.timing.waits_for_absent() && violations.is_empty() {
-        if let Some(d) = first_difference(&r.result, &recorder) {
-            violations.push(d);
-        }
+    let rows = match (&ending.first_cause, r.sc.timing.waits_for_absent()) {
+        (Some(c), false) => c.step,
+        _ => r.sc.timing.steps() + 1,
+    };
+    if violations.is_empty() {
+        violations.extend(record_violation(r, &recorder, ending.first_cause.as_ref(), diverged));
     }
-    outcome(schedule, violations, ending)
+    let mut o = outcome(schedule, violations, ending);
+    o.exact_rows = if o.violations.is_empty() { rows } else { 0 };
+    o.diverged = diverged;
+    o
 }
 
 fn outcome(schedule: Schedule, violations: Vec<String>, e: world::Ending) -> Outcome {
@@ -118,7 +130,31 @@ fn outcome(schedule: Schedule, violations: Vec<String>, e: world::Ending) -> Out
         sim_s: e.sim_ns as f64 / 1e9,
         events: e.events,
         restarts: e.restarts,
+        exact_rows: 0,
+        diverged: false,
     }
+}
+
+/// The record against `mas simulate`. Under `wait`: equal to the bit. Under `hold`/`zero`:
+/// every fallback the record shows is one the schedule caused, that is, the rows before the
+/// step of its first cause (all rows, when none) are equal to the bit; and every step's
+/// measurements are recorded (up to the divergence, when the run `diverged`).
+fn record_violation(r: &Reference, rec: &Assembler, cause: Option<&world::Cause>, diverged: bool) -> Option<String> {
+    if r.sc.timing.waits_for_absent() {
+        return first_difference(&r.result, rec);
+    }
+    let rows = cause.map_or(rec.last() + 1, |c| c.step);
+    let why = cause.map_or("the schedule causes no fallback".to_string(), |c| {
+        format!("before step {} ({} at {:.6} s)", c.step, c.what, c.at as f64 / 1e9)
+    });
+    if let Some(d) = first_difference_in(&r.result, rec, rows) {
+        return Some(format!("{d}, {why}"));
+    }
+    if diverged {
+        return None;
+    }
+    let lost = (0..=rec.last()).find(|&k| (0..r.sc.followers()).any(|j| !rec.has(Part::Measurement(j), k)));
+    lost.map(|k| format!("step {k}: a measurement was never recorded"))
 }
 
 /// The first cell where the record differs from `mas simulate` (bit for bit), or a missing row.
@@ -131,7 +167,12 @@ pub fn first_difference(reference: &RunResult, rec: &Assembler) -> Option<String
             last + 1
         ));
     }
-    for k in 0..=last {
+    first_difference_in(reference, rec, last + 1)
+}
+
+/// [`first_difference`] over the first `rows` rows.
+fn first_difference_in(reference: &RunResult, rec: &Assembler, rows: u64) -> Option<String> {
+    for k in 0..rows.min(rec.last() + 1) {
         if !rec.complete(k) {
             return Some(format!("row {k} incomplete: {:?}", rec.missing().first()));
         }
@@ -210,16 +251,32 @@ fn malformed(rng: &mut Rng, p: &Payload, last: u64) -> Payload {
     }
 }
 
-/// Runs `count` schedules from `first_seed` on; the failing ones.
-pub fn run_many(r: &Reference, mix: FaultMix, first_seed: u64, count: u64) -> (u64, Vec<Outcome>) {
-    let mut failed = Vec::new();
-    let mut events = 0;
+/// What a batch of schedules came to.
+#[derive(Debug, Default)]
+pub struct Summary {
+    pub events: u64,
+    pub failed: Vec<Outcome>,
+    /// Schedules whose record was held against `mas simulate` in full (under `wait` every one;
+    /// under `hold`/`zero` those with no fault that can cost a deadline).
+    pub exact: u64,
+    /// Rows held against `mas simulate`, over all schedules.
+    pub exact_rows: u64,
+    /// Schedules ended by the plant's divergence after a fault (hold and zero only).
+    pub diverged: u64,
+}
+
+/// Runs `count` schedules from `first_seed` on.
+pub fn run_many(r: &Reference, mix: FaultMix, first_seed: u64, count: u64) -> Summary {
+    let mut sum = Summary::default();
     for seed in first_seed..first_seed + count {
         let o = run_schedule(r, Schedule::draw(seed, mix, &r.nodes, r.sc.timing.steps()));
-        events += o.events;
+        sum.events += o.events;
+        sum.exact_rows += o.exact_rows;
+        sum.exact += u64::from(o.exact_rows == r.sc.timing.steps() + 1);
+        sum.diverged += u64::from(o.diverged);
         if !o.violations.is_empty() {
-            failed.push(o);
+            sum.failed.push(o);
         }
     }
-    (events, failed)
+    sum
 }

@@ -97,6 +97,20 @@ pub struct Ending {
     pub restarts: u32,
     /// (step, topic) recorded twice with different values.
     pub conflicts: Vec<(u64, String)>,
+    /// The schedule's first fault that can make a node fall back (a kill, a pause, a sample or
+    /// a match slower than a third of the deadline), with the plant's step at that time.
+    pub first_cause: Option<Cause>,
+    /// The plant's divergence error, if it ended the run with one.
+    pub diverged: Option<String>,
+}
+
+/// A fault of the schedule that can make a source miss a deadline.
+#[derive(Debug, Clone)]
+pub struct Cause {
+    pub at: Nanos,
+    /// The newest step the plant had published by then: every row before it was final.
+    pub step: u64,
+    pub what: String,
 }
 
 pub(super) struct World<'a> {
@@ -113,6 +127,10 @@ pub(super) struct World<'a> {
     /// State writers' history (switching graphs): agent -> last samples.
     history: BTreeMap<u32, VecDeque<AgentState>>,
     depth: usize,
+    /// The newest step the plant published.
+    plant_step: u64,
+    /// A transit this slow or slower can cost a deadline (a step is three hops) [ns].
+    slow: Nanos,
     /// Print every event (`MAS_DST_TRACE=1`, for a seed being replayed).
     trace: bool,
     pub recorder: Assembler,
@@ -161,6 +179,8 @@ impl<'a> World<'a> {
             links: BTreeMap::new(),
             history: BTreeMap::new(),
             depth: sc.timing.leader_window() as usize + 2,
+            plant_step: 0,
+            slow: mas_msgs::machine::nanos(sc.timing.deadline()) / 3,
             trace: std::env::var_os("MAS_DST_TRACE").is_some(),
             recorder: Assembler::new(sc),
             ending: Ending::default(),
@@ -171,8 +191,10 @@ impl<'a> World<'a> {
             };
             w.push(at, Ev::Fault(i));
         }
-        for i in 0..w.slots.len() {
-            let id = w.slots[i].id;
+        // the plant last: its discovery waits for every follower's measurement reader
+        let mut order: Vec<NodeId> = (0..sc.followers()).map(NodeId::Follower).collect();
+        order.extend([NodeId::Leader, NodeId::Plant]);
+        for id in order {
             w.start(id, false)?;
         }
         Ok(w)
@@ -182,6 +204,17 @@ impl<'a> World<'a> {
         self.seq += 1;
         self.queue.push(Reverse((at, self.seq)));
         self.evs.insert(self.seq, ev);
+    }
+
+    /// Notes a fault that can cost a deadline, if it is the first.
+    fn cause(&mut self, what: impl FnOnce() -> String) {
+        if self.ending.first_cause.is_none() {
+            self.ending.first_cause = Some(Cause {
+                at: self.now,
+                step: self.plant_step,
+                what: what(),
+            });
+        }
     }
 
     fn slot(&mut self, id: NodeId) -> &mut Slot {
@@ -248,6 +281,9 @@ impl<'a> World<'a> {
         let last = self.links.entry((from, to)).or_insert(0);
         at = at.max(*last + 1);
         *last = at;
+        if at - now >= self.slow {
+            self.cause(|| format!("a sample {from} -> {to} {} ms on the way", (at - now) / 1_000_000));
+        }
         if self.rng.chance(self.s.duplicate) {
             let again = at + self.rng.range(0, self.s.repair);
             self.push(
@@ -374,6 +410,10 @@ impl<'a> World<'a> {
             FollowerAction::Checkpoint(cp) => self.slot(id).follower_cp = Some(*cp),
             FollowerAction::Subscribe(a) => {
                 let m = self.now + self.rng.range(self.s.match_delay.0, self.s.match_delay.1);
+                let took = m - self.now;
+                if took >= self.slow {
+                    self.cause(|| format!("{id}'s subscription to agent {a} matched after {} ms", took / 1_000_000));
+                }
                 let slot = self.slot(id);
                 slot.subs.insert(a, m);
                 let inc = slot.inc;
@@ -393,6 +433,7 @@ impl<'a> World<'a> {
             PlantAction::Checkpoint(cp) => self.slot(id).plant_cp = Some(*cp),
             PlantAction::PublishMeasurement(m) => {
                 let j = m.agent as usize - 1;
+                self.plant_step = self.plant_step.max(m.step);
                 self.record(Recorded::Meas(m.clone()));
                 self.send(id, NodeId::Follower(j), Payload::Meas(m));
             }
@@ -410,7 +451,12 @@ impl<'a> World<'a> {
             }
             PlantAction::Progress(_) | PlantAction::Step { .. } => {}
             PlantAction::Finished(_) => self.slot(id).done = true,
-            PlantAction::Failed(e) => self.failed(id, e.to_string()),
+            PlantAction::Failed(e) => {
+                if matches!(e, crate::protocol::ProtocolError::Diverged { .. }) {
+                    self.ending.diverged = Some(e.to_string());
+                }
+                self.failed(id, e.to_string())
+            }
         }
     }
 
@@ -448,6 +494,7 @@ impl<'a> World<'a> {
                 }
                 slot.down = down;
                 slot.dying_after = Some(cut);
+                self.cause(|| format!("{node} killed"));
                 if cut == 0 {
                     self.die(node);
                 }
@@ -456,6 +503,7 @@ impl<'a> World<'a> {
                 let now = self.now;
                 let slot = self.slot(node);
                 slot.paused_until = slot.paused_until.max(now + for_ns);
+                self.cause(|| format!("{node} paused"));
             }
         }
     }
