@@ -193,6 +193,17 @@ impl Machine for LeaderMachine {
             return;
         }
         self.over = true;
+        if self.started && self.next > self.timing.steps() {
+            // every state of the run is out: the last /clock (best effort) was lost, not the run
+            tracing::info!(
+                published = self.next,
+                silent_s = self.wait() as f64 / 1e9,
+                "no /clock since step {} and every state up to the last step is out: the run is over",
+                self.clock_step
+            );
+            self.out.push_back(LeaderAction::Finished { published: self.next });
+            return;
+        }
         self.out.push_back(LeaderAction::Failed(LeaderFailure::PlantGone {
             silent_s: self.wait() as f64 / 1e9,
             step: self.clock_step,
@@ -291,6 +302,20 @@ mod tests {
         m.handle(REPEAT_EVERY + 2, clock(&v, 4000));
         assert!(drain(&mut m, REPEAT_EVERY + 2).is_empty());
         assert_eq!(m.rejections().counts().get("/clock: clock went backwards"), Some(&1));
+    }
+
+    /// `mas dst` seeds 87, 152, 298, 626, 662: the last /clocks (best effort) lost.
+    #[test]
+    fn silence_once_every_state_is_out_ends_the_run_without_failing() {
+        let v = paper();
+        let last = v.timing.steps();
+        let mut m = LeaderMachine::new(v.leader.clone(), v.timing.clone(), 2);
+        m.handle(0, clock(&v, last - v.timing.leader_window()));
+        assert_eq!(*steps(&drain(&mut m, 0)).last().unwrap(), last);
+        let t = m.poll_timeout().unwrap();
+        m.handle_timeout(t);
+        assert_eq!(drain(&mut m, t), vec![LeaderAction::Finished { published: last + 1 }]);
+        assert_eq!(m.poll_timeout(), None);
     }
 
     #[test]

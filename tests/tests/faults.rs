@@ -576,8 +576,6 @@ fn under_wait_a_killed_follower_resumes_from_its_checkpoint_and_the_run_stays_ex
 fn on_a_switching_graph_a_killed_follower_resumes_on_the_graph_of_its_step() {
     // switching.toml: killed in the star (1 s to 2 s), follower 3 comes back subscribed to
     // what the graph of its checkpoint's step says, and follows the later switches
-    // nine processes at full lockstep speed: alone, not beside another test's run
-    let _alone = cpu_alone();
     let mut run = Run::start_on("switching.toml", 5, &["--restart"]);
     let out = run.out();
     let killed = wait_for_step(&mut run.launch, &out, 1400, LIMIT);

@@ -241,7 +241,6 @@ fn a_secured_run_on_a_switching_graph_equals_the_in_process_run() {
     // switching.toml's followers subscribe to new in-neighbours at every switch; secured, they
     // keep a subscription once made (a reader made again on a topic failed to decode with
     // RustDDS's DDS Security: the run stalled at the second switch, 2 s)
-    let _alone = cpu_alone();
     let d = domain(BASE);
     let tmp = tempfile::tempdir().unwrap();
     let ks = tmp.path().join("keystore");

@@ -1,6 +1,7 @@
 //! One simulated run: every node's machine in one thread over a simulated network, driven by
 //! a [`Schedule`]. Reliable links deliver in order per writer and reader (a lost sample holds
-//! back the ones after it until it is repaired); a killed node loses its in-flight work and
+//! back the ones after it until it is repaired); on best-effort ones (`/clock`, or
+//! `timing.qos = "best_effort"`) a lost sample is gone; a killed node loses its in-flight work and
 //! comes back from its last checkpoint; a paused one handles nothing until it is continued;
 //! a node's readers and writers match `match_delay` after it starts; state writers of a
 //! switching graph hand a new reader their history (transient local).
@@ -276,6 +277,10 @@ impl<'a> World<'a> {
         let inc = to_slot.inc;
         let mut at = now + self.rng.range(self.s.delay.0, self.s.delay.1);
         if self.rng.chance(self.s.loss) {
+            // reliable: repaired after a heartbeat; best effort (/clock, or `timing.qos`): gone
+            if self.best_effort(&payload) {
+                return;
+            }
             at += self.s.repair;
         }
         let last = self.links.entry((from, to)).or_insert(0);
@@ -300,6 +305,12 @@ impl<'a> World<'a> {
             self.push(at, Ev::Deliver { to, inc, payload: bad });
         }
         self.push(at, Ev::Deliver { to, inc, payload });
+    }
+
+    /// Whether `payload`'s topic is best effort: `/clock` always (ROS 2's clock QoS), the
+    /// others as `timing.qos` says.
+    fn best_effort(&self, payload: &Payload) -> bool {
+        matches!(payload, Payload::Clock(_)) || self.sc.timing.qos_kind() == mas_msgs::qos::QosKind::BestEffort
     }
 
     fn record(&mut self, r: Recorded) {
@@ -360,7 +371,9 @@ impl<'a> World<'a> {
             Proto::Follower(m) => m.poll_timeout(),
             Proto::Plant(m) => m.poll_timeout(),
         };
-        if t.is_some() && t != slot.timer_at {
+        if t.is_none() {
+            slot.timer_at = None;
+        } else if t != slot.timer_at {
             slot.timer_at = t;
             let (inc, at) = (slot.inc, t.unwrap_or(0));
             self.push(at.max(self.now), Ev::Timer { node: id, inc, at });
@@ -515,6 +528,13 @@ impl<'a> World<'a> {
             let ev = self.evs.remove(&seq).expect("every queued event is stored");
             if at > limit {
                 break;
+            }
+            if let Ev::Timer { node, inc, at: t } = ev {
+                // a timer re-armed or of a node since restarted: nothing happens
+                let slot = self.slot(node);
+                if slot.inc != inc || slot.timer_at != Some(t) {
+                    continue;
+                }
             }
             self.now = at;
             self.ending.events += 1;
