@@ -26,6 +26,12 @@ pub enum ProtocolError {
         step: u64,
         timeout_s: f64,
     },
+    /// Real time: followers that sent no control of step 0 within `timing.absent_timeout_s`.
+    #[error(
+        "real time: no control of step 0 from {} within timing.absent_timeout_s = {timeout_s} s",
+        followers.iter().map(|j| format!("follower {j}")).collect::<Vec<_>>().join(", ")
+    )]
+    Unanswered { followers: Vec<usize>, timeout_s: f64 },
     /// The plant, the clock master, sent no measurement for that long.
     #[error("no measurement from /plant for {waited_s:.1} s while waiting for step {step}: the plant is gone")]
     PlantGone { step: u64, waited_s: f64 },
@@ -65,7 +71,9 @@ impl From<ProtocolError> for mas_node::RunError {
     fn from(e: ProtocolError) -> Self {
         use mas_node::RunError;
         match e {
-            ProtocolError::Absent { .. } | ProtocolError::PlantGone { .. } => RunError::PeerAbsent(e.to_string()),
+            ProtocolError::Absent { .. } | ProtocolError::Unanswered { .. } | ProtocolError::PlantGone { .. } => {
+                RunError::PeerAbsent(e.to_string())
+            }
             ProtocolError::Diverged { .. } => RunError::Divergence(e.to_string()),
             ProtocolError::Checkpoint(_) => RunError::Input(e.to_string()),
             ProtocolError::Internal(m) => RunError::Internal(m),

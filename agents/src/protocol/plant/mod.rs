@@ -1,12 +1,14 @@
-//! The plant's lockstep protocol as a sans-IO machine ([`PlantMachine`]): publishes x(t_k),
-//! waits for every u_j(k) up to the deadline (absent followers under `timing.on_absent`), says
-//! the step again while it waits, integrates one RK4 step, and resumes from a checkpoint.
+//! The plant's protocol as a sans-IO machine ([`PlantMachine`]) with two policies
+//! (`timing.mode`). Lockstep: publishes x(t_k), waits for every u_j(k) up to the deadline
+//! (absent followers under `timing.on_absent`), says the step again while it waits, integrates
+//! one RK4 step, and resumes from a checkpoint. Real time ([`realtime`]): ticks every dt on the
+//! newest u_j it holds, and never checkpoints.
 //!
 //! Layer: protocol.
 
 use crate::plant::PlantModel;
 use crate::protocol::{check_divergence, ProtocolError};
-use crate::scenario::Scenario;
+use crate::scenario::{Mode, Scenario};
 use mas_msgs::lockstep::{Change, Liveness};
 use mas_msgs::machine::{nanos, Machine, Nanos};
 use mas_msgs::{topics, AgentState, Clock, Control, Time};
@@ -14,10 +16,15 @@ use mas_node::timing::OnAbsent;
 use std::collections::VecDeque;
 
 mod controls;
+pub mod realtime;
+#[cfg(test)]
+mod realtime_tests;
 #[cfg(test)]
 mod tests;
 
 pub use controls::Controls;
+use realtime::Realtime;
+pub use realtime::RealtimeReport;
 
 /// The plant at the start of step `step`, before that step's measurements go out: what a
 /// restarted plant resumes from (`plant --checkpoint FILE --resume`). Floats round-trip exactly
@@ -91,6 +98,8 @@ pub struct PlantReport {
     pub deadline_misses: Vec<u64>,
     pub outages: Vec<Outage>,
     pub ended: Nanos,
+    /// Real time: its latencies and tick lateness.
+    pub realtime: Option<RealtimeReport>,
 }
 
 /// What the plant asks its driver for, in order.
@@ -129,10 +138,19 @@ enum Phase {
         began: Nanos,
         deadline: Nanos,
     },
+    /// Real time: step 0 out at `began`; said again at `again` to whoever has not answered.
+    Answers {
+        began: Nanos,
+        again: Nanos,
+    },
+    /// Real time: step k is out; the next tick steps to k + 1.
+    Ticking {
+        k: u64,
+    },
     Over,
 }
 
-/// The plant's lockstep protocol (pure: no I/O, no clock).
+/// The plant's protocol, lockstep or real time (pure: no I/O, no clock).
 pub struct PlantMachine {
     sc: Scenario,
     model: PlantModel,
@@ -148,6 +166,8 @@ pub struct PlantMachine {
     disturbance: Option<Vec<f64>>,
     phase: Phase,
     out: VecDeque<PlantAction>,
+    /// The real-time policy's state (None: lockstep).
+    rt: Option<Realtime>,
 }
 
 impl PlantMachine {
@@ -181,7 +201,11 @@ impl PlantMachine {
             disturbance: None,
             phase: Phase::Publish(0),
             out: VecDeque::new(),
+            rt: (timing.mode == Mode::Realtime).then(|| Realtime::new(nf, timing.steps(), timing.dt)),
         };
+        if m.rt.is_some() && resume.is_some() {
+            return Err(ProtocolError::Checkpoint("real time never resumes".into()));
+        }
         if let Some(cp) = resume {
             cp.check(sc)
                 .map_err(|(field, want)| ProtocolError::Checkpoint(format!("{field}: expected {want}")))?;
@@ -215,30 +239,52 @@ impl PlantMachine {
         self.out.push_back(PlantAction::Failed(e));
     }
 
+    /// Follower j's step-k measurement.
+    fn measure(&mut self, j: usize, k: u64) {
+        let n = self.sc.n;
+        self.out.push_back(PlantAction::PublishMeasurement(AgentState {
+            stamp: Time::from_secs_f64_clamped(self.sc.timing.t(k)),
+            step: k,
+            agent: j as u32 + 1,
+            x: self.x[j * n..j * n + n].to_vec(),
+        }));
+    }
+
     /// Step k's measurements, and /clock when `clock`.
     fn publish(&mut self, k: u64, clock: bool) {
-        let n = self.sc.n;
-        let stamp = Time::from_secs_f64_clamped(self.sc.timing.t(k));
         for j in 0..self.sc.followers() {
-            self.out.push_back(PlantAction::PublishMeasurement(AgentState {
-                stamp,
-                step: k,
-                agent: j as u32 + 1,
-                x: self.x[j * n..j * n + n].to_vec(),
-            }));
+            self.measure(j, k);
         }
         if clock {
+            let stamp = Time::from_secs_f64_clamped(self.sc.timing.t(k));
             self.out.push_back(PlantAction::PublishClock(Clock { clock: stamp }));
         }
     }
 
-    fn start_step(&mut self, now: Nanos, k: u64) {
+    /// A disturbance set since the last step applies from this one.
+    fn apply_disturbance(&mut self) {
         if let Some(d) = self.disturbance.take() {
             if d.as_slice() != self.model.disturbance_amplitudes() {
                 tracing::info!(disturbance = ?d, "disturbance amplitudes changed");
                 self.model.set_disturbance_amplitudes(&d);
             }
         }
+    }
+
+    /// The end of the run at `now`, for the report.
+    fn report(&self, now: Nanos) -> PlantReport {
+        PlantReport {
+            first: self.first,
+            resumed: self.resumed,
+            deadline_misses: self.misses.clone(),
+            outages: self.outages.clone(),
+            ended: now,
+            realtime: None,
+        }
+    }
+
+    fn start_step(&mut self, now: Nanos, k: u64) {
+        self.apply_disturbance();
         if let Err(e) = check_divergence(&self.sc, k, &self.x) {
             return self.fail(e);
         }
@@ -346,13 +392,7 @@ impl PlantMachine {
             }
             let counts: Vec<u32> = self.alive.iter().map(|l| l.outages).collect();
             tracing::info!(steps = k + 1, deadline_misses = ?self.misses, outages = ?counts, "plant done");
-            self.out.push_back(PlantAction::Finished(Box::new(PlantReport {
-                first: self.first,
-                resumed: self.resumed,
-                deadline_misses: self.misses.clone(),
-                outages: self.outages.clone(),
-                ended: now,
-            })));
+            self.out.push_back(PlantAction::Finished(Box::new(self.report(now))));
             self.phase = Phase::Over;
             return;
         }
@@ -364,9 +404,11 @@ impl PlantMachine {
         loop {
             let before = self.phase;
             match self.phase {
+                Phase::Publish(_) if self.rt.is_some() => self.rt_first(now),
                 Phase::Publish(k) => self.start_step(now, k),
                 Phase::Collect { k, published, .. } if self.all_in(k) => self.finish_step(now, k, published),
-                Phase::Acks { .. } | Phase::Collect { .. } | Phase::Over => return,
+                Phase::Answers { .. } if self.rt_all_answered() => self.rt_start_ticking(now),
+                _ => return,
             }
             if self.phase == before {
                 return;
@@ -447,10 +489,15 @@ impl Machine for PlantMachine {
                 if j >= self.controls.bufs.len() {
                     return;
                 }
+                if self.rt.is_some() {
+                    return self.rt_control(now, j, msg);
+                }
                 let step = msg.step;
                 if self.controls.offer(j, msg) && self.alive[j].heard() == Change::CameBack {
                     let k = match self.phase {
                         Phase::Publish(k) | Phase::Acks { k, .. } | Phase::Collect { k, .. } => k,
+                        Phase::Answers { .. } => 0,
+                        Phase::Ticking { k } => k,
                         Phase::Over => step,
                     };
                     tracing::warn!(step = k, follower = j + 1, from_step = step, "follower is back");
@@ -471,8 +518,13 @@ impl Machine for PlantMachine {
         }
     }
 
+    /// Real time: one tick per call; missed ticks stay due and fire back to back.
     fn handle_timeout(&mut self, now: Nanos) {
-        self.on_timeout(now);
+        if self.rt.is_some() {
+            self.rt_timeout(now);
+        } else {
+            self.on_timeout(now);
+        }
     }
 
     fn poll_action(&mut self, now: Nanos) -> Option<PlantAction> {
@@ -485,6 +537,8 @@ impl Machine for PlantMachine {
     fn poll_timeout(&self) -> Option<Nanos> {
         match self.phase {
             Phase::Collect { deadline, .. } => Some(deadline),
+            Phase::Answers { again, .. } => Some(again),
+            Phase::Ticking { k } => self.rt_due(k),
             _ => None,
         }
     }

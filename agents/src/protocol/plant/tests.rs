@@ -1,15 +1,15 @@
 use super::*;
 
-fn paper(sets: &[&str]) -> Scenario {
+pub(super) fn paper(sets: &[&str]) -> Scenario {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
     Scenario::load(None, &sets).unwrap()
 }
 
-fn drain(m: &mut PlantMachine, now: Nanos) -> Vec<PlantAction> {
+pub(super) fn drain(m: &mut PlantMachine, now: Nanos) -> Vec<PlantAction> {
     std::iter::from_fn(|| m.poll_action(now)).collect()
 }
 
-fn kinds(a: &[PlantAction]) -> Vec<&'static str> {
+pub(super) fn kinds(a: &[PlantAction]) -> Vec<&'static str> {
     a.iter()
         .map(|a| match a {
             PlantAction::Checkpoint(_) => "checkpoint",
@@ -24,7 +24,7 @@ fn kinds(a: &[PlantAction]) -> Vec<&'static str> {
         .collect()
 }
 
-fn u(j: usize, k: u64, u: f64) -> PlantEvent {
+pub(super) fn u(j: usize, k: u64, u: f64) -> PlantEvent {
     PlantEvent::Control {
         j,
         msg: Control {
@@ -36,7 +36,7 @@ fn u(j: usize, k: u64, u: f64) -> PlantEvent {
     }
 }
 
-fn meas_steps(a: &[PlantAction]) -> Vec<(u32, u64)> {
+pub(super) fn meas_steps(a: &[PlantAction]) -> Vec<(u32, u64)> {
     a.iter()
         .filter_map(|a| match a {
             PlantAction::PublishMeasurement(m) => Some((m.agent, m.step)),
