@@ -1,12 +1,13 @@
 //! The plant simulator as a node: owns the follower dynamics and the clock. Lockstep: publishes
 //! every x_j(t_k), waits for every u_j(k) (with a deadline: a missing u_j is held from its last
 //! value), integrates one RK4 step, repeats. Real time: steps at wall-clock rate 1/dt and
-//! applies the latest u_j it holds (zero-order hold).
+//! applies the latest u_j it holds (zero-order hold). Both are policies of one machine
+//! ([`crate::protocol::plant::PlantMachine`]), driven by [`drive`].
 
 use super::params;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
-use mas_msgs::{qos, topics, AgentState, Clock, Control, Time};
+use mas_msgs::{qos, topics, AgentState, Clock, Control};
 use mas_node::discovery::Requirement;
 use mas_node::observers::{Need, Writer};
 use mas_node::rosargs::RosArgs;
@@ -15,12 +16,9 @@ use mas_node::RunError;
 use ros2_client::{MessageInfo, Publisher, Subscription};
 use std::path::PathBuf;
 
-mod lockstep;
-mod realtime;
+mod drive;
 
 type Item = (usize, ros2_client::ReadResult<(Control, MessageInfo)>);
-
-pub use crate::protocol::plant::Controls;
 
 /// Runs the plant until t_end.
 pub async fn run(
@@ -96,14 +94,7 @@ pub async fn run(
                 .boxed()
         })
         .collect();
-    let mut controls = Controls::new(nf, timing.depth as u64);
-    controls.last = timing.steps();
-    let mut live = PlantLive {
-        node: &rt.node,
-        watch,
-        model: sc.plant.clone(),
-    };
-    live.refresh();
+    let live = PlantLive { node: &rt.node, watch };
     let io = PlantIo {
         meas: &meas_pubs,
         clock: &clock_pub,
@@ -117,21 +108,18 @@ pub async fn run(
         let mut plant = Plant {
             sc: &sc,
             io,
-            controls,
+            rejections: Default::default(),
             merged: select_all(streams),
             live,
             stats_path,
             progress,
             prov: prov.clone(),
         };
-        let result = match timing.mode {
-            Mode::Lockstep => lockstep::run(&mut plant, checkpoint.as_ref()).await,
-            Mode::Realtime => realtime::run(&mut plant).await,
-        };
+        let result = drive::run(&mut plant, checkpoint.as_ref()).await;
         (
             result,
             std::mem::take(&mut plant.io.outlet),
-            std::mem::take(&mut plant.controls.rejections),
+            std::mem::take(&mut plant.rejections),
         )
     };
     rejections.absorb(&prov.rejections.lock().unwrap());
@@ -140,11 +128,12 @@ pub async fn run(
     result
 }
 
-/// What a running plant works with, built by [`run`] for the lockstep or real-time loop.
+/// What a running plant works with, built by [`run`] for its driver ([`drive`]).
 struct Plant<'s, 'n> {
     sc: &'s Scenario,
     io: PlantIo<'n>,
-    controls: Controls,
+    /// What the machine rejected (merged in at the end of the run).
+    rejections: super::Rejections,
     merged: Merged<'n>,
     live: PlantLive<'n>,
     stats_path: Option<PathBuf>,
@@ -154,41 +143,15 @@ struct Plant<'s, 'n> {
 
 type Merged<'n> = futures::stream::SelectAll<futures::stream::BoxStream<'n, Item>>;
 
-impl<'s, 'n> Plant<'s, 'n> {
-    /// Its parts, borrowed apart, for a loop.
-    #[allow(clippy::type_complexity)]
-    fn parts(
-        &mut self,
-    ) -> (
-        &'s Scenario,
-        &mut PlantIo<'n>,
-        &mut Controls,
-        &mut Merged<'n>,
-        &mut PlantLive<'n>,
-        Option<&std::path::Path>,
-        Option<&std::path::Path>,
-    ) {
-        (
-            self.sc,
-            &mut self.io,
-            &mut self.controls,
-            &mut self.merged,
-            &mut self.live,
-            self.stats_path.as_deref(),
-            self.progress.as_deref(),
-        )
-    }
-}
-
-/// The plant model with the parameters set while running (disturbance amplitudes).
+/// The parameters set while running (disturbance amplitudes).
 struct PlantLive<'a> {
     node: &'a ros2_client::Node,
     watch: params::ParamWatch,
-    model: crate::plant::PlantModel,
 }
 
 impl PlantLive<'_> {
-    /// The disturbance amplitudes, if any parameter was set since the last look.
+    /// The disturbance amplitudes, if any parameter was set since the last look (at the first
+    /// look: those given at start-up).
     fn changed(&mut self) -> Option<Vec<f64>> {
         if !self.watch.changed() {
             return None;
@@ -196,16 +159,6 @@ impl PlantLive<'_> {
         match self.node.get_parameter("disturbance") {
             Some(ros2_client::ParameterValue::DoubleArray(d)) => Some(d),
             _ => None,
-        }
-    }
-
-    /// Real time: [`Self::changed`] applied to the model.
-    fn refresh(&mut self) {
-        if let Some(d) = self.changed() {
-            if d.as_slice() != self.model.disturbance_amplitudes() {
-                tracing::info!(disturbance = ?d, "disturbance amplitudes changed");
-                self.model.set_disturbance_amplitudes(&d);
-            }
         }
     }
 }
@@ -218,18 +171,6 @@ struct PlantIo<'a> {
 }
 
 impl PlantIo<'_> {
-    fn publish(&mut self, sc: &Scenario, k: u64, x: &[f64], clock: bool) -> Result<(), RunError> {
-        for j in 0..self.meas.len() {
-            self.measure(sc, j, k, x)?;
-        }
-        if clock {
-            let stamp = Time::from_secs_f64_clamped(sc.timing.t(k));
-            self.outlet
-                .publish(self.clock, topics::CLOCK, Clock { clock: stamp }, self.on_full)?;
-        }
-        Ok(())
-    }
-
     /// The first step's measurements: waits (at most `limit`) until every reliable subscription
     /// has acknowledged them, so a reader that matched only just before has them before the
     /// step's deadline starts (ros2-client `Publisher::wait_for_acknowledgments`).
@@ -242,17 +183,6 @@ impl PlantIo<'_> {
                 "first step not acknowledged by every subscription (timing.observer_wait_s); going on"
             ),
         }
-    }
-
-    /// Follower j's step-k measurement.
-    fn measure(&mut self, sc: &Scenario, j: usize, k: u64, x: &[f64]) -> Result<(), RunError> {
-        let n = sc.n;
-        self.publish_measurement(AgentState {
-            stamp: Time::from_secs_f64_clamped(sc.timing.t(k)),
-            step: k,
-            agent: j as u32 + 1,
-            x: x[j * n..j * n + n].to_vec(),
-        })
     }
 
     /// A measurement, on its follower's topic.
@@ -280,9 +210,4 @@ pub fn read_checkpoint(path: &std::path::Path, sc: &Scenario) -> Result<Checkpoi
     c.check(sc)
         .map_err(|(field, want)| RunError::Input(format!("checkpoint {}: {field}: expected {want}", path.display())))?;
     Ok(c)
-}
-
-/// [`crate::protocol::check_divergence`], as `mas simulate` words it.
-fn check(sc: &Scenario, k: u64, x: &[f64]) -> Result<(), RunError> {
-    crate::protocol::check_divergence(sc, k, x).map_err(RunError::from)
 }
