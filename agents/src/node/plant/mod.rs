@@ -50,36 +50,9 @@ pub async fn run(
         control_subs.push(rt.subscription(&topics::follower_control(j + 1), &profile)?);
     }
     let clock_pub = rt.publisher::<Clock>(topics::CLOCK, &qos::clock())?;
-    let mut reqs = Vec::new();
-    for j in 0..nf {
-        let f = topics::follower_node(j as u32 + 1);
-        reqs.push(
-            Requirement::new(&meas_pubs[j], topics::follower_measurement(j as u32 + 1), 2)
-                .peers([f.clone(), topics::RECORDER_NODE.to_string()]),
-        );
-        reqs.push(Requirement::new(&control_subs[j], topics::follower_control(j as u32 + 1), 1).peers([f]));
-    }
-    reqs.push(Requirement::new(&clock_pub, topics::CLOCK, 1).peers([topics::LEADER_NODE]));
-    rt.discover(&reqs, timing.discovery_timeout()).await?;
-    drop(reqs);
+    discovered(&mut rt, (&meas_pubs, &control_subs, &clock_pub), &timing).await?;
     tracing::info!(followers = nf, steps = timing.steps(), mode = ?timing.mode, "plant discovered its peers");
-    // step 0 once every observer there is has matched, and every other node's wait is over
-    let mut writers = Vec::new();
-    let mut needs = Vec::new();
-    for (j, p) in meas_pubs.iter().enumerate() {
-        let topic = topics::follower_measurement(j as u32 + 1);
-        needs.push(Need::required(
-            topic.clone(),
-            topics::peer(&fqn, &topics::follower_node(j as u32 + 1)),
-        ));
-        needs.push(Need::expected(topic.clone(), topics::peer(&fqn, topics::RECORDER_NODE)));
-        writers.push(Writer::of_run(p, topic, &profile, &timing));
-    }
-    writers.push(Writer::of_run(&clock_pub, topics::CLOCK, qos::clock(), &timing));
-    needs.push(Need::expected(topics::CLOCK, topics::peer(&fqn, topics::LEADER_NODE)));
-    rt.wait_for_observers(&writers, &needs, &topics::run_nodes(&fqn, nf as u32), &timing)
-        .await?;
-    drop(writers);
+    observed(&mut rt, &fqn, (&meas_pubs, &clock_pub), &profile, &timing).await?;
 
     // only follower j's own controls
     let prov = rt.provenance()?.clone();
@@ -126,6 +99,51 @@ pub async fn run(
     super::warn_refused(&outlet, &rejections);
     rt.shutdown(LINGER, (meas_pubs, control_subs, clock_pub)).await?;
     result
+}
+
+/// Every follower's endpoints, the recorder's and the leader's have matched the plant's.
+async fn discovered(
+    rt: &mut mas_node::runtime::NodeRuntime,
+    (meas_pubs, control_subs, clock_pub): (&[Publisher<AgentState>], &[Subscription<Control>], &Publisher<Clock>),
+    timing: &mas_node::timing::TimingSpec,
+) -> Result<(), RunError> {
+    let mut reqs = Vec::new();
+    for j in 0..meas_pubs.len() {
+        let f = topics::follower_node(j as u32 + 1);
+        reqs.push(
+            Requirement::new(&meas_pubs[j], topics::follower_measurement(j as u32 + 1), 2)
+                .peers([f.clone(), topics::RECORDER_NODE.to_string()]),
+        );
+        reqs.push(Requirement::new(&control_subs[j], topics::follower_control(j as u32 + 1), 1).peers([f]));
+    }
+    reqs.push(Requirement::new(clock_pub, topics::CLOCK, 1).peers([topics::LEADER_NODE]));
+    rt.discover(&reqs, timing.discovery_timeout()).await
+}
+
+/// Step 0 once every observer there is has matched, and every other node's wait is over.
+async fn observed(
+    rt: &mut mas_node::runtime::NodeRuntime,
+    fqn: &str,
+    (meas_pubs, clock_pub): (&[Publisher<AgentState>], &Publisher<Clock>),
+    profile: &ros2_client::QosProfile,
+    timing: &mas_node::timing::TimingSpec,
+) -> Result<(), RunError> {
+    let mut writers = Vec::new();
+    let mut needs = Vec::new();
+    for (j, p) in meas_pubs.iter().enumerate() {
+        let topic = topics::follower_measurement(j as u32 + 1);
+        needs.push(Need::required(
+            topic.clone(),
+            topics::peer(fqn, &topics::follower_node(j as u32 + 1)),
+        ));
+        needs.push(Need::expected(topic.clone(), topics::peer(fqn, topics::RECORDER_NODE)));
+        writers.push(Writer::of_run(p, topic, profile, timing));
+    }
+    writers.push(Writer::of_run(clock_pub, topics::CLOCK, qos::clock(), timing));
+    needs.push(Need::expected(topics::CLOCK, topics::peer(fqn, topics::LEADER_NODE)));
+    let nodes = topics::run_nodes(fqn, meas_pubs.len() as u32);
+    rt.wait_for_observers(&writers, &needs, &nodes, timing).await?;
+    Ok(())
 }
 
 /// What a running plant works with, built by [`run`] for its driver ([`drive`]).
