@@ -1,13 +1,12 @@
 //! Follower j as a node: receives its measurement from the plant, re-publishes its state for
 //! its out-neighbours, receives its in-neighbours' states (and the leader's if b_j > 0), runs
-//! [`FollowerController`] and publishes u_j and its internal signals.
+//! its machine ([`crate::protocol::follower::FollowerMachine`], lockstep or real time) and
+//! publishes u_j and its internal signals.
 
 use super::params::{self, LinkPolicy};
-use crate::control::controller::FollowerController;
-use crate::control::links::InLinks;
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
-use mas_msgs::{topics, AgentState, Control, ControllerState, Time};
+use mas_msgs::{topics, AgentState, Control, ControllerState};
 use mas_node::discovery::Requirement;
 use mas_node::observers::{Need, Writer};
 use mas_node::rosargs::RosArgs;
@@ -16,13 +15,11 @@ use mas_node::runtime::LINGER;
 use mas_node::RunError;
 use ros2_client::Subscription;
 use std::path::PathBuf;
-use std::time::Duration;
 
+mod driver;
 mod inbox;
-mod lockstep;
-mod realtime;
 
-use crate::protocol::follower::{ahead, Inbox, Links, Src};
+use crate::protocol::follower::{ahead, Links, Src};
 use inbox::Item;
 
 /// Runs follower j (0-based) until the run ends.
@@ -36,8 +33,6 @@ pub async fn run(
     let agent = j as u32 + 1;
     let name = topics::follower_node(agent);
     let timing = sc.timing.clone();
-    let n = sc.n;
-    let mut ctrl = FollowerController::new(sc.controller_config(j));
     // the in-links the graph may ever have (a switching graph changes them during the run)
     let union = sc.graphs.union();
     let in_links: Vec<u32> = union
@@ -122,10 +117,6 @@ pub async fn run(
     for (a, sub) in link_subs {
         subs.add(Src::Link(a), &topics::agent_state(a), &topics::agent_node(a), sub);
     }
-    let mut inbox = Inbox::new(j, n, &sources, timing.depth as u64, sc.divergence_bound);
-    inbox.history = sc.graphs.switches();
-    inbox.lag = sc.faults.max_delay(agent);
-    inbox.last = timing.steps();
     let publishers = Publishers {
         agent,
         state: &state_pub,
@@ -136,39 +127,26 @@ pub async fn run(
             Mode::Lockstep => mas_node::publish::OnFull::Retry(timing.absent_timeout()),
             Mode::Realtime => mas_node::publish::OnFull::Drop,
         },
-        last_control: None,
-        last_state: None,
-        last_repeat: None,
     };
-    let mut live = Live {
-        watch,
-        links: Links::default(),
-    };
-    live.refresh(&rt.node, &sc, &mut ctrl);
     let (result, outlet, mut rejections) = {
         let mut f = Follower {
             sc: &sc,
-            ctrl,
-            inbox,
             wiring: Wiring {
                 j,
                 rt: &mut rt,
                 subs,
-                interval: 0,
                 keep: mas_node::security::SecurityEnv::from_env().enable.as_deref() == Some("true"),
             },
             p: publishers,
-            live,
+            live: Live { watch },
             stats_path,
+            rejections: Default::default(),
         };
-        let result = match timing.mode {
-            Mode::Lockstep => lockstep::run(&mut f, checkpoint.as_ref()).await,
-            Mode::Realtime => realtime::run(&mut f).await,
-        };
+        let result = driver::run(&mut f, checkpoint.as_ref()).await;
         (
             result,
             std::mem::take(&mut f.p.outlet),
-            std::mem::take(&mut f.inbox.rejections),
+            std::mem::take(&mut f.rejections),
         )
     };
     rejections.absorb(&prov.rejections.lock().unwrap());
@@ -182,49 +160,22 @@ pub async fn run(
     result
 }
 
-/// What a running follower works with, built by [`run`] for the lockstep or real-time loop.
+/// What a running follower works with, built by [`run`] for its [`driver`].
 struct Follower<'s, 'n> {
     sc: &'s Scenario,
-    ctrl: FollowerController,
-    inbox: Inbox,
     wiring: Wiring<'n>,
     p: Publishers<'n>,
     live: Live,
     stats_path: Option<PathBuf>,
+    /// What the machine rejected, once it is done.
+    rejections: mas_msgs::validate::Rejections,
 }
 
-impl<'s, 'n> Follower<'s, 'n> {
-    /// Its parts, borrowed apart, for a loop.
-    #[allow(clippy::type_complexity)]
-    fn parts(
-        &mut self,
-    ) -> (
-        &'s Scenario,
-        &mut FollowerController,
-        &mut Inbox,
-        &mut Wiring<'n>,
-        &mut Publishers<'n>,
-        &mut Live,
-        Option<&std::path::Path>,
-    ) {
-        (
-            self.sc,
-            &mut self.ctrl,
-            &mut self.inbox,
-            &mut self.wiring,
-            &mut self.p,
-            &mut self.live,
-            self.stats_path.as_deref(),
-        )
-    }
-}
-
-/// Follower j's node, its input subscriptions and the graph interval its controller is on.
+/// Follower j's node and its input subscriptions.
 struct Wiring<'n> {
     j: usize,
     rt: &'n mut NodeRuntime,
     subs: Subscriptions,
-    interval: usize,
     /// Keep every subscription once made (a secured run: RustDDS's DDS Security cannot decode
     /// what a writer sends to a reader made again on a topic the participant left, seen as
     /// `SecurityError` "ring ... Unspecified" at the second switch to such a topic).
@@ -238,27 +189,6 @@ impl Wiring<'_> {
 
     fn node(&self) -> &ros2_client::Node {
         &self.rt.node
-    }
-
-    /// Before step k: on a switching graph, the inbox, controller and in-links on step k's
-    /// graph ([`crate::protocol::follower::follow_graph`]) and the subscriptions to match.
-    fn follow_graph(
-        &mut self,
-        sc: &Scenario,
-        k: u64,
-        inbox: &mut Inbox,
-        ctrl: &mut FollowerController,
-        links: &mut InLinks,
-    ) -> Result<(), RunError> {
-        let (added, removed) =
-            crate::protocol::follower::follow_graph(sc, self.j, self.keep, k, inbox, &mut self.interval, ctrl, links);
-        for &a in &removed {
-            self.unsubscribe(a);
-        }
-        for &a in &added {
-            self.subscribe(a)?;
-        }
-        Ok(())
     }
 }
 
@@ -304,7 +234,6 @@ impl Subscriptions {
 /// Parameters that apply while the node runs (set through the rcl_interfaces services).
 struct Live {
     watch: params::ParamWatch,
-    links: Links,
 }
 
 impl Live {
@@ -331,21 +260,6 @@ impl Live {
             .unwrap_or(LinkPolicy::Hold);
         (sc.law_with(t, nu, omega, varpi), Links { dropped, policy })
     }
-
-    /// Real time: [`Self::changed`] applied to the controller and the link faults.
-    fn refresh(&mut self, node: &ros2_client::Node, sc: &Scenario, ctrl: &mut FollowerController) {
-        let Some((law, links)) = self.changed(node, sc) else {
-            return;
-        };
-        if law != ctrl.config.law {
-            tracing::info!("gains changed: mu1 = {}, mu2 = {}, mu3 = {}", law.mu1, law.mu2, law.mu3);
-            ctrl.config.law = law;
-        }
-        if links != self.links {
-            tracing::info!(dropped = ?links.dropped, policy = ?links.policy, "in-links changed");
-        }
-        self.links = links;
-    }
 }
 
 struct Publishers<'a> {
@@ -355,52 +269,17 @@ struct Publishers<'a> {
     cs: &'a ros2_client::Publisher<ControllerState>,
     outlet: mas_node::publish::Outlet,
     on_full: mas_node::publish::OnFull,
-    /// The last state and control published (the plant may ask for them again).
-    last_control: Option<Control>,
-    last_state: Option<AgentState>,
-    last_repeat: Option<std::time::Instant>,
 }
 
 impl Publishers<'_> {
-    fn state(&mut self, k: u64, t: f64, x: &[f64]) -> Result<(), RunError> {
-        let m = AgentState {
-            stamp: Time::from_secs_f64_clamped(t),
-            step: k,
-            agent: self.agent,
-            x: x.to_vec(),
-        };
-        self.last_state = Some(m.clone());
-        self.outlet
-            .publish(self.state, &topics::follower_state(self.agent), m, self.on_full)
-            .map(drop)
-    }
-
-    /// Follower j's control and controller state of step k.
-    fn messages(
-        &self,
-        k: u64,
-        t: f64,
-        s: &crate::control::controller::Signals,
-        active: Vec<u32>,
-        dropped: Vec<u32>,
-        misses: u64,
-    ) -> (Control, ControllerState) {
-        let r = crate::control::links::Resolved {
-            used: active,
-            down: dropped,
-            missing: Vec::new(),
-        };
-        crate::protocol::follower::messages(self.agent, k, t, s, r, misses)
-    }
-
-    /// Lockstep: a state the machine made.
+    /// A state the machine made.
     fn publish_state(&mut self, m: AgentState) -> Result<(), RunError> {
         self.outlet
             .publish(self.state, &topics::follower_state(self.agent), m, self.on_full)
             .map(drop)
     }
 
-    /// Lockstep: a control the machine made.
+    /// A control the machine made.
     fn publish_control(&mut self, c: Control) -> Result<(), RunError> {
         self.outlet
             .publish(self.control, &topics::follower_control(self.agent), c, self.on_full)
@@ -415,41 +294,6 @@ impl Publishers<'_> {
                 cs,
                 self.on_full,
             )
-            .map(drop)
-    }
-
-    fn send(&mut self, c: Control, cs: ControllerState) -> Result<(), RunError> {
-        self.last_control = Some(c.clone());
-        self.outlet
-            .publish(self.control, &topics::follower_control(self.agent), c, self.on_full)?;
-        self.controller_state(cs)
-    }
-
-    /// The plant repeats the measurement of step k, which we have answered (it was restarted,
-    /// or it waits for a follower that was): send our state and control of step k again, for a
-    /// restarted node that missed them (receivers drop duplicates). At most every 100 ms.
-    fn repeat_step(&mut self, k: u64) -> Result<(), RunError> {
-        if self
-            .last_repeat
-            .is_some_and(|t| t.elapsed() < Duration::from_millis(100))
-        {
-            return Ok(());
-        }
-        let (Some(c), Some(st)) = (self.last_control.clone(), self.last_state.clone()) else {
-            return Ok(());
-        };
-        if c.step != k || st.step != k {
-            return Ok(());
-        }
-        self.last_repeat = Some(std::time::Instant::now());
-        tracing::info!(
-            step = k,
-            "the plant repeated step {k}: sending our state and control of it again"
-        );
-        self.outlet
-            .publish(self.state, &topics::follower_state(self.agent), st, self.on_full)?;
-        self.outlet
-            .publish(self.control, &topics::follower_control(self.agent), c, self.on_full)
             .map(drop)
     }
 }

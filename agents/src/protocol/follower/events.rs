@@ -50,6 +50,8 @@ pub struct StepTimes {
     pub step: u64,
     pub meas_recv: Nanos,
     pub inputs_ready: Nanos,
+    /// Real time: the oldest in-link input's age in steps (lockstep: 0).
+    pub max_input_age: u64,
 }
 
 /// What follower j asks its driver for, in order.
@@ -64,7 +66,7 @@ pub enum FollowerAction {
     Subscribe(u32),
     Unsubscribe(u32),
     Step(StepTimes),
-    /// The run's last step is answered.
+    /// The run's last step is answered (real time: or the plant has stopped).
     Finished {
         steps: u64,
         deadline_misses: u64,

@@ -218,6 +218,12 @@ impl Inbox {
         }
     }
 
+    /// Real time: whether `msg` is a valid measurement of this follower (whatever its step).
+    pub fn valid_measurement(&self, msg: &AgentState) -> bool {
+        let expect = Expect::new().agent(self.meas.agent).dim(self.n).max_abs(self.max_abs);
+        validate_agent_state(msg, &expect).is_ok()
+    }
+
     /// Real time: keeps the newest valid value of each source.
     pub fn offer_latest(&mut self, src: Src, msg: AgentState) -> bool {
         let (n, max_abs, lag) = (self.n, self.max_abs, self.lag);

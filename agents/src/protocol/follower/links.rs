@@ -1,12 +1,13 @@
 //! Step k's in-links: what each wanted source delivered and the deadline misses (lockstep),
-//! the graph a switching run is on, and the messages the step's answer makes.
+//! the newest states (real time), the graph a switching run is on, and the messages the
+//! step's answer makes.
 //!
 //! Layer: protocol.
 
-use super::ahead;
 use super::inbox::{Inbox, Src};
+use super::{ahead, Links};
 use crate::control::controller::{FollowerController, Signals};
-use crate::control::faults::LinkPolicy;
+use crate::control::faults::{Fate, FaultPlan, LinkPolicy};
 use crate::control::links::{Arrival, InLinks, Resolved};
 use crate::scenario::Scenario;
 use mas_msgs::lockstep::Change;
@@ -60,6 +61,45 @@ pub(super) fn lockstep_links(
         }
     }
     r
+}
+
+/// Real time: resolves follower `me`'s in-links at its measurement step k (time t) on the newest
+/// state received, or for a link delayed by m steps the newest one of step <= k - m; a link that
+/// is down (run-time `dropped_links`, or a scheduled drop or loss) falls back per the policy on
+/// the value it last delivered, so what still arrives on it changes nothing. Returns the
+/// resolution and the oldest input's age in steps.
+pub(super) fn realtime_links(
+    inbox: &Inbox,
+    links: &mut InLinks,
+    plan: &FaultPlan,
+    me: u32,
+    live: &Links,
+    (k, t): (u64, f64),
+) -> (Resolved, u64) {
+    let mut age = 0u64;
+    let r = links.resolve(live.policy, |_, src| {
+        let fate = if live.dropped.contains(&src) {
+            Fate::Lost
+        } else {
+            plan.fate(src, me, k, t)
+        };
+        let (Fate::Deliver(s), Some(ch)) = (fate, inbox.link(src)) else {
+            return Arrival::Down;
+        };
+        let v = if s >= k {
+            ch.newest.as_ref()
+        } else {
+            ch.recent.iter().rev().find(|(st, _)| *st <= s).or(ch.recent.front())
+        };
+        match v {
+            Some((st, x)) => {
+                age = age.max(k.saturating_sub(*st));
+                Arrival::Delivered(*st, x)
+            }
+            None => Arrival::Missing,
+        }
+    });
+    (r, age)
 }
 
 /// Before step k, on a switching graph: the inbox's channels for the sources of steps

@@ -1,12 +1,13 @@
 use super::*;
 use crate::sim::{run, RunOptions};
+use mas_msgs::Time;
 
-fn paper(sets: &[&str]) -> Scenario {
+pub(super) fn paper(sets: &[&str]) -> Scenario {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
     Scenario::load(None, &sets).unwrap()
 }
 
-fn machine(sc: &Scenario, j: usize, resume: Option<FollowerCheckpoint>) -> FollowerMachine {
+pub(super) fn machine(sc: &Scenario, j: usize, resume: Option<FollowerCheckpoint>) -> FollowerMachine {
     let setup = FollowerSetup {
         j,
         keep_subscriptions: false,
@@ -15,11 +16,11 @@ fn machine(sc: &Scenario, j: usize, resume: Option<FollowerCheckpoint>) -> Follo
     FollowerMachine::new(sc, setup).unwrap()
 }
 
-fn drain(m: &mut FollowerMachine, now: Nanos) -> Vec<FollowerAction> {
+pub(super) fn drain(m: &mut FollowerMachine, now: Nanos) -> Vec<FollowerAction> {
     std::iter::from_fn(|| m.poll_action(now)).collect()
 }
 
-fn st(sc: &Scenario, agent: u32, k: u64, x: &[f64]) -> AgentState {
+pub(super) fn st(sc: &Scenario, agent: u32, k: u64, x: &[f64]) -> AgentState {
     AgentState {
         stamp: Time::from_secs_f64_clamped(sc.timing.t(k)),
         step: k,
@@ -28,14 +29,14 @@ fn st(sc: &Scenario, agent: u32, k: u64, x: &[f64]) -> AgentState {
     }
 }
 
-fn meas(sc: &Scenario, agent: u32, k: u64, x: &[f64]) -> FollowerEvent {
+pub(super) fn meas(sc: &Scenario, agent: u32, k: u64, x: &[f64]) -> FollowerEvent {
     FollowerEvent::Measurement {
         msg: st(sc, agent, k, x),
         late_ns: 0,
     }
 }
 
-fn leader(sc: &Scenario, k: u64) -> FollowerEvent {
+pub(super) fn leader(sc: &Scenario, k: u64) -> FollowerEvent {
     let mut x = vec![0.0; sc.n];
     sc.leader.state(sc.timing.t(k), &mut x);
     FollowerEvent::State {
@@ -44,7 +45,7 @@ fn leader(sc: &Scenario, k: u64) -> FollowerEvent {
     }
 }
 
-fn kinds(a: &[FollowerAction]) -> Vec<&'static str> {
+pub(super) fn kinds(a: &[FollowerAction]) -> Vec<&'static str> {
     a.iter()
         .map(|a| match a {
             FollowerAction::PublishState(_) => "state",
@@ -60,7 +61,7 @@ fn kinds(a: &[FollowerAction]) -> Vec<&'static str> {
         .collect()
 }
 
-fn control(a: &[FollowerAction]) -> Option<&Control> {
+pub(super) fn control(a: &[FollowerAction]) -> Option<&Control> {
     a.iter().find_map(|a| match a {
         FollowerAction::PublishControl(c) => Some(c),
         _ => None,
