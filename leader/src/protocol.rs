@@ -127,7 +127,13 @@ impl LeaderMachine {
             Mode::Realtime => u64::MAX,
         };
         let s = t.step_at(c.clock.to_secs_f64());
-        if let Err(why) = clock_check(s, self.clock_step, self.started, last, max_jump) {
+        // lockstep ends with the clock past the last step (t_end + dt), once the plant has every
+        // control of it: until then a restarted follower may still need our states
+        let end = match t.mode {
+            Mode::Lockstep => last + 1,
+            Mode::Realtime => last,
+        };
+        if let Err(why) = clock_check(s, self.clock_step, self.started, end, max_jump) {
             self.rejections.reject_other(topics::CLOCK, &why);
             return;
         }
@@ -152,7 +158,7 @@ impl LeaderMachine {
             // every step up to the clock (a best-effort /clock may skip ticks)
             Mode::Realtime => self.publish_up_to(s),
         }
-        if self.clock_step >= last {
+        if self.clock_step >= end {
             tracing::info!(published = self.next, "leader done");
             self.out.push_back(LeaderAction::Finished { published: self.next });
             self.over = true;
@@ -277,8 +283,24 @@ mod tests {
             m.handle(SNIFF + 3 + k, clock(&v, k));
         }
         let a = drain(&mut m, SNIFF + 3 + last);
-        assert_eq!(a.last(), Some(&LeaderAction::Finished { published: last + 1 }));
         assert_eq!(*steps(&a).last().unwrap(), last, "never beyond the run's last step");
+        assert!(
+            !a.contains(&LeaderAction::Finished { published: last + 1 }),
+            "the last step is under way"
+        );
+        m.handle(SNIFF + 4 + last, clock(&v, last));
+        assert_eq!(
+            steps(&drain(&mut m, SNIFF + 4 + last)),
+            vec![last],
+            "says it again while it is"
+        );
+        m.handle(SNIFF + 5 + last, clock(&v, last + 1));
+        let a = drain(&mut m, SNIFF + 5 + last);
+        assert_eq!(
+            a,
+            vec![LeaderAction::Finished { published: last + 1 }],
+            "the clock past the end"
+        );
         assert_eq!(m.poll_timeout(), None);
     }
 

@@ -7,7 +7,8 @@ usage: peer_clock.py --dt DT --steps K [--every 10] [--period-ms 5] [--subscript
 
 Our leader waits until /leader/state has as many matched readers as it has listeners (followers
 with b_j > 0 plus the recorder: 2 in the paper's example), so this node opens --subscriptions
-readers on it. It exits when it has received step K or on --timeout, and writes
+readers on it. It exits when it has received step K or on --timeout (after saying the end of
+the run: /clock at (K + 1) * dt, as our plant does once step K is complete), and writes
 {"received": {step: [x...]}, "ahead": max(step - clock step at receipt), "clock_published": n}.
 Exit 0 when step K arrived, 3 on timeout.
 """
@@ -67,9 +68,10 @@ def main():
             k = min(k + a.every, a.steps) if k < a.steps else k + 1
             next_tick += a.period_ms / 1e3
         rclpy.spin_once(node, timeout_sec=0.001)
-    # keep the last clock flowing briefly so the leader sees t_end and exits by itself
+    # then the end of a lockstep run, as our plant says it: the clock past the last step
+    # (t_end + dt), a few times (best effort), so the leader sees it and exits by itself
     for _ in range(20):
-        t = a.steps * a.dt
+        t = (a.steps + 1) * a.dt
         msg = Clock()
         msg.clock.sec = int(t)
         msg.clock.nanosec = int(round((t - int(t)) * 1e9))

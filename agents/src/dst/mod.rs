@@ -49,6 +49,8 @@ pub struct Outcome {
     pub exact_rows: u64,
     /// Under hold or zero: the loop, left open by a fault, diverged and the plant ended the run.
     pub diverged: bool,
+    /// When the plant first published the run's last step [simulated s].
+    pub last_step_s: Option<f64>,
 }
 
 /// How long a run may take in simulated time before "it did not end" [ns]: every step's hops
@@ -132,6 +134,7 @@ fn outcome(schedule: Schedule, violations: Vec<String>, e: world::Ending) -> Out
         restarts: e.restarts,
         exact_rows: 0,
         diverged: false,
+        last_step_s: e.last_step_at.map(|t| t as f64 / 1e9),
     }
 }
 

@@ -103,6 +103,8 @@ pub struct Ending {
     pub first_cause: Option<Cause>,
     /// The plant's divergence error, if it ended the run with one.
     pub diverged: Option<String>,
+    /// When the plant first published the run's last step.
+    pub last_step_at: Option<Nanos>,
 }
 
 /// A fault of the schedule that can make a source miss a deadline.
@@ -279,6 +281,7 @@ impl<'a> World<'a> {
         if self.rng.chance(self.s.loss) {
             // reliable: repaired after a heartbeat; best effort (/clock, or `timing.qos`): gone
             if self.best_effort(&payload) {
+                self.cause(|| format!("a sample {from} -> {to} lost (best effort)"));
                 return;
             }
             at += self.s.repair;
@@ -357,6 +360,9 @@ impl<'a> World<'a> {
                     return;
                 }
                 *n -= 1;
+            }
+            if self.trace {
+                eprintln!("{:.9}   {id} {act:?}", now as f64 / 1e9);
             }
             self.carry_out(id, act);
         }
@@ -447,10 +453,20 @@ impl<'a> World<'a> {
             PlantAction::PublishMeasurement(m) => {
                 let j = m.agent as usize - 1;
                 self.plant_step = self.plant_step.max(m.step);
+                if m.step == self.sc.timing.steps() && self.ending.last_step_at.is_none() {
+                    self.ending.last_step_at = Some(self.now);
+                }
                 self.record(Recorded::Meas(m.clone()));
                 self.send(id, NodeId::Follower(j), Payload::Meas(m));
             }
-            PlantAction::PublishClock(c) => self.send(id, NodeId::Leader, Payload::Clock(c)),
+            PlantAction::PublishClock(c) => {
+                // the leader, and the followers (a lockstep run ends with the clock past its
+                // last step)
+                let to: Vec<NodeId> = self.slots.iter().map(|s| s.id).filter(|&n| n != id).collect();
+                for n in to {
+                    self.send(id, n, Payload::Clock(c));
+                }
+            }
             PlantAction::AwaitAcknowledgement => {
                 let (at, inc) = (self.now + 2 * self.s.delay.1, self.slot(id).inc);
                 self.push(
@@ -491,6 +507,7 @@ impl<'a> World<'a> {
                 m.handle(now, PlantEvent::Control { j, msg })
             }
             (Proto::Plant(m), Payload::Acked) => m.handle(now, PlantEvent::Acknowledged),
+            (Proto::Follower(m), Payload::Clock(c)) => m.handle(now, FollowerEvent::Clock(c)),
             _ => {}
         }
         self.run_node(to);
@@ -650,6 +667,7 @@ impl<'a> World<'a> {
     }
 }
 
+#[derive(Debug)]
 enum Act {
     Leader(LeaderAction),
     Follower(FollowerAction),

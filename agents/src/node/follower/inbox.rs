@@ -10,6 +10,12 @@ use std::collections::BTreeMap;
 
 pub(super) type Item = (Src, ros2_client::ReadResult<(AgentState, MessageInfo)>);
 
+/// What comes off follower j's subscriptions: a state-shaped sample, or the plant's /clock.
+pub(super) enum In {
+    Sample(Item),
+    Clock(ros2_client::ReadResult<(mas_msgs::Clock, MessageInfo)>),
+}
+
 /// How long the measurements took to arrive, from their DDS source timestamps [ns].
 #[derive(Debug)]
 pub(super) struct Arrivals {
@@ -34,7 +40,17 @@ const KEPT: usize = 1024;
 
 impl Arrivals {
     /// One received item as an event of follower j's machine (agent `agent`).
-    pub(super) fn event(&mut self, agent: u32, (src, r): Item) -> FollowerEvent {
+    pub(super) fn event(&mut self, agent: u32, item: In) -> FollowerEvent {
+        let (src, r) = match item {
+            In::Sample(item) => item,
+            In::Clock(Ok((c, _))) => return FollowerEvent::Clock(c),
+            In::Clock(Err(err)) => {
+                return FollowerEvent::Undecodable {
+                    topic: mas_msgs::topics::CLOCK.to_string(),
+                    error: format!("{err:?}"),
+                }
+            }
+        };
         match (src, r) {
             (Src::Meas, Ok((msg, info))) => {
                 let age = latency_ns(&info).unwrap_or(0);

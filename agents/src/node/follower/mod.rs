@@ -6,7 +6,7 @@
 use super::params::{self, LinkPolicy};
 use crate::scenario::{Mode, Scenario};
 use futures::stream::{select_all, StreamExt};
-use mas_msgs::{topics, AgentState, Control, ControllerState};
+use mas_msgs::{topics, AgentState, Clock, Control, ControllerState};
 use mas_node::discovery::Requirement;
 use mas_node::observers::{Need, Writer};
 use mas_node::rosargs::RosArgs;
@@ -20,7 +20,7 @@ mod driver;
 mod inbox;
 
 use crate::protocol::follower::{ahead, Links, Src};
-use inbox::Item;
+use inbox::In;
 
 /// Runs follower j (0-based) until the run ends.
 pub async fn run(
@@ -75,6 +75,11 @@ pub async fn run(
     // the inputs only now: the plant's step 0 waits for the measurement reader, so for this
     // node's wait for observers (mas_node::observers)
     let meas_sub: Subscription<AgentState> = rt.subscription(&topics::follower_measurement(agent), &profile)?;
+    // lockstep: the run ends with /clock past its last step, once the plant has every control
+    let clock_sub = match timing.mode {
+        Mode::Lockstep => Some(rt.subscription::<Clock>(topics::CLOCK, &mas_msgs::qos::clock())?),
+        Mode::Realtime => None,
+    };
     let sources = sc.graphs.sources(j, 0, ahead(sc.dt));
     let link_subs: Vec<(u32, Subscription<AgentState>)> = sources
         .iter()
@@ -114,6 +119,9 @@ pub async fn run(
         merged: select_all(Vec::new()),
     };
     subs.add(Src::Meas, &meas_topic, topics::PLANT_NODE, meas_sub);
+    if let Some(c) = clock_sub {
+        subs.add_clock(c);
+    }
     for (a, sub) in link_subs {
         subs.add(Src::Link(a), &topics::agent_state(a), &topics::agent_node(a), sub);
     }
@@ -192,7 +200,7 @@ impl Wiring<'_> {
     }
 }
 
-type Merged = futures::stream::SelectAll<futures::stream::BoxStream<'static, Item>>;
+type Merged = futures::stream::SelectAll<futures::stream::BoxStream<'static, In>>;
 
 /// Follower j's input subscriptions, each gated to its owner's samples, merged into one stream;
 /// each stream owns its subscription, so dropping one ends (and deletes) it.
@@ -214,11 +222,23 @@ impl Subscriptions {
             Some((r, sub))
         });
         let gated = self.prov.gate(owned, topic, &topics::peer(&self.fqn, owner_node));
-        let (stream, handle) = futures::stream::abortable(gated.map(move |r| (src, r)));
+        let (stream, handle) = futures::stream::abortable(gated.map(move |r| In::Sample((src, r))));
         if let Src::Link(a) = src {
             self.handles.insert(a, (handle, gid));
         }
         self.merged.push(stream.boxed());
+    }
+
+    /// Lockstep: the plant's /clock, whose last sample (past the last step) ends the run.
+    fn add_clock(&mut self, sub: Subscription<Clock>) {
+        let owned = futures::stream::unfold(sub, |sub| async move {
+            let r = sub.async_take().await;
+            Some((r, sub))
+        });
+        let gated = self
+            .prov
+            .gate(owned, topics::CLOCK, &topics::peer(&self.fqn, topics::PLANT_NODE));
+        self.merged.push(gated.map(In::Clock).boxed());
     }
 
     /// Ends source `a`'s stream: its subscription goes with it when the merged stream next

@@ -42,6 +42,8 @@ pub enum FollowerEvent {
     Undecodable { topic: String, error: String },
     /// Run-time parameters: the law's gains and the link faults.
     Params { law: LawParams, links: Links },
+    /// The plant's /clock (lockstep: past the last step, the run is complete).
+    Clock(mas_msgs::Clock),
 }
 
 /// Per-step event times of the step just answered [driver ns].

@@ -32,6 +32,11 @@ pub(super) enum Phase {
         deadline: Nanos,
         meas_recv: Nanos,
     },
+    /// The last step is answered: it is said again while the plant says it (a plant restarted
+    /// during it needs it), until the clock passes it or the plant is silent until `until`.
+    Ending {
+        until: Nanos,
+    },
     Over,
 }
 
@@ -41,6 +46,12 @@ impl FollowerMachine {
     fn start(&mut self, now: Nanos) {
         self.started = true;
         self.phase = self.measure_phase(now);
+        if self.computed == Some(self.sc.timing.steps()) {
+            // resumed after answering the last step: the run's end is all that is left
+            self.phase = Phase::Ending {
+                until: now + self.plant_gone_after(),
+            };
+        }
         if let Some(cp) = self.resume.take() {
             self.last_state = Some(cp.state.clone());
             self.last_control = Some(cp.control.clone());
@@ -102,7 +113,7 @@ impl FollowerMachine {
                         self.answer(now, k, meas_recv);
                     }
                 }
-                Phase::Over => return,
+                Phase::Ending { .. } | Phase::Over => return,
             }
             if self.phase == before {
                 return;
@@ -251,20 +262,36 @@ impl FollowerMachine {
         self.inbox.advance_past(k);
         self.steps_done += 1;
         if k >= timing.steps() {
-            tracing::info!(steps = self.steps_done, deadline_misses = self.misses, "follower done");
-            self.out.push_back(FollowerAction::Finished {
-                steps: self.steps_done,
-                deadline_misses: self.misses,
-            });
-            self.phase = Phase::Over;
+            self.phase = Phase::Ending {
+                until: now + self.plant_gone_after(),
+            };
         } else {
             self.phase = self.measure_phase(now);
         }
     }
 
+    /// The run is over: the clock passed its last step (or the plant went silent after it).
+    fn finish(&mut self) {
+        tracing::info!(steps = self.steps_done, deadline_misses = self.misses, "follower done");
+        self.out.push_back(FollowerAction::Finished {
+            steps: self.steps_done,
+            deadline_misses: self.misses,
+        });
+        self.phase = Phase::Over;
+    }
+
     pub(super) fn on_timeout(&mut self, now: Nanos) {
         let d = self.deadline();
         match self.phase {
+            Phase::Ending { until } if now >= until => {
+                // the end /clock (best effort) lost every time, or the plant gone after it had
+                // every control of the last step: nothing is owed
+                tracing::warn!(
+                    waited_s = self.plant_gone_after() as f64 / 1e9,
+                    "no end of the run from /plant after the last step was answered: taking it as over"
+                );
+                self.finish();
+            }
             Phase::Measure { want, deadline, waited } if now >= deadline => {
                 let waited = waited + d;
                 if self.pos.is_some() {
@@ -322,13 +349,36 @@ impl FollowerMachine {
                 self.inbox.meas_age_ns = late_ns;
                 self.inbox.offer(Src::Meas, msg);
                 if let Some(r) = self.inbox.meas_repeat.take() {
-                    if Some(r) == self.computed && matches!(self.phase, Phase::Measure { .. }) {
+                    if Some(r) == self.computed && matches!(self.phase, Phase::Measure { .. } | Phase::Ending { .. }) {
                         self.repeat_step(now, r);
                     }
+                }
+                if let Phase::Ending { .. } = self.phase {
+                    self.phase = Phase::Ending {
+                        until: now + self.plant_gone_after(),
+                    };
                 }
             }
             FollowerEvent::State { from, msg } => {
                 self.inbox.offer(Src::Link(from), msg);
+            }
+            FollowerEvent::Clock(c) => {
+                // the clock just past the last step: the plant has every control of it
+                let t = &self.sc.timing;
+                let s = t.step_at(c.clock.to_secs_f64());
+                if s > t.steps() + 1 {
+                    self.inbox
+                        .rejections
+                        .reject_other(topics::CLOCK, "clock beyond the run's end");
+                } else if s == t.steps() + 1 {
+                    // not having answered the last step: the run ended without us (under hold or
+                    // zero, or restarted from an older checkpoint after it): nothing is owed
+                    if !matches!(self.phase, Phase::Ending { .. }) {
+                        tracing::warn!(at_step = ?self.computed, "the run ended without us");
+                    }
+                    self.finish();
+                }
+                return;
             }
             _ => return,
         }

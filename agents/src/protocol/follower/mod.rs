@@ -283,7 +283,7 @@ impl Machine for FollowerMachine {
             (_, Phase::Over) => None,
             (Mode::Realtime, _) => self.realtime_deadline(),
             (_, Phase::Measure { deadline, .. } | Phase::Inputs { deadline, .. }) => Some(deadline),
-            (_, Phase::Resync { until }) => Some(until),
+            (_, Phase::Resync { until } | Phase::Ending { until }) => Some(until),
         }
     }
 }

@@ -87,19 +87,56 @@ fn follower_2_answers_each_step_as_the_simulator_does() {
         assert_eq!(kinds(&a), ["state"], "step {k}: the state goes out first");
         m.handle(now + 1, leader(&sc, k));
         let a = drain(&mut m, now + 1);
-        let want: &[&str] = if k == sc.steps {
-            &["checkpoint", "control", "cs", "step", "finished"]
-        } else {
-            &["checkpoint", "control", "cs", "step"]
-        };
-        assert_eq!(kinds(&a), want, "step {k}");
+        assert_eq!(kinds(&a), ["checkpoint", "control", "cs", "step"], "step {k}");
         let u = control(&a).unwrap().u;
         let u_ref = row[lay.cells(crate::record::Quantity::U, j)][0];
         assert_eq!(u.to_bits(), u_ref.to_bits(), "step {k}: u {u} != simulate {u_ref}");
         answered += 1;
     }
     assert_eq!(answered, 51);
+    // the last step is answered; the run ends when the plant says so: the clock past it
+    let end = 51 * 1_000_000;
+    let x = &reference.row(50)[lay.cells(crate::record::Quantity::X, j)];
+    m.handle(end, meas(&sc, 2, 50, x));
+    assert_eq!(
+        kinds(&drain(&mut m, end)),
+        ["state", "control"],
+        "the last step said again"
+    );
+    m.handle(end + 1, clock(&sc, 50));
+    assert!(
+        drain(&mut m, end + 1).is_empty(),
+        "the clock of the last step is not its end"
+    );
+    m.handle(end + 2, clock(&sc, 51));
+    assert_eq!(kinds(&drain(&mut m, end + 2)), ["finished"]);
     assert_eq!(m.poll_timeout(), None, "done: no timer");
+}
+
+pub(super) fn clock(sc: &Scenario, k: u64) -> FollowerEvent {
+    FollowerEvent::Clock(mas_msgs::Clock {
+        clock: Time::from_secs_f64_clamped(sc.timing.t(k)),
+    })
+}
+
+/// Without the end of the run (its /clock lost every time, or the plant gone after it had
+/// everything) a follower that answered the last step ends once the plant has been silent as
+/// long as it waits for a gone plant, without an error.
+#[test]
+fn after_the_last_step_silence_ends_the_run_without_an_error() {
+    let sc = paper(&["timing.t_end=0.002"]);
+    let mut m = machine(&sc, 1, None);
+    for k in 0..=2 {
+        m.handle(k, meas(&sc, 2, k, &[0.6, -0.9]));
+        m.handle(k, leader(&sc, k));
+        drain(&mut m, k);
+    }
+    let t = m.poll_timeout().unwrap();
+    assert!(t > 30_000_000_000, "waits as for a gone plant: {t} ns");
+    m.handle_timeout(t - 1);
+    assert!(drain(&mut m, t - 1).is_empty());
+    m.handle_timeout(t);
+    assert_eq!(kinds(&drain(&mut m, t)), ["finished"]);
 }
 
 /// Under on_absent = "wait" a missing leader state is waited for deadline after deadline
@@ -217,6 +254,8 @@ fn far_behind_at_the_last_step_it_answers_the_last_step() {
     assert!(drain(&mut m, 1).is_empty(), "reads its backlog first");
     m.handle_timeout(1 + RESYNC);
     let a = drain(&mut m, 1 + RESYNC);
-    assert_eq!(kinds(&a), ["state", "checkpoint", "control", "cs", "step", "finished"]);
+    assert_eq!(kinds(&a), ["state", "checkpoint", "control", "cs", "step"]);
     assert_eq!(control(&a).unwrap().step, 100);
+    m.handle(2 + RESYNC, clock(&sc, 101));
+    assert_eq!(kinds(&drain(&mut m, 2 + RESYNC)), ["finished"]);
 }

@@ -45,8 +45,9 @@ impl PlantCheckpoint {
     /// Checks a checkpoint against the scenario: the field that does not fit, and what it must be.
     pub fn check(&self, sc: &Scenario) -> Result<(), (&'static str, String)> {
         let nf = sc.followers();
-        if self.step > sc.timing.steps() {
-            let want = format!("a step of the run (0..={}), got {}", sc.timing.steps(), self.step);
+        // steps() + 1: the run is complete (written before its end is said)
+        if self.step > sc.timing.steps() + 1 {
+            let want = format!("a step of the run (0..={}), got {}", sc.timing.steps() + 1, self.step);
             return Err(("step", want));
         }
         if self.x.len() != nf * sc.n || self.x.iter().any(|v| !v.is_finite()) {
@@ -147,7 +148,28 @@ enum Phase {
     Ticking {
         k: u64,
     },
+    /// Lockstep: the last step is complete (at `ended`); the end /clock goes out `left` more
+    /// times, the next at `next`.
+    Closing {
+        next: Nanos,
+        left: u32,
+        ended: Nanos,
+    },
     Over,
+}
+
+/// Lockstep: how many times the end of the run is said, [`CLOSE_EVERY`] apart: /clock at
+/// t_end + dt, the clock past the last step. The followers and the leader wait for it (a
+/// node that has answered the last step may still be needed by a plant restarted during it);
+/// /clock is best effort, so once is not enough.
+pub const CLOSE_TIMES: u32 = 5;
+pub const CLOSE_EVERY: Nanos = 100_000_000;
+
+/// The /clock that ends a lockstep run: t_end + dt (step last + 1).
+pub fn end_clock(timing: &mas_node::timing::TimingSpec) -> Clock {
+    Clock {
+        clock: Time::from_secs_f64_clamped(timing.t(timing.steps() + 1)),
+    }
 }
 
 /// The plant's protocol, lockstep or real time (pure: no I/O, no clock).
@@ -284,17 +306,16 @@ impl PlantMachine {
     }
 
     fn start_step(&mut self, now: Nanos, k: u64) {
+        if k > self.sc.timing.steps() {
+            // resumed from the checkpoint of a complete run: say its end (again)
+            return self.close(now);
+        }
         self.apply_disturbance();
         if let Err(e) = check_divergence(&self.sc, k, &self.x) {
             return self.fail(e);
         }
-        self.out.push_back(PlantAction::Checkpoint(Box::new(PlantCheckpoint {
-            step: k,
-            x: self.x.clone(),
-            held: self.controls.held.clone(),
-            disturbance: self.model.disturbance_amplitudes().to_vec(),
-            deadline_misses: self.misses.clone(),
-        })));
+        self.out
+            .push_back(PlantAction::Checkpoint(Box::new(self.checkpoint(k))));
         let timing = &self.sc.timing;
         let (every, last) = (timing.clock_every(), timing.steps());
         self.publish(k, k.is_multiple_of(every) || k == last || k == self.first);
@@ -380,21 +401,20 @@ impl PlantMachine {
         });
         let timing = &self.sc.timing;
         if k == timing.steps() {
-            // the last /clock again: a leader restarted after it went out (best effort) learns
-            // that the run is over instead of waiting for a clock that never comes (`mas dst`
-            // seed 633); not under wait, where every follower has answered the last step, the
-            // last measurements again too, for a follower restarted after they went out (1690)
-            if timing.waits_for_absent() {
-                let stamp = Time::from_secs_f64_clamped(timing.t(k));
-                self.out.push_back(PlantAction::PublishClock(Clock { clock: stamp }));
-            } else {
+            // the end /clock ([`CLOSE_TIMES`]): a leader restarted after the last clock went out
+            // learns that the run is over (`mas dst` seed 633); not under wait, where every
+            // follower has answered the last step, the last measurements again too, for a
+            // follower restarted after they went out (1690)
+            // complete: a plant restarted from here says the end, not the last step again
+            // (its followers may have heard the end and gone)
+            self.out
+                .push_back(PlantAction::Checkpoint(Box::new(self.checkpoint(k + 1))));
+            if !timing.waits_for_absent() {
                 self.publish(k, true);
             }
             let counts: Vec<u32> = self.alive.iter().map(|l| l.outages).collect();
             tracing::info!(steps = k + 1, deadline_misses = ?self.misses, outages = ?counts, "plant done");
-            self.out.push_back(PlantAction::Finished(Box::new(self.report(now))));
-            self.phase = Phase::Over;
-            return;
+            return self.close(now);
         }
         self.model.rk4_step_all(timing.t(k), timing.dt, &mut self.x, &self.u);
         self.phase = Phase::Publish(k + 1);
@@ -416,7 +436,51 @@ impl PlantMachine {
         }
     }
 
+    /// The run is complete: the end /clock, the first of [`CLOSE_TIMES`].
+    fn close(&mut self, now: Nanos) {
+        self.out
+            .push_back(PlantAction::PublishClock(end_clock(&self.sc.timing)));
+        self.phase = Phase::Closing {
+            next: now + CLOSE_EVERY,
+            left: CLOSE_TIMES - 1,
+            ended: now,
+        };
+    }
+
+    /// What a plant restarted at step k resumes from.
+    fn checkpoint(&self, k: u64) -> PlantCheckpoint {
+        PlantCheckpoint {
+            step: k,
+            x: self.x.clone(),
+            held: self.controls.held.clone(),
+            disturbance: self.model.disturbance_amplitudes().to_vec(),
+            deadline_misses: self.misses.clone(),
+        }
+    }
+
+    /// The end /clock again, and after the last time the report.
+    fn closing(&mut self, now: Nanos, next: Nanos, left: u32, ended: Nanos) {
+        if now < next {
+            return;
+        }
+        self.out
+            .push_back(PlantAction::PublishClock(end_clock(&self.sc.timing)));
+        if left <= 1 {
+            self.out.push_back(PlantAction::Finished(Box::new(self.report(ended))));
+            self.phase = Phase::Over;
+        } else {
+            self.phase = Phase::Closing {
+                next: next + CLOSE_EVERY,
+                left: left - 1,
+                ended,
+            };
+        }
+    }
+
     fn on_timeout(&mut self, now: Nanos) {
+        if let Phase::Closing { next, left, ended } = self.phase {
+            return self.closing(now, next, left, ended);
+        }
         let Phase::Collect {
             k,
             published,
@@ -481,7 +545,7 @@ impl Machine for PlantMachine {
     type Action = PlantAction;
 
     fn handle(&mut self, now: Nanos, ev: PlantEvent) {
-        if self.phase == Phase::Over {
+        if matches!(self.phase, Phase::Over | Phase::Closing { .. }) {
             return;
         }
         match ev {
@@ -498,7 +562,7 @@ impl Machine for PlantMachine {
                         Phase::Publish(k) | Phase::Acks { k, .. } | Phase::Collect { k, .. } => k,
                         Phase::Answers { .. } => 0,
                         Phase::Ticking { k } => k,
-                        Phase::Over => step,
+                        Phase::Closing { .. } | Phase::Over => step,
                     };
                     tracing::warn!(step = k, follower = j + 1, from_step = step, "follower is back");
                     self.came_back(now, j, k);
@@ -539,6 +603,7 @@ impl Machine for PlantMachine {
             Phase::Collect { deadline, .. } => Some(deadline),
             Phase::Answers { again, .. } => Some(again),
             Phase::Ticking { k } => self.rt_due(k),
+            Phase::Closing { next, .. } => Some(next),
             _ => None,
         }
     }

@@ -24,6 +24,33 @@ pub(super) fn kinds(a: &[PlantAction]) -> Vec<&'static str> {
         .collect()
 }
 
+/// A lockstep plant whose last step is complete: the end /clock (t_end + dt) goes out
+/// [`CLOSE_TIMES`] times in all, [`CLOSE_EVERY`] apart, then the report. Its actions after the
+/// first end clock.
+pub(super) fn close(m: &mut PlantMachine, sc: &Scenario) -> Vec<PlantAction> {
+    let end = end_clock(&sc.timing);
+    assert_eq!(sc.timing.step_at(end.clock.to_secs_f64()), sc.timing.steps() + 1);
+    let mut a = Vec::new();
+    let mut at = Vec::new();
+    while let Some(t) = m.poll_timeout() {
+        m.handle_timeout(t);
+        at.push(t);
+        a.extend(drain(m, t));
+    }
+    assert_eq!(at.len() as u32, CLOSE_TIMES - 1, "{a:?}");
+    assert!(at.windows(2).all(|w| w[1] - w[0] == CLOSE_EVERY), "{at:?}");
+    let clocks = a
+        .iter()
+        .filter(|x| **x == PlantAction::PublishClock(end))
+        .count();
+    assert_eq!(
+        (clocks, a.len()),
+        (CLOSE_TIMES as usize - 1, CLOSE_TIMES as usize),
+        "{a:?}"
+    );
+    a
+}
+
 pub(super) fn u(j: usize, k: u64, u: f64) -> PlantEvent {
     PlantEvent::Control {
         j,
@@ -135,7 +162,8 @@ fn hold_and_zero_fall_back_as_their_names_say() {
             m.handle_timeout(t);
             a = drain(&mut m, t);
         }
-        assert_eq!(kinds(&a).last(), Some(&"finished"), "{policy}");
+        assert_eq!(kinds(&a).last(), Some(&"clock"), "{policy}: the end of the run said");
+        a.extend(close(&mut m, &sc));
         assert_eq!(m.u, vec![want; 4], "{policy}: absent after 3 misses");
         let Some(PlantAction::Finished(r)) = a.last() else {
             panic!()
@@ -168,4 +196,47 @@ fn a_resumed_plant_starts_at_its_checkpoint() {
         .err()
         .unwrap();
     assert_eq!(e.to_string(), "checkpoint: x: expected 8 finite values");
+}
+
+/// The last step complete, the plant checkpoints the run as complete (step last + 1) before it
+/// says the end; restarted from there it says the end again instead of waiting for controls of
+/// the last step from followers that heard the end and went (`mas dst`, a kill at every action
+/// of the last steps).
+#[test]
+fn a_complete_run_is_checkpointed_before_its_end_and_resumes_to_its_end() {
+    let sc = paper(&["timing.t_end=0.002"]);
+    let mut m = PlantMachine::new(&sc, None).unwrap();
+    drain(&mut m, 0);
+    m.handle(0, PlantEvent::Acknowledged);
+    let mut a = Vec::new();
+    for k in 0..=2 {
+        for j in 0..4 {
+            m.handle(k, u(j, k, 1.0));
+        }
+        a = drain(&mut m, k);
+    }
+    let cps: Vec<u64> = a
+        .iter()
+        .filter_map(|x| match x {
+            PlantAction::Checkpoint(c) => Some(c.step),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(cps, [3], "{:?}", kinds(&a));
+    assert_eq!(a.last(), Some(&PlantAction::PublishClock(end_clock(&sc.timing))));
+    let Some(PlantAction::Checkpoint(cp)) = a.iter().find(|x| matches!(x, PlantAction::Checkpoint(_))) else {
+        unreachable!()
+    };
+    let mut again = PlantMachine::new(&sc, Some((**cp).clone())).unwrap();
+    let b = drain(&mut again, 10);
+    assert_eq!(
+        b,
+        vec![PlantAction::PublishClock(end_clock(&sc.timing))],
+        "the end, no measurement"
+    );
+    let rest = close(&mut again, &sc);
+    let Some(PlantAction::Finished(r)) = rest.last() else {
+        panic!("{rest:?}")
+    };
+    assert!(r.resumed && r.first == 3, "{r:?}");
 }
