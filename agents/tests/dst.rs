@@ -115,6 +115,16 @@ fn under_hold_and_zero_every_fallback_is_caused_by_the_schedule() {
     }
 }
 
+/// Lockstep over best-effort topics: a lost sample is gone, and said again only when the plant
+/// repeats its step. Exact all the same. (Before the run ended with the clock past its last
+/// step, 1 schedule in 5 failed: a lost control or state of the last step was never said again,
+/// its sender had ended.)
+#[test]
+fn over_best_effort_the_paper_run_is_exact_under_1000_fault_schedules() {
+    let sc = Scenario::load(None, &["timing.t_end=0.1".into(), "timing.qos=\"best_effort\"".into()]).unwrap();
+    check("paper, best effort", &Reference::new(sc), FaultMix::ALL, 0, 1000, 1000);
+}
+
 /// The check can fail: held against another run's reference, a schedule without faults shows
 /// a fallback the schedule did not cause.
 #[test]

@@ -39,10 +39,7 @@ pub(super) fn close(m: &mut PlantMachine, sc: &Scenario) -> Vec<PlantAction> {
     }
     assert_eq!(at.len() as u32, CLOSE_TIMES - 1, "{a:?}");
     assert!(at.windows(2).all(|w| w[1] - w[0] == CLOSE_EVERY), "{at:?}");
-    let clocks = a
-        .iter()
-        .filter(|x| **x == PlantAction::PublishClock(end))
-        .count();
+    let clocks = a.iter().filter(|x| **x == PlantAction::PublishClock(end)).count();
     assert_eq!(
         (clocks, a.len()),
         (CLOSE_TIMES as usize - 1, CLOSE_TIMES as usize),
