@@ -1,0 +1,101 @@
+//! What the world does with a node's actions: publishing sends on the simulated links,
+//! checkpoints are kept for its next incarnation, subscriptions match after a delay.
+//!
+//! Layer: dst.
+
+use super::{Act, Ev, NodeId, Payload, Recorded, World};
+use crate::protocol::follower::FollowerAction;
+use crate::protocol::plant::PlantAction;
+use leader::protocol::LeaderAction;
+
+impl World<'_> {
+    pub(super) fn carry_out(&mut self, id: NodeId, act: Act) {
+        match act {
+            Act::Leader(a) => match a {
+                LeaderAction::Publish(st) => {
+                    self.record(Recorded::Leader(st.clone()));
+                    self.publish_state(id, 0, st);
+                }
+                LeaderAction::Finished { .. } => self.slot(id).done = true,
+                LeaderAction::Failed(e) => self.failed(id, e.to_string()),
+            },
+            Act::Follower(a) => self.follower_action(id, a),
+            Act::Plant(a) => self.plant_action(id, a),
+        }
+    }
+
+    pub(super) fn failed(&mut self, id: NodeId, e: String) {
+        let slot = self.slot(id);
+        slot.done = true;
+        slot.failed = Some(e);
+    }
+
+    fn follower_action(&mut self, id: NodeId, a: FollowerAction) {
+        let NodeId::Follower(j) = id else { return };
+        match a {
+            FollowerAction::PublishState(st) => self.publish_state(id, j as u32 + 1, st),
+            FollowerAction::PublishControl(c) => self.send(id, NodeId::Plant, Payload::Control(c)),
+            FollowerAction::PublishControllerState(cs) => self.record(Recorded::Cs(cs)),
+            FollowerAction::Checkpoint(cp) => self.slot(id).follower_cp = Some(*cp),
+            FollowerAction::Subscribe(a) => {
+                let m = self.now + self.rng.range(self.s.match_delay.0, self.s.match_delay.1);
+                let took = m - self.now;
+                if took >= self.slow {
+                    self.cause(|| format!("{id}'s subscription to agent {a} matched after {} ms", took / 1_000_000));
+                }
+                let slot = self.slot(id);
+                slot.subs.insert(a, m);
+                let inc = slot.inc;
+                self.push(m, Ev::Matched { j, inc, a });
+            }
+            FollowerAction::Unsubscribe(a) => {
+                self.slot(id).subs.remove(&a);
+            }
+            FollowerAction::Step(_) => {}
+            FollowerAction::Finished { .. } => self.slot(id).done = true,
+            FollowerAction::Failed(e) => self.failed(id, e.to_string()),
+        }
+    }
+
+    fn plant_action(&mut self, id: NodeId, a: PlantAction) {
+        match a {
+            PlantAction::Checkpoint(cp) => self.slot(id).plant_cp = Some(*cp),
+            PlantAction::PublishMeasurement(m) => {
+                let j = m.agent as usize - 1;
+                self.plant_step = self.plant_step.max(m.step);
+                if m.step == self.sc.timing.steps() && self.ending.last_step_at.is_none() {
+                    self.ending.last_step_at = Some(self.now);
+                }
+                self.record(Recorded::Meas(m.clone()));
+                self.send(id, NodeId::Follower(j), Payload::Meas(m));
+            }
+            PlantAction::PublishClock(c) => {
+                // the leader, and the followers (a lockstep run ends with the clock past its
+                // last step)
+                let to: Vec<NodeId> = self.slots.iter().map(|s| s.id).filter(|&n| n != id).collect();
+                for n in to {
+                    self.send(id, n, Payload::Clock(c));
+                }
+            }
+            PlantAction::AwaitAcknowledgement => {
+                let (at, inc) = (self.now + 2 * self.s.delay.1, self.slot(id).inc);
+                self.push(
+                    at,
+                    Ev::Deliver {
+                        to: id,
+                        inc,
+                        payload: Payload::Acked,
+                    },
+                );
+            }
+            PlantAction::Progress(_) | PlantAction::Step { .. } => {}
+            PlantAction::Finished(_) => self.slot(id).done = true,
+            PlantAction::Failed(e) => {
+                if matches!(e, crate::protocol::ProtocolError::Diverged { .. }) {
+                    self.ending.diverged = Some(e.to_string());
+                }
+                self.failed(id, e.to_string())
+            }
+        }
+    }
+}
