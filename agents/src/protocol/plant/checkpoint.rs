@@ -5,7 +5,8 @@
 use crate::scenario::Scenario;
 
 /// The plant at the start of step `step`, before that step's measurements go out: what a
-/// restarted plant resumes from (`plant --checkpoint FILE --resume`). Floats round-trip exactly
+/// restarted plant resumes from (`plant --checkpoint FILE --resume`); `step` = the last step + 1:
+/// the run is complete, and a plant resumed from it only says its end. Floats round-trip exactly
 /// through JSON, so a resumed run is the same computation.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PlantCheckpoint {
