@@ -499,6 +499,12 @@ fn under_wait_a_killed_plant_resumes_from_its_checkpoint_and_the_run_stays_exact
     let out = run.out();
     wait_for_step(&mut run.launch, &out, 2500, LIMIT);
     kill_agent(&out, "plant", Some("--hold"));
+    // the step the dead plant said last (its progress goes out every clock period, 10 steps)
+    let said: u64 = std::fs::read_to_string(out.join("run/step"))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
     // down for longer than a deadline and the followers' discovery of a new plant
     std::thread::sleep(Duration::from_secs(3));
     kill_agent(&out, "plant", Some("--release"));
@@ -511,7 +517,12 @@ fn under_wait_a_killed_plant_resumes_from_its_checkpoint_and_the_run_stays_exact
     );
     assert_eq!(s["distributed"]["plant_resumes"], 1, "{}", s["distributed"]["nodes"]);
     let resumed = plant_report(&s)["resumed_from_step"].as_u64().unwrap();
-    assert!((2500..2700).contains(&resumed), "resumed at {resumed}");
+    // from the checkpoint of the step under way when it died: at most one clock period past
+    // the last progress it wrote (how far the run got after step 2500 depends on the load)
+    assert!(
+        resumed >= 2500 && (said..=said + 10).contains(&resumed),
+        "resumed at {resumed}, its last progress said step {said}"
+    );
     let plant = log(&out, "plant");
     assert!(plant.contains("resuming the run from the checkpoint"), "{plant}");
 }

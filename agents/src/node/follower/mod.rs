@@ -57,6 +57,13 @@ pub async fn run(
     let state_pub = rt.publisher::<AgentState>(&topics::follower_state(agent), &state_writer)?;
     let control_pub = rt.publisher::<Control>(&topics::follower_control(agent), &profile)?;
     let cs_pub = rt.publisher::<ControllerState>(&topics::follower_controller_state(agent), &profile)?;
+    // lockstep: the run ends with /clock past its last step, once the plant has every control.
+    // Made before the spinner (which adds ros2-client's sim-time /clock reader): in a secured
+    // run a /clock reader made after that one never receives a sample (as the leader's)
+    let clock_sub = match timing.mode {
+        Mode::Lockstep => Some(rt.subscription::<Clock>(topics::CLOCK, &mas_msgs::qos::clock())?),
+        Mode::Realtime => None,
+    };
     rt.wait_for_observers(
         &[
             Writer::of_run(&state_pub, topics::follower_state(agent), &state_writer, &timing),
@@ -75,11 +82,6 @@ pub async fn run(
     // the inputs only now: the plant's step 0 waits for the measurement reader, so for this
     // node's wait for observers (mas_node::observers)
     let meas_sub: Subscription<AgentState> = rt.subscription(&topics::follower_measurement(agent), &profile)?;
-    // lockstep: the run ends with /clock past its last step, once the plant has every control
-    let clock_sub = match timing.mode {
-        Mode::Lockstep => Some(rt.subscription::<Clock>(topics::CLOCK, &mas_msgs::qos::clock())?),
-        Mode::Realtime => None,
-    };
     let sources = sc.graphs.sources(j, 0, ahead(sc.dt));
     let link_subs: Vec<(u32, Subscription<AgentState>)> = sources
         .iter()
