@@ -2,7 +2,7 @@
 //!
 //! Lockstep: the leader follows `/clock` (sim time, published by the plant) and stays at most a
 //! small window of steps ahead of it; followers buffer early steps. Real time: one state per
-//! `/clock` tick. It exits by itself once the plant's clock reaches t_end.
+//! `/clock` tick. It exits by itself once the plant's clock reaches t_end (lockstep: passes it, t_end + dt).
 
 use crate::protocol::{LeaderAction, LeaderEvent, LeaderMachine};
 use crate::Trajectory;

@@ -40,7 +40,8 @@ pub enum LeaderFailure {
 #[derive(Debug, Clone, PartialEq)]
 pub enum LeaderAction {
     Publish(AgentState),
-    /// The clock reached the run's last step; `published` steps went out.
+    /// The run is over (the clock passed its last step, lockstep; reached it, real time);
+    /// `published` steps went out.
     Finished {
         published: u64,
     },
