@@ -117,7 +117,13 @@ pub fn run_schedule(r: &Reference, schedule: Schedule) -> Outcome {
         _ => r.sc.timing.steps() + 1,
     };
     if violations.is_empty() {
-        violations.extend(record_violation(r, &recorder, ending.first_cause.as_ref(), diverged));
+        violations.extend(record_violation(
+            r,
+            &recorder,
+            rows,
+            ending.first_cause.as_ref(),
+            diverged,
+        ));
     }
     let mut o = outcome(schedule, violations, ending);
     o.exact_rows = if o.violations.is_empty() { rows } else { 0 };
@@ -142,11 +148,17 @@ fn outcome(schedule: Schedule, violations: Vec<String>, e: world::Ending) -> Out
 /// every fallback the record shows is one the schedule caused, that is, the rows before the
 /// step of its first cause (all rows, when none) are equal to the bit; and every step's
 /// measurements are recorded (up to the divergence, when the run `diverged`).
-fn record_violation(r: &Reference, rec: &Assembler, cause: Option<&world::Cause>, diverged: bool) -> Option<String> {
+/// `rows`: how many rows are held to the bit (under hold and zero, those before the cause).
+fn record_violation(
+    r: &Reference,
+    rec: &Assembler,
+    rows: u64,
+    cause: Option<&world::Cause>,
+    diverged: bool,
+) -> Option<String> {
     if r.sc.timing.waits_for_absent() {
         return first_difference(&r.result, rec);
     }
-    let rows = cause.map_or(rec.last() + 1, |c| c.step);
     let why = cause.map_or("the schedule causes no fallback".to_string(), |c| {
         format!("before step {} ({} at {:.6} s)", c.step, c.what, c.at as f64 / 1e9)
     });
