@@ -243,10 +243,16 @@ fn entity_error<M: RosMessageType>(
     }
 }
 
-/// The topic, created on `ctx`'s participant with `qos` plus
+/// The topic, created on `ctx`'s participant with `qos`; for a reliable writer (`window`) plus
 /// [`mas_msgs::qos::WRITER_WINDOW`] as `ResourceLimits.max_samples`: RustDDS 0.15 takes a
 /// reliable writer's send window from the writer's ResourceLimits (default 8192), which a
 /// writer inherits from its topic; ros2-client's `QosProfile` cannot carry it.
+///
+/// A reader's topic must not get it: RustDDS sizes the participant's cache of a topic from the
+/// topic's `max_samples` too (`TopicCache::update_keep_limits`), and its garbage collection
+/// (every 4 s) trims a cache only to that, whatever the readers' keep-last depth. With the
+/// window, every reliable reader kept every sample of the run (1 << 18 per topic): the nodes'
+/// memory grew all run long and a lockstep step took 2-3x as long after 10 s as at the start.
 fn make_topic<M: RosMessageType>(
     ctx: &Context,
     node: &Node,
@@ -257,19 +263,29 @@ fn make_topic<M: RosMessageType>(
     use ros2_client::dds::rustdds::{policy::ResourceLimits, QosPolicies, TopicKind};
     let name: Name = topic_name(topic)?;
     let dds_name = name.to_dds_name("rt", &node_name(&node.fully_qualified_name())?, "");
-    let window = mas_msgs::qos::WRITER_WINDOW as i32;
-    let policies = QosPolicies::from(qos).modify_by(
-        &ros2_client::dds::rustdds::QosPolicyBuilder::new()
-            .resource_limits(ResourceLimits {
-                max_samples: window,
-                max_instances: 1,
-                max_samples_per_instance: window,
-            })
-            .build(),
-    );
+    let policies = QosPolicies::from(qos);
+    let policies = match topic_window(what, qos) {
+        Some(window) => policies.modify_by(
+            &ros2_client::dds::rustdds::QosPolicyBuilder::new()
+                .resource_limits(ResourceLimits {
+                    max_samples: window,
+                    max_instances: 1,
+                    max_samples_per_instance: window,
+                })
+                .build(),
+        ),
+        None => policies,
+    };
     ctx.domain_participant()
         .create_topic(dds_name, M::type_name().dds_msg_type(), &policies, TopicKind::NoKey)
         .map_err(|e| entity_error::<M>(what, topic, node)(e.into()))
+}
+
+/// The `max_samples` a topic made for `what` with `qos` is given: the send window for a
+/// reliable publisher, none (RustDDS's default, raised to the keep-last depth) otherwise.
+fn topic_window(what: &str, qos: &QosProfile) -> Option<i32> {
+    let reliable = matches!(qos.reliability, ros2_client::qos::Reliability::Reliable { .. });
+    (what == "publisher" && reliable).then_some(mas_msgs::qos::WRITER_WINDOW as i32)
 }
 
 /// Creates a publisher of `M` on `topic` (fully qualified name) with `qos`, on `node` of
