@@ -6,14 +6,15 @@
 #  - real time at dt = 1 ms: achieved rate, measurement-to-control latency and CPU per step, and
 #    the transport alone doing the same: ping-pong on the clock, one ping to 4 (and 8) pongs
 #    every 1 ms, best effort, placed as the plant and the followers are
-#  - the same lockstep run with --no-pin (the kernel places every node), and with --restart (the
-#    plant and every follower checkpoint every step)
+#  - the same lockstep run with --no-pin (the kernel places every node), with --restart (the
+#    plant and every follower checkpoint every step), and with --restart and two kills (the rate
+#    after each restart against the rate before)
 #  - lockstep steps/s with 16 and 32 generated followers (19 and 35 processes), and 32 across
 #    four network-namespace hosts (tests/netns/hosts.sh; needs root, else the row says why)
 #  - real time at dt = 1 ms with 8 and 16 generated followers
 #  - lockstep steps/s secured (DDS Security, keystore.sh: signed, and --encrypt)
 #  - `mas dst`: simulated fault schedules per second (paper example, 16 followers)
-# Usage: launch_scripts/bench.sh [--t-end SECONDS]   (default 10; ROS_DOMAIN_ID 200..214 are used)
+# Usage: launch_scripts/bench.sh [--t-end SECONDS]   (default 10; ROS_DOMAIN_ID 200..215 are used)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 t_end=10
@@ -60,6 +61,16 @@ ROS_DOMAIN_ID=208 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml -
 # 2c. the same with --restart: the plant and every follower checkpoint each step
 ROS_DOMAIN_ID=214 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml --out "$dir/restart" --stats --restart \
   --set "timing.t_end=$t_end" >/dev/null 2>&1
+# 2d. the same with --restart, follower_1 killed at 30 % of the run and the plant at 60 %: the
+# rate between the restarts and after the last one, against the rate before the first kill
+# (from follower_4, which runs throughout)
+at_step() { until [ "$(cat "$1/run/step" 2>/dev/null || echo 0)" -ge "$2" ]; do sleep 0.02; done; }
+( at_step "$dir/killed" $((steps * 3 / 10)); launch_scripts/kill_agent.sh "$dir/killed" follower_1
+  at_step "$dir/killed" $((steps * 6 / 10)); launch_scripts/kill_agent.sh "$dir/killed" plant ) >/dev/null 2>&1 &
+killer=$!
+ROS_DOMAIN_ID=215 launch_scripts/launch.sh launch_scripts/scenarios/paper.toml --out "$dir/killed" --stats --restart \
+  --set "timing.t_end=$t_end" >/dev/null 2>&1 || true
+kill "$killer" 2>/dev/null || true; wait "$killer" 2>/dev/null || true
 # 2b. lockstep, the paper example written with expressions (plant and leader)
 ROS_DOMAIN_ID=207 launch_scripts/launch.sh launch_scripts/scenarios/paper_expr.toml --out "$dir/lockstep_expr" --stats \
   --set "timing.t_end=$t_end" >/dev/null 2>&1
@@ -188,6 +199,16 @@ nopin_s, _ = rate(load(f"{d}/nopin/stats/plant.csv"))
 print(f"{'  the same, --no-pin (the kernel places every node)':<58} | {nopin_s:>7.0f} st/s | {nopin_s / steps_s:.2f} x pinned; step = {1e6 / nopin_s / rtt:.1f} x RTT")
 restart_s, _ = rate(load(f"{d}/restart/stats/plant.csv"))
 print(f"{'  the same, --restart (plant, followers checkpoint each step)':<58} | {restart_s:>7.0f} st/s | {restart_s / steps_s:.2f} x without --restart")
+def window_rate(p, a, b):
+    s = [k for k in sorted(p) if a <= k < b]
+    return (len(s) - 1) / ((p[s[-1]]["meas_recv_ns"] - p[s[0]]["meas_recv_ns"]) / 1e9)
+try:
+    f4, n = load(f"{d}/killed/stats/follower_4.csv"), max(steps) + 1
+    before = window_rate(f4, n // 10, n * 3 // 10)
+    between, after = window_rate(f4, n * 4 // 10, n * 6 // 10), window_rate(f4, n * 7 // 10, n)
+    print(f"{'  the same, --restart, follower_1 killed at 30 %, plant at 60 %':<58} | {before:>7.0f} st/s | before the kills; {between / before:.2f} x between, {after / before:.2f} x after")
+except (OSError, KeyError, ValueError, ZeroDivisionError, IndexError) as e:
+    print(f"{'  the same, --restart, follower_1 and plant killed':<58} | {'failed':>12} | {type(e).__name__}")
 expr_s, _ = rate(load(f"{d}/lockstep_expr/stats/plant.csv"))
 print(f"{'lockstep, paper_expr.toml (plant, leader as expressions)':<58} | {expr_s:>7.0f} st/s | {expr_s / steps_s:.3f} x the built-in model's rate")
 print(f"{'  plant -> follower (measurement, median)':<58} | {p2f:>9.1f} us | {p2f / (rtt / 2):.1f} x one-way (RTT/2)")

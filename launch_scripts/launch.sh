@@ -13,7 +13,8 @@
 #                timing.discovery_timeout_s), e.g. --wait-for /follower_1/state=1 for a
 #                `ros2 topic echo` you start after the run. Observers that exist already are
 #                always waited for (timing.observer_wait_s).
-#   --stats      nodes write per-step timing CSVs under DIR/stats (used by the benchmark)
+#   --stats      nodes write per-step timing CSVs under DIR/stats (used by the benchmark), row by
+#                row as they go; a restarted node appends to its own
 #   --restart    any node killed by a signal (kill -9, a crash) is started again after
 #                --restart-delay seconds (default 1), or, if DIR/run/NAME.hold exists, once it
 #                is removed (launch_scripts/kill_agent.sh). A restarted leader joins at the

@@ -62,28 +62,91 @@ pub fn percentiles_us(ns: &mut [i64]) -> Option<[f64; 4]> {
     Some([at(0.5), at(0.9), at(0.99), ns[ns.len() - 1] as f64 / 1e3])
 }
 
-/// Per-step event times of one node, written as CSV with `--stats FILE` (wall ns).
+/// Per-step event times of one node, written as CSV with `--stats FILE` (wall ns). Streamed
+/// ([`StepStats::streaming`]): each row goes to the file as it is pushed, so a killed node's rows
+/// stay, and a resumed one appends to them (a step it does again has a second row; the last one
+/// is the step that counted).
 #[derive(Debug)]
 pub struct StepStats {
     pub names: Vec<&'static str>,
     pub rows: Vec<i64>,
+    sink: Option<StatsSink>,
+}
+
+#[derive(Debug)]
+struct StatsSink {
+    path: PathBuf,
+    file: std::fs::File,
+    /// The first write that failed; the rows after it are not written.
+    error: Option<std::io::Error>,
 }
 
 impl StepStats {
+    /// Rows kept in memory, written by [`StepStats::write_to`].
     pub fn new(names: Vec<&'static str>, steps: u64) -> Self {
         let w = names.len();
         StepStats {
             names,
             rows: Vec::with_capacity((steps as usize + 1).min(1 << 24) * w),
+            sink: None,
         }
     }
 
-    pub fn push(&mut self, values: &[i64]) {
-        self.rows.extend_from_slice(values);
+    /// Rows streamed to `path` (none kept in memory); nothing without a path. With `append` (a
+    /// resumed node) a file with the same header is continued, any other is written anew.
+    pub fn streaming(names: Vec<&'static str>, path: Option<&Path>, append: bool) -> Result<Self, RunError> {
+        let mut s = StepStats {
+            names,
+            rows: Vec::new(),
+            sink: None,
+        };
+        let Some(path) = path else {
+            return Ok(s);
+        };
+        let header = s.names.join(",");
+        let same = |p: &Path| {
+            std::fs::read_to_string(p).is_ok_and(|t| t.lines().next() == Some(header.as_str()) && t.ends_with('\n'))
+        };
+        let io = |e: std::io::Error| RunError::Io(format!("cannot write {}: {e}", path.display()));
+        let file = if append && same(path) {
+            std::fs::OpenOptions::new().append(true).open(path).map_err(io)?
+        } else {
+            let mut f = std::fs::File::create(path).map_err(io)?;
+            std::io::Write::write_all(&mut f, format!("{header}\n").as_bytes()).map_err(io)?;
+            f
+        };
+        s.sink = Some(StatsSink {
+            path: path.to_path_buf(),
+            file,
+            error: None,
+        });
+        Ok(s)
     }
 
-    /// Writes to `path` if one was asked for (`--stats`); the error names the file.
+    pub fn push(&mut self, values: &[i64]) {
+        let Some(sink) = self.sink.as_mut() else {
+            self.rows.extend_from_slice(values);
+            return;
+        };
+        if sink.error.is_none() {
+            let line: Vec<String> = values.iter().map(|v| v.to_string()).collect();
+            let line = line.join(",") + "\n";
+            if let Err(e) = std::io::Write::write_all(&mut sink.file, line.as_bytes()) {
+                tracing::warn!("stats {}: {e}; no more rows are written", sink.path.display());
+                sink.error = Some(e);
+            }
+        }
+    }
+
+    /// Writes to `path` if one was asked for (`--stats`); a streamed file only reports its first
+    /// failed write. The error names the file.
     pub fn write_to(&self, path: Option<&Path>) -> Result<(), RunError> {
+        if let Some(sink) = &self.sink {
+            return match &sink.error {
+                Some(e) => Err(RunError::Io(format!("cannot write {}: {e}", sink.path.display()))),
+                None => Ok(()),
+            };
+        }
         match path {
             Some(p) => self
                 .write(p)
@@ -92,7 +155,7 @@ impl StepStats {
         }
     }
 
-    pub fn write(&self, path: &Path) -> std::io::Result<()> {
+    fn write(&self, path: &Path) -> std::io::Result<()> {
         use std::io::Write;
         let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
         writeln!(w, "{}", self.names.join(","))?;
@@ -152,4 +215,52 @@ pub fn state_profiles(sc: &crate::scenario::Scenario) -> (ros2_client::QosProfil
         mas_msgs::qos::state(t.qos_kind(), t.depth, late),
         mas_msgs::qos::state_writer(t.qos_kind(), t.depth, late, t.leader_window() as usize + 2),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::StepStats;
+
+    #[test]
+    fn streamed_stats_outlive_their_node_and_a_resumed_node_appends() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("plant.csv");
+        let names = || vec!["step", "meas_pub_ns"];
+        let mut s = StepStats::streaming(names(), Some(&p), false).unwrap();
+        for k in 0..3 {
+            s.push(&[k, 100 + k]);
+        }
+        // killed: never finished, the rows are there
+        drop(s);
+        assert_eq!(
+            std::fs::read_to_string(&p).unwrap(),
+            "step,meas_pub_ns\n0,100\n1,101\n2,102\n"
+        );
+        let mut s = StepStats::streaming(names(), Some(&p), true).unwrap();
+        s.push(&[2, 202]);
+        s.write_to(Some(&p)).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&p).unwrap(),
+            "step,meas_pub_ns\n0,100\n1,101\n2,102\n2,202\n",
+            "a resumed node appends (step 2 done again has a second row)"
+        );
+        // a file of other columns is written anew, resumed or not
+        let s = StepStats::streaming(vec!["step", "x"], Some(&p), true).unwrap();
+        drop(s);
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "step,x\n");
+        // without a path nothing is written, the rows stay in memory
+        let mut m = StepStats::streaming(names(), None, false).unwrap();
+        m.push(&[7, 8]);
+        assert_eq!(m.rows, vec![7, 8]);
+    }
+
+    #[test]
+    fn a_stats_file_that_cannot_be_made_names_itself() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("no/such/dir/f.csv");
+        let e = StepStats::streaming(vec!["step"], Some(&p), false)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("cannot write") && e.contains("no/such/dir/f.csv"), "{e}");
+    }
 }

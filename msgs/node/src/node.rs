@@ -260,32 +260,39 @@ fn make_topic<M: RosMessageType>(
     qos: &QosProfile,
     what: &'static str,
 ) -> Result<ros2_client::dds::rustdds::Topic, NodeError> {
-    use ros2_client::dds::rustdds::{policy::ResourceLimits, QosPolicies, TopicKind};
+    use ros2_client::dds::rustdds::TopicKind;
     let name: Name = topic_name(topic)?;
     let dds_name = name.to_dds_name("rt", &node_name(&node.fully_qualified_name())?, "");
-    let policies = QosPolicies::from(qos);
-    let policies = match topic_window(what, qos) {
-        Some(window) => policies.modify_by(
-            &ros2_client::dds::rustdds::QosPolicyBuilder::new()
-                .resource_limits(ResourceLimits {
-                    max_samples: window,
-                    max_instances: 1,
-                    max_samples_per_instance: window,
-                })
-                .build(),
-        ),
-        None => policies,
-    };
     ctx.domain_participant()
-        .create_topic(dds_name, M::type_name().dds_msg_type(), &policies, TopicKind::NoKey)
+        .create_topic(
+            dds_name,
+            M::type_name().dds_msg_type(),
+            &topic_policies(what, qos),
+            TopicKind::NoKey,
+        )
         .map_err(|e| entity_error::<M>(what, topic, node)(e.into()))
 }
 
-/// The `max_samples` a topic made for `what` with `qos` is given: the send window for a
-/// reliable publisher, none (RustDDS's default, raised to the keep-last depth) otherwise.
-fn topic_window(what: &str, qos: &QosProfile) -> Option<i32> {
+/// The QoS of a topic made for `what` ("publisher", "subscription") with `qos`: a reliable
+/// publisher's carries the send window ([`make_topic`]), any other's RustDDS's default
+/// `max_samples`, which its cache raises to the keep-last depth.
+fn topic_policies(what: &str, qos: &QosProfile) -> ros2_client::dds::rustdds::QosPolicies {
+    use ros2_client::dds::rustdds::{policy::ResourceLimits, QosPolicies, QosPolicyBuilder};
+    let policies = QosPolicies::from(qos);
     let reliable = matches!(qos.reliability, ros2_client::qos::Reliability::Reliable { .. });
-    (what == "publisher" && reliable).then_some(mas_msgs::qos::WRITER_WINDOW as i32)
+    if what != "publisher" || !reliable {
+        return policies;
+    }
+    let window = mas_msgs::qos::WRITER_WINDOW as i32;
+    policies.modify_by(
+        &QosPolicyBuilder::new()
+            .resource_limits(ResourceLimits {
+                max_samples: window,
+                max_instances: 1,
+                max_samples_per_instance: window,
+            })
+            .build(),
+    )
 }
 
 /// Creates a publisher of `M` on `topic` (fully qualified name) with `qos`, on `node` of
@@ -446,6 +453,33 @@ impl Yielder {
 #[cfg(test)]
 mod nice_tests {
     use super::*;
+
+    #[test]
+    fn only_a_reliable_publishers_topic_carries_the_send_window() {
+        use ros2_client::dds::rustdds::policy::{History, ResourceLimits};
+        let window = mas_msgs::qos::WRITER_WINDOW as i32;
+        let reliable = mas_msgs::qos::lockstep(1000);
+        let w = topic_policies("publisher", &reliable);
+        assert_eq!(
+            w.resource_limits(),
+            Some(ResourceLimits {
+                max_samples: window,
+                max_instances: 1,
+                max_samples_per_instance: window
+            })
+        );
+        // a reader's topic: its cache is trimmed to its keep-last depth, not to the window
+        let r = topic_policies("subscription", &reliable);
+        assert_eq!(
+            (r.resource_limits(), r.history()),
+            (None, Some(History::KeepLast { depth: 1000 }))
+        );
+        // a best-effort writer has no send window (/clock)
+        assert_eq!(
+            topic_policies("publisher", &mas_msgs::qos::clock()).resource_limits(),
+            None
+        );
+    }
 
     #[test]
     fn nice_values_from_0_to_19_and_a_clear_error_for_the_rest() {

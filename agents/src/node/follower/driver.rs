@@ -24,7 +24,8 @@ pub(super) async fn run(
     let sc = f.sc;
     let mut m = machine(f, checkpoint)?;
     f.wiring.subscribe_exactly(&m.sources())?;
-    let mut stats = Stats::new(sc.timing.mode, sc.timing.steps());
+    let resumed = checkpoint.is_some_and(|c| c.resume) && sc.timing.mode == Mode::Lockstep;
+    let mut stats = Stats::new(sc.timing.mode, f.stats_path.as_deref(), resumed)?;
     let d = Driver::new();
     let agent = f.p.agent;
     let mut arrivals = Arrivals::default();
@@ -113,7 +114,7 @@ struct Stats {
 }
 
 impl Stats {
-    fn new(mode: Mode, last: u64) -> Self {
+    fn new(mode: Mode, path: Option<&std::path::Path>, append: bool) -> Result<Self, mas_node::RunError> {
         let names = match mode {
             Mode::Lockstep => vec![
                 "step",
@@ -124,12 +125,12 @@ impl Stats {
             ],
             Mode::Realtime => vec!["step", "meas_latency_ns", "compute_ns", "max_input_age_steps"],
         };
-        Stats {
+        Ok(Stats {
             mode,
-            rows: StepStats::new(names, last),
+            rows: StepStats::streaming(names, path, append)?,
             state_pub: 0,
             woke: 0,
-        }
+        })
     }
 
     fn step(&mut self, d: &Driver, t: &StepTimes, arrivals: &mut Arrivals) {

@@ -56,7 +56,10 @@ async fn drive(
         ..
     } = plant;
     let timing = &sc.timing;
-    let mut stats = StepStats::new(vec!["step", "meas_pub_ns", "controls_done_ns"], timing.steps());
+    let names = vec!["step", "meas_pub_ns", "controls_done_ns"];
+    let lockstep = timing.mode == Mode::Lockstep;
+    let path = plant.stats_path.as_deref().filter(|_| lockstep);
+    let mut stats = StepStats::streaming(names, path, checkpoint.is_some_and(|c| c.resume))?;
     let to_event = |(j, r): super::Item| match r {
         Ok((msg, _)) => Some(PlantEvent::Control { j, msg }),
         Err(err) => Some(PlantEvent::Undecodable {
