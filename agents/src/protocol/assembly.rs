@@ -137,10 +137,10 @@ impl Assembler {
         k as usize * self.width() + self.layout.cells(q, j).start
     }
 
-    pub fn offer_leader(&mut self, m: AgentState) -> bool {
+    pub fn offer_leader(&mut self, m: &AgentState) -> bool {
         // x_0 = (y_0, ..., y_0^(n-1)): only y_0 is recorded, but a sample of another length is
         // not the leader's (seen: a flood's 1-entry [0.5] taken as y_0 at step 1)
-        if let Err(e) = validate_agent_state(&m, &self.expect(0).dim(self.n)) {
+        if let Err(e) = validate_agent_state(m, &self.expect(0).dim(self.n)) {
             self.rejections.reject(topics::LEADER_STATE, &e);
             return false;
         }
@@ -152,9 +152,9 @@ impl Assembler {
         true
     }
 
-    pub fn offer_measurement(&mut self, j: usize, m: AgentState) -> bool {
+    pub fn offer_measurement(&mut self, j: usize, m: &AgentState) -> bool {
         let p = Part::Measurement(j);
-        if let Err(e) = validate_agent_state(&m, &self.expect(j as u32 + 1).dim(self.n)) {
+        if let Err(e) = validate_agent_state(m, &self.expect(j as u32 + 1).dim(self.n)) {
             self.rejections.reject(&p.topic(), &e);
             return false;
         }
@@ -166,7 +166,7 @@ impl Assembler {
         true
     }
 
-    pub fn offer_controller_state(&mut self, j: usize, m: ControllerState) -> bool {
+    pub fn offer_controller_state(&mut self, j: usize, m: &ControllerState) -> bool {
         let p = Part::ControllerState(j);
         let n = self.n;
         let dims = ControllerDims {
@@ -175,7 +175,7 @@ impl Assembler {
             zeta: Some(n - 1),
             chi_hat: Some(n),
         };
-        if let Err(e) = validate_controller_state(&m, &self.expect(j as u32 + 1), &dims) {
+        if let Err(e) = validate_controller_state(m, &self.expect(j as u32 + 1), &dims) {
             self.rejections.reject(&p.topic(), &e);
             return false;
         }
@@ -194,7 +194,7 @@ impl Assembler {
         let b = self.cell(m.step, Quantity::U, j);
         self.rows[b] = m.u;
         if !m.dropped_links.is_empty() {
-            self.dropped.push((m.step, j, m.dropped_links));
+            self.dropped.push((m.step, j, m.dropped_links.clone()));
         }
         self.deadline_misses[j] = self.deadline_misses[j].max(m.deadline_misses);
         true

@@ -540,11 +540,11 @@ impl<'a> World<'a> {
         let (part, step, ok, values) = match r {
             Recorded::Leader(m) => {
                 let v = vec![m.x.first().copied().unwrap_or(f64::NAN)];
-                (Part::Leader, m.step, rec.offer_leader(m.clone()), v)
+                (Part::Leader, m.step, rec.offer_leader(&m), v)
             }
             Recorded::Meas(m) => {
                 let (j, v) = (m.agent as usize - 1, m.x.clone());
-                (Part::Measurement(j), m.step, rec.offer_measurement(j, m.clone()), v)
+                (Part::Measurement(j), m.step, rec.offer_measurement(j, &m), v)
             }
             Recorded::Cs(m) => {
                 let j = m.agent as usize - 1;
@@ -553,12 +553,7 @@ impl<'a> World<'a> {
                 v.extend(&m.zeta);
                 v.extend(&m.chi_hat);
                 v.push(m.u);
-                (
-                    Part::ControllerState(j),
-                    m.step,
-                    rec.offer_controller_state(j, m.clone()),
-                    v,
-                )
+                (Part::ControllerState(j), m.step, rec.offer_controller_state(j, &m), v)
             }
         };
         if !ok && step <= rec.last() {

@@ -251,17 +251,17 @@ pub async fn run(
             Msg::Leader(m) => {
                 let rec = Bag::encode(Part::Leader, &m, &m.stamp);
                 let step = m.step;
-                asm.offer_leader(m).then_some((rec, step, false))
+                asm.offer_leader(&m).then_some((rec, step, false))
             }
             Msg::Meas(j, m) => {
                 let rec = Bag::encode(Part::Measurement(j), &m, &m.stamp);
                 let step = m.step;
-                asm.offer_measurement(j, m).then_some((rec, step, true))
+                asm.offer_measurement(j, &m).then_some((rec, step, true))
             }
             Msg::Cs(j, m) => {
                 let rec = Bag::encode(Part::ControllerState(j), &m, &m.stamp);
                 let step = m.step;
-                asm.offer_controller_state(j, m).then_some((rec, step, false))
+                asm.offer_controller_state(j, &m).then_some((rec, step, false))
             }
             Msg::Bad(p, why) => {
                 asm.rejections.reject_other(&p.topic(), &why);
@@ -411,11 +411,11 @@ mod tests {
         let s = sc();
         let mut a = Assembler::new(&s);
         for k in 0..=3 {
-            a.offer_leader(st(k, 0, vec![0.0, 0.0]));
+            a.offer_leader(&st(k, 0, vec![0.0, 0.0]));
             for j in 0..4 {
-                a.offer_measurement(j, st(k, j as u32 + 1, vec![1.0, 2.0]));
+                a.offer_measurement(j, &st(k, j as u32 + 1, vec![1.0, 2.0]));
                 if (j, k) != (2, 1) {
-                    a.offer_controller_state(j, cs(k, j as u32 + 1));
+                    a.offer_controller_state(j, &cs(k, j as u32 + 1));
                 }
             }
         }
@@ -431,7 +431,7 @@ mod tests {
             .nth(2)
             .unwrap()
             .contains(",,"));
-        assert!(a.offer_controller_state(2, cs(1, 3)), "late, still accepted");
+        assert!(a.offer_controller_state(2, &cs(1, 3)), "late, still accepted");
         w.finish(&a).unwrap();
         let text = std::fs::read_to_string(&p).unwrap();
         let lines: Vec<&str> = text.lines().collect();
@@ -450,7 +450,7 @@ mod tests {
         let bound = s.divergence_bound;
         let mut a = Assembler::new(&s);
         for k in 0..=3 {
-            a.offer_leader(st(k, 0, vec![0.0, 0.0]));
+            a.offer_leader(&st(k, 0, vec![0.0, 0.0]));
             for j in 0..4 {
                 // follower 2's x_2 leaves the bound at step 2; follower 4's chi_hat_2 at step 3
                 let x = if (j, k) == (1, 2) {
@@ -459,14 +459,14 @@ mod tests {
                     vec![1.0, 2.0]
                 };
                 assert!(
-                    a.offer_measurement(j, st(k, j as u32 + 1, x)),
+                    a.offer_measurement(j, &st(k, j as u32 + 1, x)),
                     "accepted up to MAX_ABS_U"
                 );
                 let mut c = cs(k, j as u32 + 1);
                 if (j, k) == (3, 3) {
                     c.chi_hat[1] = 3.0 * bound;
                 }
-                assert!(a.offer_controller_state(j, c));
+                assert!(a.offer_controller_state(j, &c));
             }
         }
         let d = a.divergence(&s).expect("diverged");
@@ -493,7 +493,7 @@ mod tests {
         // a part that never arrived (NaN cells) is not a divergence
         let mut a = Assembler::new(&s);
         for j in 1..4 {
-            a.offer_controller_state(j, cs(0, j as u32 + 1));
+            a.offer_controller_state(j, &cs(0, j as u32 + 1));
         }
         assert_eq!(a.divergence(&s), None);
     }
@@ -504,20 +504,20 @@ mod tests {
         let mut a = Assembler::new(&s);
         assert_eq!(a.last(), 3);
         // a leader state must hold x_0 of length n = 2, although only y_0 is recorded
-        assert!(!a.offer_leader(st(1, 0, vec![0.5])), "short");
-        assert!(!a.offer_leader(st(1, 0, vec![0.5, 0.5, 0.5])), "long");
+        assert!(!a.offer_leader(&st(1, 0, vec![0.5])), "short");
+        assert!(!a.offer_leader(&st(1, 0, vec![0.5, 0.5, 0.5])), "long");
         for k in 0..=3 {
-            assert!(a.offer_leader(st(k, 0, vec![k as f64, 0.0])));
+            assert!(a.offer_leader(&st(k, 0, vec![k as f64, 0.0])));
             for j in 0..4 {
                 if !(j == 2 && k >= 2) {
-                    assert!(a.offer_measurement(j, st(k, j as u32 + 1, vec![1.0, 2.0])));
+                    assert!(a.offer_measurement(j, &st(k, j as u32 + 1, vec![1.0, 2.0])));
                 }
-                assert!(a.offer_controller_state(j, cs(k, j as u32 + 1)));
+                assert!(a.offer_controller_state(j, &cs(k, j as u32 + 1)));
             }
         }
-        assert!(!a.offer_leader(st(1, 0, vec![9.0, 9.0])), "duplicate");
-        assert!(!a.offer_measurement(0, st(9, 1, vec![1.0, 2.0])), "beyond the end");
-        assert!(!a.offer_measurement(0, st(2, 2, vec![1.0, 2.0])), "wrong agent");
+        assert!(!a.offer_leader(&st(1, 0, vec![9.0, 9.0])), "duplicate");
+        assert!(!a.offer_measurement(0, &st(9, 1, vec![1.0, 2.0])), "beyond the end");
+        assert!(!a.offer_measurement(0, &st(2, 2, vec![1.0, 2.0])), "wrong agent");
         assert_eq!(a.duplicates, 1);
         assert!(a.complete(1) && !a.complete(2) && !a.all_complete());
         assert_eq!(a.row(1)[..4], [0.001, 1.0, 1.0, 2.0]);
