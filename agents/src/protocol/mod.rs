@@ -8,6 +8,7 @@
 pub mod assembly;
 pub mod follower;
 pub mod plant;
+pub mod recorder;
 
 use crate::record::Divergence;
 use crate::scenario::Scenario;
