@@ -3,16 +3,18 @@
 //! once; what never arrived is reported as missing, never interpolated. Rows are written in
 //! step order as they complete, and flushed as it goes.
 
-use crate::record::output;
+use crate::protocol::recorder::{CloseReason, RecorderAction, RecorderEvent, RecorderMachine, Sample};
+use crate::record::{output, RunResult};
 use crate::scenario::Scenario;
-use futures::stream::{select_all, StreamExt};
+use futures::stream::{select_all, Stream, StreamExt};
 use futures::FutureExt;
 use mas_msgs::RosMessageType;
 use mas_msgs::{topics, AgentState, ControllerState};
-use mas_node::node::NodeSettings;
+use mas_node::node::{NodeSettings, Yielder};
+use mas_node::provenance::Provenance;
 use mas_node::runtime::NodeRuntime;
 use mas_node::RunError;
-use ros2_client::{MessageInfo, Subscription};
+use ros2_client::{MessageInfo, ReadResult, Subscription};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -68,9 +70,13 @@ impl Bag {
         self.w = None;
     }
 
-    fn encode<M: serde::Serialize>(p: Part, m: &M, stamp: &mas_msgs::Time) -> BagRecord {
+    fn encode(s: &Sample) -> BagRecord {
+        let (stamp, bytes) = match s {
+            Sample::Leader(m) | Sample::Measurement(_, m) => (&m.stamp, mas_msgs::cdr::to_cdr_bytes(m)),
+            Sample::ControllerState(_, m) => (&m.stamp, mas_msgs::cdr::to_cdr_bytes(m)),
+        };
         let t = u64::try_from(stamp.to_nanos()).unwrap_or(0);
-        mas_msgs::cdr::to_cdr_bytes(m).ok().map(|b| (p, t, b))
+        bytes.ok().map(|b| (s.part(), t, b))
     }
 
     fn write(&mut self, rec: BagRecord) {
@@ -98,11 +104,71 @@ impl Bag {
     }
 }
 
-enum Msg {
-    Leader(AgentState),
-    Meas(usize, AgentState),
-    Cs(usize, ControllerState),
-    Bad(Part, String),
+type Events<'a> = futures::stream::BoxStream<'a, RecorderEvent>;
+
+/// The recorder's subscriptions: the leader's state, then per follower its measurement and
+/// its controller state.
+struct Subscriptions {
+    leader: Subscription<AgentState>,
+    meas: Vec<Subscription<AgentState>>,
+    cs: Vec<Subscription<ControllerState>>,
+}
+
+impl Subscriptions {
+    fn new(rt: &mut NodeRuntime, sc: &Scenario) -> Result<Self, RunError> {
+        let profile = sc.timing.qos_kind().profile(sc.timing.depth);
+        let mut s = Subscriptions {
+            leader: rt.subscription(topics::LEADER_STATE, &profile)?,
+            meas: Vec::new(),
+            cs: Vec::new(),
+        };
+        for j in 0..sc.followers() as u32 {
+            s.meas
+                .push(rt.subscription(&topics::follower_measurement(j + 1), &profile)?);
+            s.cs.push(rt.subscription(&topics::follower_controller_state(j + 1), &profile)?);
+        }
+        Ok(s)
+    }
+
+    /// Every subscription's samples as the machine's events, only the owners' (the leader's
+    /// state, the plant's measurements, follower j's controller state).
+    fn events<'a>(&'a self, prov: &Provenance, fqn: &str) -> Vec<Events<'a>> {
+        fn event<M>(r: ReadResult<(M, MessageInfo)>, part: Part, sample: impl Fn(M) -> Sample) -> RecorderEvent {
+            match r {
+                Ok((m, _)) => RecorderEvent::Sample(sample(m)),
+                Err(err) => RecorderEvent::Undecodable {
+                    part,
+                    why: format!("{err:?}"),
+                },
+            }
+        }
+        let owner = |node: &str| topics::peer(fqn, node);
+        let plant = owner(topics::PLANT_NODE);
+        let leader = prov.gate(
+            self.leader.async_stream(),
+            topics::LEADER_STATE,
+            &owner(topics::LEADER_NODE),
+        );
+        let mut streams: Vec<Events<'a>> = vec![leader.map(|r| event(r, Part::Leader, Sample::Leader)).boxed()];
+        for (j, s) in self.meas.iter().enumerate() {
+            let t = topics::follower_measurement(j as u32 + 1);
+            let gated = prov.gate(s.async_stream(), &t, &plant);
+            let p = Part::Measurement(j);
+            streams.push(gated.map(move |r| event(r, p, |m| Sample::Measurement(j, m))).boxed());
+        }
+        for (j, s) in self.cs.iter().enumerate() {
+            let a = j as u32 + 1;
+            let t = topics::follower_controller_state(a);
+            let gated = prov.gate(s.async_stream(), &t, &owner(&topics::follower_node(a)));
+            let p = Part::ControllerState(j);
+            streams.push(
+                gated
+                    .map(move |r| event(r, p, |m| Sample::ControllerState(j, m)))
+                    .boxed(),
+            );
+        }
+        streams
+    }
 }
 
 /// Runs the recorder until every row is complete or the run has gone quiet.
@@ -118,8 +184,6 @@ pub async fn run(
     ros: mas_node::rosargs::RosArgs,
 ) -> Result<(), RunError> {
     std::fs::create_dir_all(&out).map_err(|x| RunError::Io(format!("cannot create {}: {x}", out.display())))?;
-    let timing = sc.timing.clone();
-    let nf = sc.followers();
     let fqn = super::params::node_fqn(topics::RECORDER_NODE, &ros);
     let mut rt = NodeRuntime::create(
         &NodeSettings::new(fqn.clone())
@@ -127,165 +191,30 @@ pub async fn run(
             .use_sim_time(true)
             .enclave(ros.enclave.clone()),
     )?;
-    let profile = timing.qos_kind().profile(timing.depth);
-    let leader_sub: Subscription<AgentState> = rt.subscription(topics::LEADER_STATE, &profile)?;
-    let mut meas: Vec<Subscription<AgentState>> = Vec::new();
-    let mut cs: Vec<Subscription<ControllerState>> = Vec::new();
-    for j in 0..nf as u32 {
-        meas.push(rt.subscription(&topics::follower_measurement(j + 1), &profile)?);
-        cs.push(rt.subscription(&topics::follower_controller_state(j + 1), &profile)?);
-    }
+    let subs = Subscriptions::new(&mut rt, &sc)?;
     // no discovery wait: the recorder takes whatever comes, whenever it comes
     rt.start()?;
-    type S<'a> = futures::stream::BoxStream<'a, Msg>;
-    let fold = |p: Part, r: ros2_client::ReadResult<(AgentState, MessageInfo)>| match r {
-        Ok((m, _)) => match p {
-            Part::Leader => Msg::Leader(m),
-            Part::Measurement(j) => Msg::Meas(j, m),
-            Part::ControllerState(_) => unreachable!("controller states use their own stream"),
-        },
-        Err(err) => Msg::Bad(p, format!("undecodable sample: {err:?}")),
-    };
-    // only the owners' samples: the leader's state, the plant's measurements, follower j's
-    // controller state
     let prov = rt.provenance()?.clone();
-    let owner = |node: &str| topics::peer(&fqn, node);
-    let plant = owner(topics::PLANT_NODE);
-    let mut streams: Vec<S<'_>> = vec![prov
-        .gate(
-            leader_sub.async_stream(),
-            topics::LEADER_STATE,
-            &owner(topics::LEADER_NODE),
-        )
-        .map(move |r| fold(Part::Leader, r))
-        .boxed()];
-    for (j, s) in meas.iter().enumerate() {
-        let t = topics::follower_measurement(j as u32 + 1);
-        streams.push(
-            prov.gate(s.async_stream(), &t, &plant)
-                .map(move |r| fold(Part::Measurement(j), r))
-                .boxed(),
-        );
-    }
-    for (j, s) in cs.iter().enumerate() {
-        let a = j as u32 + 1;
-        streams.push(
-            prov.gate(
-                s.async_stream(),
-                &topics::follower_controller_state(a),
-                &owner(&topics::follower_node(a)),
-            )
-            .map(move |r| match r {
-                Ok((m, _)) => Msg::Cs(j, m),
-                Err(err) => Msg::Bad(Part::ControllerState(j), format!("undecodable sample: {err:?}")),
-            })
-            .boxed(),
-        );
-    }
-    let mut merged = select_all(streams);
+    let mut merged = select_all(subs.events(&prov, &fqn));
     let mut asm = Assembler::new(&sc);
     let csv_path = out.join("trajectories.csv");
+    let csv_err = |x: std::io::Error| RunError::Io(format!("cannot write {}: {x}", csv_path.display()));
     let mut csv = if resume && csv_path.exists() {
         let c = CsvStream::resume(&csv_path, &mut asm).map_err(RunError::Input)?;
         tracing::warn!(rows = c.written(), "resuming the record of {}", csv_path.display());
         c
     } else {
-        CsvStream::create(&csv_path, &asm.columns)
-            .map_err(|x| RunError::Io(format!("cannot write {}: {x}", csv_path.display())))?
+        CsvStream::create(&csv_path, &asm.columns).map_err(csv_err)?
     };
-    csv.horizon = timing.depth as u64;
-    let resumed_rows = csv.written();
-    let bag_path = (0..)
-        .map(|i| {
-            if i == 0 {
-                out.join("run.mcap")
-            } else {
-                out.join(format!("run.{i}.mcap"))
-            }
-        })
-        .find(|p| !resume || !p.exists())
-        .unwrap_or_else(|| out.join("run.mcap"));
-    let mut bag = Bag::open(&bag_path, nf);
-    let mut newest: Option<u64> = None;
-    let mut late = 0u64;
-    tracing::info!(out = %out.display(), steps = asm.last() + 1, "recorder listening");
-    let first_wait = timing.discovery_timeout() + Duration::from_secs(5);
-    // once the plant's last step is in, only stragglers can come; before that, simulated time
-    // may stand still while a node is away (on_absent = "wait")
-    let straggle = Duration::from_secs_f64((timing.deadline_ms / 1e3 * 10.0).max(5.0));
-    let idle = timing.silence_limit(straggle);
-    let mut any = false;
-    let mut since_flush = 0usize;
+    csv.horizon = sc.timing.depth as u64;
+    let mut bag = Bag::open(&bag_path(&out, resume), sc.followers());
+    let mut m = RecorderMachine::new(&sc, asm, csv.written());
+    tracing::info!(out = %out.display(), steps = m.assembler().last() + 1, "recorder listening");
     let mut cores = mas_node::node::Yielder::new(nice);
-    while !asm.all_complete() {
-        let wait = match (any, newest) {
-            (_, Some(k)) if k >= asm.last() => straggle,
-            (true, _) => idle,
-            (false, _) => first_wait,
-        };
-        // queued already, or waited for: how the recorder keeps up (its priority, `--nice`)
-        let ready = match merged.next().now_or_never() {
-            Some(m) => {
-                cores.took_queued();
-                Ok(m)
-            }
-            None => {
-                // nothing queued; before the first sample, discovery is still on
-                if any {
-                    cores.caught_up();
-                }
-                tokio::time::timeout(wait, merged.next()).await
-            }
-        };
-        let msg = match ready {
-            Ok(Some(m)) => m,
-            Ok(None) => break,
-            Err(_) => {
-                tracing::warn!("nothing received for {:.1} s: closing the record", wait.as_secs_f64());
-                break;
-            }
-        };
-        any = true;
-        // what was accepted into the record also goes to the bag
-        let accepted = match msg {
-            Msg::Leader(m) => {
-                let rec = Bag::encode(Part::Leader, &m, &m.stamp);
-                let step = m.step;
-                asm.offer_leader(&m).then_some((rec, step, false))
-            }
-            Msg::Meas(j, m) => {
-                let rec = Bag::encode(Part::Measurement(j), &m, &m.stamp);
-                let step = m.step;
-                asm.offer_measurement(j, &m).then_some((rec, step, true))
-            }
-            Msg::Cs(j, m) => {
-                let rec = Bag::encode(Part::ControllerState(j), &m, &m.stamp);
-                let step = m.step;
-                asm.offer_controller_state(j, &m).then_some((rec, step, false))
-            }
-            Msg::Bad(p, why) => {
-                asm.rejections.reject_other(&p.topic(), &why);
-                None
-            }
-        };
-        if let Some((rec, step, measurement)) = accepted {
-            bag.write(rec);
-            late += u64::from(step < csv.written());
-            if measurement {
-                newest = newest.max(Some(step));
-            }
-        }
-        since_flush += 1;
-        if since_flush > 2 * nf {
-            csv.advance(&asm, newest)
-                .map_err(|x| RunError::Io(format!("cannot write {}: {x}", csv_path.display())))?;
-            since_flush = 0;
-        }
-    }
-    csv.advance(&asm, newest)
-        .map_err(|x| RunError::Io(format!("cannot write {}: {x}", csv_path.display())))?;
-    csv.finish(&asm)
-        .map_err(|x| RunError::Io(format!("cannot write {}: {x}", csv_path.display())))?;
+    drive(&mut m, &mut merged, &mut csv, &mut bag, &mut cores)
+        .await
+        .map_err(csv_err)?;
+    csv.finish(m.assembler()).map_err(csv_err)?;
     if nice > 0 {
         tracing::info!(
             nice,
@@ -295,48 +224,105 @@ pub async fn run(
         );
     }
     drop(merged);
-    drop((leader_sub, meas, cs));
-    asm.rejections.absorb(&prov.rejections.lock().unwrap());
-    let res = asm.result(&sc);
+    drop(subs);
+    m.assembler_mut().rejections.absorb(&prov.rejections.lock().unwrap());
+    let mut distributed = m.distributed();
+    distributed.insert("duplicate_node_names".into(), serde_json::json!(prov.duplicate_names()));
+    distributed.insert("bag".into(), bag.finish());
+    let missing = report(&sc, &out, what, m.assembler(), distributed)?;
+    rt.shutdown(Duration::ZERO, ()).await?;
+    // what never arrived is a fact of the run (reported above and in summary.json), not a
+    // failure of the recorder
+    if missing > 0 {
+        tracing::warn!("{missing} samples never arrived (see summary.json \"distributed.missing\")");
+    }
+    Ok(())
+}
+
+/// `run.mcap`; when resuming, the first `run.<i>.mcap` that does not exist yet.
+fn bag_path(out: &Path, resume: bool) -> PathBuf {
+    (0..)
+        .map(|i| {
+            if i == 0 {
+                out.join("run.mcap")
+            } else {
+                out.join(format!("run.{i}.mcap"))
+            }
+        })
+        .find(|p| !resume || !p.exists())
+        .unwrap_or_else(|| out.join("run.mcap"))
+}
+
+/// Hands the machine the samples as they come and carries out its actions until it closes
+/// the record; why it closed.
+async fn drive(
+    m: &mut RecorderMachine,
+    events: &mut (impl Stream<Item = RecorderEvent> + Unpin),
+    csv: &mut CsvStream,
+    bag: &mut Bag,
+    cores: &mut Yielder,
+) -> std::io::Result<CloseReason> {
+    loop {
+        while let Some(a) = m.poll_action() {
+            match a {
+                RecorderAction::BagWrite(s) => bag.write(Bag::encode(&s)),
+                RecorderAction::AdvanceCsv { newest } => {
+                    csv.advance(m.assembler(), newest)?;
+                    m.handle(RecorderEvent::RowsWritten(csv.written()));
+                }
+                RecorderAction::Close { reason } => {
+                    if let CloseReason::TimedOut { waited } = reason {
+                        tracing::warn!("nothing received for {:.1} s: closing the record", waited.as_secs_f64());
+                    }
+                    return Ok(reason);
+                }
+            }
+        }
+        // queued already, or waited for: how the recorder keeps up (its priority, `--nice`)
+        let ev = match events.next().now_or_never() {
+            Some(ev) => {
+                cores.took_queued();
+                ev
+            }
+            None => {
+                // nothing queued; before the first sample, discovery is still on
+                if m.any_arrived() {
+                    cores.caught_up();
+                }
+                match tokio::time::timeout(m.wait(), events.next()).await {
+                    Ok(ev) => ev,
+                    Err(_) => {
+                        m.handle(RecorderEvent::TimedOut);
+                        continue;
+                    }
+                }
+            }
+        };
+        m.handle(ev.unwrap_or(RecorderEvent::StreamEnded));
+    }
+}
+
+/// Writes summary.json and the plots, prints the table and what never arrived; how many
+/// samples never arrived.
+fn report(
+    sc: &Scenario,
+    out: &Path,
+    what: &str,
+    asm: &Assembler,
+    distributed: serde_json::Map<String, serde_json::Value>,
+) -> Result<u64, RunError> {
+    let res = asm.result(sc);
     let missing = asm.missing();
-    let distributed = serde_json::json!({
-        "missing": missing,
-        "missing_samples": missing.iter().map(|m| m.count).sum::<u64>(),
-        "duplicates": asm.duplicates,
-        "duplicate_node_names": prov.duplicate_names(),
-        "rejected": asm.rejections.counts(),
-        "deadline_misses": asm.deadline_misses,
-        "steps_with_dropped_links": asm.dropped.len(),
-        // samples that came after their row was first written (finish() wrote the file anew)
-        "late_samples": late,
-        "resumed_rows": resumed_rows,
-        "bag": bag.finish(),
-    });
     let summary_path = out.join("summary.json");
-    let mut summary = output::Summary::new(&sc, &res, "zoh", what);
-    summary.distributed = Some(distributed);
+    let mut summary = output::Summary::new(sc, &res, "zoh", what);
+    summary.distributed = Some(serde_json::Value::Object(distributed));
     summary
         .write(&summary_path)
         .map_err(|x| RunError::Io(format!("cannot write {}: {x}", summary_path.display())))?;
     if res.row_count() > 1 {
-        let mut shaded = crate::report::dropped_intervals(&asm.dropped, sc.followers(), sc.dt);
-        // a follower that sent no controller state (dead, restarting) is shaded too
-        for m in &missing {
-            if m.topic == topics::follower_controller_state(m.agent) {
-                for (a, b) in &m.steps {
-                    shaded[m.agent as usize - 1].push(crate::report::plot::Interval {
-                        t0: sc.timing.t(*a),
-                        t1: sc.timing.t(*b + 1),
-                        label: "no controller state".into(),
-                    });
-                }
-            }
-        }
-        if let Err(x) = crate::report::plot_run_shaded(&out, &sc, &res, &shaded, what) {
-            tracing::error!("plots: {x}");
-        }
+        plot(sc, out, what, asm, &res, &missing);
     }
-    print!("{}", output::summary_table(&sc, &res));
+    print!("{}", output::summary_table(sc, &res));
     for m in &missing {
         let shown: Vec<String> = m
             .steps
@@ -357,16 +343,27 @@ pub async fn run(
         );
     }
     println!("wrote {}", out.display());
-    rt.shutdown(Duration::ZERO, ()).await?;
-    // what never arrived is a fact of the run (reported above and in summary.json), not a
-    // failure of the recorder
-    if !missing.is_empty() {
-        tracing::warn!(
-            "{} samples never arrived (see summary.json \"distributed.missing\")",
-            missing.iter().map(|m| m.count).sum::<u64>()
-        );
+    Ok(missing.iter().map(|m| m.count).sum())
+}
+
+/// The plots, shaded where links were down or a follower sent no controller state.
+fn plot(sc: &Scenario, out: &Path, what: &str, asm: &Assembler, res: &RunResult, missing: &[Missing]) {
+    let mut shaded = crate::report::dropped_intervals(&asm.dropped, sc.followers(), sc.dt);
+    // a follower that sent no controller state (dead, restarting) is shaded too
+    for m in missing {
+        if m.topic == topics::follower_controller_state(m.agent) {
+            for (a, b) in &m.steps {
+                shaded[m.agent as usize - 1].push(crate::report::plot::Interval {
+                    t0: sc.timing.t(*a),
+                    t1: sc.timing.t(*b + 1),
+                    label: "no controller state".into(),
+                });
+            }
+        }
     }
-    Ok(())
+    if let Err(x) = crate::report::plot_run_shaded(out, sc, res, &shaded, what) {
+        tracing::error!("plots: {x}");
+    }
 }
 
 #[cfg(test)]
