@@ -157,10 +157,26 @@ fn a_complete_run_closes_as_complete_without_a_time_out() {
     m.handle(RecorderEvent::TimedOut);
     assert!(drain(&mut m).is_empty(), "nothing after the close");
     let d = m.distributed();
+    let keys: Vec<&str> = d.keys().map(|k| k.as_str()).collect();
     assert_eq!(
-        (d["missing_samples"].as_u64(), d["late_samples"].as_u64()),
-        (Some(0), Some(0))
+        keys,
+        [
+            "deadline_misses",
+            "duplicates",
+            "late_samples",
+            "missing",
+            "missing_samples",
+            "rejected",
+            "resumed_rows",
+            "steps_with_dropped_links"
+        ]
     );
+    let counts: Vec<Option<u64>> = ["missing_samples", "duplicates", "late_samples", "resumed_rows"]
+        .iter()
+        .map(|k| d[*k].as_u64())
+        .collect();
+    assert_eq!(counts, [Some(0); 4], "{d:?}");
+    assert_eq!(d["deadline_misses"], serde_json::json!([0, 0, 0, 0]));
 }
 
 #[test]
