@@ -95,6 +95,42 @@ fn imports_go_down_only() {
     assert!(wrong.is_empty(), "imports up or sideways:\n{}", wrong.join("\n"));
 }
 
+/// What a sans-IO machine never names outside comments: runtimes, DDS, clocks, files, sockets.
+const NOT_IN_PROTOCOL: &[&str] = &[
+    "tokio",
+    "ros2_client",
+    "rustdds",
+    "Instant",
+    "SystemTime",
+    "std::fs",
+    "std::net",
+    "std::thread",
+];
+
+#[test]
+fn the_protocol_machines_do_no_io() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/protocol");
+    let mut files = Vec::new();
+    sources(&dir, &mut files);
+    assert!(
+        files.len() >= 10,
+        "found only {} files under {}",
+        files.len(),
+        dir.display()
+    );
+    let mut wrong = Vec::new();
+    for f in &files {
+        let text = std::fs::read_to_string(f).unwrap();
+        for (i, line) in text.lines().enumerate() {
+            let code = line.split("//").next().unwrap_or("");
+            for w in NOT_IN_PROTOCOL.iter().filter(|w| code.contains(*w)) {
+                wrong.push(format!("{}:{}: {w}", f.display(), i + 1));
+            }
+        }
+    }
+    assert!(wrong.is_empty(), "I/O in the protocol layer:\n{}", wrong.join("\n"));
+}
+
 #[test]
 fn the_rule_catches_an_upward_import() {
     let refs = crate_refs("use crate::node::plant; // crate::sim\nlet x = crate::record::columns(1, 2);");
