@@ -130,9 +130,9 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>, rej
         timing.leader_window() as usize + 2,
     );
     let publisher = rt.publisher::<AgentState>(topics::LEADER_STATE, &profile)?;
-    // before the spinner (which adds ros2-client's sim-time /clock reader): in a secured run a
-    // /clock reader made after that one never received a sample (seen, not yet explained), so
-    // the plant cannot take this reader as the sign that our wait below is over
+    // before the spinner (which adds ros2-client's sim-time /clock reader), so the plant cannot
+    // take this reader as the sign that our wait below is over (in a secured run a /clock reader
+    // made after that one never received a sample, until RustDDS patch 15)
     let clock = rt.subscription::<Clock>(topics::CLOCK, &qos::clock())?;
     rt.wait_for_observers(
         &[Writer::of_run(&publisher, topics::LEADER_STATE, &profile, timing)],

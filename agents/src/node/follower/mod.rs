@@ -58,8 +58,9 @@ pub async fn run(
     let control_pub = rt.publisher::<Control>(&topics::follower_control(agent), &profile)?;
     let cs_pub = rt.publisher::<ControllerState>(&topics::follower_controller_state(agent), &profile)?;
     // lockstep: the run ends with /clock past its last step, once the plant has every control.
-    // Made before the spinner (which adds ros2-client's sim-time /clock reader): in a secured
-    // run a /clock reader made after that one never receives a sample (as the leader's)
+    // Made before the spinner (which adds ros2-client's sim-time /clock reader), as the leader's
+    // (in a secured run a /clock reader made after that one never received a sample, until
+    // RustDDS patch 15)
     let clock_sub = match timing.mode {
         Mode::Lockstep => Some(rt.subscription::<Clock>(topics::CLOCK, &mas_msgs::qos::clock())?),
         Mode::Realtime => None,
