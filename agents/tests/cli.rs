@@ -297,3 +297,15 @@ fn dst_exits_0_when_every_schedule_holds_and_5_with_the_failing_seeds() {
     );
     assert!(out.contains("/plant failed: no control from /follower_"), "{out}");
 }
+
+#[test]
+fn dst_refuses_a_real_time_scenario_naming_the_field() {
+    let o = mas(&["dst", "--seeds", "3", "--set", "timing.mode=\"realtime\""]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(
+        e.contains("timing.mode: the deterministic simulation checks lockstep runs, got \"realtime\""),
+        "{e}"
+    );
+    assert!(o.stdout.is_empty(), "no schedule ran: {}", String::from_utf8_lossy(&o.stdout));
+}

@@ -490,7 +490,15 @@ fn dst(a: &ScenarioArgs, (first, count): (u64, u64), replay: bool, faults: &str)
         eprintln!("error: {e}");
         ExitCode::from(2)
     })?;
-    let r = dst::Reference::new(load(a)?);
+    let sc = load(a)?;
+    if sc.timing.mode != mas_node::timing::Mode::Lockstep {
+        eprintln!(
+            "error: timing.mode: the deterministic simulation checks lockstep runs, got \"realtime\" \
+             (a real-time run is not held to mas simulate; drop --set timing.mode)"
+        );
+        return Err(ExitCode::from(2));
+    }
+    let r = dst::Reference::new(sc);
     let began = std::time::Instant::now();
     let dst::Summary {
         events,
