@@ -307,5 +307,9 @@ fn dst_refuses_a_real_time_scenario_naming_the_field() {
         e.contains("timing.mode: the deterministic simulation checks lockstep runs, got \"realtime\""),
         "{e}"
     );
-    assert!(o.stdout.is_empty(), "no schedule ran: {}", String::from_utf8_lossy(&o.stdout));
+    assert!(
+        o.stdout.is_empty(),
+        "no schedule ran: {}",
+        String::from_utf8_lossy(&o.stdout)
+    );
 }
