@@ -235,6 +235,15 @@ pub fn launch_bg_env(scenario: &Path, out: &Path, args: &[&str], domain: u32, en
     Group::spawn("launch.sh", cmd, domain)
 }
 
+/// What the launch writing to `out` ([`launch_bg`]) said last: launch.sh names the node that
+/// failed, with the end of its log.
+pub fn launch_said(out: &Path) -> String {
+    let said = std::fs::read_to_string(out.with_extension("stderr")).unwrap_or_default();
+    let tail: Vec<&str> = said.lines().rev().take(40).collect();
+    let tail: Vec<&str> = tail.into_iter().rev().collect();
+    format!("launch.sh said:\n{}", tail.join("\n"))
+}
+
 /// Waits until the plant of the launch writing to `out` is at step `k` or later (its progress
 /// file `out/run/step`); panics after `limit` or if the launch ended first.
 pub fn wait_for_step(launch: &mut Group, out: &Path, k: u64, limit: Duration) -> u64 {
@@ -247,14 +256,7 @@ pub fn wait_for_step(launch: &mut Group, out: &Path, k: u64, limit: Duration) ->
             return s;
         }
         if let Some(st) = launch.child.try_wait().expect("try_wait") {
-            // launch.sh says which node failed, with the end of its log
-            let said = std::fs::read_to_string(out.with_extension("stderr")).unwrap_or_default();
-            let tail: Vec<&str> = said.lines().rev().take(40).collect();
-            let tail: Vec<&str> = tail.into_iter().rev().collect();
-            panic!(
-                "the launch ended ({st}) before step {k}; launch.sh said:\n{}",
-                tail.join("\n")
-            );
+            panic!("the launch ended ({st}) before step {k}; {}", launch_said(out));
         }
         assert!(start.elapsed() < limit, "step {k} not reached within {limit:?}");
         std::thread::sleep(Duration::from_millis(2));

@@ -607,7 +607,11 @@ fn dropping_a_link_at_run_time_through_a_parameter_is_applied_and_recorded() {
     drop_link(&["2", "3"]);
     std::thread::sleep(Duration::from_secs(2));
     drop_link(&["2", "3", "--restore"]);
-    assert!(run.wait_timeout(Duration::from_secs(120)).success(), "the run failed");
+    assert!(
+        run.wait_timeout(Duration::from_secs(120)).success(),
+        "the run failed; {}",
+        launch_said(&out)
+    );
     let s = read_json(&out.join("summary.json"));
     let dropped = s["distributed"]["steps_with_dropped_links"].as_u64().unwrap();
     assert!(dropped > 100, "dropped_links was not applied: {dropped} steps");
@@ -679,7 +683,11 @@ fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it()
         .trim()
         .parse::<usize>()
         .unwrap();
-    assert!(run.wait_timeout(Duration::from_secs(120)).success(), "the run failed");
+    assert!(
+        run.wait_timeout(Duration::from_secs(120)).success(),
+        "the run failed; {}",
+        launch_said(&out)
+    );
     let (h, rows) = read_csv(&out.join("trajectories.csv"));
     let (z3, x3, x2) = (col(&h, "z3_1"), col(&h, "x3_1"), col(&h, "x2_1"));
     let used: Vec<Option<f64>> = rows
@@ -769,7 +777,11 @@ fn gains_and_the_disturbance_follow_ros2_param_set_live() {
         .trim()
         .parse::<usize>()
         .unwrap();
-    assert!(run.wait_timeout(Duration::from_secs(120)).success(), "the run failed");
+    assert!(
+        run.wait_timeout(Duration::from_secs(120)).success(),
+        "the run failed; {}",
+        launch_said(&out)
+    );
     let log = |n: &str| std::fs::read_to_string(out.join(format!("logs/{n}.log"))).unwrap();
     assert!(log("follower_3").contains("gains changed"), "{}", log("follower_3"));
     assert!(
