@@ -79,6 +79,18 @@ struct StatsSink {
     file: std::fs::File,
     /// The first write that failed; the rows after it are not written.
     error: Option<std::io::Error>,
+    /// The row being written (reused: no allocation per step).
+    line: String,
+}
+
+/// One CSV row of `values`, with its newline, appended to `out`.
+fn csv_line(out: &mut String, values: &[i64]) {
+    use std::fmt::Write;
+    for (i, v) in values.iter().enumerate() {
+        let sep = if i == 0 { "" } else { "," };
+        let _ = write!(out, "{sep}{v}");
+    }
+    out.push('\n');
 }
 
 impl StepStats {
@@ -119,6 +131,7 @@ impl StepStats {
             path: path.to_path_buf(),
             file,
             error: None,
+            line: String::new(),
         });
         Ok(s)
     }
@@ -129,9 +142,9 @@ impl StepStats {
             return;
         };
         if sink.error.is_none() {
-            let line: Vec<String> = values.iter().map(|v| v.to_string()).collect();
-            let line = line.join(",") + "\n";
-            if let Err(e) = std::io::Write::write_all(&mut sink.file, line.as_bytes()) {
+            sink.line.clear();
+            csv_line(&mut sink.line, values);
+            if let Err(e) = std::io::Write::write_all(&mut sink.file, sink.line.as_bytes()) {
                 tracing::warn!("stats {}: {e}; no more rows are written", sink.path.display());
                 sink.error = Some(e);
             }
@@ -159,9 +172,11 @@ impl StepStats {
         use std::io::Write;
         let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
         writeln!(w, "{}", self.names.join(","))?;
+        let mut line = String::new();
         for r in self.rows.chunks_exact(self.names.len()) {
-            let line: Vec<String> = r.iter().map(|v| v.to_string()).collect();
-            writeln!(w, "{}", line.join(","))?;
+            line.clear();
+            csv_line(&mut line, r);
+            w.write_all(line.as_bytes())?;
         }
         w.flush()
     }
