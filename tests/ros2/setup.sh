@@ -31,6 +31,10 @@ MSGS="$ROOT/msgs"
 BUILD="$VENV/mas_msgs_build"
 INSTALL="$VENV/mas_msgs_install"
 T0=$(date +%s)
+# one set-up at a time (test processes run in parallel): a second caller waits, then finds it done
+mkdir -p "$(dirname "$VENV")"
+exec 9>"$VENV.lock"
+flock 9
 
 say() { echo "[ros2-setup] $*"; }
 die() { echo "[ros2-setup] ERROR: $*" >&2; exit 1; }

@@ -4,7 +4,6 @@
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
-use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 /// Workspace root.
@@ -43,31 +42,14 @@ pub fn scenario(name: &str) -> PathBuf {
     root().join("launch_scripts/scenarios").join(name)
 }
 
-static NEXT: AtomicU32 = AtomicU32::new(0);
+pub mod locks;
 
-/// A domain id unique within this test binary: `base + counter`. Each test file passes its own
-/// base (ranges of 10 apart), so test binaries never share a domain.
+/// A `ROS_DOMAIN_ID` for one test: the first one from `base` on that no test process on this
+/// machine holds ([`locks::claim_domain`]). Each test file passes its own base, so its runs are
+/// easy to tell apart on the wire.
 pub fn domain(base: u32) -> u32 {
-    let d = base + NEXT.fetch_add(1, Ordering::SeqCst);
-    assert!(d <= 232, "ROS_DOMAIN_ID {d} out of range");
-    d
+    locks::claim_domain(base)
 }
-
-/// Who runs processes in this test binary: groups of several tests at once, or one real-time
-/// test alone.
-#[derive(Default)]
-struct Cpu {
-    shared: usize,
-    alone: bool,
-    waiting_alone: usize,
-}
-
-static CPU: std::sync::Mutex<Cpu> = std::sync::Mutex::new(Cpu {
-    shared: 0,
-    alone: false,
-    waiting_alone: 0,
-});
-static CPU_FREE: std::sync::Condvar = std::sync::Condvar::new();
 
 thread_local! {
     /// 0: this thread holds nothing; n > 0: n groups; usize::MAX: it runs alone.
@@ -77,23 +59,22 @@ thread_local! {
 /// Held by a test thread for a group of processes, or for a whole real-time test.
 pub struct CpuShare {
     alone: bool,
+    _lock: locks::CpuLock,
 }
 
-/// Waits until no process started by another test of this binary runs, and keeps them waiting
-/// until the guard is dropped. Real-time runs need it: the paper's law (|u| ~ 1e3 in its first
-/// 0.1 s) does not survive a measurement -> control lag of tens of steps, and two real-time runs
-/// (14 processes) on two cores made that lag (`a_real_time_run_tracks` diverged 1 in 4 that way).
+/// Waits until no process started by another test runs on this machine (another thread of this
+/// binary, another test process, another checkout's tests), and keeps them waiting until the
+/// guard is dropped. Real-time runs need it: the paper's law (|u| ~ 1e3 in its first 0.1 s) does
+/// not survive a measurement -> control lag of tens of steps, and two real-time runs (14
+/// processes) on two cores made that lag (`a_real_time_run_tracks` diverged 1 in 4 that way).
 pub fn cpu_alone() -> CpuShare {
     assert_eq!(HELD.get(), 0, "cpu_alone() must come before this test spawns anything");
-    let mut c = CPU.lock().unwrap_or_else(|e| e.into_inner());
-    c.waiting_alone += 1;
-    while c.alone || c.shared > 0 {
-        c = CPU_FREE.wait(c).unwrap_or_else(|e| e.into_inner());
-    }
-    c.waiting_alone -= 1;
-    c.alone = true;
+    let lock = locks::cpu_exclusive();
     HELD.set(usize::MAX);
-    CpuShare { alone: true }
+    CpuShare {
+        alone: true,
+        _lock: lock,
+    }
 }
 
 /// A share for one group; None when this thread already runs alone.
@@ -102,27 +83,21 @@ fn cpu_share() -> Option<CpuShare> {
     if held == usize::MAX {
         return None;
     }
-    let mut c = CPU.lock().unwrap_or_else(|e| e.into_inner());
-    // a thread that holds a share already goes on (it may wait for its own groups)
-    while c.alone || (held == 0 && c.waiting_alone > 0) {
-        c = CPU_FREE.wait(c).unwrap_or_else(|e| e.into_inner());
-    }
-    c.shared += 1;
+    let lock = locks::cpu_shared(held > 0);
     HELD.set(held + 1);
-    Some(CpuShare { alone: false })
+    Some(CpuShare {
+        alone: false,
+        _lock: lock,
+    })
 }
 
 impl Drop for CpuShare {
     fn drop(&mut self) {
-        let mut c = CPU.lock().unwrap_or_else(|e| e.into_inner());
         if self.alone {
-            c.alone = false;
             HELD.set(0);
         } else {
-            c.shared -= 1;
             HELD.set(HELD.get().saturating_sub(1));
         }
-        CPU_FREE.notify_all();
     }
 }
 
@@ -135,7 +110,7 @@ pub struct Group {
 
 impl Group {
     /// Spawns `cmd` in a new process group with `ROS_DOMAIN_ID = domain`, once no real-time
-    /// test of this binary runs ([`cpu_alone`]).
+    /// test runs on this machine ([`cpu_alone`]).
     pub fn spawn(name: &str, mut cmd: Command, domain: u32) -> Group {
         let cpu = cpu_share();
         cmd.env("ROS_DOMAIN_ID", domain.to_string()).process_group(0);

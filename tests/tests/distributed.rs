@@ -41,10 +41,8 @@ fn lockstep_equals_in_process(scenario_file: &str, sets: &[&str], limit_s: u64) 
     assert_eq!(s["run"], "distributed-lockstep");
     assert_eq!(s["distributed"]["missing_samples"], 0);
     assert_eq!(s["distributed"]["duplicates"], 0);
-    assert_eq!(
-        s["distributed"]["deadline_misses"],
-        serde_json::json!(vec![0; s["followers"].as_array().unwrap().len()])
-    );
+    // deadline misses are not asserted: under `wait` a late sample is waited for, so a loaded
+    // host misses deadlines and the record stays exact (bench.sh measures them)
     let sim_summary = read_json(&sim.join("summary.json"));
     assert_eq!(s["followers"], sim_summary["followers"], "same settling figures");
     // launch.sh's placement: the recorder left the cores to the others while it kept up
@@ -73,14 +71,22 @@ fn lockstep_equals_in_process_on_six_third_order_followers_with_a_cycle() {
     lockstep_equals_in_process("cycle6_n3.toml", &["timing.t_end=3"], 120);
 }
 
+/// Steps missing of `topic` in summary.json's `distributed.missing` (0 if none).
+fn missing_of(s: &serde_json::Value, topic: &str) -> u64 {
+    let all = s["distributed"]["missing"].as_array().expect("distributed.missing");
+    all.iter()
+        .filter(|e| e["topic"] == topic)
+        .flat_map(|e| e["steps"].as_array().expect("steps").iter())
+        .map(|r| r[1].as_u64().unwrap() - r[0].as_u64().unwrap() + 1)
+        .sum()
+}
+
 #[test]
 fn a_real_time_run_tracks() {
     // What real time promises on a shared machine: every follower enters the band and stays
     // in it. Settling within T is the lockstep runs' promise (they are the in-process run to the
     // bit); in real time a late control is held, and the law's delay margin in its first 0.1 s
-    // is a few steps (README, Faults item 7), so on this host (load 7-8 from other tenants) T
-    // was missed with 14-17 % of the steps late (settled at 3.2 s, c31) while other runs
-    // settled within T with 35-45 % late. Each run's settling times are noted.
+    // is a few steps (README, Faults item 7). Each run's settling times are noted.
     let _alone = cpu_alone();
     let d = domain(BASE);
     let tmp = tempfile::tempdir().unwrap();
@@ -98,25 +104,42 @@ fn a_real_time_run_tracks() {
     assert!(run.status.success(), "launch.sh failed:\n{}", run.stderr);
     let s = read_json(&out.join("summary.json"));
     assert_eq!(s["run"], "distributed-realtime");
-    let missing = s["distributed"]["missing_samples"].as_u64().unwrap();
-    let rows = read_csv(&out.join("trajectories.csv")).1;
+    let (h, rows) = read_csv(&out.join("trajectories.csv"));
     assert_eq!(rows.len(), 6001);
-    assert!(
-        missing < 6001 * 9 / 20,
-        "lost too much: {missing} samples\n{}",
-        run.stderr
-    );
-    let why = &s["distributed"];
+    // every stream, each on its own, arrives for most steps: a node whose samples stop fails
+    // here even when the others' arrive
+    let mut topics = vec!["/leader/state".to_string()];
+    for j in 1..=4 {
+        for t in ["state", "measurement", "controller_state"] {
+            topics.push(format!("/follower_{j}/{t}"));
+        }
+    }
+    for t in &topics {
+        let m = missing_of(&s, t);
+        assert!(m < 6001 / 5, "{t}: {m} of 6001 steps missing\n{}", s["distributed"]);
+    }
+    // every follower is in the band [-nu, nu] from its settling time on, in every row where its
+    // z_{j,1} was recorded, settled 2 s before the end at the latest (T = 2 missed on a loaded
+    // host: 3.2 s once), and recorded in most rows of those 2 s
+    let nu = 16.0 / 121.0;
     let mut settled = Vec::new();
-    for f in s["followers"].as_array().unwrap() {
-        // settled: in the band from that time to the end of the run
-        let ts = f["settling_time_s"].as_f64();
+    for j in 1..=4 {
+        let z = col(&h, &format!("z{j}_1"));
+        let seen: Vec<(usize, f64)> = (0..rows.len())
+            .filter(|&k| rows[k][z].is_finite())
+            .map(|k| (k, rows[k][z]))
+            .collect();
+        let late = seen.iter().filter(|(k, _)| *k >= 4000).count();
+        assert!(late >= 1600, "z{j}_1 recorded in {late} of the last 2000 steps");
+        // settled: the step after the last one outside the band
+        let k_in = seen.iter().rev().find(|(_, v)| v.abs() > nu).map_or(0, |(k, _)| k + 1);
         assert!(
-            ts.is_some_and(|t| t <= t_end - 1.0),
-            "follower {} not in the band for the last second: {f}\n{why}",
-            f["agent"]
+            k_in <= 4000,
+            "follower {j} left the band at step {} (z = {}); settled only at {k_in}",
+            k_in - 1,
+            rows[k_in - 1][z]
         );
-        settled.push(format!("{:.3}", ts.unwrap()));
+        settled.push(format!("{:.3}", k_in as f64 * 1e-3));
     }
     note(
         "NOTE",
@@ -124,7 +147,7 @@ fn a_real_time_run_tracks() {
         0,
         &[format!(
             "settling times {settled:?} s (T = 2), deadline misses {}",
-            why["deadline_misses"]
+            s["distributed"]["deadline_misses"]
         )],
     );
 }
@@ -271,23 +294,30 @@ fn each_follower_subscribes_exactly_to_its_in_neighbours() {
             .stderr(std::process::Stdio::null());
         groups.push(Group::spawn(&format!("follower {j}"), cmd, d));
     }
-    // who hears whom in cycle6_n3: 1<-3, 2<-1, 3<-2, 4<-3, 5<-4, 6<-2; leader -> 1, 5
-    let expect = [
-        ("/follower_1/state", 1),
-        ("/follower_2/state", 2),
-        ("/follower_3/state", 2),
-        ("/follower_4/state", 1),
-        ("/follower_5/state", 0),
-        ("/follower_6/state", 0),
-        ("/leader/state", 2),
-        ("/follower_1/measurement", 1),
-        ("/follower_6/measurement", 1),
-    ];
+    // who hears whom in cycle6_n3: 1<-3, 2<-1, 3<-2, 4<-3, 5<-4, 6<-2; leader -> 1, 5; and
+    // each its own measurement. Read off the wire: a follower's participant is the one that
+    // writes its /follower_j/state; its readers are the topics it subscribes to.
+    let hears: [&[&str]; 6] = [&["3", "leader"], &["1"], &["2"], &["3"], &["4", "leader"], &["2"]];
+    let want: Vec<std::collections::BTreeSet<String>> = hears
+        .iter()
+        .enumerate()
+        .map(|(i, from)| {
+            let mut t: std::collections::BTreeSet<String> = from
+                .iter()
+                .map(|f| match *f {
+                    "leader" => "rt/leader/state".to_string(),
+                    n => format!("rt/follower_{n}/state"),
+                })
+                .collect();
+            t.insert(format!("rt/follower_{}/measurement", i + 1));
+            t
+        })
+        .collect();
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .unwrap();
-    let counts = rt.block_on(async {
+    let got = rt.block_on(async {
         let ctx = create_context(DomainConfig {
             domain_id: d as u16,
             range: DiscoveryRange::Localhost,
@@ -295,25 +325,41 @@ fn each_follower_subscribes_exactly_to_its_in_neighbours() {
         .unwrap();
         let mut node = create_node(&ctx, &NodeSettings::new("/probe")).unwrap();
         let spinner = spawn_spinner(&mut node).unwrap();
-        let read = |node: &ros2_client::Node| {
-            expect
-                .iter()
-                .map(|(t, _)| node.subscription_count(t))
+        let dp = ctx.domain_participant();
+        // the topics each follower's participant reads, among the run's topics
+        let read = || {
+            let writers = dp.discovered_writers();
+            (1..=6)
+                .map(|j| {
+                    let own = format!("rt/follower_{j}/state");
+                    let Some(p) = writers
+                        .iter()
+                        .find(|w| w.publication_topic_data.topic_name == own)
+                        .map(|w| w.writer_proxy.remote_writer_guid.prefix)
+                    else {
+                        return std::collections::BTreeSet::new();
+                    };
+                    dp.discovered_readers()
+                        .iter()
+                        .filter(|r| r.reader_proxy.remote_reader_guid.prefix == p)
+                        .map(|r| r.subscription_topic_data.topic_name.clone())
+                        .filter(|t| t.starts_with("rt/follower_") || t.starts_with("rt/leader/"))
+                        .collect()
+                })
                 .collect::<Vec<_>>()
         };
-        let want: Vec<usize> = expect.iter().map(|(_, c)| *c).collect();
         let start = Instant::now();
-        while read(&node) != want && start.elapsed() < Duration::from_secs(20) {
+        while read() != want && start.elapsed() < Duration::from_secs(20) {
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
         // and nothing else shows up later
         tokio::time::sleep(Duration::from_millis(1500)).await;
-        let got = read(&node);
+        let got = read();
         spinner.shutdown(node, Duration::from_secs(2)).await.unwrap();
         got
     });
-    for ((topic, want), got) in expect.iter().zip(&counts) {
-        assert_eq!(got, want, "subscribers of {topic}");
+    for (j, (want, got)) in want.iter().zip(&got).enumerate() {
+        assert_eq!(got, want, "the topics follower {} reads", j + 1);
     }
     drop(groups);
 }
@@ -372,14 +418,54 @@ fn complete(h: &[String], rows: &[Vec<f64>], a: usize, b: usize) -> Vec<(usize, 
         .collect()
 }
 
+/// Whether `y` is a y_2 follower 2 really had at a step within 200 of `k` (real time: the
+/// newest one received; two busy cores may delay it).
+fn a_recent_y2(h: &[String], rows: &[Vec<f64>], k: usize, y: f64) -> bool {
+    let x2 = col(h, "x2_1");
+    (k.saturating_sub(200)..(k + 200).min(rows.len()))
+        .any(|s| rows[s][x2].is_finite() && (rows[s][x2] - y).abs() < 1e-9)
+}
+
+/// After the restore at 2 s: follower 3 uses a recent y_2 again in every complete row of
+/// 2.1-3 s (at least 450 of them), never `frozen`.
+fn assert_restored(h: &[String], rows: &[Vec<f64>], frozen: Option<f64>) {
+    let up = complete(h, rows, 2100, 3000);
+    assert!(up.len() >= 450, "{} complete rows of 900 after the restore", up.len());
+    for (k, r) in &up {
+        let y = y2_used_by_3(h, r);
+        assert!(
+            a_recent_y2(h, rows, *k, y),
+            "step {k}: follower 3 used y_2 = {y}, not a y_2 of steps k-200..k+200"
+        );
+        if let Some(f) = frozen {
+            assert!((y - f).abs() > 1e-6, "step {k}: still the frozen value {f}");
+        }
+    }
+}
+
 #[test]
 fn in_real_time_a_held_link_freezes_the_neighbour_value_until_it_is_restored() {
     let (h, rows) = real_time_drop("hold");
-    // down on [1, 2): every step uses the same y_2 (frozen when the link went down), although
-    // follower 2 keeps publishing and y_2 keeps moving
+    // down on [1, 2): every step uses the same y_2, the one follower 3 had when the link went
+    // down, although follower 2 keeps publishing and y_2 keeps moving
     let down = complete(&h, &rows, 1010, 1995);
-    assert!(down.len() > 500, "too few complete rows while the link was down");
+    assert!(
+        down.len() >= 500,
+        "{} complete rows of 985 while the link was down",
+        down.len()
+    );
     let frozen = y2_used_by_3(&h, &down[0].1);
+    // ... a y_2 follower 2 had before the drop (real time: the newest received, at most 0.2 s
+    // old), not one of after it
+    let x2 = col(&h, "x2_1");
+    let had = (800..=1000)
+        .rev()
+        .find(|&k| rows[k][x2].is_finite() && (rows[k][x2] - frozen).abs() < 1e-9);
+    assert!(
+        had.is_some(),
+        "the frozen y_2 = {frozen} is no y_2 of follower 2 at steps 800-1000 (x2_1 at 1000: {})",
+        rows[1000][x2]
+    );
     for (k, r) in &down {
         let y = y2_used_by_3(&h, r);
         assert!(
@@ -389,16 +475,7 @@ fn in_real_time_a_held_link_freezes_the_neighbour_value_until_it_is_restored() {
     }
     let moved = (down.last().unwrap().1[col(&h, "x2_1")] - down[0].1[col(&h, "x2_1")]).abs();
     assert!(moved > 1e-3, "y_2 itself moved while the link was down ({moved})");
-    // up again after 2 s: follower 3 uses a y_2 that follower 2 really had within 0.2 s
-    // (real time: the newest one received; two busy cores may delay it) and no longer the frozen
-    let x2 = col(&h, "x2_1");
-    for (k, r) in complete(&h, &rows, 2100, 3000) {
-        let y = y2_used_by_3(&h, &r);
-        let near = (k.saturating_sub(200)..(k + 200).min(rows.len()))
-            .any(|s| rows[s][x2].is_finite() && (rows[s][x2] - y).abs() < 1e-9);
-        assert!(near, "step {k}: follower 3 used y_2 = {y}, not a y_2 of steps k-200..k+200 (it may be behind its own measurements)");
-        assert!((y - frozen).abs() > 1e-6, "step {k}: still the frozen value");
-    }
+    assert_restored(&h, &rows, Some(frozen));
 }
 
 #[test]
@@ -407,12 +484,16 @@ fn in_real_time_a_disconnected_link_leaves_the_edge_out_until_it_is_restored() {
     let z = col(&h, "z3_1");
     // follower 3 has no other in-link and b_3 = 0: without the edge, z_{3,1} = 0
     let down = complete(&h, &rows, 1010, 1995);
-    assert!(down.len() > 500);
+    assert!(
+        down.len() >= 500,
+        "{} complete rows of 985 while the link was down",
+        down.len()
+    );
     for (k, r) in &down {
         assert_eq!(r[z], 0.0, "step {k}: z3_1 with the edge left out");
     }
-    let up = complete(&h, &rows, 2100, 3000);
-    assert!(up.iter().any(|(_, r)| r[z] != 0.0), "the edge came back");
+    // with the edge back, z_{3,1} = y_2 - y_3 with a y_2 follower 2 really had
+    assert_restored(&h, &rows, None);
 }
 
 #[test]

@@ -124,10 +124,9 @@ fn crash_outage(s: &Value, topic: &str, catch_up: u64, killed: u64) -> (u64, u64
         a >= killed && a <= killed + 300,
         "{topic}: outage starts at the kill ({killed}): {a}"
     );
-    assert!(
-        (3500..5700).contains(&b),
-        "{topic}: outage ends after the release (3500): {b}"
-    );
+    // how soon after the release it rejoins is wall-clock (the restart, discovery): not
+    // asserted here, bench.sh's --restart row measures it
+    assert!(b >= 3500, "{topic}: outage ends after the release (3500): {b}");
     (a, b)
 }
 
@@ -316,13 +315,11 @@ fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
     let pid = pid_of(&out, "follower_2");
     // SAFETY: signals to a process this test started.
     unsafe { libc::kill(pid, libc::SIGSTOP) };
-    let t0 = std::time::Instant::now();
-    // the others go on without it: absent after 3 deadlines (1.5 s), then at full speed
-    let k = wait_for_step(&mut run.launch, &out, 2600, Duration::from_secs(30));
-    let paused_for = t0.elapsed();
+    // the others go on without it (absent after 3 deadlines): the plant passes step 2600
+    let k = wait_for_step(&mut run.launch, &out, 2600, LIMIT);
     unsafe { libc::kill(pid, libc::SIGCONT) };
     let (s, rows, twin, h) = run.finish();
-    assert!(k >= 2600 && paused_for < Duration::from_secs(20), "{paused_for:?}");
+    assert!(k >= 2600, "the plant stopped at step {k} while follower 2 was paused");
     let plant = log(&out, "plant");
     assert!(
         plant.contains("follower absent") && plant.contains("follower is back"),
@@ -331,7 +328,8 @@ fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
     // its controller states of the pause are missing (and reported), then it is back
     let r = missing_ranges(&s, "/follower_2/controller_state");
     let end = r.last().unwrap().1;
-    assert!(r[0].0 >= 2000 && (2500..3600).contains(&end), "{r:?}");
+    // from the pause (at step 2000 or later) to the resume (after 2600)
+    assert!(r[0].0 >= 2000 && end >= 2600 && end < 5000, "{r:?}");
     for m in s["distributed"]["missing"].as_array().unwrap() {
         assert_eq!(m["topic"], "/follower_2/controller_state", "{m}");
     }
