@@ -10,6 +10,9 @@ use std::path::PathBuf;
 /// The highest `ROS_DOMAIN_ID` the tests use: the example security configuration (governance
 /// and permissions) grants domains 0-230, and 7400 + 250 d + 11 + 2 p stays a port beyond that.
 pub const MAX_DOMAIN: u32 = 230;
+/// The lowest one handed out: 1-9 are for tests outside this crate (msgs/node/tests/dds_pubsub.rs
+/// uses 3-5), 0 is ROS 2's default, where a user's own nodes run.
+pub const MIN_DOMAIN: u32 = 10;
 
 fn lock_dir() -> PathBuf {
     let d = std::env::temp_dir().join("mas-tests");
@@ -44,20 +47,22 @@ fn flock(f: &File, op: i32) -> bool {
 }
 
 /// A `ROS_DOMAIN_ID` no other test process on this machine holds: the first free one from
-/// `base` on (wrapping to 1 after [`MAX_DOMAIN`]). It stays this process's until it exits, so a
+/// `base` on (wrapping to [`MIN_DOMAIN`] after [`MAX_DOMAIN`]). It stays this process's until it exits, so a
 /// domain is never reused while the nodes of the test that had it might linger.
 pub fn claim_domain(base: u32) -> u32 {
     static HELD: std::sync::Mutex<Vec<File>> = std::sync::Mutex::new(Vec::new());
     let mut held = HELD.lock().unwrap_or_else(|e| e.into_inner());
-    for i in 0..MAX_DOMAIN {
-        let d = (base.max(1) - 1 + i) % MAX_DOMAIN + 1;
+    let n = MAX_DOMAIN - MIN_DOMAIN + 1;
+    let first = base.clamp(MIN_DOMAIN, MAX_DOMAIN) - MIN_DOMAIN;
+    for i in 0..n {
+        let d = MIN_DOMAIN + (first + i) % n;
         let f = open(&format!("domain-{d}.lock"));
         if flock(&f, libc::LOCK_EX | libc::LOCK_NB) {
             held.push(f);
             return d;
         }
     }
-    panic!("every ROS_DOMAIN_ID 1..={MAX_DOMAIN} is held by a test process");
+    panic!("every ROS_DOMAIN_ID {MIN_DOMAIN}..={MAX_DOMAIN} is held by a test process");
 }
 
 /// The machine's CPU, shared by the tests' groups of processes or held by one real-time test.
@@ -107,7 +112,7 @@ mod tests {
         let b = claim_domain(MAX_DOMAIN);
         assert_ne!(a, b);
         for d in [a, b] {
-            assert!((1..=MAX_DOMAIN).contains(&d), "{d}");
+            assert!((MIN_DOMAIN..=MAX_DOMAIN).contains(&d), "{d}");
             // held: another descriptor (as another process would) cannot take it
             assert!(
                 !flock(&open(&format!("domain-{d}.lock")), libc::LOCK_EX | libc::LOCK_NB),

@@ -21,6 +21,7 @@ fn init_tracing() {
         .try_init();
 }
 
+/// Domains 3-5: below what the multi-process tests claim (tests/src/locks.rs, MIN_DOMAIN).
 fn cfg(domain_id: u16) -> DomainConfig {
     DomainConfig {
         domain_id,
@@ -62,9 +63,9 @@ where
 }
 
 async fn pubsub_body() -> Result<(), String> {
-    let ctx_pub = create_context(cfg(151)).map_err(|e| e.to_string())?;
-    let ctx_sub = create_context(cfg(151)).map_err(|e| e.to_string())?;
-    assert_eq!(ctx_pub.domain_id(), 151);
+    let ctx_pub = create_context(cfg(3)).map_err(|e| e.to_string())?;
+    let ctx_sub = create_context(cfg(3)).map_err(|e| e.to_string())?;
+    assert_eq!(ctx_pub.domain_id(), 3);
 
     let mut pn = create_node(&ctx_pub, &NodeSettings::new("/test_pub")).map_err(|e| e.to_string())?;
     let mut sn =
@@ -223,7 +224,7 @@ async fn publishes_and_receives_every_message_type() {
 }
 
 async fn timeout_body() {
-    let ctx = create_context(cfg(152)).expect("context");
+    let ctx = create_context(cfg(4)).expect("context");
     let mut n = create_node(&ctx, &NodeSettings::new("/lonely")).expect("node");
     let p = create_publisher::<Control>(&ctx, &mut n, "/nobody/listens", &qos::lockstep(4)).expect("publisher");
 
@@ -289,8 +290,8 @@ fn handles_and_futures_are_send() {
 }
 
 async fn sim_time_body() -> Result<(), String> {
-    let ctx_a = create_context(cfg(153)).map_err(|e| e.to_string())?;
-    let ctx_b = create_context(cfg(153)).map_err(|e| e.to_string())?;
+    let ctx_a = create_context(cfg(5)).map_err(|e| e.to_string())?;
+    let ctx_b = create_context(cfg(5)).map_err(|e| e.to_string())?;
     let mut plant = create_node(&ctx_a, &NodeSettings::new("/plant")).map_err(|e| e.to_string())?;
     let mut follower =
         create_node(&ctx_b, &NodeSettings::new("/follower_1").use_sim_time(true)).map_err(|e| e.to_string())?;
