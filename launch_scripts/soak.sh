@@ -7,10 +7,12 @@
 #   one follower and the plant (launch.sh restarts them); SIGSTOP one follower for 5 s (wall)
 #   then SIGCONT. Seeded: the follower killed, the follower stopped, the link, the order.
 # Faults are scheduled within [10 %, 75 %] of the run (one is late if the one before took longer
-# than its slot); none is injected after 85 %. Prints and writes DIR/soak.md: the faults (steps,
+# than its slot); none is injected after 85 %. The report is the product's (`mas soak-report`):
+# DIR/soak.json (read by tests) and DIR/soak.md (printed) of the same data: the faults (steps,
 # wall time to recover), outages per node, rows recorded, missing cells and the fault each
 # belongs to, max |z1| after the last recovery, and whether every follower is in the band
-# |z1| <= nu over the last 10 % of the run. Progress lines on stderr.
+# |z1| <= nu over the last 10 % of the run. DIR/faults.tsv is the fault log it reads. Progress
+# lines on stderr.
 #
 # Usage: launch_scripts/soak.sh [--seed S] [--t-end T] [--out DIR] [--stop-seconds S]
 #   --seed S          seed of the fault steps and targets (default 1)
@@ -21,10 +23,11 @@
 # RUST_LOG default info,rustdds=error,ros2_client=error (RustDDS errors go to the node logs).
 # Exit status 0: the run completed (launch.sh rc 0), every fault was injected and recovered,
 # every missing cell belongs to a fault, every row was recorded and every follower is back in
-# the band. 1 otherwise, with the reasons; 2 bad usage.
+# the band. 1 otherwise, with the reasons on stderr; 2 bad usage, or a run directory the report
+# cannot read (the file and field named).
 set -uo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
-usage() { sed -n '2,25p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,28p' "$0" | sed 's/^# \{0,1\}//'; }
 seed=1 t_end=60 out="results/soak-$(date -u +%Y%m%d-%H%M%S)" stop_s=5
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -55,14 +58,7 @@ steps=$(sed -n 's/^steps=//p' <<<"$info")
 followers=$(sed -n 's/^followers=//p' <<<"$info")
 [ "$(sed -n 's/^mode=//p' <<<"$info")" = lockstep ] || { echo "soak.sh: the scenario is not lockstep" >&2; exit 2; }
 # the in-links of the graph, FROM->TO (0 = the leader): a_jk != 0 (j hears k) and b_j != 0
-read -ra links < <(python3 - "$scenario" <<'EOF'
-import sys, tomllib
-g = tomllib.load(open(sys.argv[1], "rb"))["graph"]
-links = [f"{k}->{j}" for j, row in enumerate(g["adjacency"], 1) for k, a in enumerate(row, 1) if a]
-links += [f"0->{j}" for j, b in enumerate(g["leader"], 1) if b]
-print(" ".join(links))
-EOF
-)
+read -ra links <<<"$(sed -n 's/^links=//p' <<<"$info")"
 [ "${#links[@]}" -gt 0 ] || { echo "soak.sh: no links in $scenario" >&2; exit 2; }
 
 # --- the fault plan, from a small LCG seeded with --seed --------------------------------------
@@ -211,8 +207,8 @@ wait_step "$steps" || true
 # The plant is done (or stuck). A recorder that was restarted cannot complete the rows of its
 # outage: it closes its record only after its silence limit (timing.absent_timeout_s +
 # discovery_timeout_s + 10 s under on_absent = "wait"); wait that long and a minute more.
-linger=$(python3 -c 'import sys, tomllib; t = tomllib.load(open(sys.argv[1], "rb"))["timing"]
-print(int(t["absent_timeout_s"] + t["discovery_timeout_s"] + 10 + 60))' "$out/scenario.toml" 2>/dev/null || echo 220)
+linger=$(awk -v a="$(sed -n 's/^absent_timeout_s=//p' <<<"$info")" -v d="$(sed -n 's/^discovery_timeout_s=//p' <<<"$info")" \
+  'BEGIN { printf "%d", a + d + 10 + 60 }')
 running && echo "soak.sh: the plant is at step $(step); waiting up to $linger s for the recorder and launch.sh to finish" >&2
 for _ in $(seq $((linger * 10))); do running || break; sleep 0.1; done
 running && echo "soak.sh: launch.sh still running $linger s after the plant's last step $(step)" >&2
@@ -222,197 +218,5 @@ wall=$(since "$t_start")
 echo "soak.sh: launch.sh exit status $rc after $wall s" >&2
 
 # --- the report --------------------------------------------------------------------------------
-python3 - "$out" "$faults" "$steps" "$rc" "$wall" "$seed" "$t_end" "$ROS_DOMAIN_ID" "$followers" <<'EOF'
-import csv, json, math, os, re, sys
-out, faults_tsv, steps, rc, wall, seed, t_end, domain, nf = sys.argv[1:]
-steps, rc, nf = int(steps), int(rc), int(nf)
-L, fail = [], []
-p = L.append
-
-faults = list(csv.DictReader(open(faults_tsv), delimiter="\t"))
-def num(v):
-    return int(v) if v not in ("", None) else None
-def describe(f):
-    return f"#{f['n']} {f['kind']} {f['target']}"
-
-summary = None
-if os.path.exists(f"{out}/summary.json"):
-    summary = json.load(open(f"{out}/summary.json"))
-dist = (summary or {}).get("distributed", {})
-nu = (summary or {}).get("nu", "16/121")
-if isinstance(nu, str):   # "k1/k2"
-    a, _, b = nu.partition("/")
-    nu = float(a) / float(b or 1)
-
-p(f"# Soak run: paper.toml, t_end = {t_end} s ({steps} steps), seed {seed}")
-p("")
-p(f"ROS_DOMAIN_ID {domain}, launch.sh exit status {rc}, wall time {wall} s; run directory {out}.")
-p("")
-p("## Faults injected")
-p("")
-p("Steps are the plant's (its progress file, every 10 steps). Lasted: from the injection until the")
-p("fault was over (restart started, SIGCONT, link restored); recovered: from the injection until")
-p("the node was back and the plant had gone on for 300 steps.")
-p("")
-p("| # | kind | target | scheduled step | at step | over at step | lasted [s] | recovered at step | recovered after [s] | status |")
-p("|---|------|--------|----------------|---------|--------------|------------|-------------------|---------------------|--------|")
-for f in faults:
-    p(f"| {f['n']} | {f['kind']} | {f['target']} | {f['scheduled']} | {f['at'] or '-'} | {f['ended'] or '-'} | "
-      f"{f['lasted_s'] or '-'} | {f['recovered'] or '-'} | {f['took_s'] or '-'} | {f['status']} |")
-for kind in ("kill recorder", "kill leader", "kill follower", "kill plant", "stop follower", "drop"):
-    if not any(f"{f['kind']} {f['target']}".startswith(kind) and f["status"] == "ok" for f in faults):
-        fail.append(f"fault '{kind}' was not injected and recovered")
-p("")
-
-# outages per node from events.log: an exit with rc != 0 until the next start of that node
-def secs(hms):
-    h, m, s = hms.split(":")
-    return int(h) * 3600 + int(m) * 60 + float(s)
-p("## Outages per node (events.log)")
-p("")
-p("| node | exit at step | rc | down [s] (exit to restart) | restarted at step |")
-p("|------|--------------|----|----------------------------|-------------------|")
-down = {}
-ev = re.compile(r"^(\S+) step=(\S+) (start|exit) (\S+)(?: pid=\d+)?(?: rc=(\d+))?")
-for line in open(f"{out}/run/events.log") if os.path.exists(f"{out}/run/events.log") else []:
-    m = ev.match(line)
-    if not m:
-        continue
-    t, k, what, name, code = m.groups()
-    if what == "exit" and code != "0":
-        down[name] = (secs(t), k, code)
-    elif what == "start" and name in down:
-        t0, k0, code0 = down.pop(name)
-        d = secs(t) - t0
-        p(f"| {name} | {k0} | {code0} | {d + 86400 if d < 0 else d:.2f} | {k} |")
-for name, (t0, k0, code0) in down.items():
-    p(f"| {name} | {k0} | {code0} | not restarted | - |")
-p("")
-
-# the followers' outages as the plant saw them (its report since its last start)
-def attribute(a, b):
-    """The faults whose step range [at, recovered] overlaps the steps a..b."""
-    hit = []
-    for f in faults:
-        lo, hi = num(f["at"]), num(f["recovered"]) or num(f["ended"])
-        if lo is not None and hi is not None and a <= hi and b >= lo - 20:
-            hit.append(describe(f))
-    return ", ".join(hit) or "none (unexplained)"
-plant = (dist.get("nodes", {}).get("plant") or [{}])[-1]
-p("## Follower outages seen by the plant (summary distributed.nodes.plant)")
-p("")
-p(f"Plant resumed from a checkpoint: {dist.get('plant_resumes', '-')} time(s), the last from step "
-  f"{plant.get('resumed_from_step', '-')}; would_block (all nodes): {dist.get('would_block', '-')}; "
-  f"deadline misses per follower: {dist.get('deadline_misses', '-')}; steps with dropped links: "
-  f"{dist.get('steps_with_dropped_links', '-')}.")
-p("")
-p("| follower | from step | back at step | seconds | fault |")
-p("|----------|-----------|--------------|---------|-------|")
-for o in plant.get("outages", []):
-    a, b = o["from_step"], o.get("back_at_step")
-    p(f"| {o['follower']} | {a} | {b if b is not None else 'never'} | {o['seconds']:.2f} | "
-      f"{attribute(a, b if b is not None else steps)} |")
-if not plant.get("outages"):
-    p("| - | - | - | - | (none reported) |")
-p("")
-
-# rows
-p("## Rows recorded")
-p("")
-rows, header = [], []
-if os.path.exists(f"{out}/trajectories.csv"):
-    with open(f"{out}/trajectories.csv") as fh:
-        r = csv.reader(fh)
-        header = next(r, [])
-        rows = [[float(v) if v != "" else math.nan for v in row] for row in r]
-complete = sum(1 for row in rows if not any(math.isnan(v) for v in row))
-p(f"rows recorded: {len(rows)} of {steps + 1} expected (steps + 1); rows with every cell: {complete}; "
-  f"missing samples: {dist.get('missing_samples', '-')}")
-if len(rows) != steps + 1:
-    fail.append(f"{len(rows)} rows recorded, {steps + 1} expected")
-p("")
-
-p("## Cells missing (summary distributed.missing)")
-p("")
-p("| topic | agent | count | step ranges | fault |")
-p("|-------|-------|-------|-------------|-------|")
-for m in dist.get("missing", []):
-    rs = [tuple(x) for x in m.get("steps", [])]
-    shown = ", ".join(f"{a}-{b}" for a, b in rs[:6]) + (f", ... ({len(rs)} ranges)" if len(rs) > 6 else "")
-    why = sorted({attribute(a, b) for a, b in rs})
-    if any(w.startswith("none") for w in why):
-        fail.append(f"missing cells of {m['topic']} outside every fault")
-    p(f"| {m['topic']} | {m.get('agent', '-')} | {m['count']} | {shown} | {'; '.join(why)} |")
-if not dist.get("missing"):
-    p("| - | - | 0 | - | (nothing missing) |")
-p("")
-
-# the band
-last_rec = max([num(f["recovered"]) for f in faults if num(f["recovered"]) is not None] or [0])
-tail = int(steps * 0.9)
-dt = float(t_end) / steps
-p("## Back in the band")
-p("")
-p(f"nu = {nu:.5f}. After the last fault's recovery: steps {last_rec}..{steps}; last 10 %: steps {tail}..{steps} "
-  f"(t = {tail * dt:.3f}..{steps * dt:.3f} s). Columns z<j>_1.")
-p("")
-p("| follower | max abs(z1) after the last recovery | max abs(z1) on the last 10 % | empty cells on the last 10 % | back in band |")
-p("|----------|-------------------------------------|------------------------------|------------------------------|--------------|")
-worst = 0.0
-for j in range(1, nf + 1):
-    name = f"z{j}_1"
-    if name not in header:
-        p(f"| {j} | - | - | - | no (no column {name}) |")
-        fail.append(f"no column {name}")
-        continue
-    c = header.index(name)
-    after = [row[c] for row in rows[last_rec:] if not math.isnan(row[c])]
-    end = [row[c] for row in rows[tail:]]
-    empty = sum(1 for v in end if math.isnan(v))
-    ok = len(end) > 0 and empty == 0 and all(abs(v) <= nu for v in end)
-    m_after = max((abs(v) for v in after), default=math.nan)
-    m_end = max((abs(v) for v in end if not math.isnan(v)), default=math.nan)
-    worst = max(worst, m_after) if not math.isnan(m_after) else worst
-    p(f"| {j} | {m_after:.5f} | {m_end:.5f} | {empty} | {'yes' if ok else 'no'} |")
-    if not ok:
-        fail.append(f"follower {j} not in the band over steps {tail}..{steps} (max abs(z1) {m_end:.5f}, {empty} empty)")
-p("")
-p(f"max abs(z1) over all followers after the last fault's recovery (step {last_rec}): {worst:.5f}")
-p("")
-# what the nodes said when they failed: fatal errors, panics, RustDDS event loops that ended
-p("## Node errors (logs/*.log)")
-p("")
-bad = re.compile(r"^error:|panicked|poll failed|Failed in waiting of poll")
-found = 0
-logs = f"{out}/logs"
-for name in sorted(os.listdir(logs)) if os.path.isdir(logs) else []:
-    if not name.endswith(".log"):
-        continue
-    hits = [l.rstrip() for l in open(f"{logs}/{name}", errors="replace") if bad.search(l)]
-    for l in hits[:4]:
-        p(f"- {name}: `{l[:300]}`")
-    found += len(hits)
-if not found:
-    p("(none)")
-p("")
-# launch.sh exits 1 when a node failed (its verdict, not a kill: those are restarted)
-launch_log = open(f"{out}/launch.log", errors="replace").read() if os.path.exists(f"{out}/launch.log") else ""
-failed = set(re.findall(r"^launch.sh: (\S+) failed \(exit (\d+)\)", launch_log, re.M))
-if rc == 0:
-    p("The run completed: launch.sh exit status 0.")
-else:
-    p(f"The run did not complete: launch.sh exit status {rc}; failed nodes: "
-      f"{', '.join(f'{n} (exit {c})' for n, c in sorted(failed)) or 'none named'}.")
-    fail.insert(0, f"launch.sh exit status {rc} (see {out}/launch.log)")
-p("")
-p("## Verdict")
-p("")
-p("PASS" if not fail else "FAIL: " + "; ".join(fail))
-text = "\n".join(L) + "\n"
-open(f"{out}/soak.md", "w").write(text)
-print(text, end="")
-if fail:
-    for f in fail:
-        print(f"soak.sh: FAIL: {f}", file=sys.stderr)
-sys.exit(1 if fail else 0)
-EOF
+"$MAS_BIN/mas" soak-report --scenario "$scenario" --set "timing.t_end=$t_end" --run "$out" --faults "$faults" \
+  --seed "$seed" --domain "$ROS_DOMAIN_ID" --launch-rc "$rc" --wall-s "$wall"

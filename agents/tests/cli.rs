@@ -313,3 +313,30 @@ fn dst_refuses_a_real_time_scenario_naming_the_field() {
         String::from_utf8_lossy(&o.stdout)
     );
 }
+
+#[test]
+fn soak_report_exits_2_naming_a_missing_run_directory_or_a_bad_fault_log() {
+    let dir = tempfile::tempdir().unwrap();
+    let none = dir.path().join("none");
+    let facts = ["--seed", "1", "--domain", "90", "--launch-rc", "0", "--wall-s", "1.5"];
+    let o = mas(&[&["soak-report", "--run", none.to_str().unwrap()], &facts[..]].concat());
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(&format!("{}: run directory: is not a directory", none.display())),
+        "{}",
+        stderr(&o)
+    );
+    let tsv = dir.path().join("faults.tsv");
+    std::fs::write(&tsv, "n\tkind\ttarget\tscheduled\tat\nx\tkill\tplant\t10\t12\n").unwrap();
+    let o = mas(&[&["soak-report", "--run", dir.path().to_str().unwrap()], &facts[..]].concat());
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(&format!(
+            "{}: line 2, column \"n\": expected a number, got 'x'",
+            tsv.display()
+        )),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!dir.path().join("soak.json").exists());
+}

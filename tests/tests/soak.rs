@@ -4,7 +4,8 @@
 //! SIGSTOPped for 5 s, a link dropped through the follower parameter `dropped_links` and
 //! restored. The run must complete with every row recorded and every follower back in the band.
 //! soak.sh runs in its own process group (with launch.sh and every node), killed at the end.
-//! Binaries: $MAS_BIN if set, else target/release (as for launch.sh).
+//! The test reads the report soak.sh has `mas soak-report` write, DIR/soak.json (soak.md is for
+//! humans). Binaries: $MAS_BIN if set, else target/release (as for launch.sh).
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -32,16 +33,6 @@ impl Drop for KeepOnPanic {
 
 fn read(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_default()
-}
-
-/// The lines of the section `## title` of the table.
-fn section<'a>(table: &'a str, title: &str) -> Vec<&'a str> {
-    table
-        .lines()
-        .skip_while(|l| l.trim() != format!("## {title}"))
-        .skip(1)
-        .take_while(|l| !l.starts_with("## "))
-        .collect()
 }
 
 #[test]
@@ -81,54 +72,89 @@ fn a_soak_with_every_fault_kind_completes_with_every_row_and_back_in_the_band() 
     };
     let took = started.elapsed();
     eprintln!("soak.sh: {status} after {took:.1?}");
-    let table = read(&out.join("soak.md"));
+    let report_text = read(&out.join("soak.json"));
     let context = format!(
-        "soak.sh {status} after {took:.1?}\n--- soak.md ---\n{table}\n--- progress (stderr) ---\n{}\n\
+        "soak.sh {status} after {took:.1?}\n--- soak.md ---\n{}\n--- progress (stderr) ---\n{}\n\
          --- soak.log (kill_agent.sh, drop_link.sh) ---\n{}",
+        read(&out.join("soak.md")),
         read(&se),
         read(&out.join("soak.log"))
     );
     assert!(status.success(), "{context}");
+    let report: serde_json::Value =
+        serde_json::from_str(&report_text).unwrap_or_else(|e| panic!("soak.json: {e}\n{context}"));
 
-    // every fault kind was injected and recovered
-    let faults = section(&table, "Faults injected");
-    for kind in [
-        "| kill | recorder |",
-        "| kill | leader |",
-        "| kill | follower_",
-        "| kill | plant |",
-        "| stop | follower_",
-        "| drop | ",
+    // every fault kind was injected and recovered, one fault of each
+    let faults = report["faults"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no faults\n{context}"));
+    assert!(
+        faults.len() >= 6,
+        "{} faults injected, 6 expected\n{context}",
+        faults.len()
+    );
+    for (kind, target) in [
+        ("kill", "recorder"),
+        ("kill", "leader"),
+        ("kill", "follower_"),
+        ("kill", "plant"),
+        ("stop", "follower_"),
+        ("drop", ""),
     ] {
-        let row = faults
+        let of_kind: Vec<&serde_json::Value> = faults
             .iter()
-            .find(|l| l.contains(kind))
-            .unwrap_or_else(|| panic!("no fault '{kind}' in the table\n{context}"));
+            .filter(|f| f["kind"] == kind && f["target"].as_str().is_some_and(|t| t.starts_with(target)))
+            .collect();
+        assert_eq!(of_kind.len(), 1, "faults '{kind} {target}': {of_kind:?}\n{context}");
+        let f = of_kind[0];
+        assert_eq!(
+            f["status"], "ok",
+            "fault '{kind} {target}' did not recover: {f}\n{context}"
+        );
+        let (at, rec) = (f["at"].as_u64(), f["recovered"].as_u64());
         assert!(
-            row.trim_end().ends_with("| ok |"),
-            "fault '{kind}' did not recover: {row}\n{context}"
+            at.zip(rec).is_some_and(|(a, r)| a < r),
+            "fault '{kind} {target}': at {at:?}, recovered {rec:?}\n{context}"
         );
     }
 
-    // every row recorded: "rows recorded: A of B expected (steps + 1)"
-    let rows = table
-        .lines()
-        .find_map(|l| l.strip_prefix("rows recorded: "))
-        .unwrap_or_else(|| panic!("no 'rows recorded' line\n{context}"));
-    let n: Vec<u64> = rows.split_whitespace().take(3).filter_map(|w| w.parse().ok()).collect();
-    assert_eq!(n, [24001, 24001], "rows recorded vs expected: {rows}\n{context}");
+    // every row recorded, every missing cell within a fault
+    let rows = &report["rows"];
+    assert_eq!(
+        (rows["recorded"].as_u64(), rows["expected"].as_u64()),
+        (Some(24001), Some(24001)),
+        "rows recorded vs expected: {rows}\n{context}"
+    );
+    for m in report["missing"].as_array().into_iter().flatten() {
+        for r in m["ranges"].as_array().into_iter().flatten() {
+            assert!(
+                r["faults"].as_array().is_some_and(|f| !f.is_empty()),
+                "missing cells of {} at {r} outside every fault\n{context}",
+                m["topic"]
+            );
+        }
+    }
 
     // every follower back in the band over the last 10 % of the run
-    let band = section(&table, "Back in the band");
-    for j in 1..=4 {
-        let row = band
-            .iter()
-            .find(|l| l.starts_with(&format!("| {j} |")))
-            .unwrap_or_else(|| panic!("no band row for follower {j}\n{context}"));
+    let band = report["band"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no band\n{context}"));
+    assert_eq!(band.len(), 4, "band rows\n{context}");
+    let nu = report["nu"].as_f64().unwrap();
+    for (j, b) in band.iter().enumerate() {
+        assert_eq!(b["follower"], j + 1, "{b}");
+        assert_eq!(
+            b["in_band"],
+            true,
+            "follower {} not back in the band: {b}\n{context}",
+            j + 1
+        );
+        assert_eq!(b["empty_cells_last_10pct"], 0, "{b}\n{context}");
         assert!(
-            row.trim_end().ends_with("| yes |"),
-            "follower {j} not back in the band: {row}\n{context}"
+            b["max_abs_z1_last_10pct"].as_f64().is_some_and(|z| z <= nu),
+            "{b}\n{context}"
         );
     }
-    assert!(table.contains("\nPASS"), "{context}");
+    assert_eq!(report["pass"], true, "{context}");
+    assert_eq!(report["fail"], serde_json::json!([]), "{context}");
 }

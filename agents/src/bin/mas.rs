@@ -85,7 +85,8 @@ enum Cmd {
         #[arg(long, value_name = "FILE")]
         out: PathBuf,
     },
-    /// Print facts about a scenario as key=value lines (followers, order, mode, steps).
+    /// Print facts about a scenario as key=value lines (followers, order, mode, steps, dt, t_end,
+    /// the graph's in-links FROM->TO with 0 the leader, the timing's timeouts).
     Info {
         #[command(flatten)]
         scenario: ScenarioArgs,
@@ -105,6 +106,31 @@ enum Cmd {
         /// The run directory (holds summary.json and run/).
         #[arg(long, value_name = "DIR")]
         run: PathBuf,
+    },
+    /// The soak's report (`launch_scripts/soak.sh`): from the run directory and soak.sh's fault
+    /// log, write DIR/soak.json and DIR/soak.md (also printed). Exit status 0 pass, 1 fail (the
+    /// reasons on stderr), 2 bad usage or input (the file and field named).
+    SoakReport {
+        /// The scenario of the run, as given to launch.sh.
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// The run directory (launch.sh --out).
+        #[arg(long, value_name = "DIR")]
+        run: PathBuf,
+        /// soak.sh's fault log (default DIR/faults.tsv).
+        #[arg(long, value_name = "FILE")]
+        faults: Option<PathBuf>,
+        #[arg(long)]
+        seed: u64,
+        /// The run's ROS_DOMAIN_ID.
+        #[arg(long)]
+        domain: u32,
+        /// launch.sh's exit status.
+        #[arg(long)]
+        launch_rc: i32,
+        /// Wall time of the run [s].
+        #[arg(long)]
+        wall_s: f64,
     },
     /// Write the DDS Security documents of a run (unsigned; `launch_scripts/keystore.sh` signs
     /// them): DIR/governance.xml and DIR/<node>/permissions.xml for every node, least privilege
@@ -202,6 +228,25 @@ fn main() -> ExitCode {
         Cmd::Info { scenario } => info(&scenario),
         Cmd::Compare { cases, out } => compare(&cases, out),
         Cmd::NodeReports { run } => node_reports(&run),
+        Cmd::SoakReport {
+            scenario,
+            run,
+            faults,
+            seed,
+            domain,
+            launch_rc,
+            wall_s,
+        } => soak_report(
+            &scenario,
+            &run,
+            faults,
+            agents::report::soak::SoakFacts {
+                seed,
+                domain,
+                launch_rc,
+                wall_s,
+            },
+        ),
         Cmd::Generate {
             followers,
             topology,
@@ -345,15 +390,49 @@ fn info(a: &ScenarioArgs) -> Result<ExitCode, ExitCode> {
         agents::scenario::Mode::Lockstep => "lockstep",
         agents::scenario::Mode::Realtime => "realtime",
     };
+    // the in-links FROM->TO (0 = the leader): a_jk != 0 (j hears k), then b_j != 0
+    let g = &sc.graph;
+    let nf = g.len();
+    let links: Vec<String> = (0..nf)
+        .flat_map(|j| {
+            (0..nf)
+                .filter(move |&k| g.a[(j, k)] != 0.0)
+                .map(move |k| format!("{}->{}", k + 1, j + 1))
+        })
+        .chain((0..nf).filter(|&j| g.b[j] != 0.0).map(|j| format!("0->{}", j + 1)))
+        .collect();
     println!(
-        "followers={}\norder={}\nmode={mode}\nsteps={}\ndt={}\nt_end={}",
+        "followers={}\norder={}\nmode={mode}\nsteps={}\ndt={}\nt_end={}\nlinks={}\n\
+         absent_timeout_s={}\ndiscovery_timeout_s={}",
         sc.followers(),
         sc.n,
         sc.steps,
         sc.dt,
-        sc.t_end
+        sc.t_end,
+        links.join(" "),
+        sc.timing.absent_timeout_s,
+        sc.timing.discovery_timeout_s
     );
     Ok(ExitCode::SUCCESS)
+}
+
+fn soak_report(
+    a: &ScenarioArgs,
+    run: &Path,
+    faults: Option<PathBuf>,
+    facts: agents::report::soak::SoakFacts,
+) -> Result<ExitCode, ExitCode> {
+    let sc = load(a)?;
+    let faults = faults.unwrap_or_else(|| run.join("faults.tsv"));
+    let (report, md) = agents::report::soak::write_soak_report(run, &faults, &sc, &facts).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    })?;
+    print!("{md}");
+    for f in &report.fail {
+        eprintln!("FAIL: {f}");
+    }
+    Ok(ExitCode::from(if report.pass { 0 } else { 1 }))
 }
 
 fn policy(

@@ -1,9 +1,13 @@
 //! Turns a run's recorded rows into the figures of [`crate::report::plot`].
-//! Also the comparison table of several runs (`mas compare`) and the fold of node reports.
+//! Also the comparison table of several runs (`mas compare`), the fold of node reports and the
+//! soak's report (`mas soak-report`).
 //!
 //! Layer: imports `record`, `scenario`, `control` and the layers below; never `sim` or `node`.
 
+pub mod files;
 pub mod plot;
+pub mod soak;
+pub mod soak_md;
 
 use crate::record::{Quantity, RowLayout, RunResult};
 use crate::scenario::Scenario;
