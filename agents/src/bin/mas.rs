@@ -132,6 +132,19 @@ enum Cmd {
         #[arg(long)]
         wall_s: f64,
     },
+    /// bench.sh's table: from its run directories in DIR, write DIR/bench.json and DIR/bench.md
+    /// (also printed). Exit status 2 if a run the table needs cannot be read (file and field named).
+    BenchReport {
+        /// bench.sh's directory of runs.
+        #[arg(long, value_name = "DIR")]
+        dir: PathBuf,
+        /// Wall time of the in-process simulator's run [ns].
+        #[arg(long)]
+        sim_ns: u64,
+        /// Simulated seconds of the paper runs (bench.sh --t-end).
+        #[arg(long)]
+        t_end: f64,
+    },
     /// Write the DDS Security documents of a run (unsigned; `launch_scripts/keystore.sh` signs
     /// them): DIR/governance.xml and DIR/<node>/permissions.xml for every node, least privilege
     /// from the scenario's graph. Prints the node names, one per line.
@@ -228,6 +241,25 @@ fn main() -> ExitCode {
         Cmd::Info { scenario } => info(&scenario),
         Cmd::Compare { cases, out } => compare(&cases, out),
         Cmd::NodeReports { run } => node_reports(&run),
+        Cmd::BenchReport { dir, sim_ns, t_end } => {
+            let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
+            let i = agents::report::bench::BenchInput {
+                dir: &dir,
+                sim_ns,
+                t_end,
+                ncpu,
+            };
+            match agents::report::bench::write_bench_report(&i) {
+                Ok(md) => {
+                    print!("{md}");
+                    Ok(ExitCode::SUCCESS)
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    Err(ExitCode::from(2))
+                }
+            }
+        }
         Cmd::SoakReport {
             scenario,
             run,

@@ -4,6 +4,7 @@
 //!
 //! Layer: imports `record`, `scenario`, `control` and the layers below; never `sim` or `node`.
 
+pub mod bench;
 pub mod files;
 pub mod plot;
 pub mod soak;

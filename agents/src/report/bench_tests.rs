@@ -1,0 +1,80 @@
+//! bench.sh's table on small synthetic run files.
+
+use crate::report::bench::*;
+
+#[test]
+fn the_pingpong_numbers_and_a_missing_run_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let i = BenchInput {
+        dir: d,
+        sim_ns: 1_000_000_000,
+        t_end: 1.0,
+        ncpu: 2,
+    };
+    let e = bench_rows(&i).unwrap_err().to_string();
+    assert!(
+        e.starts_with(&format!("cannot read {}", d.join("pingpong.txt").display())),
+        "{e}"
+    );
+    std::fs::write(d.join("pingpong.txt"), "RTT median 137.4 us, p99 201.3 us\n").unwrap();
+    let e = bench_rows(&i).unwrap_err().to_string();
+    assert_eq!(
+        e,
+        format!("{}: CPU us per round trip: not found", d.join("pingpong.txt").display())
+    );
+    std::fs::write(
+        d.join("pingpong.txt"),
+        "RTT median 137.4 us, p99 201.3 us\nCPU us per round trip (one side): 76.3\n",
+    )
+    .unwrap();
+    // the paper run's plant: 301 steps 1 ms apart, so 1000 st/s from step 100 on
+    std::fs::create_dir_all(d.join("lockstep/stats")).unwrap();
+    let csv: String = std::iter::once("step,meas_pub_ns\n".to_string())
+        .chain((0..=300u64).map(|k| format!("{k},{}\n", 1_700_000_000_000_000_000 + k * 1_000_000)))
+        .collect();
+    std::fs::write(d.join("lockstep/stats/plant.csv"), &csv).unwrap();
+    // the next file the table needs: follower_1 of the same run
+    let e = bench_rows(&i).unwrap_err().to_string();
+    assert!(
+        e.contains("lockstep/stats/nopin") || e.contains("nopin/stats/plant.csv"),
+        "{e}"
+    );
+    std::fs::write(d.join("lockstep/stats/plant.csv"), "step,meas_pub_ns\n0,x\n").unwrap();
+    let e = bench_rows(&i).unwrap_err().to_string();
+    assert!(
+        e.ends_with("plant.csv: line 2, column \"meas_pub_ns\": expected an integer, got 'x'"),
+        "{e}"
+    );
+}
+
+#[test]
+fn the_markdown_rows_show_value_unit_and_ratio() {
+    let row = |measure: &str, value, unit: &str, decimals, ratio: &str| BenchRow {
+        measure: measure.into(),
+        value,
+        unit: unit.into(),
+        decimals,
+        ratio: ratio.into(),
+    };
+    let md = bench_markdown(&[
+        row("ping-pong round trip", Some(137.44), "us", 1, "1 (yardstick)"),
+        row("  lockstep", Some(1249.6), "st/s", 0, "step = 5.8 x RTT"),
+        row("mas dst, 16 followers", None, "", 0, ""),
+        row(
+            "lockstep, 32 followers on four netns hosts",
+            None,
+            "not run",
+            0,
+            "needs root",
+        ),
+    ]);
+    assert_eq!(
+        md,
+        "| measure | value | ratio |\n| --- | --- | --- |\n\
+         | ping-pong round trip | 137.4 us | 1 (yardstick) |\n\
+         | lockstep | 1250 st/s | step = 5.8 x RTT |\n\
+         | mas dst, 16 followers | failed |  |\n\
+         | lockstep, 32 followers on four netns hosts | not run | needs root |\n"
+    );
+}
