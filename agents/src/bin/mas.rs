@@ -1,6 +1,7 @@
 //! `mas`: the in-process simulator, convergence study and initial-condition sweep.
 //!
-//! Exit status: 0 done, 1 I/O failure, 2 bad input (scenario, flags), 3 the run diverged.
+//! Exit status: 0 done, 1 I/O failure, 2 bad input (scenario, flags), 3 the run diverged;
+//! `soak-report`: 0 pass, 1 fail, 2 bad usage or input.
 
 use agents::record::output;
 use agents::scenario::Scenario;
