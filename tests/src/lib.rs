@@ -7,6 +7,9 @@ use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
+mod exits;
+pub use exits::{assert_exits_injected, exits, expect_exit, signal, unexpected_exits, Unexpected};
+
 /// Workspace root.
 pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -33,6 +36,22 @@ pub fn pid_of(out: &Path, name: &str) -> i32 {
         .trim()
         .parse()
         .unwrap()
+}
+
+/// (name, pid) of every node of the launch.sh run in `out` (`run/NAME.pid`), by name.
+pub fn run_pids(out: &Path) -> Vec<(String, i32)> {
+    let mut v: Vec<(String, i32)> = std::fs::read_dir(out.join("run"))
+        .map(|d| {
+            d.filter_map(|e| {
+                let p = e.ok()?.path();
+                let name = p.file_name()?.to_str()?.strip_suffix(".pid")?.to_string();
+                Some((name, std::fs::read_to_string(&p).ok()?.trim().parse().ok()?))
+            })
+            .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
 }
 
 pub fn launch_script() -> PathBuf {
@@ -126,10 +145,13 @@ impl Drop for CpuShare {
     }
 }
 
-/// A spawned process in its own process group; the whole group is killed on drop.
+/// A spawned process in its own process group; the whole group is killed on drop. A launch
+/// ([`Group::watch`]) passes the exit check when it ends: in [`Group::wait_timeout`], or on drop.
 pub struct Group {
     pub child: Child,
     pub name: String,
+    /// The run dir of a launch.sh run, checked for un-injected exits once, when it ends.
+    run: Option<PathBuf>,
     _cpu: Option<CpuShare>,
 }
 
@@ -143,23 +165,44 @@ impl Group {
         Group {
             child,
             name: name.to_string(),
+            run: None,
             _cpu: cpu,
         }
     }
 
-    /// Waits up to `limit`; on time-out kills the group and panics.
-    pub fn wait_timeout(&mut self, limit: Duration) -> ExitStatus {
+    /// This group is a launch.sh run writing to `out`: when it ends, every non-zero exit in
+    /// `out/run/events.log` must have been injected ([`unexpected_exits`]).
+    pub fn watch(mut self, out: &Path) -> Group {
+        self.run = Some(out.to_path_buf());
+        self
+    }
+
+    /// Waits up to `limit` (on time-out kills the group and panics); then, for a launch, the
+    /// exits that no test injected.
+    pub fn wait_exits(&mut self, limit: Duration) -> (ExitStatus, Vec<Unexpected>) {
         let start = Instant::now();
         loop {
             if let Some(s) = self.child.try_wait().expect("try_wait") {
-                return s;
+                let bad = self.run.take().map(|r| unexpected_exits(&r)).unwrap_or_default();
+                return (s, bad);
             }
             if start.elapsed() > limit {
+                self.run = None;
                 self.kill();
                 panic!("{} did not finish within {limit:?}", self.name);
             }
             std::thread::sleep(Duration::from_millis(50));
         }
+    }
+
+    /// [`Group::wait_exits`]; panics, naming node, rc and log tail, on an un-injected exit.
+    pub fn wait_timeout(&mut self, limit: Duration) -> ExitStatus {
+        let run = self.run.clone();
+        let (s, bad) = self.wait_exits(limit);
+        if !bad.is_empty() {
+            assert_exits_injected(&run.expect("a watched launch"));
+        }
+        s
     }
 
     pub fn kill(&mut self) {
@@ -181,6 +224,12 @@ impl Drop for Group {
             // SAFETY: as above.
             unsafe {
                 libc::kill(-(self.child.id() as i32), libc::SIGKILL);
+            }
+        }
+        // a launch not waited for: what it saw until now
+        if let Some(run) = self.run.take() {
+            if !std::thread::panicking() {
+                assert_exits_injected(&run);
             }
         }
     }
@@ -205,7 +254,7 @@ pub fn launch(scenario: &Path, out: &Path, sets: &[&str], domain: u32, limit: Du
     let se = out.with_extension("stderr");
     cmd.stdout(Stdio::from(std::fs::File::create(&so).unwrap()))
         .stderr(Stdio::from(std::fs::File::create(&se).unwrap()));
-    let mut g = Group::spawn("launch.sh", cmd, domain);
+    let mut g = Group::spawn("launch.sh", cmd, domain).watch(out);
     let status = g.wait_timeout(limit);
     Launched {
         status,
@@ -232,7 +281,7 @@ pub fn launch_bg_env(scenario: &Path, out: &Path, args: &[&str], domain: u32, en
     .stderr(Stdio::from(
         std::fs::File::create(out.with_extension("stderr")).unwrap(),
     ));
-    Group::spawn("launch.sh", cmd, domain)
+    Group::spawn("launch.sh", cmd, domain).watch(out)
 }
 
 /// What the launch writing to `out` ([`launch_bg`]) said last: launch.sh names the node that
@@ -263,8 +312,12 @@ pub fn wait_for_step(launch: &mut Group, out: &Path, k: u64, limit: Duration) ->
     }
 }
 
-/// `launch_scripts/kill_agent.sh OUT NAME [MODE]`.
+/// `launch_scripts/kill_agent.sh OUT NAME [MODE]`; a kill (no MODE or `--hold`) is recorded as
+/// an injected exit of `name` (rc 137) for the exit check.
 pub fn kill_agent(out: &Path, name: &str, mode: Option<&str>) {
+    if mode != Some("--release") {
+        expect_exit(out, name, 128 + libc::SIGKILL);
+    }
     let mut cmd = Command::new("bash");
     cmd.arg(root().join("launch_scripts/kill_agent.sh"))
         .arg(out)

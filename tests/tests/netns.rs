@@ -93,6 +93,19 @@ fn run_across(h: &Hosts, sc: &Path, out: &Path, d: u32) {
     assert!(st.success(), "plant failed: {}", read("plant"));
     let st = recorder.wait_timeout(Duration::from_secs(60));
     assert!(st.success(), "recorder failed: {}", read("recorder"));
+    // the exit check of hand-started nodes: none panicked
+    for n in [
+        "recorder",
+        "leader",
+        "follower_1",
+        "follower_2",
+        "follower_3",
+        "follower_4",
+        "plant",
+    ] {
+        let log = read(n);
+        assert!(!log.contains("panicked at"), "{n} panicked:\n{log}");
+    }
 }
 
 #[test]

@@ -41,9 +41,13 @@ impl Run {
         wait_for_step(&mut self.launch, &out, k, LIMIT)
     }
 
-    /// kill -9 of every one of `names` at once (one loop of kill(2), no script in between).
+    /// kill -9 of every one of `names` at once (one loop of kill(2), no script in between),
+    /// each an injected exit (rc 137) for the exit check.
     fn kill_together(&self, names: &[&str]) {
         let pids: Vec<i32> = names.iter().map(|n| pid_of(&self.out(), n)).collect();
+        for n in names {
+            expect_exit(&self.out(), n, 128 + libc::SIGKILL);
+        }
         for p in pids {
             // SAFETY: a signal to a process this test started (through launch.sh).
             unsafe { libc::kill(p, libc::SIGKILL) };

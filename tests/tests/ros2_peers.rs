@@ -601,7 +601,7 @@ fn dropping_a_link_at_run_time_through_a_parameter_is_applied_and_recorded() {
         .arg(&out)
         .args(["--set", "timing.t_end=30"]);
     cmd.stdout(Stdio::null()).stderr(Stdio::null());
-    let mut run = Group::spawn("launch.sh", cmd, d);
+    let mut run = Group::spawn("launch.sh", cmd, d).watch(&out);
     std::thread::sleep(Duration::from_secs(4));
     let drop_link = |args: &[&str]| drop_link(d, args);
     drop_link(&["2", "3"]);

@@ -89,6 +89,16 @@ fn a_soak_with_every_fault_kind_completes_with_every_row_and_back_in_the_band() 
         read(&out.join("soak.log"))
     );
     assert!(status.success(), "{context}");
+    // the exit check: soak.sh's kills ("kill_agent.sh: killed NAME (pid P) ..." in soak.log)
+    // are the only exits injected
+    for name in read(&out.join("soak.log"))
+        .lines()
+        .filter_map(|l| l.strip_prefix("kill_agent.sh: killed "))
+        .filter_map(|l| l.split_whitespace().next())
+    {
+        expect_exit(&out, name, 128 + libc::SIGKILL);
+    }
+    assert_exits_injected(&out);
 
     // every fault kind was injected and recovered
     let faults = section(&table, "Faults injected");
