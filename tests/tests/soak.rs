@@ -83,6 +83,16 @@ fn a_soak_with_every_fault_kind_completes_with_every_row_and_back_in_the_band() 
     assert!(status.success(), "{context}");
     let report: serde_json::Value =
         serde_json::from_str(&report_text).unwrap_or_else(|e| panic!("soak.json: {e}\n{context}"));
+    // the exit check: soak.sh's kills ("kill_agent.sh: killed NAME (pid P) ..." in soak.log)
+    // are the only exits injected
+    for name in read(&out.join("soak.log"))
+        .lines()
+        .filter_map(|l| l.strip_prefix("kill_agent.sh: killed "))
+        .filter_map(|l| l.split_whitespace().next())
+    {
+        expect_exit(&out, name, 128 + libc::SIGKILL);
+    }
+    assert_exits_injected(&out);
 
     // every fault kind was injected and recovered, one fault of each
     let faults = report["faults"]
