@@ -6,6 +6,7 @@
 # Usage: launch_scripts/launch.sh SCENARIO [--out DIR] [--set KEY=VALUE ...] [--stats]
 #                                 [--wait-for TOPIC=COUNT ...] [--restart]
 #                                 [--restart-delay SECONDS] [--secure KEYSTORE] [--no-pin]
+#                                 [--dry-run]
 #   --out DIR    where the recorder writes the report (default results/<UTC timestamp>)
 #   --set K=V    scenario overrides, as for `mas simulate`
 #   --wait-for TOPIC=COUNT  TOPIC's writer waits before step 0 until COUNT subscriptions from
@@ -32,6 +33,10 @@
 #                The recorder, which nobody waits for within a step, runs on any core, at
 #                nice 19 while it keeps up and at 0 when it falls behind (--nice 19).
 #                See README "Where a distributed step's time goes".
+#   --dry-run    start nothing: resolve the scenario into DIR/scenario.toml and print the plan,
+#                one line per node in start order: NAME, then the command it would run
+#                (shell-quoted words, as bash's printf %q writes them). The launch file
+#                launch_scripts/mas.launch.xml is checked against this plan.
 # DIR/run holds NAME.pid (current pid), step (the plant's step, every /clock period),
 # events.log (starts, exits, restarts, with the step) and the nodes' end-of-run reports
 # (NAME.report.jsonl, via MAS_RUN_DIR), folded into summary.json at the end. Binaries come
@@ -47,7 +52,7 @@ usage() { awk 'NR == 1 { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' 
 case "$1" in -h|--help) usage; exit 0 ;; esac
 scenario=$1; shift
 out="results/$(date -u +%Y%m%d-%H%M%S)"
-sets=(); stats=0; restart=0; delay=1; secure=; waits=(); pin=1
+sets=(); stats=0; restart=0; delay=1; secure=; waits=(); pin=1; dry=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) out="${2:?--out needs a directory}"; shift 2 ;;
@@ -59,6 +64,7 @@ while [ $# -gt 0 ]; do
       waits+=("\"${BASH_REMATCH[1]}\" = ${BASH_REMATCH[2]}") ;;
     --restart) restart=1; shift ;;
     --no-pin) pin=0; shift ;;
+    --dry-run) dry=1; shift ;;
     --secure) secure="${2:?--secure needs a keystore directory}"; shift 2
       [ -d "$secure/enclaves" ] || { echo "launch.sh: --secure $secure: no enclaves/ there; make it with launch_scripts/keystore.sh SCENARIO $secure" >&2; exit 2; }
       secure=$(cd "$secure" && pwd) ;;
@@ -71,8 +77,12 @@ done
 for b in mas leader follower plant recorder; do
   [ -x "$bin/$b" ] || { echo "launch.sh: $bin/$b not found: run 'cargo build --release' first" >&2; exit 2; }
 done
-mkdir -p "$out/logs" "$out/run" || exit 2
-rm -f "$out/run/"*.hold "$out/run/step" "$out/run/"*.report.jsonl "$out/run/"*.checkpoint.json
+if [ "$dry" = 1 ]; then
+  mkdir -p "$out" || exit 2
+else
+  mkdir -p "$out/logs" "$out/run" || exit 2
+  rm -f "$out/run/"*.hold "$out/run/step" "$out/run/"*.report.jsonl "$out/run/"*.checkpoint.json
+fi
 export MAS_RUN_DIR="$out/run"
 resolved="$out/scenario.toml"
 if [ "${#waits[@]}" -gt 0 ]; then
@@ -99,6 +109,7 @@ step_now() { cat "$out/run/step" 2>/dev/null || echo "-"; }
 event() { echo "$(date -u +%H:%M:%S.%3N) step=$(step_now) $*" >>"$out/run/events.log"; }
 start() { # name, command...
   local name=$1; shift
+  if [ "$dry" = 1 ]; then printf '%s' "$name"; printf ' %q' "$@"; printf '\n'; return; fi
   cmd_of[$name]=$(printf '%q ' "$@")   # quoted, so paths with spaces survive a restart
   "$@" >>"$out/logs/$name.out" 2>>"$out/logs/$name.log" 3>&- &
   local p=$!
@@ -114,7 +125,7 @@ stop_all() {
 }
 trap 'echo "launch.sh: interrupted, stopping all nodes" >&2; stop_all; exit 130' INT TERM
 
-: >"$out/run/events.log"
+[ "$dry" = 1 ] || : >"$out/run/events.log"
 start recorder "$bin/recorder" --scenario "$resolved" --out "$out" $(niced) $(enclave recorder)
 start leader "$bin/leader" --scenario "$resolved" $(enclave leader)
 for j in $(seq 1 "$followers"); do
@@ -123,6 +134,7 @@ for j in $(seq 1 "$followers"); do
 done
 ckpt=(); [ "$restart" = 1 ] && ckpt=(--checkpoint "$out/run/plant.checkpoint.json")
 start plant $(on_core 0) "$bin/plant" --scenario "$resolved" --progress "$out/run/step" "${ckpt[@]}" $(statarg plant) $(enclave plant)
+[ "$dry" = 1 ] && exit 0
 echo "launch.sh: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $((followers + 3)) processes${secure:+, secured by $secure}, logs in $out/logs" >&2
 
 status=0

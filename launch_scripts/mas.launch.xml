@@ -6,8 +6,10 @@
     ros2 launch launch_scripts/mas.launch.xml
     ros2 launch launch_scripts/mas.launch.xml scenario:=/abs/path/my.toml out:=results/mine
 
-  For another number of followers add or remove follower entries. Every node accepts the
-  usual ROS arguments, e.g. -p dropped_links:=[2] -r __ns:=/fleet.
+  It runs what `launch_scripts/launch.sh launch_scripts/scenarios/paper.toml -\-dry-run` prints,
+  less launch.sh's supervision (-\-progress, -\-nice, the cores); tests/tests/ros2_launch.rs
+  checks that. For another number of followers add or remove follower entries to match that
+  plan. Every node accepts the usual ROS arguments, e.g. -p dropped_links:=[2] -r __ns:=/fleet.
 -->
 <launch>
   <arg name="scenario" default="$(dirname)/scenarios/paper.toml" description="scenario TOML read by every node"/>

@@ -448,3 +448,54 @@ pub fn note(kind: &str, test: &str, tries: usize, causes: &[String]) {
         let _ = writeln!(f, "{line}");
     }
 }
+
+/// Starts an rclpy script and waits until it prints READY (or fails the test).
+pub fn start_ready(name: &str, args: &[&str], d: u32) -> Group {
+    let mut cmd = ros2_python(args);
+    cmd.stdout(Stdio::piped()).stderr(Stdio::inherit());
+    let mut g = Group::spawn(name, cmd, d);
+    let out = g.child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufRead::lines(std::io::BufReader::new(out)).map_while(Result::ok) {
+            if line.trim() == "READY" {
+                let _ = tx.send(());
+            }
+        }
+    });
+    rx.recv_timeout(Duration::from_secs(60))
+        .unwrap_or_else(|_| panic!("{name} never printed READY"));
+    g
+}
+
+/// Followers that wait for a plant that never comes: their endpoints and parameters are up.
+pub fn waiting_followers(d: u32, sc: &Path) -> Vec<Group> {
+    (1..=4)
+        .map(|j| {
+            let mut cmd = Command::new(bin("follower"));
+            cmd.arg("--scenario")
+                .arg(sc)
+                .args(["--index", &j.to_string()])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null());
+            Group::spawn("follower", cmd, d)
+        })
+        .collect()
+}
+
+/// `tests/ros2/peer_params.py ARGS` on domain `d` (the standard parameter services, through
+/// rclpy): its JSON; a refused set (exit 1) is a result, any other failure fails the test.
+pub fn params(d: u32, args: &[&str]) -> serde_json::Value {
+    let mut a = vec![ros2_script("peer_params.py")];
+    a.extend(args.iter().map(|s| s.to_string()));
+    let a: Vec<&str> = a.iter().map(String::as_str).collect();
+    let o = ros2_python(&a).env("ROS_DOMAIN_ID", d.to_string()).output().unwrap();
+    // exit 1 = a set was refused (the JSON says why); anything else is a failure of the call
+    assert!(
+        matches!(o.status.code(), Some(0 | 1)),
+        "peer_params {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_slice(&o.stdout)
+        .unwrap_or_else(|e| panic!("peer_params {args:?}: {e}: {}", String::from_utf8_lossy(&o.stdout)))
+}

@@ -31,7 +31,7 @@ struct Args {
 fn main() -> ExitCode {
     let (argv, ros) = mas_node::rosargs::from_env_or_exit();
     let args = Args::parse_from(argv);
-    mas_node::node::init_tracing("follower");
+    mas_node::node::init_tracing("follower", ros.log_level.as_deref());
     node::block_on("follower", async move {
         let sc = node::load_scenario(&args.scenario)?;
         if args.index as usize > sc.followers() {

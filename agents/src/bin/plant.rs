@@ -32,7 +32,7 @@ struct Args {
 fn main() -> ExitCode {
     let (argv, ros) = mas_node::rosargs::from_env_or_exit();
     let args = Args::parse_from(argv);
-    mas_node::node::init_tracing("plant");
+    mas_node::node::init_tracing("plant", ros.log_level.as_deref());
     node::block_on("plant", async move {
         let sc = node::load_scenario(&args.scenario)?;
         node::plant::run(sc, args.stats, args.progress, args.checkpoint.checkpointing(), ros).await

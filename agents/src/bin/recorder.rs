@@ -35,7 +35,7 @@ struct Args {
 fn main() -> ExitCode {
     let (argv, ros) = mas_node::rosargs::from_env_or_exit();
     let args = Args::parse_from(argv);
-    mas_node::node::init_tracing("recorder");
+    mas_node::node::init_tracing("recorder", ros.log_level.as_deref());
     node::block_on("recorder", async move {
         let sc = node::load_scenario(&args.scenario)?;
         let what = match sc.timing.mode {

@@ -28,7 +28,7 @@ struct Args {
 fn main() -> ExitCode {
     let (argv, ros) = mas_node::rosargs::from_env_or_exit();
     let args = Args::parse_from(argv);
-    mas_node::node::init_tracing("leader");
+    mas_node::node::init_tracing("leader", ros.log_level.as_deref());
     block_on("leader", async move {
         let shown = args.scenario.display();
         let text = std::fs::read_to_string(&args.scenario)

@@ -321,13 +321,17 @@ pub fn create_subscription<M: RosMessageType>(
     node.create_subscription::<M>(&t, Some(qos.clone())).map_err(err)
 }
 
-/// Logging for a node process: `RUST_LOG` (default `info`; RustDDS's own log, which reports
-/// harmless multicast and type-name noise on loopback, is off unless asked for), to stderr,
+/// Logging for a node process: `--ros-args --log-level LEVEL` (`level`, checked by
+/// [`crate::rosargs`]), else `RUST_LOG`, else `info`; RustDDS's own log, which reports harmless
+/// multicast and type-name noise on loopback, is off unless `RUST_LOG` asks for it. To stderr,
 /// coloured only on a terminal.
-pub fn init_tracing(node: &str) {
+pub fn init_tracing(node: &str, level: Option<&str>) {
     use std::io::IsTerminal;
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,rustdds=off,ros2_client=error"));
+    let quiet = |l: &str| tracing_subscriber::EnvFilter::new(format!("{l},rustdds=off,ros2_client=error"));
+    let filter = match level {
+        Some(l) => quiet(l),
+        None => tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| quiet("info")),
+    };
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

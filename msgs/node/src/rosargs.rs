@@ -75,7 +75,7 @@ pub fn split(argv: impl IntoIterator<Item = String>) -> Result<(Vec<String>, Ros
                         parse_params_file(&text).map_err(|e| RosArgsError(format!("--params-file {path}: {e}")))?,
                     );
                 }
-                "--log-level" => ros.log_level = Some(value(&r)?),
+                "--log-level" => ros.log_level = Some(log_level(&value(&r)?)?),
                 "-e" | "--enclave" => {
                     let v = value(&r)?;
                     if !v.starts_with('/') {
@@ -103,6 +103,18 @@ pub fn split(argv: impl IntoIterator<Item = String>) -> Result<(Vec<String>, Ros
         }
     }
     Ok((own, ros))
+}
+
+/// `--log-level LEVEL` as a tracing level: ROS's debug, info, warn, error, fatal (fatal is
+/// tracing's error), any case.
+fn log_level(v: &str) -> Result<String, RosArgsError> {
+    match v.to_ascii_lowercase().as_str() {
+        l @ ("debug" | "info" | "warn" | "error") => Ok(l.to_string()),
+        "fatal" => Ok("error".to_string()),
+        _ => Err(RosArgsError(format!(
+            "--log-level {v}: expected debug, info, warn, error or fatal"
+        ))),
+    }
 }
 
 fn valid_name<'a>(s: &'a str, what: &str) -> Result<&'a str, RosArgsError> {
@@ -281,6 +293,18 @@ mod tests {
             .0
             .starts_with("unknown ROS argument '--frobnicate'"));
         assert_eq!(split(args("x --ros-args -p")).unwrap_err().0, "-p needs a value");
+        assert_eq!(
+            split(args("x --ros-args --log-level loud")).unwrap_err().0,
+            "--log-level loud: expected debug, info, warn, error or fatal"
+        );
+        let level = |l: &str| {
+            split(args(&format!("x --ros-args --log-level {l}")))
+                .unwrap()
+                .1
+                .log_level
+        };
+        assert_eq!(level("FATAL").as_deref(), Some("error"));
+        assert_eq!(level("Warn").as_deref(), Some("warn"));
     }
 
     #[test]

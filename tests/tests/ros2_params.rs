@@ -1,0 +1,393 @@
+//! Our nodes' ROS 2 parameters through the standard services, set by rclpy (peer_params.py,
+//! drop_link.sh) before and while a run goes; each test on its own ROS_DOMAIN_ID (216..219).
+
+use serde_json::Value;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+use systest::*;
+
+const BASE: u32 = 216;
+
+/// README: `launch_scripts/drop_link.sh FROM TO [--restore]` (sets `dropped_links` of
+/// /follower_TO through rclpy); asserts the set succeeded.
+fn drop_link(d: u32, args: &[&str]) {
+    let o = Command::new("bash")
+        .arg(root().join("launch_scripts/drop_link.sh"))
+        .args(args)
+        .env("ROS_DOMAIN_ID", d.to_string())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        o.status.success(),
+        "drop_link.sh {args:?}: {text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v: Value = serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text}"));
+    assert_eq!(v["results"][0]["successful"], true, "{v}");
+}
+
+#[test]
+fn parameters_through_the_standard_services() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let sc = tmp.path().join("s.toml");
+    resolve(&["timing.discovery_timeout_s=60"], &sc);
+    let _f = waiting_followers(d, &sc);
+    let l = params(
+        d,
+        &["--node", "/follower_3", "--list", "--names-only", "--timeout", "30"],
+    );
+    let names: Vec<&str> = l["names"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    for p in [
+        "T",
+        "nu",
+        "omega",
+        "varpi",
+        "dropped_links",
+        "link_policy",
+        "use_sim_time",
+    ] {
+        assert!(names.contains(&p), "{p} missing from {names:?}");
+    }
+    let g = params(d, &["--node", "/follower_3", "--get", "T", "nu", "link_policy"]);
+    assert_eq!(g["values"]["T"]["value"], 2.0);
+    assert_eq!(g["values"]["nu"]["value"], "16/121");
+    assert_eq!(g["values"]["link_policy"]["value"], "hold");
+    let ok = params(d, &["--node", "/follower_3", "--set", "dropped_links", "[2]"]);
+    assert_eq!(ok["results"][0]["successful"], true, "{ok}");
+    assert_eq!(ok["value"]["value"], serde_json::json!([2]));
+    let bad = params(d, &["--node", "/follower_3", "--set", "nu", "\"3/121\""]);
+    assert_eq!(bad["results"][0]["successful"], false, "{bad}");
+    assert!(
+        bad["results"][0]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("k1 must be even and k2 odd"),
+        "{bad}"
+    );
+    assert_eq!(bad["value"]["value"], "16/121", "a rejected set leaves the value");
+    let bad = params(d, &["--node", "/follower_3", "--set", "dropped_links", "[4]"]);
+    assert_eq!(bad["results"][0]["successful"], false);
+    assert!(
+        bad["results"][0]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("4 is not an in-link"),
+        "{bad}"
+    );
+    let bad = params(d, &["--node", "/follower_3", "--set", "T", "-1.5", "--type", "double"]);
+    assert_eq!(bad["results"][0]["successful"], false);
+    // the CLI types `[]` as a bool array: an empty array of any type means none
+    for t in ["bool_array", "string_array", "double_array"] {
+        let ok = params(
+            d,
+            &["--node", "/follower_3", "--set", "dropped_links", "[]", "--type", t],
+        );
+        assert_eq!(ok["results"][0]["successful"], true, "[] as {t}: {ok}");
+        assert_eq!(
+            ok["value"],
+            serde_json::json!({"type": "integer_array", "value": []}),
+            "{t}"
+        );
+    }
+    let bad = params(d, &["--node", "/follower_3", "--set", "dropped_links", "[true]"]);
+    assert_eq!(bad["results"][0]["successful"], false, "{bad}");
+    // every parameter describes itself
+    let names = ["T", "nu", "omega", "varpi", "dropped_links", "link_policy"];
+    let mut a = vec!["--node", "/follower_3", "--describe"];
+    a.extend(names);
+    let ds = params(d, &a);
+    for n in names {
+        let dsc = &ds["descriptors"][n];
+        let text = dsc["description"].as_str().unwrap_or_default();
+        assert!(text.len() > 20 && !text.contains("missing"), "{n}: {dsc}");
+        assert!(
+            !dsc["additional_constraints"].as_str().unwrap().is_empty(),
+            "{n}: {dsc}"
+        );
+        assert_eq!(dsc["read_only"], false, "{n}: {dsc}");
+    }
+    assert_eq!(ds["descriptors"]["T"]["type"], "double");
+    assert_eq!(ds["descriptors"]["dropped_links"]["type"], "integer_array");
+    assert!(
+        ds["descriptors"]["dropped_links"]["additional_constraints"]
+            .as_str()
+            .unwrap()
+            .contains("[2]"),
+        "{ds}"
+    );
+    for n in ["T", "omega", "varpi"] {
+        let r = &ds["descriptors"][n]["floating_point_range"];
+        assert_eq!(r[0]["from_value"], 0.0, "{n}: {r}");
+        assert_eq!(r[0]["to_value"], "inf", "{n}: {r}");
+    }
+    assert!(ds["descriptors"]["nu"]["additional_constraints"]
+        .as_str()
+        .unwrap()
+        .contains("k1/k2"));
+}
+
+#[test]
+fn dropping_a_link_at_run_time_through_a_parameter_is_applied_and_recorded() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let mut cmd = Command::new("bash");
+    cmd.arg(launch_script())
+        .arg(scenario("paper.toml"))
+        .arg("--out")
+        .arg(&out)
+        .args(["--set", "timing.t_end=30"]);
+    cmd.stdout(Stdio::null()).stderr(Stdio::null());
+    let mut run = Group::spawn("launch.sh", cmd, d);
+    std::thread::sleep(Duration::from_secs(4));
+    let drop_link = |args: &[&str]| drop_link(d, args);
+    drop_link(&["2", "3"]);
+    std::thread::sleep(Duration::from_secs(2));
+    drop_link(&["2", "3", "--restore"]);
+    assert!(
+        run.wait_timeout(Duration::from_secs(120)).success(),
+        "the run failed; {}",
+        launch_said(&out)
+    );
+    let s = read_json(&out.join("summary.json"));
+    let dropped = s["distributed"]["steps_with_dropped_links"].as_u64().unwrap();
+    assert!(dropped > 100, "dropped_links was not applied: {dropped} steps");
+    assert_eq!(s["distributed"]["missing_samples"], 0);
+    // follower 3 hears only 2 (a_32 = 1, b_3 = 0): z3_1 + x3_1 is the y_2 it used (to rounding).
+    // Lockstep: while the link is down that value is frozen at the last y_2 before the drop;
+    // otherwise it is y_2 of the same step.
+    let (h, rows) = read_csv(&out.join("trajectories.csv"));
+    let (z3, x3, x2) = (col(&h, "z3_1"), col(&h, "x3_1"), col(&h, "x2_1"));
+    let used: Vec<f64> = rows.iter().map(|r| r[z3] + r[x3]).collect();
+    let live = |k: usize| (used[k] - rows[k][x2]).abs() <= 1e-12 * rows[k][x2].abs().max(1.0);
+    let down: Vec<usize> = (0..rows.len()).filter(|&k| !live(k)).collect();
+    assert!(
+        down.len() as u64 + 2 >= dropped,
+        "{} steps not live, {dropped} dropped",
+        down.len()
+    );
+    let (a, b) = (down[0], *down.last().unwrap());
+    assert_eq!(b - a + 1, down.len(), "one contiguous drop: {a}..{b}");
+    for (k, used_k) in used.iter().enumerate().take(b + 1).skip(a) {
+        let used_k = *used_k;
+        let frozen = rows[a - 1][x2];
+        assert!(
+            (used_k - frozen).abs() <= 1e-12 * frozen.abs().max(1.0),
+            "step {k}: y_2 used {} should stay frozen at step {}'s {frozen}",
+            used_k,
+            a - 1
+        );
+    }
+    assert!((rows[b][x2] - rows[a][x2]).abs() > 1e-3, "y_2 itself moved meanwhile");
+    assert!(b + 1000 < rows.len(), "restored well before the end (down {a}..{b})");
+    // the recorder wrote the intervals into the plots' data: follower 3 only, link 2
+    assert!(out.join("z1.png").exists());
+}
+
+#[test]
+fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it() {
+    // the run-time drop in real time: while 2 -> 3 is dropped (drop_link.sh), the y_2 follower 3
+    // uses (z3_1 + x3_1, a_32 = 1, b_3 = 0) stays frozen; after the restore it moves again
+    let _alone = cpu_alone();
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("rt");
+    let mut run = launch_bg(
+        &scenario("paper.toml"),
+        &out,
+        // 60 s of wall time: each drop_link.sh call (setup.sh and two rclpy nodes that have to
+        // discover the run) took up to 14 s on two loaded cores, and the restore must come
+        // early enough to see y_2 live again
+        &["--set", "timing.mode=\"realtime\"", "--set", "timing.t_end=60"],
+        d,
+    );
+    wait_for_step(&mut run, &out, 2000, Duration::from_secs(60));
+    let drop_link = |args: &[&str]| drop_link(d, args);
+    let call = std::time::Instant::now();
+    drop_link(&["2", "3"]);
+    let drop_took = call.elapsed().as_secs_f64();
+    let dropped = std::fs::read_to_string(out.join("run/step"))
+        .unwrap()
+        .trim()
+        .parse::<usize>()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    let call = std::time::Instant::now();
+    drop_link(&["2", "3", "--restore"]);
+    let restore_took = call.elapsed().as_secs_f64();
+    let restored = std::fs::read_to_string(out.join("run/step"))
+        .unwrap()
+        .trim()
+        .parse::<usize>()
+        .unwrap();
+    assert!(
+        run.wait_timeout(Duration::from_secs(120)).success(),
+        "the run failed; {}",
+        launch_said(&out)
+    );
+    let (h, rows) = read_csv(&out.join("trajectories.csv"));
+    let (z3, x3, x2) = (col(&h, "z3_1"), col(&h, "x3_1"), col(&h, "x2_1"));
+    let used: Vec<Option<f64>> = rows
+        .iter()
+        .map(|r| (r[z3].is_finite() && r[x3].is_finite()).then(|| r[z3] + r[x3]))
+        .collect();
+    // the longest span of steps over which every recorded y_2 is the same (to rounding): the
+    // drop. A step with no record (best effort may lose a controller state) neither breaks nor
+    // makes a span.
+    let (mut best, mut start, mut last) = ((0, 0), 0, None::<f64>);
+    for (k, u) in used.iter().enumerate() {
+        let Some(v) = *u else { continue };
+        if !last.is_some_and(|p| (v - p).abs() <= 1e-12 * v.abs().max(1.0)) {
+            start = k;
+        }
+        last = Some(v);
+        if k - start > best.1 - best.0 {
+            best = (start, k);
+        }
+    }
+    let (a, b) = best;
+    let present = used[a..=b].iter().filter(|u| u.is_some()).count();
+    let missing_while_down = used[dropped.min(used.len())..restored.min(used.len())]
+        .iter()
+        .filter(|u| u.is_none())
+        .count();
+    assert!(
+        b - a > 1000 && present > (b - a) / 2,
+        "no frozen y_2 for 1 s or more: longest {a}..{b} with {present} steps recorded; \
+         dropped at about step {dropped}, restored at about {restored}, {missing_while_down} steps \
+         without z3_1 in between"
+    );
+    assert!(
+        (rows[b][x2] - rows[a][x2]).abs() > 1e-3,
+        "y_2 itself moved while it was frozen"
+    );
+    assert!(b <= restored + 200, "frozen until {b}, restored at about {restored}");
+    // live again: the value used moves with y_2 after the restore (a held link would give no
+    // change at all; a step whose neighbour sample was lost repeats the last value)
+    let after: Vec<f64> = used[(b + 200).min(used.len())..].iter().flatten().copied().collect();
+    assert!(
+        after.len() >= 1000,
+        "only {} steps recorded after the restore: restored at about step {restored} of {} \
+         (drop_link.sh took {drop_took:.1} s to drop, {restore_took:.1} s to restore)",
+        after.len(),
+        rows.len()
+    );
+    let moving = after.windows(2).filter(|w| w[0] != w[1]).count();
+    assert!(
+        moving > after.len() / 4,
+        "y_2 not live again: it moved in {moving} of {} steps after the restore at about step \
+         {restored} (frozen {a}..{b})",
+        after.len()
+    );
+}
+
+#[test]
+fn gains_and_the_disturbance_follow_ros2_param_set_live() {
+    // README: `ros2 param set /plant disturbance "[0.5, 0.5]"` and `ros2 param set /follower_3
+    // nu "'8/121'"` while a lockstep run goes. The disturbance is set first: the record equals
+    // the unchanged in-process twin (`mas simulate` of the same scenario) up to the step it
+    // took effect, then every follower's state moves off the twin's by what the extra
+    // disturbance (0.25 sin t, 0.25 cos t) adds over one step, and stays off it.
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let mut run = launch_bg(&scenario("paper.toml"), &out, &["--set", "timing.t_end=8"], d);
+    wait_for_step(&mut run, &out, 1500, Duration::from_secs(60));
+    let dist = params(
+        d,
+        &[
+            "--node",
+            "/plant",
+            "--set",
+            "disturbance",
+            "[0.5, 0.5]",
+            "--timeout",
+            "20",
+        ],
+    );
+    assert_eq!(dist["results"][0]["successful"], true, "{dist}");
+    assert_eq!(dist["value"]["value"], serde_json::json!([0.5, 0.5]), "{dist}");
+    let set_at = std::fs::read_to_string(out.join("run/step"))
+        .unwrap()
+        .trim()
+        .parse::<usize>()
+        .unwrap();
+    let nu = params(
+        d,
+        &["--node", "/follower_3", "--set", "nu", "\"8/121\"", "--timeout", "20"],
+    );
+    assert_eq!(nu["results"][0]["successful"], true, "{nu}");
+    assert_eq!(nu["value"]["value"], "8/121", "{nu}");
+    assert!(
+        run.wait_timeout(Duration::from_secs(120)).success(),
+        "the run failed; {}",
+        launch_said(&out)
+    );
+    let log = |n: &str| std::fs::read_to_string(out.join(format!("logs/{n}.log"))).unwrap();
+    assert!(log("follower_3").contains("gains changed"), "{}", log("follower_3"));
+    let sim = tmp.path().join("sim");
+    simulate(&out.join("scenario.toml"), &sim);
+    let (h, a) = read_csv(&out.join("trajectories.csv"));
+    let (h2, b) = read_csv(&sim.join("trajectories.csv"));
+    assert_eq!(h, h2);
+    assert_eq!(a.len(), b.len(), "rows: run {} twin {}", a.len(), b.len());
+    let differs = |k: usize| (0..h.len()).find(|&c| a[k][c].to_bits() != b[k][c].to_bits());
+    let first = (0..a.len())
+        .find(|&k| differs(k).is_some())
+        .expect("the sets changed nothing");
+    // equal to the bit before: at least the 1500 steps before the set
+    assert!(
+        first >= 1500 && first <= set_at + 50,
+        "first difference at row {first} (column {}), the disturbance set at about step {set_at}",
+        h[differs(first).unwrap()]
+    );
+    check_disturbance_step(&h, &a, &b, first);
+    // and off the twin at every row from there on
+    let after = a.len() - first;
+    assert!(after >= 1000, "only {after} rows after the set at row {first}");
+    if let Some(k) = (first..a.len()).find(|&k| differs(k).is_none()) {
+        panic!(
+            "row {k} (t = {}) equals the twin again after the set at row {first}",
+            a[k][0]
+        );
+    }
+}
+
+/// Row `first` is the first after the disturbance amplitudes went 0.25 -> 0.5: each follower's
+/// x_j1 moved off the twin's by 0.25 (cos t - cos(t + dt)) and x_j2 by 0.25 (sin(t + dt) -
+/// sin t), t the previous row's time (RK4 over one step; the coupling through f adds O(dt^2)),
+/// while the controls of the step before were still the twin's.
+fn check_disturbance_step(h: &[String], a: &[Vec<f64>], b: &[Vec<f64>], first: usize) {
+    let (t, dt) = (a[first - 1][0], a[first][0] - a[first - 1][0]);
+    let want = [0.25 * (t.cos() - (t + dt).cos()), 0.25 * ((t + dt).sin() - t.sin())];
+    let tol = 0.05 * 0.25 * dt;
+    let mut compared = 0;
+    for j in 1..=4 {
+        let u = col(h, &format!("u{j}"));
+        assert_eq!(
+            a[first - 1][u].to_bits(),
+            b[first - 1][u].to_bits(),
+            "u{j} at row {}",
+            first - 1
+        );
+        for (i, w) in want.iter().enumerate() {
+            let c = col(h, &format!("x{j}_{}", i + 1));
+            let got = a[first][c] - b[first][c];
+            assert!(
+                (got - w).abs() <= tol,
+                "row {first} (t = {}): {} is off the twin by {got:e}, the disturbance implies {w:e} (tolerance {tol:e})",
+                a[first][0],
+                h[c]
+            );
+            compared += 1;
+        }
+    }
+    assert_eq!(compared, 8, "x_j1 and x_j2 of 4 followers");
+}
