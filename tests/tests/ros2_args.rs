@@ -244,7 +244,10 @@ fn parameters_from_the_command_line_and_a_params_file_hold_and_a_bad_one_is_refu
             &["--params-file", bad_file.to_str().unwrap()],
             "T must be a finite number > 0",
         ),
-        (&["-p", "gain:=1.0"], "--ros-args -p gain: not a parameter of this node"),
+        (
+            &["-p", "gain:=1.0"],
+            "--ros-args -p gain: gain is not a parameter of this node",
+        ),
     ];
     for (ros, said) in cases {
         let log = tmp.path().join("bad.log");

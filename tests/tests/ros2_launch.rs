@@ -11,9 +11,12 @@ use systest::*;
 /// and no placement): flag and its value, per node.
 const SUPERVISOR_ONLY: [(&str, &str); 2] = [("recorder", "--nice"), ("plant", "--progress")];
 
+/// Nodes in start order: (name, command words).
+type Plan = Vec<(String, Vec<String>)>;
+
 /// The launch file's executables: (name, cmd) with `$(var NAME)` replaced by the arg defaults
 /// (`$(dirname)` = launch_scripts/), and the defaults themselves.
-fn launch_file() -> (Vec<(String, Vec<String>)>, BTreeMap<String, String>) {
+fn launch_file() -> (Plan, BTreeMap<String, String>) {
     let script = r#"
 import json, sys, xml.etree.ElementTree as ET
 root = ET.parse(sys.argv[1]).getroot()
@@ -59,7 +62,7 @@ print(json.dumps({"args": args, "nodes": nodes, "other": [c.tag for c in root if
 }
 
 /// `launch.sh SCENARIO --dry-run --no-pin --out OUT`: (name, command words) per node.
-fn launch_sh_plan(scenario: &std::path::Path, out: &std::path::Path) -> Vec<(String, Vec<String>)> {
+fn launch_sh_plan(scenario: &std::path::Path, out: &std::path::Path) -> Plan {
     let o = Command::new("bash")
         .arg(launch_script())
         .arg(scenario)
