@@ -52,11 +52,11 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
         );
         assert!(flood.wait_timeout(Duration::from_secs(60)).success(), "flood failed");
         let sent = read_json(&fj);
-        let total: u64 = sent["sent"]
+        let total_sent: u64 = sent["sent"]
             .as_object()
             .map_or(0, |m| m.values().filter_map(|v| v.as_u64()).sum());
         eprintln!(
-            "the flood sent {total} messages: {}; newest genuine step it saw {}, genuine messages {}",
+            "the flood sent {total_sent} messages: {}; newest genuine step it saw {}, genuine messages {}",
             sent["sent"], sent["seen_steps"], sent["genuine"]
         );
         let s = read_json(&run.out.join("summary.json"));
@@ -88,7 +88,7 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
         .map(|(n, _)| *n)
         .collect();
         tries.push(format!(
-            "sent {total}; nodes that rejected nothing: {quiet:?}; reasons at the recorder: {}",
+            "sent {total_sent}; nodes that rejected nothing: {quiet:?}; reasons at the recorder: {}",
             rejected.len()
         ));
         if !reached {
@@ -138,10 +138,24 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
             "wrong length",
             "unexpected agent id",
             "step beyond the run's last step",
+            "stale step",
+            "duplicate step",
             "clock went backwards",
+            "clock jumped ahead",
         ] {
             assert!(all.contains(r), "no node reported '{r}'");
         }
+        // what the nodes counted accounts for what the flood sent: each message reaches at
+        // least one of our readers (some go out before a reader matched, or after the end)
+        let counted: u64 = logs
+            .iter()
+            .filter_map(|l| l.lines().rev().find_map(|x| x.split("rejected=").nth(1)))
+            .filter_map(|t| t.split_whitespace().next()?.parse::<u64>().ok())
+            .sum();
+        assert!(
+            counted * 4 >= total_sent,
+            "the nodes counted {counted} rejections of {total_sent} bad messages sent"
+        );
         let plant = &logs[0];
         let rejected_lines: Vec<&str> = plant.lines().filter(|l| l.contains("rejected:")).collect();
         let lines = rejected_lines.len();
