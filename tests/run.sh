@@ -33,8 +33,10 @@ wait $ros2_setup || { echo "tests/run.sh: tests/ros2/setup.sh failed:" >&2; tail
 # cargo nextest runs every test in a process of its own, three at a time (.config/nextest.toml);
 # without it, cargo test runs one test binary at a time
 if cargo nextest --version >/dev/null 2>&1; then
+  set +e
   cargo nextest run --release --workspace --no-fail-fast "$@" 2>&1 | tee target/tests.log
   [ "${PIPESTATUS[0]}" = 0 ] || status=1
+  set -e
   echo "== the slowest tests =="
   grep -E '^ +PASS|^ +FAIL' target/tests.log | sort -t'[' -k2 -rn | head -12 || true
 else

@@ -202,10 +202,10 @@ fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it()
     let mut run = launch_bg(
         &scenario("paper.toml"),
         &out,
-        // 60 s of wall time: each drop_link.sh call (setup.sh and two rclpy nodes that have to
-        // discover the run) took up to 14 s on two loaded cores, and the restore must come
-        // early enough to see y_2 live again
-        &["--set", "timing.mode=\"realtime\"", "--set", "timing.t_end=60"],
+        // 30 s of wall time: each drop_link.sh call (two rclpy nodes that have to discover the
+        // run) took up to 14 s on two cores loaded by other tests; this test runs alone, and the
+        // restore must come early enough to see y_2 live again
+        &["--set", "timing.mode=\"realtime\"", "--set", "timing.t_end=30"],
         d,
     );
     wait_for_step(&mut run, &out, 2000, Duration::from_secs(60));

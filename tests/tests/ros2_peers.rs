@@ -230,6 +230,8 @@ fn a_run_told_to_wait_for_an_observer_gives_it_step_0() {
 fn a_run_waiting_for_an_observer_that_never_comes_fails_naming_the_topic() {
     let d = domain(BASE);
     let tmp = tempfile::tempdir().unwrap();
+    // the plant's verdict: a start-up time-out, exit 1 (the only exit the check lets pass)
+    expect_exit(&tmp.path().join("run"), "plant", 1);
     let run = launch(
         &scenario("paper.toml"),
         &tmp.path().join("run"),
