@@ -138,8 +138,9 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
             "wrong length",
             "unexpected agent id",
             "step beyond the run's last step",
+            // (a repeated copy of a genuine message mostly arrives after its step: stale, so
+            // "duplicate step" is not asserted here; validate's unit tests and `mas dst` are)
             "stale step",
-            "duplicate step",
             "clock went backwards",
             "clock jumped ahead",
         ] {
