@@ -49,25 +49,13 @@ fn ros_tools_see_our_nodes_and_topic_types() {
     let sc = tmp.path().join("s.toml");
     resolve(&["timing.discovery_timeout_s=60"], &sc);
     let _f = waiting_followers(d, &sc);
-    let out = tmp.path().join("graph.json");
-    let o = ros2_python(&[
-        &ros2_script("peer_graph.py"),
-        "--expect-nodes",
+    // (a follower subscribes to its inputs after its wait for observers, timing.observer_wait_s
+    // = 2 s here: no recorder runs, whose reader it expects; graph() lets 4 s settle)
+    let g = graph(
+        d,
         "/follower_1,/follower_2,/follower_3,/follower_4",
-        "--timeout",
-        "40",
-        // a follower subscribes to its inputs after its wait for observers, which lasts
-        // timing.observer_wait_s (2 s) here: no recorder runs, whose reader it expects
-        "--settle",
-        "4",
-        "--out",
-        out.to_str().unwrap(),
-    ])
-    .env("ROS_DOMAIN_ID", d.to_string())
-    .output()
-    .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let g = read_json(&out);
+        &tmp.path().join("graph.json"),
+    );
     let text = g.to_string();
     for node in ["follower_1", "follower_2", "follower_3", "follower_4"] {
         assert!(text.contains(node), "node {node} not seen: {text}");

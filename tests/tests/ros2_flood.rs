@@ -4,6 +4,16 @@
 use std::time::Duration;
 use systest::*;
 
+/// The nodes the flood must reach.
+const NODES: [&str; 6] = [
+    "plant",
+    "leader",
+    "follower_1",
+    "follower_2",
+    "follower_3",
+    "follower_4",
+];
+
 const BASE: u32 = 226;
 
 #[test]
@@ -61,32 +71,18 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
         );
         let s = read_json(&run.out.join("summary.json"));
         let rejected = s["distributed"]["rejected"].as_object().unwrap().clone();
-        let logs: Vec<String> = [
-            "plant",
-            "leader",
-            "follower_1",
-            "follower_2",
-            "follower_3",
-            "follower_4",
-        ]
-        .iter()
-        .map(|n| std::fs::read_to_string(run.out.join(format!("logs/{n}.log"))).unwrap())
-        .collect();
+        let logs: Vec<String> = NODES
+            .iter()
+            .map(|n| std::fs::read_to_string(run.out.join(format!("logs/{n}.log"))).unwrap())
+            .collect();
         // every node rejected something: the flood reached it
         let reached = logs.iter().all(|l| l.contains("messages rejected during the run")) && !rejected.is_empty();
-        let quiet: Vec<&str> = [
-            "plant",
-            "leader",
-            "follower_1",
-            "follower_2",
-            "follower_3",
-            "follower_4",
-        ]
-        .iter()
-        .zip(&logs)
-        .filter(|(_, l)| !l.contains("messages rejected during the run"))
-        .map(|(n, _)| *n)
-        .collect();
+        let quiet: Vec<&str> = NODES
+            .iter()
+            .zip(&logs)
+            .filter(|(_, l)| !l.contains("messages rejected during the run"))
+            .map(|(n, _)| *n)
+            .collect();
         tries.push(format!(
             "sent {total_sent}; nodes that rejected nothing: {quiet:?}; reasons at the recorder: {}",
             rejected.len()
