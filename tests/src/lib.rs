@@ -53,6 +53,17 @@ pub fn run_pids(out: &Path) -> Vec<(String, i32)> {
     v
 }
 
+/// The nodes of a run of the paper's example, in launch.sh's start order.
+pub const PAPER_NODES: [&str; 7] = [
+    "recorder",
+    "leader",
+    "follower_1",
+    "follower_2",
+    "follower_3",
+    "follower_4",
+    "plant",
+];
+
 pub fn launch_script() -> PathBuf {
     root().join("launch_scripts/launch.sh")
 }

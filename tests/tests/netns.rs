@@ -94,15 +94,7 @@ fn run_across(h: &Hosts, sc: &Path, out: &Path, d: u32) {
     let st = recorder.wait_timeout(Duration::from_secs(60));
     assert!(st.success(), "recorder failed: {}", read("recorder"));
     // the exit check of hand-started nodes: none panicked
-    for n in [
-        "recorder",
-        "leader",
-        "follower_1",
-        "follower_2",
-        "follower_3",
-        "follower_4",
-        "plant",
-    ] {
+    for n in PAPER_NODES {
         let log = read(n);
         assert!(!log.contains("panicked at"), "{n} panicked:\n{log}");
     }

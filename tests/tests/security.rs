@@ -400,15 +400,7 @@ fn the_keystore_has_sros2s_layout_and_verifiable_signatures() {
     assert!(g.contains("<allow_unauthenticated_participants>false"), "{g}");
     assert!(g.contains(&format!("<id>{d}</id>")), "{g}");
     let ca = ks.join("public/permissions_ca.cert.pem");
-    for node in [
-        "recorder",
-        "leader",
-        "follower_1",
-        "follower_2",
-        "follower_3",
-        "follower_4",
-        "plant",
-    ] {
+    for node in PAPER_NODES {
         let e = ks.join("enclaves").join(node);
         for f in mas_node::security::ENCLAVE_FILES.iter().chain(&["permissions.xml"]) {
             assert!(e.join(f).is_file(), "{node}/{f}");
