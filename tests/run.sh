@@ -18,15 +18,30 @@ mkdir -p target
 bash tests/ros2/setup.sh >target/ros2-setup.log 2>&1 &
 ros2_setup=$!
 # formatting: rustfmt.toml's style, checked, never rewritten here
-cargo fmt --all --check || { echo "tests/run.sh: cargo fmt --all --check failed (run cargo fmt --all)" >&2; status=1; }
-# ONE release build of every target (binaries, tests, examples, benches): clippy-driver compiles
-# the workspace's own crates, so its lints, warnings as errors, come with the build; the
-# dependencies are compiled by rustc as always. cargo test below runs exactly these artifacts.
-RUSTC_WORKSPACE_WRAPPER=$(rustup which clippy-driver 2>/dev/null || command -v clippy-driver) ||
+# of the default members (ours), not of the vendored crates
+mapfile -t packages < <(cargo metadata --no-deps --format-version 1 | grep -o '"workspace_default_members":\[[^]]*\]' |
+  grep -oE '"[^"]+"' | sed -E '1d; s/"//g; s|.*/([^/#]*)#([^@]*@)?.*|-p \1 \2|; s|-p [^ ]* (.+)@|-p \1|' | tr ' ' '\n' | grep .)
+cargo fmt --check "${packages[@]}" || { echo "tests/run.sh: cargo fmt --check failed (run cargo fmt ${packages[*]})" >&2; status=1; }
+# ONE release build (two cargo calls, one feature resolution, nothing compiled twice): the whole
+# workspace, with the vendored crates' unit tests; of the vendored crates neither examples nor
+# integration tests (not what their patches are tested by: vendor/*/PATCHED.md). Our crates are
+# compiled by clippy-driver (tests/clippy_ours.sh), so its lints, warnings as errors, come with
+# the build; everything else by rustc as always. The tests below run exactly these artifacts.
+export MAS_CLIPPY_DRIVER
+MAS_CLIPPY_DRIVER=$(rustup which clippy-driver 2>/dev/null || command -v clippy-driver) ||
   { echo "tests/run.sh: clippy-driver not found (rustup component add clippy)" >&2; exit 1; }
-export RUSTC_WORKSPACE_WRAPPER
+export RUSTC_WORKSPACE_WRAPPER=$root/tests/clippy_ours.sh
 export CLIPPY_ARGS=-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__
-cargo build --release --workspace --all-targets || { echo "tests/run.sh: the build or clippy failed" >&2; exit 1; }
+# our examples and integration tests, by file (cargo names them after it)
+ours() { # KIND DIR-NAME
+  find . \( -path ./vendor -o -path ./target -o -path ./.git \) -prune -o -regex ".*/$2/[^/]*\.rs" -print |
+    sed -E "s|.*/([^/]*)\.rs\$|--$1 \1|" | sort
+}
+mapfile -t tests < <(ours test tests | tr ' ' '\n')
+mapfile -t examples < <(ours example examples | tr ' ' '\n')
+selection=(--release --workspace --lib --bins "${tests[@]}")
+{ cargo build --release --workspace --lib --bins --benches "${examples[@]}" &&
+  cargo test --no-run "${selection[@]}"; } || { echo "tests/run.sh: the build or clippy failed" >&2; exit 1; }
 # retried, skipped and noting tests write here (systest::note); printed at the end
 wait $ros2_setup || { echo "tests/run.sh: tests/ros2/setup.sh failed:" >&2; tail -20 target/ros2-setup.log >&2; status=1; }
 : >target/test-notes.txt
@@ -34,44 +49,21 @@ wait $ros2_setup || { echo "tests/run.sh: tests/ros2/setup.sh failed:" >&2; tail
 # without it, cargo test runs one test binary at a time
 if cargo nextest --version >/dev/null 2>&1; then
   set +e
-  cargo nextest run --release --workspace --no-fail-fast "$@" 2>&1 | tee target/tests.log
+  cargo nextest run "${selection[@]}" --no-fail-fast "$@" 2>&1 | tee target/tests.log
   [ "${PIPESTATUS[0]}" = 0 ] || status=1
   set -e
   echo "== the slowest tests =="
   grep -E '^ +PASS|^ +FAIL' target/tests.log | sort -t'[' -k2 -rn | head -12 || true
 else
   echo "tests/run.sh: cargo-nextest not found (cargo install cargo-nextest --locked): cargo test, one test binary at a time"
-  cargo test --release --workspace --no-fail-fast "$@" || status=$?
+  cargo test "${selection[@]}" --no-fail-fast "$@" || status=$?
 fi
 # a test must not leave a process of ours behind
 left=$(pgrep -a -f "^$root/target/release/(leader|follower|plant|recorder|mas|examples/pingpong)( |\$)" || true)
 [ -z "$left" ] || { echo "tests/run.sh: processes left behind by the tests:" >&2; echo "$left" >&2; status=1; }
-# the vendored crates (outside the workspace): each is its crates.io release plus its numbered
-# patches, and their own unit tests pass. They are tested from a copy under target/ (their own
-# directories stay as vendored) with the workspace's lock, features and release profile, so the
-# dependencies built above are the ones tested. Which tests run: vendor/*/PATCHED.md, "Unit tests".
+# the vendored crates are their crates.io releases plus their numbered patches (their unit tests
+# ran above, with ours)
 bash vendor/check_patches.sh || status=$?
-# the vendored crates are not ours to lint
-unset RUSTC_WORKSPACE_WRAPPER CLIPPY_ARGS
-vendor_unit_tests() { # NAME CARGO-TEST-ARGS...
-  local name=$1 copy="$root/target/vendor-tests/$1"; shift
-  mkdir -p "$copy"
-  # only files whose content changed are copied (and so get a newer time than the last build):
-  # an unchanged crate is not rebuilt, a changed one always is
-  (cd "vendor/$name" && find . -path ./target -prune -o -type f -print) | while IFS= read -r f; do
-    case "$f" in ./Cargo.toml | ./Cargo.lock) continue ;; esac
-    cmp -s "vendor/$name/$f" "$copy/$f" || { mkdir -p "$(dirname "$copy/$f")" && cp "vendor/$name/$f" "$copy/$f"; }
-  done
-  # its manifest, in a workspace of its own (not a stray member of ours)
-  { cat "vendor/$name/Cargo.toml"; printf '\n[workspace]\n'; } >"$copy/Cargo.toml.new"
-  if cmp -s "$copy/Cargo.toml.new" "$copy/Cargo.toml"; then rm "$copy/Cargo.toml.new"; else mv "$copy/Cargo.toml.new" "$copy/Cargo.toml"; fi
-  # the workspace's lock (cargo adds the crate's dev-dependencies to the copy): again only when ours changed
-  cmp -s Cargo.lock "$copy/Cargo.lock.workspace" || { cp Cargo.lock "$copy/Cargo.lock" && cp Cargo.lock "$copy/Cargo.lock.workspace"; }
-  (cd "$copy" && CARGO_PROFILE_RELEASE_DEBUG=1 CARGO_PROFILE_RELEASE_CODEGEN_UNITS=4 \
-    cargo test --release --lib --target-dir "$root/target" "$@") || status=$?
-}
-vendor_unit_tests rustdds --features mio_1,security
-vendor_unit_tests ros2-client --features security --config "patch.crates-io.rustdds.path=\"$root/vendor/rustdds\""
 echo
 echo "== tests that were retried, skipped or noted a measurement (target/test-notes.txt) =="
 if [ -s target/test-notes.txt ]; then cat target/test-notes.txt; else echo "(none)"; fi

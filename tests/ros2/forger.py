@@ -8,11 +8,13 @@ When it hears no measurement (a secured run it cannot read), it forges ahead of 
 of milliseconds instead. Without DDS Security and without writer checks, the followers that hear J take the forgeries that
 arrive before the genuine sample. Prints one JSON line at the end:
   {"published": N, "measurements": M, "max_matched_readers": R}
-usage: forger.py [--index 2] [--ahead 3] [--seconds 40] [--node-name forger] [--dt 0.001]
+It stops after --seconds, or earlier once the file --until names exists (a run's summary.json).
+usage: forger.py [--index 2] [--ahead 3] [--seconds 40] [--until FILE] [--node-name forger] [--dt 0.001]
 """
 
 import argparse
 import json
+import os
 import sys
 import time
 
@@ -27,6 +29,7 @@ def main() -> int:
     ap.add_argument("--index", type=int, default=2)
     ap.add_argument("--ahead", type=int, default=3)
     ap.add_argument("--seconds", type=float, default=40.0)
+    ap.add_argument("--until", default=None)
     ap.add_argument("--node-name", default="forger")
     ap.add_argument("--dt", type=float, default=1e-3)
     a = ap.parse_args()
@@ -63,7 +66,11 @@ def main() -> int:
     node.create_subscription(AgentState, f"/follower_{j}/measurement", on_measurement, qos)
     start = time.monotonic()
     end = start + a.seconds
+    spins = 0
     while rclpy.ok() and time.monotonic() < end:
+        spins += 1
+        if a.until and spins % 100 == 0 and os.path.exists(a.until):
+            break
         rclpy.spin_once(node, timeout_sec=0.001)
         if n["measurements"] == 0:
             forge(int((time.monotonic() - start) * 1000), 2)

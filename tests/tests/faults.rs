@@ -309,17 +309,17 @@ fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
     // on_absent = "hold": the plant goes on with follower 2's last control; a pause shorter than
     // the writers' history (timing.depth = 1000 steps)
     // (--restart is for nothing here: a node stopped and continued carries on, it does not exit)
-    let mut run = Run::start(&["--restart", "--set", "timing.on_absent=\"hold\""]);
+    let mut run = Run::start_for(4, &["--restart", "--set", "timing.on_absent=\"hold\""]);
     let out = run.out();
-    wait_for_step(&mut run.launch, &out, 2000, LIMIT);
+    wait_for_step(&mut run.launch, &out, 1200, LIMIT);
     let pid = pid_of(&out, "follower_2");
     // SAFETY: signals to a process this test started.
     unsafe { libc::kill(pid, libc::SIGSTOP) };
-    // the others go on without it (absent after 3 deadlines): the plant passes step 2600
-    let k = wait_for_step(&mut run.launch, &out, 2600, LIMIT);
+    // the others go on without it (absent after 3 deadlines): the plant passes step 1800
+    let k = wait_for_step(&mut run.launch, &out, 1800, LIMIT);
     unsafe { libc::kill(pid, libc::SIGCONT) };
     let (s, rows, twin, h) = run.finish();
-    assert!(k >= 2600, "the plant stopped at step {k} while follower 2 was paused");
+    assert!(k >= 1800, "the plant stopped at step {k} while follower 2 was paused");
     let plant = log(&out, "plant");
     assert!(
         plant.contains("follower absent") && plant.contains("follower is back"),
@@ -328,8 +328,8 @@ fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
     // its controller states of the pause are missing (and reported), then it is back
     let r = missing_ranges(&s, "/follower_2/controller_state");
     let end = r.last().unwrap().1;
-    // from the pause (at step 2000 or later) to the resume (after 2600)
-    assert!(r[0].0 >= 2000 && end >= 2600, "{r:?}");
+    // from the pause (at step 1200 or later) to the resume (after 1800)
+    assert!(r[0].0 >= 1200 && end >= 1800, "{r:?}");
     for m in s["distributed"]["missing"].as_array().unwrap() {
         assert_eq!(m["topic"], "/follower_2/controller_state", "{m}");
     }
@@ -342,7 +342,7 @@ fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
     // followers 1 and 3 hear 2: their misses are counted
     let m = &s["distributed"]["deadline_misses"];
     assert!(m[0].as_u64().unwrap() > 0 && m[2].as_u64().unwrap() > 0, "{m}");
-    assert_rows_equal(&rows, &twin, 2000, &h);
+    assert_rows_equal(&rows, &twin, 1200, &h);
     assert_in_band(&rows, &h, end as usize + 1000, "1 s after follower 2 came back");
 }
 
@@ -493,9 +493,10 @@ fn every_node_kind_stopped_and_continued_carries_on_and_the_run_stays_exact() {
 
 #[test]
 fn under_wait_a_killed_plant_resumes_from_its_checkpoint_and_the_run_stays_exact() {
-    let mut run = Run::start(&["--restart"]);
+    // (under wait simulated time stops while it is down: 4 s are enough)
+    let mut run = Run::start_for(4, &["--restart"]);
     let out = run.out();
-    wait_for_step(&mut run.launch, &out, 2500, LIMIT);
+    wait_for_step(&mut run.launch, &out, 1500, LIMIT);
     kill_agent(&out, "plant", Some("--hold"));
     // the step the dead plant said last (its progress goes out every clock period, 10 steps)
     let said: u64 = std::fs::read_to_string(out.join("run/step"))
@@ -516,9 +517,9 @@ fn under_wait_a_killed_plant_resumes_from_its_checkpoint_and_the_run_stays_exact
     assert_eq!(s["distributed"]["plant_resumes"], 1, "{}", s["distributed"]["nodes"]);
     let resumed = plant_report(&s)["resumed_from_step"].as_u64().unwrap();
     // from the checkpoint of the step under way when it died: at most one clock period past
-    // the last progress it wrote (how far the run got after step 2500 depends on the load)
+    // the last progress it wrote (how far the run got after step 1500 depends on the load)
     assert!(
-        resumed >= 2500 && (said..=said + 10).contains(&resumed),
+        resumed >= 1500 && (said..=said + 10).contains(&resumed),
         "resumed at {resumed}, its last progress said step {said}"
     );
     let plant = log(&out, "plant");
@@ -552,9 +553,9 @@ fn a_recorder_dead_for_longer_than_rustdds_send_window_stalls_no_writer() {
 
 #[test]
 fn under_wait_a_killed_follower_resumes_from_its_checkpoint_and_the_run_stays_exact() {
-    let mut run = Run::start(&["--restart"]);
+    let mut run = Run::start_for(4, &["--restart"]);
     let out = run.out();
-    let killed = wait_for_step(&mut run.launch, &out, 2500, LIMIT);
+    let killed = wait_for_step(&mut run.launch, &out, 1500, LIMIT);
     kill_agent(&out, "follower_3", None);
     let (s, rows, twin, h) = run.finish();
     let l3 = log(&out, "follower_3");
@@ -620,13 +621,13 @@ fn under_zero_the_plant_applies_u_0_to_an_absent_follower() {
     // README: on_absent = "zero" releases an absent follower's actuator. Check it on the record:
     // while follower 2 is absent, x(k+1) is one RK4 step of the plant model from x(k) with
     // u_2 = 0 and the other followers' recorded controls, to the bit.
-    let mut run = Run::start(&["--restart", "--set", "timing.on_absent=\"zero\""]);
+    let mut run = Run::start_for(4, &["--restart", "--set", "timing.on_absent=\"zero\""]);
     let out = run.out();
-    wait_for_step(&mut run.launch, &out, 2000, LIMIT);
+    wait_for_step(&mut run.launch, &out, 1500, LIMIT);
     let pid = pid_of(&out, "follower_2");
     // SAFETY: signals to a process this test started.
     unsafe { libc::kill(pid, libc::SIGSTOP) };
-    wait_for_step(&mut run.launch, &out, 2300, Duration::from_secs(30));
+    wait_for_step(&mut run.launch, &out, 1800, Duration::from_secs(30));
     unsafe { libc::kill(pid, libc::SIGCONT) };
     let (s, rows, _, h) = run.finish();
     let p = plant_report(&s);

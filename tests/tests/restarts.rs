@@ -128,8 +128,8 @@ fn log(out: &Path, name: &str) -> String {
 fn two_followers_killed_at_once_are_both_restarted() {
     // bash's `wait -n` returned one of two children that died together and dropped the other:
     // follower 3 was never restarted and the run waited for it until absent_timeout_s
-    let mut run = Run::start(6, &[]);
-    run.at(2500);
+    let mut run = Run::start(4, &[]);
+    run.at(1500);
     run.kill_together(&["follower_2", "follower_3"]);
     run.finish_exact();
     let out = run.out();
@@ -146,8 +146,8 @@ fn two_followers_killed_at_once_are_both_restarted() {
 #[test]
 fn three_nodes_killed_at_once_are_all_restarted() {
     // the plant too: it and two followers rejoin one another
-    let mut run = Run::start(6, &[]);
-    run.at(2500);
+    let mut run = Run::start(4, &[]);
+    run.at(1500);
     run.kill_together(&["plant", "follower_1", "follower_4"]);
     let s = run.finish_exact();
     let out = run.out();
@@ -160,8 +160,8 @@ fn three_nodes_killed_at_once_are_all_restarted() {
 #[test]
 fn the_same_follower_killed_twice_is_restarted_twice() {
     // the second kill soon after the first restart, while it rejoins
-    let mut run = Run::start(6, &[]);
-    run.at(2000);
+    let mut run = Run::start(4, &[]);
+    run.at(1200);
     run.kill_together(&["follower_1"]);
     run.restarted("follower_1", 1);
     std::thread::sleep(Duration::from_millis(300));
@@ -174,9 +174,9 @@ fn the_same_follower_killed_twice_is_restarted_twice() {
 fn a_node_killed_while_another_is_held_down_is_restarted_meanwhile() {
     // the supervisor used to sit in follower 2's hold loop: follower 3's death was only seen
     // (if at all) once follower 2 was released
-    let mut run = Run::start(6, &[]);
+    let mut run = Run::start(4, &[]);
     let out = run.out();
-    run.at(2500);
+    run.at(1500);
     kill_agent(&out, "follower_2", Some("--hold"));
     std::thread::sleep(Duration::from_millis(200));
     run.kill_together(&["follower_3"]);
@@ -192,9 +192,9 @@ fn a_restarted_follower_whose_out_neighbour_is_still_dead_rejoins() {
     // follower 2's state is read by followers 1 and 3. Both 2 and 3 die; 3 stays down for
     // longer than the discovery wait: the restarted follower 2 used to fail its start-up
     // ("/follower_2/state: publisher has 1 matched subscriptions, expected at least 2", exit 1)
-    let mut run = Run::start(6, &["--set", "timing.discovery_timeout_s=6"]);
+    let mut run = Run::start(4, &["--set", "timing.discovery_timeout_s=6"]);
     let out = run.out();
-    run.at(2500);
+    run.at(1500);
     kill_agent(&out, "follower_3", Some("--hold"));
     run.kill_together(&["follower_2"]);
     run.restarted("follower_2", 1);

@@ -143,13 +143,22 @@ fn dropping_a_link_at_run_time_through_a_parameter_is_applied_and_recorded() {
         .arg(scenario("paper.toml"))
         .arg("--out")
         .arg(&out)
-        .args(["--set", "timing.t_end=30"]);
+        .args(["--set", "timing.t_end=5"]);
     cmd.stdout(Stdio::null()).stderr(Stdio::null());
     let mut run = Group::spawn("launch.sh", cmd, d).watch(&out);
-    std::thread::sleep(Duration::from_secs(4));
-    let drop_link = |args: &[&str]| drop_link(d, args);
+    // lockstep (on_absent = "wait"): the plant is paused while drop_link.sh (two rclpy nodes
+    // that discover the run, seconds on a loaded host) sets the parameter, so the drop and the
+    // restore land about 1 000 steps apart, wherever the host's speed puts them
+    let at = wait_for_step(&mut run, &out, 1000, Duration::from_secs(60));
+    let plant = pid_of(&out, "plant");
+    let drop_link = |args: &[&str]| {
+        // SAFETY: signals to a process this test started.
+        unsafe { libc::kill(plant, libc::SIGSTOP) };
+        drop_link(d, args);
+        unsafe { libc::kill(plant, libc::SIGCONT) };
+    };
     drop_link(&["2", "3"]);
-    std::thread::sleep(Duration::from_secs(2));
+    wait_for_step(&mut run, &out, at + 1000, Duration::from_secs(60));
     drop_link(&["2", "3", "--restore"]);
     assert!(
         run.wait_timeout(Duration::from_secs(120)).success(),
@@ -202,10 +211,10 @@ fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it()
     let mut run = launch_bg(
         &scenario("paper.toml"),
         &out,
-        // 30 s of wall time: each drop_link.sh call (two rclpy nodes that have to discover the
-        // run) took up to 14 s on two cores loaded by other tests; this test runs alone, and the
-        // restore must come early enough to see y_2 live again
-        &["--set", "timing.mode=\"realtime\"", "--set", "timing.t_end=30"],
+        // 20 s of wall time: each drop_link.sh call (two rclpy nodes that have to discover the
+        // run) took up to 14 s on two cores loaded by other tests; this test runs alone (about
+        // 3 s a call), and the restore must come early enough to see y_2 live again
+        &["--set", "timing.mode=\"realtime\"", "--set", "timing.t_end=20"],
         d,
     );
     wait_for_step(&mut run, &out, 2000, Duration::from_secs(60));

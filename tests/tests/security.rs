@@ -190,22 +190,28 @@ fn a_secured_run_equals_the_in_process_run_and_no_forger_reaches_a_reader() {
     keystore(&other, d, &[]);
     let intruder = intruder_enclave(&other);
     let lax = lax_governance(&ks, tmp.path());
-    let secs = "25";
+    // each forger goes on until the run has written its summary (at most 60 s)
+    let out = tmp.path().join("dist");
+    let done = out.join("summary.json");
+    let until = ["--seconds", "60", "--until", done.to_str().unwrap()];
     // the forger of another CA is on the domain before the run starts, the others join it
     let mut other_cmd = Command::new(bin("dds_forger"));
-    other_cmd.arg("--enclave").arg(&intruder).args(["--seconds", secs]);
+    other_cmd.arg("--enclave").arg(&intruder).args(until);
     let (g3, f3) = forger("other_ca_forger", other_cmd, tmp.path(), d);
-    let out = tmp.path().join("dist");
     let mut launch = launch_bg(
         &scenario("paper.toml"),
         &out,
-        &["--secure", ks.to_str().unwrap(), "--set", "timing.t_end=6"],
+        // 3 s: the forgers publish through the whole run (> 1 000 samples each)
+        &["--secure", ks.to_str().unwrap(), "--set", "timing.t_end=3"],
         d,
     );
     // the forgers: rclpy without credentials (the issue's); RustDDS with the recorder's valid
     // identity and permissions (no right to publish /follower_2/state) under a governance that
     // does not check writes, so its own stack lets it write; RustDDS with another CA's identity
-    let mut rclpy = ros2_python(&[&ros2_script("forger.py"), "--seconds", secs]);
+    let forger_py = ros2_script("forger.py");
+    let mut a = vec![forger_py.as_str()];
+    a.extend(until);
+    let mut rclpy = ros2_python(&a);
     rclpy.env_remove("ROS_SECURITY_ENABLE");
     let (g1, f1) = forger("rclpy_forger", rclpy, tmp.path(), d);
     let mut lax_cmd = Command::new(bin("dds_forger"));
@@ -214,7 +220,7 @@ fn a_secured_run_equals_the_in_process_run_and_no_forger_reaches_a_reader() {
         .arg(ks.join("enclaves/recorder"))
         .arg("--governance")
         .arg(&lax);
-    lax_cmd.args(["--seconds", secs]);
+    lax_cmd.args(until);
     let (g2, f2) = forger("recorder_forger", lax_cmd, tmp.path(), d);
 
     let st = launch.wait_timeout(LIMIT);
@@ -483,12 +489,13 @@ fn a_secured_killed_follower_authenticates_again_and_the_run_stays_exact() {
     let mut launch = launch_bg(
         &scenario("paper.toml"),
         &out,
-        &["--secure", ks.to_str().unwrap(), "--restart", "--set", "timing.t_end=6"],
+        // under wait, simulated time stops while a node is down: 4 s hold both deaths
+        &["--secure", ks.to_str().unwrap(), "--restart", "--set", "timing.t_end=4"],
         d,
     );
-    wait_for_step(&mut launch, &out, 2500, LIMIT);
+    wait_for_step(&mut launch, &out, 1500, LIMIT);
     kill_agent(&out, "follower_3", None);
-    wait_for_step(&mut launch, &out, 3000, LIMIT);
+    wait_for_step(&mut launch, &out, 2000, LIMIT);
     kill_agent(&out, "plant", None);
     let st = launch.wait_timeout(LIMIT);
     assert!(
@@ -527,9 +534,16 @@ fn in_a_plain_run_the_forger_is_a_foreign_writer_and_changes_nothing() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("dist");
     let mut launch = launch_bg(&scenario("paper.toml"), &out, &["--set", "timing.t_end=6"], d);
+    let done = out.join("summary.json");
     let (g, f) = forger(
         "rclpy_forger",
-        ros2_python(&[&ros2_script("forger.py"), "--seconds", "25"]),
+        ros2_python(&[
+            &ros2_script("forger.py"),
+            "--seconds",
+            "60",
+            "--until",
+            done.to_str().unwrap(),
+        ]),
         tmp.path(),
         d,
     );
@@ -565,10 +579,13 @@ fn in_a_plain_run_a_second_node_named_follower_2_is_reported() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("dist");
     let mut launch = launch_bg(&scenario("paper.toml"), &out, &["--set", "timing.t_end=3"], d);
+    let done = out.join("summary.json");
     let cmd = ros2_python(&[
         &ros2_script("forger.py"),
         "--seconds",
-        "15",
+        "60",
+        "--until",
+        done.to_str().unwrap(),
         "--node-name",
         "follower_2",
     ]);

@@ -2,7 +2,8 @@
 //! security tests. It loads an enclave (`--enclave DIR`: the six rmw_dds_common files, the
 //! governance optionally replaced by `--governance FILE`) and publishes AgentState samples on
 //! `/follower_J/state` (agent J, steps just ahead of the measurements it hears, or of its own
-//! 1 kHz count when it hears none, made-up x) for `--seconds`.
+//! 1 kHz count when it hears none, made-up x) for `--seconds`, or until the file `--until`
+//! names exists (a run's summary.json).
 //!
 //! Prints one JSON line: `{"published":N,"measurements":M,"max_matched_readers":R}`, or
 //! `{"refused":"..."}` (exit 3) when its own access control refuses the writer, or
@@ -21,6 +22,7 @@ struct Args {
     governance: Option<PathBuf>,
     index: u32,
     seconds: f64,
+    until: Option<PathBuf>,
     ahead: u64,
 }
 
@@ -30,6 +32,7 @@ fn args() -> Result<Args, String> {
         governance: None,
         index: 2,
         seconds: 30.0,
+        until: None,
         ahead: 3,
     };
     let mut it = std::env::args().skip(1);
@@ -40,6 +43,7 @@ fn args() -> Result<Args, String> {
             "--governance" => a.governance = Some(v()?.into()),
             "--index" => a.index = v()?.parse().map_err(|e| format!("--index: {e}"))?,
             "--seconds" => a.seconds = v()?.parse().map_err(|e| format!("--seconds: {e}"))?,
+            "--until" => a.until = Some(v()?.into()),
             "--ahead" => a.ahead = v()?.parse().map_err(|e| format!("--ahead: {e}"))?,
             other => return Err(format!("unknown argument {other}")),
         }
@@ -104,7 +108,12 @@ fn main() -> std::process::ExitCode {
         let mut stream = meas.as_ref().map(|m| m.async_stream().boxed());
         let mut next = 1u64;
         let mut dim = 2usize;
+        let mut turns = 0u64;
         while Instant::now() < end {
+            turns += 1;
+            if turns.is_multiple_of(100) && a.until.as_ref().is_some_and(|f| f.exists()) {
+                break;
+            }
             // the newest step heard, or our own count
             let mut k = start.elapsed().as_millis() as u64;
             if let Some(s) = stream.as_mut() {
