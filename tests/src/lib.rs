@@ -73,6 +73,7 @@ pub fn scenario(name: &str) -> PathBuf {
 }
 
 pub mod locks;
+pub mod sniff;
 
 /// A `ROS_DOMAIN_ID` for one test: the first one from `base` on that no test process on this
 /// machine holds ([`locks::claim_domain`]). Each test file passes its own base, so its runs are

@@ -155,6 +155,36 @@ fn assert_in_band(rows: &[Vec<f64>], h: &[String], from: usize, why: &str) {
     }
 }
 
+/// Follower `j`'s controller at step `k` of the record started afresh, as at t = 0 (README
+/// "Faults": a follower that joins a run that went on without it): its estimates chi_hat_j are
+/// their initial values (row 0's) and its command filter starts at the virtual control,
+/// zeta_{j,1} = alpha_{j,1}. Checked to hold at step 0 and not at step `k - 1`.
+fn assert_reinitialised(rows: &[Vec<f64>], h: &[String], j: usize, k: usize) {
+    let (zeta, alpha) = (col(h, &format!("zeta{j}_1")), col(h, &format!("alpha{j}_1")));
+    let chi = cols(h, &format!("chi_hat{j}_"));
+    assert!(!chi.is_empty(), "no chi_hat{j} columns in {h:?}");
+    let fresh = |r: &[f64]| {
+        r[zeta].to_bits() == r[alpha].to_bits() && chi.iter().all(|&c| r[c].to_bits() == rows[0][c].to_bits())
+    };
+    assert!(fresh(&rows[0]), "step 0 is not a fresh start: {:?}", &rows[0]);
+    let show = |r: &[f64]| {
+        let c: Vec<f64> = chi.iter().map(|&c| r[c]).collect();
+        format!("zeta = {}, alpha = {}, chi_hat = {c:?}", r[zeta], r[alpha])
+    };
+    assert!(
+        fresh(&rows[k]),
+        "follower {j} at step {k} is not re-initialised: {} (step 0: {})",
+        show(&rows[k]),
+        show(&rows[0])
+    );
+    assert!(
+        !fresh(&rows[k - 1]),
+        "follower {j} at step {}: {}",
+        k - 1,
+        show(&rows[k - 1])
+    );
+}
+
 fn assert_rows_equal(rows: &[Vec<f64>], twin: &[Vec<f64>], upto: usize, h: &[String]) {
     for k in 0..upto {
         for c in 0..h.len() {
@@ -180,6 +210,7 @@ fn a_killed_follower_is_restarted_and_rejoins_at_the_current_step() {
     let (a, b) = crash_outage(&s, "/follower_3/controller_state", 60, killed);
     let l3 = log(&out, "follower_3");
     assert!(l3.contains(&format!("joined the run at step {}", b + 1)), "{l3}");
+    assert_reinitialised(&rows, &h, 3, b as usize + 1);
     let plant = log(&out, "plant");
     assert!(plant.contains("follower absent"), "{plant}");
     assert!(plant.contains("follower is back"), "{plant}");
@@ -328,6 +359,16 @@ fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
     // its controller states of the pause are missing (and reported), then it is back
     let r = missing_ranges(&s, "/follower_2/controller_state");
     let end = r.last().unwrap().1;
+    // left far behind (more than 20 steps): it skipped its backlog and started afresh
+    let l2 = log(&out, "follower_2");
+    let joined: usize = l2
+        .split("joined the run at step ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("follower 2 did not start afresh after its pause:\n{l2}"));
+    assert!(joined as u64 > r[0].0, "joined at {joined}, paused from {}", r[0].0);
+    assert_reinitialised(&rows, &h, 2, joined);
     // from the pause (at step 1200 or later) to the resume (after 1800)
     assert!(r[0].0 >= 1200 && end >= 1800, "{r:?}");
     for m in s["distributed"]["missing"].as_array().unwrap() {
@@ -355,7 +396,7 @@ fn plant_report(s: &Value) -> Value {
 }
 
 /// How long each node stays stopped in [`every_node_kind_stopped_and_continued_carries_on_and_the_run_stays_exact`].
-const STOP: Duration = Duration::from_secs(5);
+const STOP: Duration = Duration::from_secs(3);
 
 #[test]
 fn every_node_kind_stopped_and_continued_carries_on_and_the_run_stays_exact() {

@@ -317,3 +317,73 @@ fn the_exit_check_counts_injected_exits_and_finds_panics_in_the_logs() {
     expect_exit(&out, "leader", 101);
     assert_eq!(unexpected_exits(&out), []);
 }
+
+#[test]
+fn run_sh_runs_the_paper_example_and_prints_the_summary_table() {
+    // README "The two commands": the main job runs the paper's example as 7 processes, writes
+    // the record to --out and prints the summary table (--no-build: the test build's binaries)
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("main");
+    let stdout = tmp.path().join("run.sh.stdout");
+    let mut cmd = std::process::Command::new("bash");
+    cmd.arg(root().join("launch_scripts/run.sh"))
+        .args(["--no-build", "--out"])
+        .arg(&out)
+        .args(["--set", "timing.t_end=2.5"])
+        .stdout(std::fs::File::create(&stdout).unwrap())
+        .stderr(std::fs::File::create(tmp.path().join("run.sh.stderr")).unwrap());
+    let st = Group::spawn("run.sh", cmd, domain(BASE))
+        .watch(&out)
+        .wait_timeout(LIMIT);
+    let said = std::fs::read_to_string(&stdout).unwrap();
+    assert!(st.success(), "run.sh {st}: {said}\n{}", launch_said(&out));
+    // the table: the header, then one row per follower, each settled within T = 2 s
+    let lines: Vec<&str> = said.lines().collect();
+    let head = lines
+        .iter()
+        .position(|l| l.starts_with("follower | settling time t_s [s] | t_s <= T"))
+        .unwrap_or_else(|| panic!("no summary table in:\n{said}"));
+    for j in 1..=4 {
+        let row: Vec<&str> = lines[head + 1 + j].split('|').map(str::trim).collect();
+        assert_eq!(row[0], j.to_string(), "row {j}: {row:?}");
+        assert_eq!(row[2], "yes", "follower {j} settled within T: {row:?}");
+    }
+    assert!(said.contains(&format!("wrote {}", out.display())), "{said}");
+    // the record: the in-process computation, to the bit, with its plots
+    let sim = tmp.path().join("sim");
+    simulate(&out.join("scenario.toml"), &sim);
+    assert_same_record(
+        &out.join("trajectories.csv"),
+        &sim.join("trajectories.csv"),
+        &misses_context(&out.join("summary.json")),
+    );
+    assert_eq!(read_json(&out.join("summary.json"))["all_settled_within_T"], true);
+    for png in ["z1.png", "outputs.png", "control.png"] {
+        assert!(out.join(png).exists(), "{png}");
+    }
+}
+
+#[test]
+fn run_sh_names_an_unknown_argument_and_shows_its_usage() {
+    let run = |args: &[&str]| {
+        std::process::Command::new("bash")
+            .arg(root().join("launch_scripts/run.sh"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let bad = run(&["--bogus"]);
+    assert_eq!(bad.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("run.sh: unknown argument '--bogus'") && err.contains("--no-build"),
+        "{err}"
+    );
+    let help = run(&["--help"]);
+    assert_eq!(help.status.code(), Some(0));
+    let usage = String::from_utf8_lossy(&help.stdout);
+    assert!(
+        usage.starts_with("The main job:") && usage.contains("[--secure KEYSTORE] [--no-build]"),
+        "{usage}"
+    );
+}

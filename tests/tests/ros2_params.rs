@@ -299,16 +299,32 @@ fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it()
 
 #[test]
 fn gains_and_the_disturbance_follow_ros2_param_set_live() {
-    // README: `ros2 param set /plant disturbance "[0.5, 0.5]"` and `ros2 param set /follower_3
-    // nu "'8/121'"` while a lockstep run goes. The disturbance is set first: the record equals
-    // the unchanged in-process twin (`mas simulate` of the same scenario) up to the step it
-    // took effect, then every follower's state moves off the twin's by what the extra
-    // disturbance (0.25 sin t, 0.25 cos t) adds over one step, and stays off it.
+    // README: `ros2 param set /follower_3 nu "'8/121'"` and `ros2 param set /plant disturbance
+    // "[0.5, 0.5]"` while a lockstep run goes. nu first: the record equals the unchanged
+    // in-process twin (`mas simulate` of the same scenario) up to the step it took effect,
+    // where only follower 3's control law differs (its virtual control and u_3, no state yet).
+    // Then the disturbance: every step of the record is one RK4 step of the plant from the
+    // recorded state and controls, with amplitudes 0.25 up to the step it took effect and
+    // 0.5 from there on, to the bit.
     let d = domain(BASE);
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("run");
     let mut run = launch_bg(&scenario("paper.toml"), &out, &["--set", "timing.t_end=8"], d);
     wait_for_step(&mut run, &out, 1500, Duration::from_secs(60));
+    let step_now = || {
+        std::fs::read_to_string(out.join("run/step"))
+            .unwrap()
+            .trim()
+            .parse::<usize>()
+            .unwrap()
+    };
+    let nu = params(
+        d,
+        &["--node", "/follower_3", "--set", "nu", "\"8/121\"", "--timeout", "20"],
+    );
+    assert_eq!(nu["results"][0]["successful"], true, "{nu}");
+    assert_eq!(nu["value"]["value"], "8/121", "{nu}");
+    let nu_at = step_now();
     let dist = params(
         d,
         &[
@@ -323,17 +339,7 @@ fn gains_and_the_disturbance_follow_ros2_param_set_live() {
     );
     assert_eq!(dist["results"][0]["successful"], true, "{dist}");
     assert_eq!(dist["value"]["value"], serde_json::json!([0.5, 0.5]), "{dist}");
-    let set_at = std::fs::read_to_string(out.join("run/step"))
-        .unwrap()
-        .trim()
-        .parse::<usize>()
-        .unwrap();
-    let nu = params(
-        d,
-        &["--node", "/follower_3", "--set", "nu", "\"8/121\"", "--timeout", "20"],
-    );
-    assert_eq!(nu["results"][0]["successful"], true, "{nu}");
-    assert_eq!(nu["value"]["value"], "8/121", "{nu}");
+    let d_at = step_now();
     assert!(
         run.wait_timeout(Duration::from_secs(120)).success(),
         "the run failed; {}",
@@ -347,56 +353,79 @@ fn gains_and_the_disturbance_follow_ros2_param_set_live() {
     let (h2, b) = read_csv(&sim.join("trajectories.csv"));
     assert_eq!(h, h2);
     assert_eq!(a.len(), b.len(), "rows: run {} twin {}", a.len(), b.len());
-    let differs = |k: usize| (0..h.len()).find(|&c| a[k][c].to_bits() != b[k][c].to_bits());
+    let differing = |k: usize| -> Vec<&str> {
+        (0..h.len())
+            .filter(|&c| a[k][c].to_bits() != b[k][c].to_bits())
+            .map(|c| h[c].as_str())
+            .collect()
+    };
     let first = (0..a.len())
-        .find(|&k| differs(k).is_some())
+        .find(|&k| !differing(k).is_empty())
         .expect("the sets changed nothing");
-    // equal to the bit before: at least the 1500 steps before the set
     assert!(
-        first >= 1500 && first <= set_at + 50,
-        "first difference at row {first} (column {}), the disturbance set at about step {set_at}",
-        h[differs(first).unwrap()]
+        first >= 1500 && first <= nu_at + 50,
+        "first difference at row {first} ({:?}), nu set at about step {nu_at}",
+        differing(first)
     );
-    check_disturbance_step(&h, &a, &b, first);
-    // and off the twin at every row from there on
-    let after = a.len() - first;
-    assert!(after >= 1000, "only {after} rows after the set at row {first}");
-    if let Some(k) = (first..a.len()).find(|&k| differs(k).is_none()) {
-        panic!(
-            "row {k} (t = {}) equals the twin again after the set at row {first}",
-            a[k][0]
-        );
-    }
+    let cols = differing(first);
+    assert!(
+        cols.iter()
+            .all(|c| !c.starts_with('x') && (c.ends_with("3_1") || c.ends_with("3_2") || *c == "u3")),
+        "row {first}: only follower 3's law may differ, not {cols:?}"
+    );
+    assert!(cols.contains(&"u3"), "row {first}: u3 did not change with nu: {cols:?}");
+    check_disturbance_switch(&out, &h, &a, 1500, nu_at, d_at);
 }
 
-/// Row `first` is the first after the disturbance amplitudes went 0.25 -> 0.5: each follower's
-/// x_j1 moved off the twin's by 0.25 (cos t - cos(t + dt)) and x_j2 by 0.25 (sin(t + dt) -
-/// sin t), t the previous row's time (RK4 over one step; the coupling through f adds O(dt^2)),
-/// while the controls of the step before were still the twin's.
-fn check_disturbance_step(h: &[String], a: &[Vec<f64>], b: &[Vec<f64>], first: usize) {
-    let (t, dt) = (a[first - 1][0], a[first][0] - a[first - 1][0]);
-    let want = [0.25 * (t.cos() - (t + dt).cos()), 0.25 * ((t + dt).sin() - t.sin())];
-    let tol = 0.05 * 0.25 * dt;
-    let mut compared = 0;
-    for j in 1..=4 {
-        let u = col(h, &format!("u{j}"));
-        assert_eq!(
-            a[first - 1][u].to_bits(),
-            b[first - 1][u].to_bits(),
-            "u{j} at row {}",
-            first - 1
-        );
-        for (i, w) in want.iter().enumerate() {
-            let c = col(h, &format!("x{j}_{}", i + 1));
-            let got = a[first][c] - b[first][c];
-            assert!(
-                (got - w).abs() <= tol,
-                "row {first} (t = {}): {} is off the twin by {got:e}, the disturbance implies {w:e} (tolerance {tol:e})",
-                a[first][0],
-                h[c]
-            );
-            compared += 1;
+/// Replays the plant on the record from row `from`: x(k+1) is one RK4 step from x(k) with the
+/// recorded u(k), under disturbance amplitudes 0.25 before the switch and 0.5 from it on; the
+/// switch lies after `begun` (the set was started then) and at most 50 steps after `d_at` (the
+/// step seen once it had returned).
+fn check_disturbance_switch(
+    out: &std::path::Path,
+    h: &[String],
+    a: &[Vec<f64>],
+    from: usize,
+    begun: usize,
+    d_at: usize,
+) {
+    let old = agents::scenario::Scenario::load(Some(&out.join("scenario.toml")), &[]).unwrap();
+    let mut new = old.clone();
+    new.plant.set_disturbance_amplitudes(&[0.5, 0.5]);
+    let xc: Vec<usize> = (1..=4)
+        .flat_map(|j| (1..=2).map(move |i| (j, i)))
+        .map(|(j, i)| col(h, &format!("x{j}_{i}")))
+        .collect();
+    let uc: Vec<usize> = (1..=4).map(|j| col(h, &format!("u{j}"))).collect();
+    let step = |sc: &agents::scenario::Scenario, k: usize| {
+        let mut x: Vec<f64> = xc.iter().map(|&c| a[k][c]).collect();
+        let u: Vec<f64> = uc.iter().map(|&c| a[k][c]).collect();
+        sc.plant.rk4_step_all(old.timing.t(k as u64), old.timing.dt, &mut x, &u);
+        xc.iter().zip(&x).all(|(&c, v)| v.to_bits() == a[k + 1][c].to_bits())
+    };
+    let (mut before, mut after, mut switch) = (0, 0, None);
+    for k in from..a.len() - 1 {
+        match (switch, step(&old, k), step(&new, k)) {
+            (None, true, _) => before += 1,
+            (None, false, true) => {
+                switch = Some(k);
+                after += 1
+            }
+            (Some(_), _, true) => after += 1,
+            (s, o, n) => panic!(
+                "row {}: not one RK4 step of the plant from row {k} (amplitudes 0.25: {o}, 0.5: \
+                 {n}; switched at {s:?})",
+                k + 1
+            ),
         }
     }
-    assert_eq!(compared, 8, "x_j1 and x_j2 of 4 followers");
+    let s = switch.expect("the disturbance never changed");
+    assert!(
+        s + 50 >= begun && s <= d_at + 50,
+        "switched at step {s}, set between steps {begun} and {d_at}"
+    );
+    assert!(
+        before >= 100 && after >= 1000,
+        "{before} steps replayed before the switch, {after} after"
+    );
 }

@@ -265,23 +265,48 @@ fn a_secured_run_on_a_switching_graph_equals_the_in_process_run() {
 
 #[test]
 fn a_valid_identity_without_the_permission_cannot_create_the_writer() {
+    // README "DDS Security": each node publishes only what its permissions allow, checked by its
+    // own stack when it creates the endpoint. Only follower 2 may write /follower_2/state: the
+    // recorder (subscribes only), the plant (measurements and /clock), the leader
+    // (/leader/state) and follower 1 (its own topics) are refused.
     let d = domain(BASE);
     let tmp = tempfile::tempdir().unwrap();
     let ks = tmp.path().join("keystore");
     keystore(&ks, d, &[]);
-    let o = Command::new(bin("dds_forger"))
-        .arg("--enclave")
-        .arg(ks.join("enclaves/recorder"))
-        .args(["--seconds", "1"])
-        .env("ROS_DOMAIN_ID", d.to_string())
-        .output()
-        .unwrap();
+    let forge_with = |enclave: &str| {
+        Command::new(bin("dds_forger"))
+            .arg("--enclave")
+            .arg(ks.join("enclaves").join(enclave))
+            .args(["--seconds", "0.5"])
+            .env("ROS_DOMAIN_ID", d.to_string())
+            .output()
+            .unwrap()
+    };
+    for enclave in ["recorder", "plant", "leader", "follower_1"] {
+        let o = forge_with(enclave);
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert_eq!(
+            o.status.code(),
+            Some(3),
+            "{enclave}: {text}{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(
+            text.contains("not allowed by security") && text.contains("rt/follower_2/state"),
+            "{enclave}: {text}"
+        );
+    }
+    // the one it belongs to creates it (and its reader of /follower_2/measurement)
+    let o = forge_with("follower_2");
     let text = String::from_utf8_lossy(&o.stdout);
-    assert_eq!(o.status.code(), Some(3), "{text}{}", String::from_utf8_lossy(&o.stderr));
-    assert!(
-        text.contains("not allowed by security") && text.contains("rt/follower_2/state"),
-        "{text}"
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "follower_2: {text}{}",
+        String::from_utf8_lossy(&o.stderr)
     );
+    let r: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
+    assert!(r["published"].as_u64().unwrap() > 0, "follower_2: {r}");
 }
 
 /// A follower started by hand with the security variables; its exit status and stderr.
@@ -387,7 +412,7 @@ fn the_keystore_has_sros2s_layout_and_verifiable_signatures() {
     let d = domain(BASE);
     let tmp = tempfile::tempdir().unwrap();
     let ks = tmp.path().join("ks");
-    keystore(&ks, d, &["--encrypt"]);
+    keystore(&ks, d, &[]);
     for f in [
         "public/ca.cert.pem",
         "public/identity_ca.cert.pem",
@@ -533,6 +558,7 @@ fn in_a_plain_run_the_forger_is_a_foreign_writer_and_changes_nothing() {
     let d = domain(BASE);
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("dist");
+    let sniffer = sniffer(d, "in_a_plain_run_the_forger_is_a_foreign_writer_and_changes_nothing");
     let mut launch = launch_bg(&scenario("paper.toml"), &out, &["--set", "timing.t_end=6"], d);
     let done = out.join("summary.json");
     let (g, f) = forger(
@@ -548,7 +574,16 @@ fn in_a_plain_run_the_forger_is_a_foreign_writer_and_changes_nothing() {
         d,
     );
     let st = launch.wait_timeout(LIMIT);
+    let payloads = sniffer.map(|s| s.stop());
     assert!(st.success(), "launch.sh {st}:\n{}", launch_output(&out));
+    // unsecured, the values travel as they are: a listener on the wire reads them
+    if let Some(p) = payloads {
+        let (found, of) = values_on_the_wire(&out, &p);
+        assert!(
+            found * 2 > of,
+            "only {found} of {of} values seen on the wire: the capture misses the run"
+        );
+    }
     let r = forger_report(g, &f);
     // it heard the plant and reached the followers that hear follower 2 ...
     assert!(r["measurements"].as_u64().unwrap() > 1000, "{r}");
@@ -605,4 +640,73 @@ fn in_a_plain_run_a_second_node_named_follower_2_is_reported() {
     assert_eq!(w["duplicate_node_names"], serde_json::json!({"/follower_2": 2}), "{w}");
     let l1 = std::fs::read_to_string(out.join("logs/follower_1.log")).unwrap();
     assert!(l1.contains("more than one participant claims node /follower_2"), "{l1}");
+}
+
+#[test]
+fn with_encrypt_a_listener_on_the_wire_reads_no_value_of_the_run() {
+    // README "DDS Security": with --encrypt nothing can be read. A listener on the wire (an
+    // AF_PACKET capture of the run's RTPS ports, as tshark) looks for the states' values of
+    // the record, as CDR doubles, and finds none (the same capture finds them in a plain run:
+    // in_a_plain_run_the_forger_is_a_foreign_writer_and_changes_nothing).
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let ks = tmp.path().join("keystore");
+    keystore(&ks, d, &["--encrypt"]);
+    let Some(sniffer) = sniffer(d, "with_encrypt_a_listener_on_the_wire_reads_no_value_of_the_run") else {
+        return;
+    };
+    let out = tmp.path().join("dist");
+    let mut launch = launch_bg(
+        &scenario("paper.toml"),
+        &out,
+        &["--secure", ks.to_str().unwrap(), "--set", "timing.t_end=1"],
+        d,
+    );
+    let st = launch.wait_timeout(LIMIT);
+    let payloads = sniffer.stop();
+    assert!(st.success(), "launch.sh --secure {st}:\n{}", launch_output(&out));
+    let (found, of) = values_on_the_wire(&out, &payloads);
+    assert_eq!(found, 0, "{found} of {of} values readable on the wire");
+}
+
+/// A capture of domain `d`'s RTPS ports; `None` (the test noted as skipped) when it cannot be
+/// opened (not root).
+fn sniffer(d: u32, test: &str) -> Option<systest::sniff::Sniffer> {
+    match systest::sniff::Sniffer::start(d) {
+        Ok(s) => Some(s),
+        Err(e) => {
+            note(
+                "SKIPPED",
+                &format!("security::{test}"),
+                0,
+                &[format!("no packet capture ({e}): needs root")],
+            );
+            None
+        }
+    }
+}
+
+/// How many of the record's state values (every follower's x at every 10th step from 100 on,
+/// 8 a step) appear in the captured datagrams as CDR doubles, of how many; asserts that the
+/// capture saw the run (more than 5 000 datagrams) and that there are 700 values or more.
+fn values_on_the_wire(out: &Path, payloads: &[Vec<u8>]) -> (usize, usize) {
+    assert!(payloads.len() > 5_000, "only {} datagrams captured", payloads.len());
+    let seen: std::collections::HashSet<[u8; 8]> = payloads
+        .iter()
+        .flat_map(|p| p.windows(8).map(|w| <[u8; 8]>::try_from(w).unwrap()))
+        .collect();
+    let (h, rows) = read_csv(&out.join("trajectories.csv"));
+    let xs: Vec<usize> = (1..=4)
+        .flat_map(|j| (1..=2).map(move |i| (j, i)))
+        .map(|(j, i)| col(&h, &format!("x{j}_{i}")))
+        .collect();
+    let values: Vec<f64> = rows
+        .iter()
+        .skip(100)
+        .step_by(10)
+        .flat_map(|r| xs.iter().map(|&c| r[c]))
+        .collect();
+    assert!(values.len() >= 700, "{} values", values.len());
+    let found = values.iter().filter(|v| seen.contains(&v.to_le_bytes())).count();
+    (found, values.len())
 }

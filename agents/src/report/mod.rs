@@ -260,4 +260,31 @@ mod compare_tests {
         .unwrap_err();
         assert_eq!(e, "case x: summary.json has no \"followers\"");
     }
+
+    #[test]
+    fn dropped_links_become_one_labelled_interval_per_link_and_contiguous_run() {
+        // follower 3 (index 2) loses link 2 on steps 3000..=4999 and, later, link 2 again on
+        // 6000..=6001; follower 2 (index 1) loses the leader on step 10; given out of order
+        let mut dropped: Vec<(u64, usize, Vec<u32>)> = (3000..5000).map(|k| (k, 2, vec![2])).collect();
+        dropped.insert(0, (6001, 2, vec![2]));
+        dropped.push((6000, 2, vec![2]));
+        dropped.push((10, 1, vec![0]));
+        let iv = dropped_intervals(&dropped, 4, 1e-3);
+        assert_eq!(iv.len(), 4, "one list per follower");
+        assert!(iv[0].is_empty() && iv[3].is_empty(), "{iv:?}");
+        let lead = &iv[1];
+        assert_eq!(lead.len(), 1, "{lead:?}");
+        assert_eq!(lead[0].label, "link 0->2 (leader) down");
+        assert_eq!((lead[0].t0, lead[0].t1), (10.0 * 1e-3, 11.0 * 1e-3));
+        let f3 = &iv[2];
+        assert_eq!(f3.len(), 2, "two runs of link 2->3: {f3:?}");
+        for (i, (a, b)) in [(3000u32, 5000u32), (6000, 6002)].into_iter().enumerate() {
+            assert_eq!(f3[i].label, "link 2->3 down", "interval {i}");
+            assert_eq!(
+                (f3[i].t0, f3[i].t1),
+                (f64::from(a) * 1e-3, f64::from(b) * 1e-3),
+                "interval {i}"
+            );
+        }
+    }
 }
