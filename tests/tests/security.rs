@@ -412,7 +412,7 @@ fn the_keystore_has_sros2s_layout_and_verifiable_signatures() {
     let d = domain(BASE);
     let tmp = tempfile::tempdir().unwrap();
     let ks = tmp.path().join("ks");
-    keystore(&ks, d, &[]);
+    keystore(&ks, d, &["--encrypt"]);
     for f in [
         "public/ca.cert.pem",
         "public/identity_ca.cert.pem",
