@@ -539,3 +539,30 @@ pub fn params(d: u32, args: &[&str]) -> serde_json::Value {
     serde_json::from_slice(&o.stdout)
         .unwrap_or_else(|e| panic!("peer_params {args:?}: {e}: {}", String::from_utf8_lossy(&o.stdout)))
 }
+
+/// `keystore.sh paper.toml DIR --domain D ARGS...`.
+pub fn keystore(dir: &Path, d: u32, args: &[&str]) {
+    keystore_of("paper.toml", dir, d, args)
+}
+
+/// keystore.sh for launch_scripts/scenarios/`name`.
+pub fn keystore_of(name: &str, dir: &Path, d: u32, args: &[&str]) {
+    let o = Command::new("bash")
+        .arg(root().join("launch_scripts/keystore.sh"))
+        .arg(scenario(name))
+        .arg(dir)
+        .args(["--domain", &d.to_string()])
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "keystore.sh: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// `openssl ARGS...`, its output.
+pub fn openssl(args: &[&str]) -> Output {
+    Command::new("openssl").args(args).output().expect("openssl")
+}
