@@ -33,6 +33,9 @@
 #                The recorder, which nobody waits for within a step, runs on any core, at
 #                nice 19 while it keeps up and at 0 when it falls behind (--nice 19).
 #                See README "Where a distributed step's time goes".
+#   --progress   print the plant's step, the step rate and the time left, once a second (on a
+#                terminal that is the default, as one line rewritten in place; --progress makes
+#                it a line each second wherever stderr goes): "step K/N (P%), R steps/s, ETA S s"
 #   --dry-run    start nothing: resolve the scenario into DIR/scenario.toml and print the plan,
 #                one line per node in start order: NAME, then the command it would run
 #                (shell-quoted words, as bash's printf %q writes them). The launch file
@@ -52,7 +55,8 @@ usage() { awk 'NR == 1 { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' 
 case "$1" in -h|--help) usage; exit 0 ;; esac
 scenario=$1; shift
 out="results/$(date -u +%Y%m%d-%H%M%S)"
-sets=(); stats=0; restart=0; delay=1; secure=; waits=(); pin=1; dry=0
+sets=(); stats=0; restart=0; delay=1; secure=; waits=(); pin=1; dry=0; progress=0
+[ -t 2 ] && progress=tty
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) out="${2:?--out needs a directory}"; shift 2 ;;
@@ -65,6 +69,7 @@ while [ $# -gt 0 ]; do
     --restart) restart=1; shift ;;
     --no-pin) pin=0; shift ;;
     --dry-run) dry=1; shift ;;
+    --progress) progress=lines; shift ;;
     --secure) secure="${2:?--secure needs a keystore directory}"; shift 2
       [ -d "$secure/enclaves" ] || { echo "launch.sh: --secure $secure: no enclaves/ there; make it with launch_scripts/keystore.sh SCENARIO $secure" >&2; exit 2; }
       secure=$(cd "$secure" && pwd) ;;
@@ -90,8 +95,10 @@ if [ "${#waits[@]}" -gt 0 ]; then
   sets+=(--set "timing.wait_for_subscribers={ $joined }")
 fi
 "$bin/mas" resolve --scenario "$scenario" "${sets[@]}" --out "$resolved" || exit 2
-followers=$("$bin/mas" info --scenario "$resolved" | sed -n 's/^followers=//p')
-[ -n "$followers" ] || { echo "launch.sh: cannot read the number of followers" >&2; exit 2; }
+info=$("$bin/mas" info --scenario "$resolved")
+followers=$(sed -n 's/^followers=//p' <<<"$info")
+steps=$(sed -n 's/^steps=//p' <<<"$info")
+[ -n "$followers" ] && [ -n "$steps" ] || { echo "launch.sh: cannot read the number of followers and steps" >&2; exit 2; }
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-0}
 [ "$stats" = 1 ] && mkdir -p "$out/stats"
 if [ -n "$secure" ]; then
@@ -106,6 +113,22 @@ statarg() { [ "$stats" = 1 ] && echo "--stats=$out/stats/$1.csv"; }
 
 declare -A name_of=() cmd_of=() pid_of=()
 step_now() { cat "$out/run/step" 2>/dev/null || echo "-"; }
+# the plant's step, its rate over the last second and the time left at that rate (--progress)
+shown_at=0 shown_step=0
+show_progress() {
+  [ "$progress" = 0 ] && return 0
+  local now=${EPOCHREALTIME/./} k rate
+  [ "$now" -ge $((shown_at + 1000000)) ] || return 0
+  k=$(step_now)
+  [[ "$k" =~ ^[0-9]+$ ]] || return 0
+  local line="step $k/$steps ($((100 * k / (steps > 0 ? steps : 1)))%)"
+  if [ "$shown_at" -gt 0 ] && [ "$k" -gt "$shown_step" ]; then
+    rate=$(((k - shown_step) * 1000000 / (now - shown_at)))
+    line="$line, $rate steps/s, ETA $(((steps - k) / (rate > 0 ? rate : 1))) s"
+  fi
+  if [ "$progress" = tty ]; then printf '\r%s\033[K' "$line" >&2; else echo "$line" >&2; fi
+  shown_at=$now shown_step=$k
+}
 event() { echo "$(date -u +%H:%M:%S.%3N) step=$(step_now) $*" >>"$out/run/events.log"; }
 start() { # name, command...
   local name=$1; shift
@@ -214,7 +237,9 @@ while [ "$running" = 1 ] && [ $((${#pid_of[@]} + ${#due[@]})) -gt 0 ]; do
     restart_node "$name"
   done
   read -r -t 0.02 -u 3 _
+  show_progress
 done
+[ "$progress" = tty ] && [ "$shown_at" -gt 0 ] && echo >&2
 if [ -f "$out/summary.json" ]; then
   "$bin/mas" node-reports --run "$out" || status=1
 fi

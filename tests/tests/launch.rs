@@ -387,3 +387,41 @@ fn run_sh_names_an_unknown_argument_and_shows_its_usage() {
         "{usage}"
     );
 }
+
+#[test]
+fn with_progress_launch_sh_prints_the_step_its_rate_and_the_time_left() {
+    // a line a second: "step K/N (P%)", then with ", R steps/s, ETA S s" once K moved
+    let tmp = tempfile::tempdir().unwrap();
+    let (out, mut g) = start(tmp.path(), &["--progress", "--set", "timing.t_end=3"]);
+    let st = g.wait_timeout(LIMIT);
+    assert!(st.success(), "launch.sh {st}: {}", launch_said(&out));
+    let said = stderr_of(&out);
+    // "step K/3000 (P%)[, R steps/s, ETA S s]" as numbers
+    // (K, P, (R, S))
+    type Progress = (u64, u64, Option<(u64, u64)>);
+    let parse = |l: &str| -> Option<Progress> {
+        let (head, rest) = l.strip_prefix("step ")?.split_once("/3000 (")?;
+        let (pct, rest) = rest.split_once("%)")?;
+        let tail = match rest {
+            "" => None,
+            r => {
+                let (rate, eta) = r.strip_prefix(", ")?.split_once(" steps/s, ETA ")?;
+                Some((rate.parse().ok()?, eta.strip_suffix(" s")?.parse().ok()?))
+            }
+        };
+        Some((head.parse().ok()?, pct.parse().ok()?, tail))
+    };
+    let mut seen: Vec<u64> = Vec::new();
+    for l in said.lines().filter(|l| l.starts_with("step ")) {
+        let (k, pct, tail) = parse(l).unwrap_or_else(|| panic!("not a progress line: {l:?} in\n{said}"));
+        assert_eq!(pct, 100 * k / 3000, "{l}");
+        if let Some((rate, eta)) = tail {
+            assert_eq!(eta, (3000 - k) / rate.max(1), "{l}");
+        }
+        if let Some(&prev) = seen.last() {
+            assert!(k >= prev, "the step went back: {l} after step {prev}");
+        }
+        seen.push(k);
+    }
+    assert!(!seen.is_empty(), "no progress line in:\n{said}");
+}
