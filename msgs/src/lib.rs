@@ -9,6 +9,7 @@
 //! - [`validate`]: checks of received messages with typed reasons.
 //! - [`lockstep`]: `StepBuffer`, a bounded per-step buffer, and `Liveness` of a source.
 //! - [`topics`]: topic and node names (single source of truth).
+//! - [`rcl`]: `ParameterEvent` (rcl_interfaces), as the recorder records it.
 //! - [`qos`]: `lockstep`, `realtime`, `clock` profiles, `QosKind`.
 
 pub mod cdr;
@@ -16,6 +17,7 @@ pub mod lockstep;
 pub mod machine;
 pub mod msg;
 pub mod qos;
+pub mod rcl;
 pub mod topics;
 pub mod typehash;
 pub mod validate;

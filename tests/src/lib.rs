@@ -285,10 +285,7 @@ pub fn launch_said(out: &Path) -> String {
 pub fn wait_for_step(launch: &mut Group, out: &Path, k: u64, limit: Duration) -> u64 {
     let start = Instant::now();
     loop {
-        let s = std::fs::read_to_string(out.join("run/step"))
-            .ok()
-            .and_then(|t| t.trim().parse::<u64>().ok());
-        if let Some(s) = s.filter(|s| *s >= k) {
+        if let Some(s) = step_now(out).filter(|s| *s >= k) {
             return s;
         }
         if let Some(st) = launch.child.try_wait().expect("try_wait") {
@@ -297,6 +294,14 @@ pub fn wait_for_step(launch: &mut Group, out: &Path, k: u64, limit: Duration) ->
         assert!(start.elapsed() < limit, "step {k} not reached within {limit:?}");
         std::thread::sleep(Duration::from_millis(2));
     }
+}
+
+/// The step the plant has reached (`out/run/step`, rewritten every clock period); `None` before
+/// it wrote one.
+pub fn step_now(out: &Path) -> Option<u64> {
+    std::fs::read_to_string(out.join("run/step"))
+        .ok()
+        .and_then(|t| t.trim().parse::<u64>().ok())
 }
 
 /// `launch_scripts/kill_agent.sh OUT NAME [MODE]`; a kill (no MODE or `--hold`) is recorded as
@@ -407,6 +412,24 @@ pub fn ros2_python(script_and_args: &[&str]) -> Command {
 
 pub fn ros2_script(name: &str) -> String {
     root().join("tests/ros2").join(name).display().to_string()
+}
+
+/// Runs tests/ros2/bag_check.py on a run directory (both readers); its output, after asserting
+/// that it passed with at least 20 000 checks.
+pub fn check_bag(run: &Path, partial: bool) -> String {
+    let mut args = vec![ros2_script("bag_check.py")];
+    if partial {
+        args.push("--partial".into());
+    }
+    args.push(run.display().to_string());
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let o = ros2_python(&refs).output().unwrap();
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(o.status.success(), "{text}\n{}", String::from_utf8_lossy(&o.stderr));
+    let last = text.trim_end().lines().last().unwrap_or("");
+    let passed: u64 = last.split(' ').next().and_then(|n| n.parse().ok()).unwrap_or(0);
+    assert!(last.ends_with(" passed, 0 failed") && passed >= 20_000, "{text}");
+    text
 }
 
 /// Asserts that two `trajectories.csv` files hold the same numbers to the bit; on failure names

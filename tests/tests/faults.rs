@@ -140,7 +140,12 @@ fn a_killed_recorder_resumes_and_keeps_every_row_it_wrote() {
     }
     assert!(empty > 0, "the recorder was down for some steps");
     assert!(s["distributed"]["missing_samples"].as_u64().unwrap() > 0);
-    assert!(out.join("run.mcap").exists() && out.join("run.1.mcap").exists());
+    // one bag: the restarted recorder copied what the killed one had flushed and went on
+    let bag = &s["distributed"]["bag"];
+    assert!(bag["continued"]["messages"].as_u64().unwrap() > 0, "{bag}");
+    assert!(out.join("run.mcap").exists() && !out.join("run.1.mcap").exists());
+    let text = check_bag(&out, true);
+    assert!(text.contains("[rosbags] /follower_2/controller_state: "), "{text}");
 }
 
 #[test]
@@ -231,12 +236,7 @@ fn every_node_kind_stopped_and_continued_carries_on_and_the_run_stays_exact() {
     let mut pids = Vec::new();
     // (name, pid, stopped at, step when stopped, step just before SIGCONT)
     let mut stops: Vec<(&str, i32, std::time::Instant, u64, Option<u64>)> = Vec::new();
-    let step_now = || {
-        std::fs::read_to_string(out.join("run/step"))
-            .ok()
-            .and_then(|t| t.trim().parse::<u64>().ok())
-            .unwrap_or(0)
-    };
+    let step_now = || step_now(&out).unwrap_or(0);
     let start = std::time::Instant::now();
     loop {
         let k = step_now();
@@ -340,11 +340,7 @@ fn under_wait_a_killed_plant_resumes_from_its_checkpoint_and_the_run_stays_exact
     wait_for_step(&mut run.launch, &out, 1500, LIMIT);
     kill_agent(&out, "plant", Some("--hold"));
     // the step the dead plant said last (its progress goes out every clock period, 10 steps)
-    let said: u64 = std::fs::read_to_string(out.join("run/step"))
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap();
+    let said: u64 = step_now(&out).expect("the plant wrote its step");
     // down for longer than a deadline and the followers' discovery of a new plant
     std::thread::sleep(Duration::from_secs(3));
     kill_agent(&out, "plant", Some("--release"));

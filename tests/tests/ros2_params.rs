@@ -222,20 +222,12 @@ fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it()
     let call = std::time::Instant::now();
     drop_link(&["2", "3"]);
     let drop_took = call.elapsed().as_secs_f64();
-    let dropped = std::fs::read_to_string(out.join("run/step"))
-        .unwrap()
-        .trim()
-        .parse::<usize>()
-        .unwrap();
+    let dropped = step_now(&out).expect("the plant wrote its step") as usize;
     std::thread::sleep(Duration::from_secs(2));
     let call = std::time::Instant::now();
     drop_link(&["2", "3", "--restore"]);
     let restore_took = call.elapsed().as_secs_f64();
-    let restored = std::fs::read_to_string(out.join("run/step"))
-        .unwrap()
-        .trim()
-        .parse::<usize>()
-        .unwrap();
+    let restored = step_now(&out).expect("the plant wrote its step") as usize;
     assert!(
         run.wait_timeout(Duration::from_secs(120)).success(),
         "the run failed; {}",
@@ -311,13 +303,7 @@ fn gains_and_the_disturbance_follow_ros2_param_set_live() {
     let out = tmp.path().join("run");
     let mut run = launch_bg(&scenario("paper.toml"), &out, &["--set", "timing.t_end=8"], d);
     wait_for_step(&mut run, &out, 1500, Duration::from_secs(60));
-    let step_now = || {
-        std::fs::read_to_string(out.join("run/step"))
-            .unwrap()
-            .trim()
-            .parse::<usize>()
-            .unwrap()
-    };
+    let step_now = || step_now(&out).expect("the plant wrote its step") as usize;
     let nu = params(
         d,
         &["--node", "/follower_3", "--set", "nu", "\"8/121\"", "--timeout", "20"],
@@ -347,6 +333,12 @@ fn gains_and_the_disturbance_follow_ros2_param_set_live() {
     );
     let log = |n: &str| std::fs::read_to_string(out.join(format!("logs/{n}.log"))).unwrap();
     assert!(log("follower_3").contains("gains changed"), "{}", log("follower_3"));
+    // the bag holds both sets as /parameter_events, and every value of the run
+    let bag = check_bag(&out, false);
+    for reader in ["mcap", "rosbags"] {
+        let line = format!("[{reader}] /parameter_events changed: /follower_3 nu=8/121; /plant disturbance=[0.5, 0.5]");
+        assert!(bag.contains(&line), "no line\n{line}\nin\n{bag}");
+    }
     let sim = tmp.path().join("sim");
     simulate(&out.join("scenario.toml"), &sim);
     let (h, a) = read_csv(&out.join("trajectories.csv"));

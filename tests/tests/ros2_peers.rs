@@ -322,7 +322,7 @@ fn an_rclpy_leader_drives_our_followers() {
 }
 
 #[test]
-fn the_mcap_bag_reads_back_in_an_independent_reader() {
+fn the_bag_holds_every_topic_and_reads_back_in_mcap_and_rosbags() {
     let d = domain(BASE);
     let tmp = tempfile::tempdir().unwrap();
     let run = launch(
@@ -333,24 +333,39 @@ fn the_mcap_bag_reads_back_in_an_independent_reader() {
         Duration::from_secs(60),
     );
     assert!(run.status.success(), "{}", run.stderr);
-    let bag = run.out.join("run.mcap");
-    let o = ros2_python(&[
-        &ros2_script("mcap_check.py"),
-        bag.to_str().unwrap(),
-        run.out.join("trajectories.csv").to_str().unwrap(),
-    ])
-    .output()
-    .unwrap();
-    let text = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success(), "{text}\n{}", String::from_utf8_lossy(&o.stderr));
-    // 9 topics x 2001 steps, each sample equal to the CSV
+    let text = check_bag(&run.out, false);
+    let s = read_json(&run.out.join("summary.json"));
+    let bag = &s["distributed"]["bag"];
+    let topics = bag["topics"].as_object().unwrap();
+    // 4 topics per follower, /leader/state, /clock, /parameter_events: what `ros2 bag record -a` holds
+    assert_eq!(topics.len(), 4 * 4 + 3, "{topics:?}");
+    let mut total = 0;
+    for (tp, n) in topics {
+        let n = n.as_u64().unwrap();
+        total += n;
+        for reader in ["mcap", "rosbags"] {
+            let line = format!("[{reader}] {tp}: {n} messages");
+            assert!(text.contains(&line), "summary.json says {n} for {tp}; not in:\n{text}");
+        }
+        let want = if tp.starts_with("/follower_") || tp == "/leader/state" {
+            2001
+        } else {
+            1
+        };
+        assert!(n >= want, "{tp}: {n} messages, expected at least {want}");
+    }
+    // every step of every follower topic, each equal to the CSV in both readers
     assert!(
-        text.contains("/follower_4/controller_state: 2001 messages, 2001 samples in the CSV, 2001 equal"),
+        text.contains("[rosbags] /follower_4/control: 2001 messages, 2001 samples in the CSV, 2001 equal"),
         "{text}"
     );
-    assert!(text.trim_end().ends_with(" passed, 0 failed"), "{text}");
-    let s = read_json(&run.out.join("summary.json"));
-    assert_eq!(s["distributed"]["bag"]["messages"], 9 * 2001);
+    assert!(
+        text.contains("[mcap] /follower_3/state: 2001 messages, 2001 samples in the CSV, 2001 equal"),
+        "{text}"
+    );
+    assert_eq!(bag["messages"].as_u64().unwrap(), total);
+    let meta = std::fs::read_to_string(run.out.join("metadata.yaml")).unwrap();
+    assert!(meta.contains(&format!("  message_count: {total}\n")), "{meta}");
 }
 
 #[test]

@@ -22,7 +22,7 @@ struct Args {
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// Continue the record an earlier recorder of this run left in DIR (after a crash): keep
-    /// its rows, append the rest, write the bag to the next free run.<i>.mcap.
+    /// its rows, append the rest, continue its bag run.mcap.
     #[arg(long)]
     resume: bool,
     /// While it keeps up with the run, its loop thread runs at this nice value (0-19; 0 leaves

@@ -15,8 +15,8 @@ use mas_node::security::Grant;
 ///   if b_j > 0;
 /// - the plant publishes the measurements and `/clock`, subscribes to the controls;
 /// - the leader publishes `/leader/state` (and reads `/clock`, as every node does);
-/// - the recorder publishes nothing of ours and subscribes to `/leader/state`, the
-///   measurements and the controller states.
+/// - the recorder publishes nothing of ours and subscribes to every topic of the run (its bag
+///   holds them all): `/leader/state`, each follower's four topics, `/parameter_events`.
 pub fn grants(sc: &Scenario) -> Vec<Grant> {
     let nf = sc.followers() as u32;
     let all = |f: fn(u32) -> String| (1..=nf).map(f).collect::<Vec<_>>();
@@ -28,6 +28,9 @@ pub fn grants(sc: &Scenario) -> Vec<Grant> {
                 vec![topics::LEADER_STATE.to_string()],
                 all(topics::follower_measurement),
                 all(topics::follower_controller_state),
+                all(topics::follower_state),
+                all(topics::follower_control),
+                vec![mas_msgs::rcl::PARAMETER_EVENTS.to_string()],
             ]
             .concat(),
         },
@@ -117,5 +120,15 @@ mod tests {
         }
         assert_eq!(g[6].publish.last().map(String::as_str), Some("/clock"));
         assert!(g[0].publish.is_empty());
+        // the recorder reads every topic of the run for its bag (/clock is every node's)
+        assert_eq!(g[0].subscribe.len(), 1 + 4 * 4 + 1, "{:?}", g[0].subscribe);
+        for t in [
+            "/follower_4/state",
+            "/follower_1/control",
+            "/parameter_events",
+            "/leader/state",
+        ] {
+            assert!(g[0].subscribe.iter().any(|s| s == t), "{t}: {:?}", g[0].subscribe);
+        }
     }
 }

@@ -232,6 +232,18 @@ pub fn state_profiles(sc: &crate::scenario::Scenario) -> (ros2_client::QosProfil
     )
 }
 
+/// The QoS the writer of `topic` offers in this run (the bag records it as rosbag2 does).
+pub fn writer_profile(sc: &crate::scenario::Scenario, topic: mas_msgs::topics::TopicId) -> ros2_client::QosProfile {
+    use mas_msgs::topics::TopicId;
+    match topic {
+        TopicId::LeaderState | TopicId::FollowerState(_) => state_profiles(sc).1,
+        TopicId::Clock => mas_msgs::qos::clock(),
+        TopicId::FollowerMeasurement(_) | TopicId::FollowerControl(_) | TopicId::FollowerControllerState(_) => {
+            sc.timing.qos_kind().profile(sc.timing.depth)
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::StepStats;

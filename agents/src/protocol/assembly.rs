@@ -20,10 +20,15 @@ pub enum Part {
 
 impl Part {
     pub fn topic(&self) -> String {
+        self.topic_id().name()
+    }
+
+    /// The topic the part comes on.
+    pub fn topic_id(&self) -> topics::TopicId {
         match self {
-            Part::Leader => topics::LEADER_STATE.to_string(),
-            Part::Measurement(j) => topics::follower_measurement(*j as u32 + 1),
-            Part::ControllerState(j) => topics::follower_controller_state(*j as u32 + 1),
+            Part::Leader => topics::TopicId::LeaderState,
+            Part::Measurement(j) => topics::TopicId::FollowerMeasurement(*j as u32 + 1),
+            Part::ControllerState(j) => topics::TopicId::FollowerControllerState(*j as u32 + 1),
         }
     }
 }

@@ -8,124 +8,70 @@ use crate::record::{output, RunResult};
 use crate::scenario::Scenario;
 use futures::stream::{select_all, Stream, StreamExt};
 use futures::FutureExt;
-use mas_msgs::RosMessageType;
-use mas_msgs::{topics, AgentState, ControllerState};
+use mas_msgs::rcl::{ParameterEvent, PARAMETER_EVENTS};
+use mas_msgs::topics::TopicId;
+use mas_msgs::{topics, AgentState, Clock, Control, ControllerState};
 use mas_node::node::{NodeSettings, Yielder};
 use mas_node::provenance::Provenance;
 use mas_node::runtime::NodeRuntime;
 use mas_node::RunError;
 use ros2_client::{MessageInfo, ReadResult, Subscription};
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+mod bag;
 mod csv;
 pub use crate::protocol::assembly::{Assembler, Missing, Part};
+use bag::{Bag, BagTopic};
 pub use csv::CsvStream;
 
-/// The run as MCAP (ROS 2 CDR, ros2msg schemas): every sample the record accepted. A bag
-/// failure is logged and reported in summary.json; it never stops the CSV record.
-struct Bag {
-    w: Option<crate::record::bag::BagWriter>,
-    channels: BTreeMap<Part, (u16, u32)>,
-    error: Option<String>,
-    path: PathBuf,
+/// What a subscription hands the recorder: a sample for the record (and the bag), or a sample
+/// only the bag keeps (as CDR, with its stamp in ns where it has one).
+enum Arrival {
+    Record(RecorderEvent),
+    Bag(BagTopic, Option<u64>, Vec<u8>),
+    Undecodable(BagTopic),
 }
 
-type BagRecord = Option<(Part, u64, Vec<u8>)>;
+type Events<'a> = futures::stream::BoxStream<'a, Arrival>;
 
-impl Bag {
-    fn open(path: &Path, nf: usize) -> Bag {
-        let mut b = Bag {
-            w: None,
-            channels: BTreeMap::new(),
-            error: None,
-            path: path.to_path_buf(),
-        };
-        let r = (|| -> Result<crate::record::bag::BagWriter, crate::record::bag::BagError> {
-            let mut w = crate::record::bag::BagWriter::create(path)?;
-            let mut parts = vec![Part::Leader];
-            parts.extend((0..nf).map(Part::Measurement));
-            parts.extend((0..nf).map(Part::ControllerState));
-            for p in parts {
-                let (ty, schema) = match p {
-                    Part::ControllerState(_) => (ControllerState::ros_type(), ControllerState::schema_text()),
-                    _ => (AgentState::ros_type(), AgentState::schema_text()),
-                };
-                let id = w.add_topic(&p.topic(), &ty, &schema)?;
-                b.channels.insert(p, (id, 0));
-            }
-            Ok(w)
-        })();
-        match r {
-            Ok(w) => b.w = Some(w),
-            Err(e) => b.fail(e.to_string()),
-        }
-        b
-    }
-
-    fn fail(&mut self, e: String) {
-        tracing::error!("bag: {e}; the CSV record goes on without it");
-        self.error = Some(e);
-        self.w = None;
-    }
-
-    fn encode(s: &Sample) -> BagRecord {
-        let (stamp, bytes) = match s {
-            Sample::Leader(m) | Sample::Measurement(_, m) => (&m.stamp, mas_msgs::cdr::to_cdr_bytes(m)),
-            Sample::ControllerState(_, m) => (&m.stamp, mas_msgs::cdr::to_cdr_bytes(m)),
-        };
-        let t = u64::try_from(stamp.to_nanos()).unwrap_or(0);
-        bytes.ok().map(|b| (s.part(), t, b))
-    }
-
-    fn write(&mut self, rec: BagRecord) {
-        let (Some(w), Some((p, t, bytes))) = (self.w.as_mut(), rec) else {
-            return;
-        };
-        let Some((id, seq)) = self.channels.get_mut(&p) else {
-            return;
-        };
-        *seq += 1;
-        if let Err(e) = w.write(*id, *seq, t, t, &bytes) {
-            self.fail(e.to_string());
-        }
-    }
-
-    /// Closes the file; what summary.json says about it.
-    fn finish(mut self) -> serde_json::Value {
-        if let Some(w) = self.w.take() {
-            if let Err(e) = w.finish() {
-                self.error = Some(e.to_string());
-            }
-        }
-        let messages: u32 = self.channels.values().map(|(_, s)| *s).sum();
-        serde_json::json!({"path": self.path, "messages": messages, "error": self.error})
-    }
-}
-
-type Events<'a> = futures::stream::BoxStream<'a, RecorderEvent>;
-
-/// The recorder's subscriptions: the leader's state, then per follower its measurement and
-/// its controller state.
+/// The recorder's subscriptions: the record's (the leader's state, then per follower its
+/// measurement and its controller state), then the bag's (the followers' states and controls,
+/// /clock, /parameter_events).
 struct Subscriptions {
     leader: Subscription<AgentState>,
     meas: Vec<Subscription<AgentState>>,
     cs: Vec<Subscription<ControllerState>>,
+    state: Vec<Subscription<AgentState>>,
+    control: Vec<Subscription<Control>>,
+    clock: Subscription<Clock>,
+    params: Subscription<ParameterEvent>,
 }
+
+/// Depth of the recorder's /parameter_events reader.
+const PARAMETER_EVENTS_DEPTH: usize = 64;
 
 impl Subscriptions {
     fn new(rt: &mut NodeRuntime, sc: &Scenario) -> Result<Self, RunError> {
         let profile = sc.timing.qos_kind().profile(sc.timing.depth);
+        let (state_profile, _) = super::state_profiles(sc);
         let mut s = Subscriptions {
             leader: rt.subscription(topics::LEADER_STATE, &profile)?,
             meas: Vec::new(),
             cs: Vec::new(),
+            state: Vec::new(),
+            control: Vec::new(),
+            clock: rt.subscription(topics::CLOCK, &mas_msgs::qos::clock())?,
+            params: rt.subscription(PARAMETER_EVENTS, &bag::parameter_events_qos(PARAMETER_EVENTS_DEPTH))?,
         };
         for j in 0..sc.followers() as u32 {
             s.meas
                 .push(rt.subscription(&topics::follower_measurement(j + 1), &profile)?);
             s.cs.push(rt.subscription(&topics::follower_controller_state(j + 1), &profile)?);
+            s.state
+                .push(rt.subscription(&topics::follower_state(j + 1), &state_profile)?);
+            s.control
+                .push(rt.subscription(&topics::follower_control(j + 1), &profile)?);
         }
         Ok(s)
     }
@@ -133,14 +79,14 @@ impl Subscriptions {
     /// Every subscription's samples as the machine's events, only the owners' (the leader's
     /// state, the plant's measurements, follower j's controller state).
     fn events<'a>(&'a self, prov: &Provenance, fqn: &str) -> Vec<Events<'a>> {
-        fn event<M>(r: ReadResult<(M, MessageInfo)>, part: Part, sample: impl Fn(M) -> Sample) -> RecorderEvent {
-            match r {
+        fn event<M>(r: ReadResult<(M, MessageInfo)>, part: Part, sample: impl Fn(M) -> Sample) -> Arrival {
+            Arrival::Record(match r {
                 Ok((m, _)) => RecorderEvent::Sample(sample(m)),
                 Err(err) => RecorderEvent::Undecodable {
                     part,
                     why: format!("{err:?}"),
                 },
-            }
+            })
         }
         let owner = |node: &str| topics::peer(fqn, node);
         let plant = owner(topics::PLANT_NODE);
@@ -167,14 +113,53 @@ impl Subscriptions {
                     .boxed(),
             );
         }
+        for j in 0..self.state.len() as u32 {
+            let node = owner(&topics::follower_node(j + 1));
+            let (st, ct) = (TopicId::FollowerState(j + 1), TopicId::FollowerControl(j + 1));
+            let s = prov.gate(self.state[j as usize].async_stream(), &st.name(), &node);
+            streams.push(
+                s.map(move |r| for_bag(r, BagTopic::Run(st), |m| Some(&m.stamp)))
+                    .boxed(),
+            );
+            let c = prov.gate(self.control[j as usize].async_stream(), &ct.name(), &node);
+            streams.push(
+                c.map(move |r| for_bag(r, BagTopic::Run(ct), |m| Some(&m.stamp)))
+                    .boxed(),
+            );
+        }
+        let clock = prov.gate(self.clock.async_stream(), topics::CLOCK, &plant);
+        streams.push(
+            clock
+                .map(|r| for_bag(r, BagTopic::Run(TopicId::Clock), |m| Some(&m.clock)))
+                .boxed(),
+        );
+        // any node's: every node publishes its own
+        let params = self.params.async_stream();
+        streams.push(params.map(|r| for_bag(r, BagTopic::ParameterEvents, |_| None)).boxed());
         streams
     }
 }
 
+/// A sample only the bag keeps, re-encoded as the CDR it came as; `stamp` is its sim time.
+fn for_bag<M: serde::Serialize>(
+    r: ReadResult<(M, MessageInfo)>,
+    topic: BagTopic,
+    stamp: impl Fn(&M) -> Option<&mas_msgs::Time>,
+) -> Arrival {
+    let Ok((m, _)) = r else {
+        return Arrival::Undecodable(topic);
+    };
+    let Ok(bytes) = mas_msgs::cdr::to_cdr_bytes(&m) else {
+        return Arrival::Undecodable(topic);
+    };
+    let ns = stamp(&m).map(|t| u64::try_from(t.to_nanos()).unwrap_or(0));
+    Arrival::Bag(topic, ns, bytes)
+}
+
 /// Runs the recorder until every row is complete or the run has gone quiet.
 /// With `resume`, continues the record an earlier recorder of this run left in `out` (it was
-/// killed): its rows are kept and the new samples appended; the bag goes to the next free
-/// `run.<i>.mcap`.
+/// killed): its rows are kept and the new samples appended; the bag (`run.mcap`) is continued
+/// with every message the earlier file holds.
 pub async fn run(
     sc: Scenario,
     out: PathBuf,
@@ -207,7 +192,7 @@ pub async fn run(
         CsvStream::create(&csv_path, &asm.columns).map_err(csv_err)?
     };
     csv.horizon = sc.timing.depth as u64;
-    let mut bag = Bag::open(&bag_path(&out, resume), sc.followers());
+    let mut bag = Bag::open(&out, &sc, resume);
     let mut m = RecorderMachine::new(&sc, asm, csv.written());
     tracing::info!(out = %out.display(), steps = m.assembler().last() + 1, "recorder listening");
     let mut cores = mas_node::node::Yielder::new(nice);
@@ -239,25 +224,12 @@ pub async fn run(
     Ok(())
 }
 
-/// `run.mcap`; when resuming, the first `run.<i>.mcap` that does not exist yet.
-fn bag_path(out: &Path, resume: bool) -> PathBuf {
-    (0..)
-        .map(|i| {
-            if i == 0 {
-                out.join("run.mcap")
-            } else {
-                out.join(format!("run.{i}.mcap"))
-            }
-        })
-        .find(|p| !resume || !p.exists())
-        .unwrap_or_else(|| out.join("run.mcap"))
-}
-
 /// Hands the machine the samples as they come and carries out its actions until it closes
-/// the record; why it closed.
+/// the record; why it closed. Samples only the bag keeps go straight to it, and do not count
+/// as the record's activity: the machine's wait runs from the last sample it was handed.
 async fn drive(
     m: &mut RecorderMachine,
-    events: &mut (impl Stream<Item = RecorderEvent> + Unpin),
+    events: &mut (impl Stream<Item = Arrival> + Unpin),
     csv: &mut CsvStream,
     bag: &mut Bag,
     cores: &mut Yielder,
@@ -265,7 +237,7 @@ async fn drive(
     loop {
         while let Some(a) = m.poll_action() {
             match a {
-                RecorderAction::BagWrite(s) => bag.write(Bag::encode(&s)),
+                RecorderAction::BagWrite(s) => bag_write(bag, &s),
                 RecorderAction::AdvanceCsv { newest } => {
                     csv.advance(m.assembler(), newest)?;
                     m.handle(RecorderEvent::RowsWritten(csv.written()));
@@ -278,27 +250,47 @@ async fn drive(
                 }
             }
         }
-        // queued already, or waited for: how the recorder keeps up (its priority, `--nice`)
-        let ev = match events.next().now_or_never() {
-            Some(ev) => {
-                cores.took_queued();
-                ev
-            }
-            None => {
-                // nothing queued; before the first sample, discovery is still on
-                if m.any_arrived() {
-                    cores.caught_up();
+        let deadline = tokio::time::Instant::now() + m.wait();
+        let ev = loop {
+            // queued already, or waited for: how the recorder keeps up (its priority, `--nice`)
+            let next = match events.next().now_or_never() {
+                Some(ev) => {
+                    cores.took_queued();
+                    Some(ev)
                 }
-                match tokio::time::timeout(m.wait(), events.next()).await {
-                    Ok(ev) => ev,
-                    Err(_) => {
-                        m.handle(RecorderEvent::TimedOut);
-                        continue;
+                None => {
+                    // nothing queued; before the first sample, discovery is still on
+                    if m.any_arrived() {
+                        cores.caught_up();
                     }
+                    tokio::time::timeout_at(deadline, events.next()).await.ok()
                 }
+            };
+            match next {
+                None => break RecorderEvent::TimedOut,
+                Some(None) => break RecorderEvent::StreamEnded,
+                Some(Some(Arrival::Record(ev))) => break ev,
+                Some(Some(Arrival::Bag(topic, stamp, bytes))) => bag.write(topic, stamp, &bytes),
+                Some(Some(Arrival::Undecodable(topic))) => bag.undecodable(topic),
             }
         };
-        m.handle(ev.unwrap_or(RecorderEvent::StreamEnded));
+        m.handle(ev);
+    }
+}
+
+/// A sample the record accepted, into the bag as the CDR it came as.
+fn bag_write(bag: &mut Bag, s: &Sample) {
+    let (stamp, bytes) = match s {
+        Sample::Leader(m) | Sample::Measurement(_, m) => (&m.stamp, mas_msgs::cdr::to_cdr_bytes(m)),
+        Sample::ControllerState(_, m) => (&m.stamp, mas_msgs::cdr::to_cdr_bytes(m)),
+    };
+    match bytes {
+        Ok(b) => bag.write(
+            BagTopic::Run(s.part().topic_id()),
+            u64::try_from(stamp.to_nanos()).ok(),
+            &b,
+        ),
+        Err(_) => bag.undecodable(BagTopic::Run(s.part().topic_id())),
     }
 }
 

@@ -98,6 +98,8 @@ pub enum BagError {
     UnknownChannel { path: PathBuf, channel: u16 },
     /// The message is shorter than the 4-byte CDR encapsulation header, or the header is not one.
     BadCdr { path: PathBuf, channel: u16, len: usize },
+    /// A file to continue does not start with the MCAP magic.
+    NotMcap { path: PathBuf },
 }
 
 impl BagError {
@@ -110,7 +112,8 @@ impl BagError {
             | BagError::SchemaConflict { path, .. }
             | BagError::BadName { path, .. }
             | BagError::UnknownChannel { path, .. }
-            | BagError::BadCdr { path, .. } => path,
+            | BagError::BadCdr { path, .. }
+            | BagError::NotMcap { path } => path,
         }
     }
 }
@@ -132,6 +135,7 @@ impl fmt::Display for BagError {
             }
             BagError::BadName { what, .. } => write!(f, "empty {what}"),
             BagError::UnknownChannel { channel, .. } => write!(f, "no topic has channel id {channel}"),
+            BagError::NotMcap { .. } => write!(f, "not an MCAP file (it does not start with the MCAP magic)"),
             BagError::BadCdr { channel, len, .. } => write!(
                 f,
                 "message of {len} bytes on channel {channel} does not start with a CDR encapsulation header"
@@ -162,6 +166,9 @@ pub struct BagWriter {
     /// Channel ids handed out (index = id).
     channels: Vec<bool>,
     last_flush: Instant,
+    /// Messages written, and the first and last log time among them (ns).
+    messages: u64,
+    span: Option<(u64, u64)>,
 }
 
 impl fmt::Debug for BagWriter {
@@ -204,7 +211,34 @@ impl BagWriter {
             topics: HashMap::new(),
             channels: Vec::new(),
             last_flush: Instant::now(),
+            messages: 0,
+            span: None,
         })
+    }
+
+    /// What the file holds so far, for a bag directory's metadata.yaml; `path` is the file's
+    /// name in the directory.
+    pub fn file_info(&self, path: &str) -> rosbag2::FileInfo {
+        let (start_ns, end) = self.span.unwrap_or((0, 0));
+        rosbag2::FileInfo {
+            path: path.to_string(),
+            start_ns,
+            duration_ns: end - start_ns,
+            messages: self.messages,
+        }
+    }
+
+    /// Flushes what was written, then gives the file its final name `to` (atomically replacing
+    /// a file there) and goes on writing it.
+    pub fn rename_to(&mut self, to: &Path) -> Result<(), BagError> {
+        self.flush()?;
+        std::fs::rename(&self.path, to).map_err(|source| BagError::Io {
+            path: to.to_path_buf(),
+            what: "move the continued bag into place",
+            source,
+        })?;
+        self.path = to.to_path_buf();
+        Ok(())
     }
 
     /// The file being written.
@@ -221,11 +255,18 @@ impl BagWriter {
     }
 
     /// Registers a topic: ROS type name like "mas_msgs/msg/AgentState", its `ros2msg` schema
-    /// text (see [`ros2msg_schema`]), message encoding "cdr". Returns the channel id.
+    /// text (see [`ros2msg_schema`]), message encoding "cdr", the channel's metadata (rosbag2's:
+    /// [`rosbag2::TopicMeta::channel_metadata`]). Returns the channel id.
     ///
     /// Registering the same topic with the same type again returns the same id. The schema is
     /// written once per type name; another text for a known type is an error.
-    pub fn add_topic(&mut self, topic: &str, ros_type: &str, schema_text: &str) -> Result<u16, BagError> {
+    pub fn add_topic(
+        &mut self,
+        topic: &str,
+        ros_type: &str,
+        schema_text: &str,
+        metadata: &BTreeMap<String, String>,
+    ) -> Result<u16, BagError> {
         if topic.is_empty() || ros_type.is_empty() {
             return Err(BagError::BadName {
                 path: self.path.clone(),
@@ -260,7 +301,7 @@ impl BagWriter {
             }
         };
         let w = self.w.as_mut().expect("BagWriter used after finish");
-        let r = w.add_channel(schema_id, topic, MESSAGE_ENCODING, &BTreeMap::new());
+        let r = w.add_channel(schema_id, topic, MESSAGE_ENCODING, metadata);
         let id = r.map_err(self.mcap_err("write a channel"))?;
         self.topics.insert(topic.to_string(), (id, ros_type.to_string()));
         let i = id as usize;
@@ -304,6 +345,11 @@ impl BagWriter {
         let w = self.w.as_mut().expect("BagWriter used after finish");
         let r = w.write_to_known_channel(&header, cdr);
         r.map_err(self.mcap_err("write a message"))?;
+        self.messages += 1;
+        self.span = Some(match self.span {
+            None => (log_time_ns, log_time_ns),
+            Some((a, b)) => (a.min(log_time_ns), b.max(log_time_ns)),
+        });
         if self.last_flush.elapsed() >= FLUSH_INTERVAL {
             self.flush()?;
         }
@@ -357,6 +403,10 @@ impl Drop for BagWriter {
         }
     }
 }
+
+mod resume;
+pub mod rosbag2;
+pub use resume::Copied;
 
 #[cfg(test)]
 mod tests;

@@ -50,13 +50,28 @@ fn write_run(path: &Path, steps: u64) -> (Vec<(String, u16)>, Vec<Expected>) {
     let control_schema = ros2msg_schema(CONTROL, &[BUILTIN_INTERFACES_TIME]);
     let mut bag = BagWriter::create(path).unwrap();
     let leader = bag
-        .add_topic("/leader/state", "mas_msgs/msg/AgentState", &state_schema)
+        .add_topic(
+            "/leader/state",
+            "mas_msgs/msg/AgentState",
+            &state_schema,
+            &BTreeMap::new(),
+        )
         .unwrap();
     let meas = bag
-        .add_topic("/follower_1/measurement", "mas_msgs/msg/AgentState", &state_schema)
+        .add_topic(
+            "/follower_1/measurement",
+            "mas_msgs/msg/AgentState",
+            &state_schema,
+            &BTreeMap::new(),
+        )
         .unwrap();
     let control = bag
-        .add_topic("/follower_1/control", "mas_msgs/msg/Control", &control_schema)
+        .add_topic(
+            "/follower_1/control",
+            "mas_msgs/msg/Control",
+            &control_schema,
+            &BTreeMap::new(),
+        )
         .unwrap();
     let mut expected = Vec::new();
     for k in 0..steps {
@@ -236,6 +251,7 @@ fn drop_without_finish_writes_the_summary() {
                 "/clock",
                 "rosgraph_msgs/msg/Clock",
                 &ros2msg_schema(ROSGRAPH_MSGS_CLOCK, &[BUILTIN_INTERFACES_TIME]),
+                &BTreeMap::new(),
             )
             .unwrap();
         for k in 0..10u32 {
@@ -259,7 +275,7 @@ fn a_crash_leaves_the_flushed_chunks_readable() {
     let schema = ros2msg_schema(AGENT_STATE, &[BUILTIN_INTERFACES_TIME]);
     let mut bag = BagWriter::create(&path).unwrap();
     let ch = bag
-        .add_topic("/leader/state", "mas_msgs/msg/AgentState", &schema)
+        .add_topic("/leader/state", "mas_msgs/msg/AgentState", &schema, &BTreeMap::new())
         .unwrap();
     for k in 0..100u64 {
         bag.write(ch, k as u32, k, k, &agent_state_cdr(0, k as u32, k, 0, &[1.0]))
@@ -294,7 +310,7 @@ fn write_flushes_by_itself_after_the_interval() {
     let schema = ros2msg_schema(AGENT_STATE, &[BUILTIN_INTERFACES_TIME]);
     let mut bag = BagWriter::create(&path).unwrap();
     let ch = bag
-        .add_topic("/leader/state", "mas_msgs/msg/AgentState", &schema)
+        .add_topic("/leader/state", "mas_msgs/msg/AgentState", &schema, &BTreeMap::new())
         .unwrap();
     let on_disk = || {
         let bytes = std::fs::read(&path).unwrap();
@@ -326,15 +342,25 @@ fn errors_name_the_file_and_the_cause() {
     let path = tmp("errors.mcap");
     let schema = ros2msg_schema(AGENT_STATE, &[BUILTIN_INTERFACES_TIME]);
     let mut bag = BagWriter::create(&path).unwrap();
-    let a = bag.add_topic("/a", "mas_msgs/msg/AgentState", &schema).unwrap();
-    assert_eq!(bag.add_topic("/a", "mas_msgs/msg/AgentState", &schema).unwrap(), a);
-    let e = bag.add_topic("/a", "mas_msgs/msg/Control", CONTROL).unwrap_err();
+    let a = bag
+        .add_topic("/a", "mas_msgs/msg/AgentState", &schema, &BTreeMap::new())
+        .unwrap();
+    assert_eq!(
+        bag.add_topic("/a", "mas_msgs/msg/AgentState", &schema, &BTreeMap::new())
+            .unwrap(),
+        a
+    );
+    let e = bag
+        .add_topic("/a", "mas_msgs/msg/Control", CONTROL, &BTreeMap::new())
+        .unwrap_err();
     assert!(matches!(e, BagError::TopicConflict { .. }), "{e}");
-    let e = bag.add_topic("/b", "mas_msgs/msg/AgentState", AGENT_STATE).unwrap_err();
+    let e = bag
+        .add_topic("/b", "mas_msgs/msg/AgentState", AGENT_STATE, &BTreeMap::new())
+        .unwrap_err();
     assert!(matches!(e, BagError::SchemaConflict { .. }), "{e}");
     assert!(e.to_string().contains("errors.mcap"), "{e}");
     assert!(matches!(
-        bag.add_topic("", "x/msg/Y", "").unwrap_err(),
+        bag.add_topic("", "x/msg/Y", "", &BTreeMap::new()).unwrap_err(),
         BagError::BadName { .. }
     ));
     let e = bag.write(a + 7, 0, 0, 0, &[0, 1, 0, 0]).unwrap_err();
