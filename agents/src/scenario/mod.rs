@@ -1,244 +1,34 @@
 //! Scenario files (TOML): parsing, `--set KEY=VALUE` overrides and validation. Every error
 //! names the field and the rule it breaks.
 //!
+//! The file's tables are in `file.rs`, generated scenarios in `generate.rs`, the reference of
+//! every key (`mas scenario-reference`) in `reference.rs`.
+//!
 //! Layer: imports `bounds`, `error`, `control` and `plant`.
+
+mod file;
+mod generate;
+pub mod reference;
+
+pub use file::{ControllerSpec, FuzzySpec, GraphSpec, InitialSpec, ScenarioFile, SimulationSpec, SwitchSpec};
+pub use generate::{generated, topology, Topology};
+pub use mas_node::timing::{Mode, TimingSpec};
 
 use crate::bounds::MAX_RULES;
 use crate::control::controller::ControllerConfig;
-use crate::control::faults::{FaultPlan, FaultSpec, LinkPolicy};
+use crate::control::faults::{FaultPlan, LinkPolicy};
 use crate::control::fuzzy::FuzzyBasis;
 use crate::control::graph::{Graph, GraphSchedule};
-use crate::control::law::{LawKind, LawParams};
+use crate::control::law::LawParams;
 use crate::error::FieldError;
 use crate::plant::PlantModel;
+use file::positive;
 use leader::Trajectory;
-pub use mas_node::timing::{Mode, TimingSpec};
-use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
 /// The paper's example, the default scenario (same file as `launch_scripts/scenarios/paper.toml`).
 pub const PAPER_TOML: &str = include_str!("../../../launch_scripts/scenarios/paper.toml");
-
-// ---------------------------------------------------------------- file format
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ScenarioFile {
-    #[serde(default)]
-    pub name: Option<String>,
-    #[serde(default)]
-    pub description: Option<String>,
-    pub graph: GraphSpec,
-    #[serde(default)]
-    pub leader: Trajectory,
-    pub plant: PlantModel,
-    pub initial: InitialSpec,
-    pub controller: ControllerSpec,
-    pub timing: TimingSpec,
-    #[serde(default)]
-    pub simulation: SimulationSpec,
-    /// Scheduled link faults.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub faults: Vec<FaultSpec>,
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct GraphSpec {
-    /// The graph from t = 0 on.
-    pub adjacency: Vec<Vec<f64>>,
-    pub leader: Vec<f64>,
-    /// Later graphs, each from its time `at` on.
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub switch: Vec<SwitchSpec>,
-    /// With switches: the sequence (this graph, then the switches) repeats every `period` s.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub period: Option<f64>,
-}
-
-/// `[[graph.switch]]`: from time `at` on, these adjacency and leader weights.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SwitchSpec {
-    pub at: f64,
-    pub adjacency: Vec<Vec<f64>>,
-    pub leader: Vec<f64>,
-}
-
-impl GraphSpec {
-    /// The graphs and their first steps, each checked; an error names the switch and, for a
-    /// follower the leader cannot reach, the interval.
-    pub fn resolve(&self, dt: f64) -> Result<GraphSchedule, FieldError> {
-        let g0 = Graph::from_rows(&self.adjacency, &self.leader).map_err(|e| self.in_interval(e, None))?;
-        let nf = g0.len();
-        let mut graphs = vec![g0];
-        let mut starts = vec![0u64];
-        let period = match self.period {
-            None => None,
-            Some(p) => {
-                let field = "graph.period";
-                positive(field, p)?;
-                if self.switch.is_empty() {
-                    return Err(FieldError::new(field, "needs at least one [[graph.switch]] to repeat"));
-                }
-                Some(steps_of(field, p, dt)?)
-            }
-        };
-        for (i, sw) in self.switch.iter().enumerate() {
-            let field = format!("graph.switch[{i}]");
-            positive(&format!("{field}.at"), sw.at)?;
-            let k = steps_of(&format!("{field}.at"), sw.at, dt)?;
-            let prev = *starts.last().unwrap_or(&0);
-            if k <= prev {
-                return Err(FieldError::new(
-                    format!("{field}.at"),
-                    format!(
-                        "switch times must increase: {} s is not after the previous graph's start {} s",
-                        sw.at,
-                        prev as f64 * dt
-                    ),
-                ));
-            }
-            if let Some(p) = period.filter(|&p| k >= p) {
-                return Err(FieldError::new(
-                    format!("{field}.at"),
-                    format!(
-                        "must be before graph.period = {} s (the sequence repeats from there), got {}",
-                        p as f64 * dt,
-                        sw.at
-                    ),
-                ));
-            }
-            let g = Graph::from_rows(&sw.adjacency, &sw.leader).map_err(|e| self.in_interval(e, Some(i)))?;
-            if g.len() != nf {
-                return Err(FieldError::new(
-                    format!("{field}.adjacency"),
-                    format!(
-                        "must have {nf} rows (the followers of graph.adjacency), got {}",
-                        g.len()
-                    ),
-                ));
-            }
-            graphs.push(g);
-            starts.push(k);
-        }
-        Ok(GraphSchedule { graphs, starts, period })
-    }
-
-    /// A graph error of interval `i` (None: the first), its field under `graph.switch[i]` and
-    /// a missing path with the interval's times.
-    fn in_interval(&self, e: FieldError, i: Option<usize>) -> FieldError {
-        if self.switch.is_empty() {
-            return e;
-        }
-        let from = i.map_or(0.0, |i| self.switch[i].at);
-        let to = match self.switch.get(i.map_or(0, |i| i + 1)) {
-            Some(next) => format!("{} s", next.at),
-            None => self.period.map_or("the end".to_string(), |p| format!("{p} s")),
-        };
-        let field = match i {
-            Some(i) => e.field.replacen("graph", &format!("graph.switch[{i}]"), 1),
-            None => e.field,
-        };
-        let again = self
-            .period
-            .map_or(String::new(), |p| format!(" (and again every {p} s)"));
-        if e.message.contains("no directed path") {
-            FieldError::new(
-                field,
-                format!("in the interval from {from} s to {to}{again}: {}", e.message),
-            )
-        } else {
-            FieldError::new(field, e.message)
-        }
-    }
-}
-
-/// A time as a whole number of steps of dt.
-fn steps_of(field: &str, t: f64, dt: f64) -> Result<u64, FieldError> {
-    let k = (t / dt).round();
-    if (k * dt - t).abs() > 1e-9 * t.max(1.0) {
-        return Err(FieldError::new(
-            field,
-            format!("must be a whole number of steps of timing.dt = {dt}, got {t}"),
-        ));
-    }
-    Ok(k as u64)
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct InitialSpec {
-    /// x_j(0), one row per follower.
-    pub x: Vec<Vec<f64>>,
-    #[serde(default)]
-    pub chi_hat: f64,
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ControllerSpec {
-    #[serde(default = "default_kind")]
-    pub kind: LawKind,
-    #[serde(rename = "T")]
-    pub t_pred: f64,
-    /// "k1/k2".
-    pub nu: String,
-    pub omega: f64,
-    pub varpi: f64,
-    #[serde(default)]
-    pub k2: Option<f64>,
-    #[serde(default)]
-    pub fuzzy: FuzzySpec,
-    /// What a follower does with an in-link that delivers nothing: "hold" or "disconnect".
-    #[serde(default)]
-    pub link_policy: LinkPolicy,
-}
-
-fn default_kind() -> LawKind {
-    LawKind::Proposed
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct FuzzySpec {
-    pub lo: f64,
-    pub hi: f64,
-    pub count: usize,
-    pub width: f64,
-}
-
-impl Default for FuzzySpec {
-    fn default() -> Self {
-        FuzzySpec {
-            lo: -5.0,
-            hi: 5.0,
-            count: 11,
-            width: 2.0,
-        }
-    }
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SimulationSpec {
-    /// A run is declared divergent once any |state| exceeds this.
-    #[serde(default = "default_bound")]
-    pub divergence_bound: f64,
-}
-
-fn default_bound() -> f64 {
-    1e6
-}
-
-impl Default for SimulationSpec {
-    fn default() -> Self {
-        SimulationSpec {
-            divergence_bound: default_bound(),
-        }
-    }
-}
 
 // ---------------------------------------------------------------- errors
 
@@ -382,14 +172,6 @@ pub struct Scenario {
     pub timing: TimingSpec,
     pub divergence_bound: f64,
     pub faults: FaultPlan,
-}
-
-fn positive(field: &str, v: f64) -> Result<(), FieldError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(FieldError::new(field, format!("must be a finite number > 0, got {v}")))
-    }
 }
 
 impl Scenario {
@@ -627,155 +409,6 @@ impl Scenario {
         file.initial.x = x0;
         Scenario::resolve(&self.source, file)
     }
-}
-
-/// The graph of a generated scenario ([`generated`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Topology {
-    /// 1 hears the leader, j hears j-1 (weight 1) and j-2 (weight 0.5).
-    Chain,
-    /// 1 hears the leader and N, j hears j-1: a directed cycle.
-    Ring,
-    /// 1 hears the leader, every other follower hears 1.
-    Star,
-    /// Seeded: follower j (in a shuffled order) hears one earlier follower or the leader, so
-    /// every follower has a path from the leader, plus each other link with probability 0.3;
-    /// weights in [0.5, 1.5].
-    Random,
-}
-
-impl Topology {
-    pub fn parse(s: &str) -> Result<Topology, String> {
-        match s {
-            "chain" => Ok(Topology::Chain),
-            "ring" => Ok(Topology::Ring),
-            "star" => Ok(Topology::Star),
-            "random" => Ok(Topology::Random),
-            _ => Err(format!("--topology {s}: expected chain, ring, star or random")),
-        }
-    }
-
-    fn name(self) -> &'static str {
-        match self {
-            Topology::Chain => "chain",
-            Topology::Ring => "ring",
-            Topology::Star => "star",
-            Topology::Random => "random",
-        }
-    }
-}
-
-/// splitmix64: the generator's seeded randomness (reproducible across platforms).
-fn splitmix(state: &mut u64) -> u64 {
-    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// (a_jk, b_j) of a topology with `nf` followers.
-pub fn topology(t: Topology, nf: usize, seed: u64) -> (Vec<Vec<f64>>, Vec<f64>) {
-    let mut a = vec![vec![0.0; nf]; nf];
-    let mut b = vec![0.0; nf];
-    b[0] = 1.0;
-    match t {
-        Topology::Chain => {
-            for j in 1..nf {
-                a[j][j - 1] = 1.0;
-                if j >= 2 {
-                    a[j][j - 2] = 0.5;
-                }
-            }
-        }
-        Topology::Ring => {
-            for j in 1..nf {
-                a[j][j - 1] = 1.0;
-            }
-            if nf > 1 {
-                a[0][nf - 1] = 1.0;
-            }
-        }
-        Topology::Star => {
-            for row in a.iter_mut().skip(1) {
-                row[0] = 1.0;
-            }
-        }
-        Topology::Random => {
-            let mut st = seed;
-            let mut unit = || (splitmix(&mut st) >> 11) as f64 / (1u64 << 53) as f64;
-            b[0] = 0.0;
-            let mut order: Vec<usize> = (0..nf).collect();
-            for i in (1..nf).rev() {
-                let k = (unit() * (i + 1) as f64) as usize;
-                order.swap(i, k.min(i));
-            }
-            for (pos, &j) in order.iter().enumerate() {
-                // the first hears the leader; the others one earlier follower, or the leader
-                let parent = (unit() * (pos + 1) as f64) as usize;
-                if pos == 0 || parent == pos {
-                    b[j] = 0.5 + unit();
-                } else {
-                    a[j][order[parent.min(pos - 1)]] = 0.5 + unit();
-                }
-            }
-            for (j, row) in a.iter_mut().enumerate() {
-                for (k, w) in row.iter_mut().enumerate() {
-                    if j != k && *w == 0.0 && unit() < 0.3 {
-                        *w = 0.5 + unit();
-                    }
-                }
-            }
-        }
-    }
-    (a, b)
-}
-
-/// A generated scenario: `nf` followers on `topology`, of order `n` (2: the paper's model
-/// (5.1); 3: `strict3`; otherwise an integrator chain), initial states spread evenly on
-/// [-1.5, 1.5] (for scale studies).
-pub fn generated(t: Topology, nf: usize, n: usize, seed: u64, t_end: f64) -> String {
-    let (a, b) = topology(t, nf, seed);
-    let num = |v: f64| {
-        if v == v.trunc() {
-            format!("{v:.0}")
-        } else {
-            format!("{v:.3}")
-        }
-    };
-    let rows: Vec<String> = a
-        .iter()
-        .map(|r| format!("  [{}],", r.iter().map(|v| num(*v)).collect::<Vec<_>>().join(", ")))
-        .collect();
-    let b: Vec<String> = b.iter().map(|v| num(*v)).collect();
-    let x: Vec<String> = (0..nf)
-        .map(|j| {
-            let s = if nf > 1 { j as f64 / (nf - 1) as f64 } else { 0.5 };
-            let mut x = vec![format!("{:.3}", -1.5 + 3.0 * s), format!("{:.3}", 1.0 - 2.0 * s)];
-            x.resize(n, "0.0".into());
-            format!("  [{}],", x.join(", "))
-        })
-        .collect();
-    let (plant, what) = match n {
-        2 => ("model = \"paper51\"".to_string(), "(5.1)"),
-        3 => ("model = \"strict3\"".to_string(), "strict3"),
-        _ => (format!("model = \"chain\"\norder = {n}"), "integrator chains"),
-    };
-    let seed_note = if t == Topology::Random {
-        format!(", seed {seed}")
-    } else {
-        String::new()
-    };
-    format!(
-        "# generated: {nf} followers of {what} on a {} graph{seed_note}\nname = \"{}{nf}\"\n\n[graph]\nadjacency = [\n{}\n]\nleader = [{}]\n\n\
-         [plant]\n{plant}\n\n[initial]\nx = [\n{}\n]\n\n[controller]\nT = 2.0\nnu = \"16/121\"\nomega = 0.01\nvarpi = 100.0\n\n\
-         [timing]\ndt = 1e-3\nt_end = {t_end}\n",
-        t.name(),
-        t.name(),
-        rows.join("\n"),
-        b.join(", "),
-        x.join("\n")
-    )
 }
 
 /// Applies one `key.path=value` to the raw table. The value is read as a TOML value

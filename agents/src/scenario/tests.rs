@@ -1,4 +1,5 @@
 use super::*;
+use crate::control::law::LawKind;
 
 fn load(sets: &[&str]) -> Result<Scenario, ScenarioError> {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();

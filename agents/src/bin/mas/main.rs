@@ -1,4 +1,5 @@
-//! `mas`: the in-process simulator, convergence study and initial-condition sweep.
+//! `mas`: the in-process simulator, convergence study and initial-condition sweep, and the
+//! commands around runs (resolve, generate, reports, policy, dst, scenario-reference).
 //!
 //! Exit status: 0 done, 1 I/O failure, 2 bad input (scenario, flags), 3 the run diverged;
 //! `soak-report`: 0 pass, 1 fail, 2 bad usage or input.
@@ -191,6 +192,9 @@ enum Cmd {
         #[arg(long, default_value = "all")]
         faults: String,
     },
+    /// Print the reference of every scenario key (path, type, default, allowed values, meaning)
+    /// as Markdown: the book's docs/src/scenario-reference.md is this output.
+    ScenarioReference,
     /// Run many random initial conditions in parallel and report the settling-time distribution.
     Sweep {
         #[command(flatten)]
@@ -243,6 +247,10 @@ fn main() -> ExitCode {
         Cmd::Convergence { scenario, levels } => convergence(&scenario, levels),
         Cmd::Resolve { scenario, out } => resolve(&scenario, out),
         Cmd::Info { scenario } => info(&scenario),
+        Cmd::ScenarioReference => {
+            print!("{}", agents::scenario::reference::markdown());
+            Ok(ExitCode::SUCCESS)
+        }
         Cmd::Compare { cases, out } => compare(&cases, out),
         Cmd::NodeReports { run } => node_reports(&run),
         Cmd::BenchReport { dir, sim_ns, t_end } => {
