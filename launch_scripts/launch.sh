@@ -6,7 +6,7 @@
 # Usage: launch_scripts/launch.sh SCENARIO [--out DIR] [--set KEY=VALUE ...] [--stats]
 #                                 [--wait-for TOPIC=COUNT ...] [--restart]
 #                                 [--restart-delay SECONDS] [--secure KEYSTORE] [--no-pin]
-#                                 [--dry-run]
+#                                 [--live [PORT]] [--live-queue N] [--dry-run]
 #   --out DIR    where the recorder writes the report (default results/<UTC timestamp>)
 #   --set K=V    scenario overrides, as for `mas simulate`
 #   --wait-for TOPIC=COUNT  TOPIC's writer waits before step 0 until COUNT subscriptions from
@@ -33,6 +33,13 @@
 #                The recorder, which nobody waits for within a step, runs on any core, at
 #                nice 19 while it keeps up and at 0 when it falls behind (--nice 19).
 #                See README "Where a distributed step's time goes".
+#   --live [PORT]  also start the live view (node /live, binary live): a Foxglove WebSocket
+#                server on 127.0.0.1:PORT (default 8765) streaming every topic of the run, the
+#                run's simulated time as its time; open ws://localhost:PORT in the Foxglove app
+#                (docs/src/live.md; layout launch_scripts/foxglove/mas-layout.json). It ends with
+#                the run; a viewer too slow to keep up loses frames (counted in its report),
+#                never slows the run.
+#   --live-queue N  frames each live view client's queue holds (default 4096)
 #   --dry-run    start nothing: resolve the scenario into DIR/scenario.toml and print the plan,
 #                one line per node in start order: NAME, then the command it would run
 #                (shell-quoted words, as bash's printf %q writes them). The launch file
@@ -52,7 +59,7 @@ usage() { awk 'NR == 1 { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' 
 case "$1" in -h|--help) usage; exit 0 ;; esac
 scenario=$1; shift
 out="results/$(date -u +%Y%m%d-%H%M%S)"
-sets=(); stats=0; restart=0; delay=1; secure=; waits=(); pin=1; dry=0
+sets=(); stats=0; restart=0; delay=1; secure=; waits=(); pin=1; dry=0; live=; live_queue=4096
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) out="${2:?--out needs a directory}"; shift 2 ;;
@@ -65,6 +72,12 @@ while [ $# -gt 0 ]; do
     --restart) restart=1; shift ;;
     --no-pin) pin=0; shift ;;
     --dry-run) dry=1; shift ;;
+    --live) live=8765; shift
+      if [[ "${1:-}" =~ ^[0-9]+$ ]]; then live=$1; shift; fi
+      [ "$live" -ge 1 ] && [ "$live" -le 65535 ] || { echo "launch.sh: --live: expected a port 1-65535, got '$live'" >&2; exit 2; } ;;
+    --live-queue)
+      live_queue="${2:?--live-queue needs a number of frames}"; shift 2
+      [[ "$live_queue" =~ ^[1-9][0-9]*$ ]] || { echo "launch.sh: --live-queue: expected a number of frames >= 1, got '$live_queue'" >&2; exit 2; } ;;
     --secure) secure="${2:?--secure needs a keystore directory}"; shift 2
       [ -d "$secure/enclaves" ] || { echo "launch.sh: --secure $secure: no enclaves/ there; make it with launch_scripts/keystore.sh SCENARIO $secure" >&2; exit 2; }
       secure=$(cd "$secure" && pwd) ;;
@@ -74,9 +87,12 @@ while [ $# -gt 0 ]; do
     *) echo "launch.sh: unknown argument '$1'" >&2; usage >&2; exit 2 ;;
   esac
 done
-for b in mas leader follower plant recorder; do
+for b in mas leader follower plant recorder ${live:+live}; do
   [ -x "$bin/$b" ] || { echo "launch.sh: $bin/$b not found: run 'cargo build --release' first" >&2; exit 2; }
 done
+if [ -n "$live" ] && [ -n "$secure" ] && [ ! -d "$secure/enclaves/live" ]; then
+  echo "launch.sh: --live with --secure $secure: the keystore has no enclave /live (enclaves/live); a live view of a secured run needs one" >&2; exit 2
+fi
 if [ "$dry" = 1 ]; then
   mkdir -p "$out" || exit 2
 else
@@ -126,6 +142,11 @@ stop_all() {
 trap 'echo "launch.sh: interrupted, stopping all nodes" >&2; stop_all; exit 130' INT TERM
 
 [ "$dry" = 1 ] || : >"$out/run/events.log"
+# the live view first: its subscriptions are there when the run's writers look for observers
+if [ -n "$live" ]; then
+  start live "$bin/live" --scenario "$resolved" --port "$live" --queue "$live_queue" $(enclave live)
+  [ "$dry" = 1 ] || echo "live view: ws://localhost:$live" >&2
+fi
 start recorder "$bin/recorder" --scenario "$resolved" --out "$out" $(niced) $(enclave recorder)
 start leader "$bin/leader" --scenario "$resolved" $(enclave leader)
 for j in $(seq 1 "$followers"); do
@@ -135,7 +156,8 @@ done
 ckpt=(); [ "$restart" = 1 ] && ckpt=(--checkpoint "$out/run/plant.checkpoint.json")
 start plant $(on_core 0) "$bin/plant" --scenario "$resolved" --progress "$out/run/step" "${ckpt[@]}" $(statarg plant) $(enclave plant)
 [ "$dry" = 1 ] && exit 0
-echo "launch.sh: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $((followers + 3)) processes${secure:+, secured by $secure}, logs in $out/logs" >&2
+nodes=$((followers + 3)); [ -n "$live" ] && nodes=$((nodes + 1))
+echo "launch.sh: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $nodes processes${secure:+, secured by $secure}, logs in $out/logs" >&2
 
 status=0
 plant_done=0

@@ -3,14 +3,16 @@
 # agent over DDS (leader, 4 followers, plant, recorder), then prints the summary table. The
 # report (trajectories.csv, summary.json, plots, logs) goes to DIR.
 # Usage: launch_scripts/run.sh [--out DIR] [--set KEY=VALUE ...] [--wait-for TOPIC=COUNT ...]
-#                              [--secure KEYSTORE] [--no-build]
+#                              [--secure KEYSTORE] [--live [PORT]] [--no-build]
 #   (default DIR results/<UTC timestamp>; --wait-for: as for launch.sh, step 0 waits for COUNT
 #   subscriptions from outside the run on TOPIC; --secure: DDS Security, the keystore made first
-#   with keystore.sh if KEYSTORE does not exist yet; --no-build: use the binaries already in
-#   $MAS_BIN, default target/release)
+#   with keystore.sh if KEYSTORE does not exist yet; --live: the live view, a Foxglove
+#   WebSocket server on ws://localhost:PORT (default 8765) streaming every topic as the run
+#   goes, see docs/src/live.md; --no-build: use the binaries already in $MAS_BIN, default
+#   target/release)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-args=(); secure=(); waits=(); build=1
+args=(); secure=(); waits=(); live=(); build=1
 out="results/$(date -u +%Y%m%d-%H%M%S)"
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -19,8 +21,10 @@ while [ $# -gt 0 ]; do
     --wait-for) waits+=(--wait-for "${2:?--wait-for needs TOPIC=COUNT}"); shift 2 ;;
     --secure) secure=(--secure "${2:?--secure needs a keystore directory}"); shift 2 ;;
     --no-build) build=0; shift ;;
-    -h|--help) sed -n '2,10p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
-    *) echo "run.sh: unknown argument '$1' (expected --out DIR, --set KEY=VALUE, --wait-for TOPIC=COUNT, --secure KEYSTORE, --no-build)" >&2; exit 2 ;;
+    --live) live=(--live); shift
+      if [[ "${1:-}" =~ ^[0-9]+$ ]]; then live+=("$1"); shift; fi ;;
+    -h|--help) sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    *) echo "run.sh: unknown argument '$1' (expected --out DIR, --set KEY=VALUE, --wait-for TOPIC=COUNT, --secure KEYSTORE, --live [PORT], --no-build)" >&2; exit 2 ;;
   esac
 done
 if [ "$build" = 1 ]; then
@@ -31,4 +35,4 @@ scenario=launch_scripts/scenarios/paper.toml
 if [ "${#secure[@]}" -gt 0 ] && [ ! -d "${secure[1]}/enclaves" ]; then
   launch_scripts/keystore.sh "$scenario" "${secure[1]}" "${args[@]}"
 fi
-exec launch_scripts/launch.sh "$scenario" --out "$out" "${args[@]}" "${waits[@]}" "${secure[@]}"
+exec launch_scripts/launch.sh "$scenario" --out "$out" "${args[@]}" "${waits[@]}" "${secure[@]}" "${live[@]}"

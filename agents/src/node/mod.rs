@@ -1,5 +1,5 @@
 //! The node runtime: thin loops around the pure core, over DDS (ros2-client / RustDDS).
-//! Every binary (follower, plant, recorder) runs one node in one current-thread tokio runtime,
+//! Every binary (follower, plant, recorder, live) runs one node in one current-thread tokio runtime,
 //! on the node skeleton [`mas_node::runtime::NodeRuntime`] (the leader's too).
 //!
 //! Layer: the top of the library; imports every layer below (`report`, `record`, `scenario`,
@@ -8,6 +8,7 @@
 pub mod checkpoint;
 pub mod follower;
 pub mod keystore;
+pub mod live;
 pub mod params;
 pub mod plant;
 pub mod recorder;
