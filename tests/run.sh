@@ -17,6 +17,9 @@ status=0
 mkdir -p target
 bash tests/ros2/setup.sh >target/ros2-setup.log 2>&1 &
 ros2_setup=$!
+# the live view test's client, the Foxglove app's npm packages (pinned, cached): beside the build too
+bash tests/live/setup.sh >target/live-setup.log 2>&1 &
+live_setup=$!
 # formatting: rustfmt.toml's style, checked, never rewritten here
 # of the default members (ours), not of the vendored crates
 mapfile -t packages < <(cargo metadata --no-deps --format-version 1 | grep -o '"workspace_default_members":\[[^]]*\]' |
@@ -44,6 +47,7 @@ selection=(--release --workspace --lib --bins "${tests[@]}")
   cargo test --no-run "${selection[@]}"; } || { echo "tests/run.sh: the build or clippy failed" >&2; exit 1; }
 # retried, skipped and noting tests write here (systest::note); printed at the end
 wait $ros2_setup || { echo "tests/run.sh: tests/ros2/setup.sh failed:" >&2; tail -20 target/ros2-setup.log >&2; status=1; }
+wait $live_setup || { echo "tests/run.sh: tests/live/setup.sh failed:" >&2; tail -20 target/live-setup.log >&2; status=1; }
 : >target/test-notes.txt
 # cargo nextest runs every test in a process of its own, three at a time (.config/nextest.toml);
 # without it, cargo test runs one test binary at a time
@@ -59,7 +63,7 @@ else
   cargo test "${selection[@]}" --no-fail-fast "$@" || status=$?
 fi
 # a test must not leave a process of ours behind
-left=$(pgrep -a -f "^$root/target/release/(leader|follower|plant|recorder|mas|examples/pingpong)( |\$)" || true)
+left=$(pgrep -a -f "^$root/target/release/(leader|follower|plant|recorder|live|mas|examples/pingpong)( |\$)" || true)
 [ -z "$left" ] || { echo "tests/run.sh: processes left behind by the tests:" >&2; echo "$left" >&2; status=1; }
 # the vendored crates are their crates.io releases plus their numbered patches (their unit tests
 # ran above, with ours)

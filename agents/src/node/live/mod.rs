@@ -28,6 +28,11 @@ use std::time::Duration;
 pub const LIVE_NODE: &str = "/live";
 /// How long the clients get, once the run is over, to take what their queues hold.
 const LINGER: Duration = Duration::from_secs(2);
+/// The kernel's send buffer of a client's socket: a viewer that does not read holds at most this
+/// (and its own receive buffer) beyond its queue, so its backlog stays bounded and what it
+/// cannot take is dropped (and counted) rather than shown late. Plenty for a reader on
+/// loopback or a LAN.
+const SEND_BUFFER: u32 = 128 * 1024;
 /// Samples handled before the client tasks get the thread (one thread runs everything).
 const YIELD_EVERY: usize = 32;
 
@@ -208,10 +213,7 @@ pub async fn run(sc: Scenario, settings: LiveSettings, ros: mas_node::rosargs::R
             .enclave(ros.enclave.clone()),
     )?;
     let subs = Subs::new(&mut rt, &sc, &channels)?;
-    let at = (settings.bind, settings.port);
-    let listener = tokio::net::TcpListener::bind(at)
-        .await
-        .map_err(|e| RunError::Io(format!("live view: cannot listen on {}:{}: {e}", at.0, at.1)))?;
+    let listener = listen(&settings)?;
     let addr = listener
         .local_addr()
         .map_err(|e| RunError::Io(format!("live view: {e}")))?;
@@ -238,6 +240,21 @@ pub async fn run(sc: Scenario, settings: LiveSettings, ros: mas_node::rosargs::R
     drop(subs);
     rt.shutdown(Duration::ZERO, ()).await?;
     Ok(())
+}
+
+/// The listening socket; accepted client sockets inherit its [`SEND_BUFFER`].
+fn listen(s: &LiveSettings) -> Result<tokio::net::TcpListener, RunError> {
+    let addr = std::net::SocketAddr::new(s.bind, s.port);
+    let io = |e: std::io::Error| RunError::Io(format!("live view: cannot listen on {addr}: {e}"));
+    let sock = match addr {
+        std::net::SocketAddr::V4(_) => tokio::net::TcpSocket::new_v4(),
+        std::net::SocketAddr::V6(_) => tokio::net::TcpSocket::new_v6(),
+    }
+    .map_err(io)?;
+    sock.set_reuseaddr(true).map_err(io)?;
+    sock.set_send_buffer_size(SEND_BUFFER).map_err(io)?;
+    sock.bind(addr).map_err(io)?;
+    sock.listen(64).map_err(io)
 }
 
 /// Hands every sample to the hub until the run is over.

@@ -136,13 +136,13 @@ impl Hub {
         (clients.len() - 1, rx)
     }
 
-    fn leave(&self, id: usize) {
+    fn leave(&self, id: usize, why: &str) {
         let mut clients = self.clients.lock().unwrap();
         let c = &mut clients[id];
         c.tx = None;
         c.report.connected = false;
         let dropped: u64 = c.report.dropped.values().sum();
-        tracing::info!(peer = %c.report.peer, sent = c.report.sent, dropped, "live view client left");
+        tracing::info!(peer = %c.report.peer, sent = c.report.sent, dropped, "live view client left: {why}");
     }
 
     /// A text op of client `id`: applied to its session, the status replies queued.
@@ -205,27 +205,20 @@ fn select_subprotocol(req: &Request, mut resp: Response) -> Result<Response, Err
     Ok(resp)
 }
 
-/// Writes `first` and what else is queued (at most a batch), then flushes; false when the socket
-/// failed.
-async fn write_batch<S>(sink: &mut S, rx: &mut mpsc::Receiver<Message>, first: Message) -> bool
+/// Writes `first` and what else is queued (at most a batch), then flushes.
+async fn write_batch<S>(sink: &mut S, rx: &mut mpsc::Receiver<Message>, first: Message) -> Result<(), S::Error>
 where
     S: futures::Sink<Message> + Unpin,
 {
     const BATCH: usize = 256;
-    if sink.feed(first).await.is_err() {
-        return false;
-    }
+    sink.feed(first).await?;
     for _ in 1..BATCH {
         match rx.try_recv() {
-            Ok(m) => {
-                if sink.feed(m).await.is_err() {
-                    return false;
-                }
-            }
+            Ok(m) => sink.feed(m).await?,
             Err(_) => break,
         }
     }
-    sink.flush().await.is_ok()
+    sink.flush().await
 }
 
 /// One client: its queue to the socket, its ops from it.
@@ -240,23 +233,25 @@ async fn serve(hub: Arc<Hub>, stream: TcpStream, peer: SocketAddr) {
     tracing::info!(%peer, "live view client connected");
     let (id, mut rx) = hub.join(peer);
     let (mut sink, mut source) = ws.split();
-    loop {
+    let why = loop {
         tokio::select! {
             m = rx.recv() => match m {
-                Some(m) => if !write_batch(&mut sink, &mut rx, m).await { break },
+                Some(m) => if let Err(e) = write_batch(&mut sink, &mut rx, m).await { break format!("cannot write: {e}") },
                 None => {
                     // the run is over: what was queued is sent
                     let _ = sink.send(Message::Close(None)).await;
-                    break;
+                    break "the run is over".to_string();
                 }
             },
             inc = source.next() => match inc {
                 Some(Ok(Message::Text(t))) => hub.text(id, &t),
                 Some(Ok(Message::Binary(b))) => hub.reply(id, protocol::binary_refused(b.len())),
-                Some(Ok(Message::Close(_))) | Some(Err(_)) | None => break,
+                Some(Ok(Message::Close(c))) => break format!("it closed ({c:?})"),
+                Some(Err(e)) => break format!("cannot read: {e}"),
+                None => break "it went away".to_string(),
                 Some(Ok(_)) => {} // ping, pong: tungstenite answers
             },
         }
-    }
-    hub.leave(id);
+    };
+    hub.leave(id, &why);
 }
