@@ -3,7 +3,7 @@
 # agent over DDS (leader, 4 followers, plant, recorder), then prints the summary table. The
 # report (trajectories.csv, summary.json, plots, logs) goes to DIR.
 # Usage: launch_scripts/run.sh [--out DIR] [--set KEY=VALUE ...] [--wait-for TOPIC=COUNT ...]
-#                              [--secure KEYSTORE] [--live [PORT]] [--no-build]
+#                              [--secure KEYSTORE] [--no-build] [--live [PORT]]
 #   (default DIR results/<UTC timestamp>; --wait-for: as for launch.sh, step 0 waits for COUNT
 #   subscriptions from outside the run on TOPIC; --secure: DDS Security, the keystore made first
 #   with keystore.sh if KEYSTORE does not exist yet; --live: the live view, a Foxglove

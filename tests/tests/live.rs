@@ -202,8 +202,16 @@ fn a_live_client_receives_every_topic_as_the_record_holds_it() {
     let recv = tmp.path().join("received.json");
     // the client first: it retries until the live view listens, and is there before step 0
     let mut reader = client("read", port(d), &recv, d);
-    let mut launch = launch_bg(&scenario("paper.toml"), &out, &["--set", T_END, "--live", &p], d);
-    wait_ok(&mut launch, "launch.sh --live", LIMIT, &out);
+    // through run.sh (the main job), which hands --live to launch.sh
+    let mut cmd = Command::new("bash");
+    cmd.arg(root().join("launch_scripts/run.sh"))
+        .args(["--no-build", "--out"])
+        .arg(&out)
+        .args(["--set", T_END, "--live", &p])
+        .stdout(std::fs::File::create(out.with_extension("stdout")).unwrap())
+        .stderr(std::fs::File::create(out.with_extension("stderr")).unwrap());
+    let mut launch = Group::spawn("run.sh --live", cmd, d).watch(&out);
+    wait_ok(&mut launch, "run.sh --live", LIMIT, &out);
     wait_ok(&mut reader, "the reading client", Duration::from_secs(30), &out);
     let said = std::fs::read_to_string(out.with_extension("stderr")).unwrap();
     assert!(said.contains(&format!("live view: ws://localhost:{p}")), "{said}");
@@ -268,6 +276,32 @@ fn a_viewer_that_never_reads_loses_frames_never_the_run_and_bad_input_is_named()
         "live.log does not name the drops:\n{log}"
     );
     check_bad_input(&read_json(&bad));
+}
+
+#[test]
+fn both_scripts_document_the_live_view() {
+    for (script, want) in [
+        ("launch.sh", "--live [PORT]  also start the live view"),
+        ("run.sh", "--live: the live view"),
+    ] {
+        let o = Command::new("bash")
+            .arg(root().join("launch_scripts").join(script))
+            .arg("--help")
+            .output()
+            .unwrap();
+        let usage = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success() && usage.contains(want), "{script} --help:\n{usage}");
+        assert!(usage.contains("[--live [PORT]]"), "{script} --help:\n{usage}");
+    }
+    // a port that is none is named
+    let o = Command::new("bash")
+        .arg(launch_script())
+        .args([scenario("paper.toml").to_str().unwrap(), "--live", "70000", "--dry-run"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--live: expected a port 1-65535, got '70000'"), "{err}");
 }
 
 /// Each bad input got an error status naming it; the handshake without the subprotocol was
