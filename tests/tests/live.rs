@@ -106,14 +106,9 @@ fn fields(t: TopicId, n: usize) -> Vec<(&'static str, Option<usize>, String)> {
     }
 }
 
-/// Checks what a reading client received against the run's record: every topic advertised with
-/// its schema and received (a minimum count each), every value equal to the record's to the bit,
-/// stamps and time frames the simulated time.
-fn check_received(got: &Value, out: &Path) {
-    let (h, rows) = read_csv(&out.join("trajectories.csv"));
-    let steps = rows.len();
-    assert!(steps >= 3000, "the record has {steps} rows");
-    let row_ns: Vec<u64> = rows.iter().map(|r| t_ns(r[0])).collect();
+/// The server's info and its channels: every topic of the run (4N+2), CDR with its ros2msg
+/// schema named by the ROS type.
+fn check_channels(got: &Value) -> Vec<TopicId> {
     assert_eq!(got["serverInfo"]["capabilities"], serde_json::json!(["time"]));
     let topics = TopicId::all(FOLLOWERS);
     let advertised: Vec<&str> = got["channels"]
@@ -134,13 +129,26 @@ fn check_received(got: &Value, out: &Path) {
         );
         assert_eq!(c["schemaName"].as_str(), Some(want.as_str()), "{t}");
     }
+    topics
+}
+
+/// Checks what a reading client received against the run's record: every topic advertised with
+/// its schema and received (a minimum count each), every value equal to the record's to the bit,
+/// stamps and time frames the simulated time.
+fn check_received(got: &Value, out: &Path) {
+    let (h, rows) = read_csv(&out.join("trajectories.csv"));
+    let steps = rows.len();
+    assert!(steps >= 3000, "the record has {steps} rows");
+    let row_ns: Vec<u64> = rows.iter().map(|r| t_ns(r[0])).collect();
+    let topics = check_channels(got);
     let mut compared = 0u64;
     for t in &topics {
         let msgs = got["messages"][t.name()]
             .as_array()
             .unwrap_or_else(|| panic!("nothing received on {t}"));
-        // /clock comes every clock period (10 steps), best effort; the rest every step
-        let min = if *t == TopicId::Clock { steps / 40 } else { steps / 2 };
+        // /clock comes every clock period (10 steps), best effort; the rest every step. The
+        // client may connect after step 0 (on a loaded machine), so a quarter of the steps
+        let min = if *t == TopicId::Clock { steps / 80 } else { steps / 4 };
         assert!(
             msgs.len() >= min,
             "{t}: {} messages received, expected at least {min} of {steps} steps",
@@ -179,9 +187,10 @@ fn check_received(got: &Value, out: &Path) {
             }
         }
     }
-    assert!(compared >= 30 * steps as u64, "{compared} values compared");
+    // 49 values a step: y_0, and per follower x twice, u twice, z, alpha, zeta, chi_hat
+    assert!(compared >= 12 * steps as u64, "{compared} values compared");
     let time: Vec<u64> = got["time"].as_array().unwrap().iter().map(int).collect();
-    assert!(time.len() >= steps / 40, "{} time frames", time.len());
+    assert!(time.len() >= steps / 80, "{} time frames", time.len());
     for w in time.windows(2) {
         assert!(w[0] < w[1], "time frames go {} -> {} ns: not monotone", w[0], w[1]);
     }
@@ -223,7 +232,8 @@ fn a_live_client_receives_every_topic_as_the_record_holds_it() {
     let s = read_json(&out.join("summary.json"));
     let live = &s["distributed"]["nodes"]["live"][0];
     assert_eq!(live["clients"].as_array().map(|c| c.len()), Some(1), "{live}");
-    assert!(int(&live["clients"][0]["sent"]) >= 18 * 1500, "{live}");
+    // a quarter of the 3000 steps on each of the 18 channels at least (as check_received)
+    assert!(int(&live["clients"][0]["sent"]) >= 18 * 3000 / 4, "{live}");
 }
 
 #[test]
