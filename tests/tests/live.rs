@@ -288,6 +288,36 @@ fn a_viewer_that_never_reads_loses_frames_never_the_run_and_bad_input_is_named()
     check_bad_input(&read_json(&bad));
 }
 
+/// Whether process `pid` is there and not a zombie.
+fn running(pid: i32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|s| s.rsplit_once(')').map(|(_, r)| r.trim_start().to_string()))
+        .is_some_and(|r| !r.starts_with('Z') && !r.starts_with('X'))
+}
+
+#[test]
+fn ctrl_c_stops_the_live_view_with_the_run() {
+    let d = domain(BASE);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let p = port(d).to_string();
+    let mut launch = launch_bg(
+        &scenario("paper.toml"),
+        &out,
+        &["--set", "timing.t_end=30", "--live", &p],
+        d,
+    );
+    wait_for_step(&mut launch, &out, 1000, LIMIT);
+    let live = pid_of(&out, "live");
+    assert!(running(live), "the live view (pid {live}) is not running at step 1000");
+    // SAFETY: SIGINT to the launch.sh this test started.
+    unsafe { libc::kill(launch.child.id() as i32, libc::SIGINT) };
+    let st = launch.wait_timeout(LIMIT);
+    assert_eq!(st.code(), Some(130), "launch.sh {st}; {}", launch_said(&out));
+    assert!(!running(live), "the live view (pid {live}) outlived Ctrl-C");
+}
+
 #[test]
 fn both_scripts_document_the_live_view() {
     for (script, want) in [
