@@ -340,3 +340,86 @@ fn soak_report_exits_2_naming_a_missing_run_directory_or_a_bad_fault_log() {
     );
     assert!(!dir.path().join("soak.json").exists());
 }
+
+#[test]
+fn report_writes_one_self_contained_page_and_exits_2_naming_a_bad_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let o = mas(&[
+        "simulate",
+        "--no-plots",
+        "--out",
+        run.to_str().unwrap(),
+        "--set",
+        "timing.t_end=2.5",
+        "--set",
+        "faults=[{link=\"2->3\",from=1.0,until=1.5}]",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let page = dir.path().join("elsewhere.html");
+    let o = mas(&["report", run.to_str().unwrap(), "--out", page.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stdout).trim(),
+        format!("wrote {}", page.display())
+    );
+    assert!(!run.join("report.html").exists(), "--out writes only there");
+    let html = std::fs::read_to_string(&page).unwrap();
+    // one row per follower in the settling table, all settled within T = 2 s
+    let settling = html.split("<table class=\"settling\">").nth(1).unwrap();
+    let settling = settling.split("</table>").next().unwrap();
+    assert_eq!(settling.matches("<tr><td>").count(), 4, "{settling}");
+    assert_eq!(settling.matches("<td class=\"yes\">yes</td>").count(), 8, "{settling}");
+    // nothing from the network: no external script, style, image or font
+    for needle in ["src=\"http", "href=\"http", "url(http", "@import"] {
+        assert!(!html.contains(needle), "{needle}");
+    }
+    assert!(
+        html.contains("\"label\":\"link 2->3 down\""),
+        "the drop is in the page's data"
+    );
+    // the default place, RUN_DIR/report.html
+    let o = mas(&["report", run.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(run.join("report.html").exists());
+
+    // a truncated trajectories.csv: exit 2, the file, the line and the column named
+    let csv = run.join("trajectories.csv");
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let lines = text.lines().count();
+    std::fs::write(&csv, &text[..text.len() - 40]).unwrap();
+    let o = mas(&["report", run.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(
+        e.starts_with(&format!("error: {}: line {lines}, column \"", csv.display())) && e.contains("(truncated?)"),
+        "{e}"
+    );
+    // a cell that is no number
+    std::fs::write(&csv, text.replacen("\n0.0,", "\n0x,", 1)).unwrap();
+    let e = stderr(&mas(&["report", run.to_str().unwrap()]));
+    assert!(
+        e.starts_with(&format!(
+            "error: {}: line 2, column \"t\": expected a number, got '0x'",
+            csv.display()
+        )),
+        "{e}"
+    );
+    // a bad summary.json and a missing run directory
+    std::fs::write(&csv, &text).unwrap();
+    std::fs::write(run.join("summary.json"), "{\"followers\": [").unwrap();
+    let o = mas(&["report", run.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains(&format!("{}: EOF while parsing", run.join("summary.json").display())),
+        "{}",
+        stderr(&o)
+    );
+    let gone = dir.path().join("nothing");
+    let o = mas(&["report", gone.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(
+        stderr(&o).trim(),
+        format!("error: {}: run directory: is not a directory", gone.display())
+    );
+}

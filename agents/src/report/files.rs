@@ -71,6 +71,16 @@ pub struct Table {
 
 impl Table {
     pub fn parse(path: &Path, text: &str) -> Result<Table, ReportError> {
+        Table::parse_with(path, text, false)
+    }
+
+    /// [`Table::parse`], but a row with fewer cells than the header (a truncated file) is an
+    /// error naming its line.
+    pub fn parse_complete(path: &Path, text: &str) -> Result<Table, ReportError> {
+        Table::parse_with(path, text, true)
+    }
+
+    fn parse_with(path: &Path, text: &str, complete: bool) -> Result<Table, ReportError> {
         let mut lines = text.lines();
         let header: Vec<String> = match lines.next() {
             Some(h) if !h.is_empty() => h.split(',').map(String::from).collect(),
@@ -95,6 +105,17 @@ impl Table {
                     })?
                 };
                 row.push(x);
+            }
+            if complete && row.len() < header.len() {
+                return Err(ReportError::field(
+                    path,
+                    format!("line {}, column \"{}\"", i + 2, header[row.len()]),
+                    format!(
+                        "missing: the row has {} of {} cells (truncated?)",
+                        row.len(),
+                        header.len()
+                    ),
+                ));
             }
             row.resize(row.len().max(header.len()), f64::NAN);
             rows.push(row);

@@ -1,11 +1,12 @@
 //! Turns a run's recorded rows into the figures of [`crate::report::plot`].
 //! Also the comparison table of several runs (`mas compare`), the fold of node reports and the
-//! soak's report (`mas soak-report`).
+//! soak's report (`mas soak-report`) and the interactive page of a run (`mas report`, [`page`]).
 //!
 //! Layer: imports `record`, `scenario`, `control` and the layers below; never `sim` or `node`.
 
 pub mod bench;
 pub mod files;
+pub mod page;
 pub mod plot;
 pub mod soak;
 pub mod soak_md;

@@ -265,7 +265,7 @@ fn hms_seconds(t: &str) -> Option<f64> {
 }
 
 /// events.log lines `HH:MM:SS.mmm step=K start|exit NAME [pid=P] [rc=R]`.
-fn node_outages(events: &str) -> Vec<NodeOutage> {
+pub(crate) fn node_outages(events: &str) -> Vec<NodeOutage> {
     let mut out = Vec::new();
     let mut down: Vec<(String, f64, Option<u64>, Option<i32>)> = Vec::new();
     for line in events.lines() {

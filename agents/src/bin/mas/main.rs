@@ -1,7 +1,8 @@
 //! `mas`: the in-process simulator, convergence study and initial-condition sweep.
 //!
 //! Exit status: 0 done, 1 I/O failure, 2 bad input (scenario, flags), 3 the run diverged;
-//! `soak-report`: 0 pass, 1 fail, 2 bad usage or input.
+//! `soak-report`: 0 pass, 1 fail, 2 bad usage or input; `report`: 0 written, 2 a run's file
+//! cannot be read (named).
 
 use agents::record::output;
 use agents::scenario::Scenario;
@@ -13,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 mod reports;
-use reports::{compare, node_reports, policy, soak_report};
+use reports::{compare, node_reports, policy, report, soak_report};
 
 #[derive(Parser)]
 #[command(
@@ -101,6 +102,20 @@ enum Cmd {
         #[arg(long = "case", value_name = "NAME=DIR", required = true)]
         cases: Vec<String>,
         /// Write the table here (default: standard output).
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+    },
+    /// Write one self-contained HTML page of a finished run (a `mas simulate` directory or a
+    /// distributed run's): the paper's figures as zoomable plots with the links down and the
+    /// outages shaded, the settling table, the faults and restarts on a timeline, the summary's
+    /// counts. Opens with no network. Exit status 2 if a file of the run cannot be read (the
+    /// file, line and field named).
+    Report {
+        /// The run directory (holds summary.json; trajectories.csv, scenario.toml, faults.tsv,
+        /// run/events.log and run/*.report.jsonl are read when present).
+        #[arg(value_name = "RUN_DIR")]
+        run: PathBuf,
+        /// Where to write the page (default RUN_DIR/report.html).
         #[arg(long, value_name = "FILE")]
         out: Option<PathBuf>,
     },
@@ -245,6 +260,7 @@ fn main() -> ExitCode {
         Cmd::Info { scenario } => info(&scenario),
         Cmd::Compare { cases, out } => compare(&cases, out),
         Cmd::NodeReports { run } => node_reports(&run),
+        Cmd::Report { run, out } => report(&run, out.as_deref()),
         Cmd::BenchReport { dir, sim_ns, t_end } => {
             let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
             let i = agents::report::bench::BenchInput {

@@ -1,4 +1,4 @@
-//! `mas soak-report`, `mas policy`, `mas compare` and `mas node-reports`: the commands that
+//! `mas soak-report`, `mas policy`, `mas compare`, `mas node-reports` and `mas report`: the commands that
 //! read a run directory or a scenario and write a report or documents.
 
 use crate::{io_fail, load, ScenarioArgs};
@@ -109,30 +109,18 @@ pub(crate) fn node_reports(run: &Path) -> Result<ExitCode, ExitCode> {
     let text = std::fs::read_to_string(&path).map_err(|e| bad(format!("cannot read {}: {e}", path.display())))?;
     let mut summary: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| bad(format!("{}: {e}", path.display())))?;
-    let mut reports = Vec::new();
-    if let Ok(dir) = std::fs::read_dir(run.join("run")) {
-        let mut files: Vec<PathBuf> = dir
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.to_string_lossy().ends_with(".report.jsonl"))
-            .collect();
-        files.sort();
-        for f in files {
-            let name = f
-                .file_name()
-                .unwrap_or_default()
-                .to_string_lossy()
-                .replace(".report.jsonl", "");
-            let text = std::fs::read_to_string(&f).map_err(|e| bad(format!("cannot read {}: {e}", f.display())))?;
-            let mut lines = Vec::new();
-            for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-                lines
-                    .push(serde_json::from_str(line).map_err(|e| bad(format!("{} line {}: {e}", f.display(), i + 1)))?);
-            }
-            reports.push((name, lines));
-        }
-    }
+    let reports = agents::report::page::read_node_reports(&run.join("run")).map_err(|e| bad(e.to_string()))?;
     agents::report::fold_node_reports(&mut summary, &reports).map_err(bad)?;
     let text = serde_json::to_string_pretty(&summary).unwrap_or_default() + "\n";
     std::fs::write(&path, text).map_err(|e| io_fail("summary", &path, e))?;
+    Ok(ExitCode::SUCCESS)
+}
+
+pub(crate) fn report(run: &Path, out: Option<&Path>) -> Result<ExitCode, ExitCode> {
+    let path = agents::report::page::write_report(run, out).map_err(|e| {
+        eprintln!("error: {e}");
+        ExitCode::from(2)
+    })?;
+    println!("wrote {}", path.display());
     Ok(ExitCode::SUCCESS)
 }

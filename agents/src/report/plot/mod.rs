@@ -37,6 +37,7 @@ use draw::{draw_vspan, Map, Root};
 use figures::{fig_chi_hat, fig_control, fig_filter, fig_outputs, fig_z1};
 use geometry::{column_index, decimate_cols};
 use legend::LegendItem;
+pub use style::{follower_rgb, span_rgb};
 use style::{Stroke, HEIGHT, SPAN_COLORS, T_LINE, WIDTH};
 use text::{ensure_font, fmt_num};
 

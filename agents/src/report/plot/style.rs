@@ -29,8 +29,18 @@ pub(super) const TEXT: RGBColor = RGBColor(20, 20, 20);
 pub(super) const SUBTLE: RGBColor = RGBColor(90, 90, 90);
 
 pub(super) fn follower_color(j: usize) -> RGBColor {
-    let (r, g, b) = PALETTE[j.saturating_sub(1) % PALETTE.len()];
+    let (r, g, b) = follower_rgb(j);
     RGBColor(r, g, b)
+}
+
+/// The colour of the i-th kind of shaded span (in order of first appearance), as (r, g, b).
+pub fn span_rgb(i: usize) -> (u8, u8, u8) {
+    SPAN_COLORS[i % SPAN_COLORS.len()]
+}
+
+/// Follower j's colour (1-based), as (r, g, b); the HTML report uses the same.
+pub fn follower_rgb(j: usize) -> (u8, u8, u8) {
+    PALETTE[j.saturating_sub(1) % PALETTE.len()]
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
