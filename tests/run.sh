@@ -17,6 +17,9 @@ status=0
 mkdir -p target
 bash tests/ros2/setup.sh >target/ros2-setup.log 2>&1 &
 ros2_setup=$!
+# headless Chromium for the report page's test (tests/tests/report_page.rs), beside the build too
+bash tests/report/setup_chromium.sh >target/chromium-setup.log 2>&1 &
+chromium_setup=$!
 # formatting: rustfmt.toml's style, checked, never rewritten here
 # of the default members (ours), not of the vendored crates
 mapfile -t packages < <(cargo metadata --no-deps --format-version 1 | grep -o '"workspace_default_members":\[[^]]*\]' |
@@ -44,6 +47,7 @@ selection=(--release --workspace --lib --bins "${tests[@]}")
   cargo test --no-run "${selection[@]}"; } || { echo "tests/run.sh: the build or clippy failed" >&2; exit 1; }
 # retried, skipped and noting tests write here (systest::note); printed at the end
 wait $ros2_setup || { echo "tests/run.sh: tests/ros2/setup.sh failed:" >&2; tail -20 target/ros2-setup.log >&2; status=1; }
+wait $chromium_setup || { echo "tests/run.sh: tests/report/setup_chromium.sh failed:" >&2; tail -20 target/chromium-setup.log >&2; status=1; }
 : >target/test-notes.txt
 # cargo nextest runs every test in a process of its own, three at a time (.config/nextest.toml);
 # without it, cargo test runs one test binary at a time

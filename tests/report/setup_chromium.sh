@@ -25,9 +25,10 @@ if [ "$(id -u)" != 0 ] || ! command -v apt-get >/dev/null; then
 fi
 t0=$(date +%s)
 export DEBIAN_FRONTEND=noninteractive
-install() { apt-get install -y -q --no-install-recommends "$@" >/dev/null; }
+# waits for the dpkg lock (tests/ros2/setup.sh may install beside it)
+install() { apt-get install -y -q -o DPkg::Lock::Timeout=300 --no-install-recommends "$@" >/dev/null; }
 if ! install "chromium=$PIN" 2>/dev/null; then
-  apt-get update -q >/dev/null 2>&1 || true
+  apt-get update -q -o DPkg::Lock::Timeout=300 >/dev/null 2>&1 || true
   if ! install "chromium=$PIN" 2>/dev/null; then
     say "the pinned chromium $PIN is not in the archive: installing $(apt-cache policy chromium | sed -n 's/ *Candidate: //p')"
     install chromium

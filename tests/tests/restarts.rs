@@ -141,6 +141,64 @@ fn two_followers_killed_at_once_are_both_restarted() {
             log(&out, f)
         );
     }
+    // `mas report` of this run puts both deaths and restarts on its timeline
+    let tl = report_data(&out, &run.tmp.path().join("report.html"))["timeline"].clone();
+    let lanes = tl["lanes"].as_array().unwrap();
+    for f in ["follower_2", "follower_3"] {
+        let lane = lanes
+            .iter()
+            .position(|l| l == f)
+            .unwrap_or_else(|| panic!("no lane {f}: {lanes:?}"));
+        let on = |what: &str| -> Vec<Value> {
+            tl[what]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|b| b["lane"] == lane)
+                .cloned()
+                .collect()
+        };
+        let marks: Vec<String> = on("marks")
+            .iter()
+            .map(|m| m["label"].as_str().unwrap().to_string())
+            .collect();
+        assert!(
+            marks
+                .iter()
+                .any(|m| m.starts_with(&format!("exit {f} ")) && m.ends_with(" rc=137")),
+            "{f}: {marks:?}"
+        );
+        assert!(marks.contains(&format!("restart {f}")), "{f}: {marks:?}");
+        let down = on("bars");
+        assert_eq!(down.len(), 1, "{f}: one outage: {down:?}");
+        let (t0, t1) = (down[0]["t0"].as_f64().unwrap(), down[0]["t1"].as_f64().unwrap());
+        assert!(
+            (1.5..=4.0).contains(&t0) && (t0..=4.0).contains(&t1),
+            "{f}: [{t0}, {t1}]"
+        );
+        let label = down[0]["label"].as_str().unwrap();
+        assert!(
+            label.starts_with(&format!("{f} down (rc 137), restarted after ")),
+            "{label}"
+        );
+    }
+}
+
+/// `mas report OUT --out PAGE`, and the data the page plots (its JSON).
+fn report_data(out: &Path, page: &Path) -> Value {
+    let o = std::process::Command::new(bin("mas"))
+        .arg("report")
+        .arg(out)
+        .arg("--out")
+        .arg(page)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "mas report: {}", String::from_utf8_lossy(&o.stderr));
+    let html = std::fs::read_to_string(page).unwrap();
+    let open = "<script type=\"application/json\" id=\"data\">";
+    let start = html.find(open).expect("the page's data") + open.len();
+    let len = html[start..].find("</script>").unwrap();
+    serde_json::from_str(&html[start..start + len]).unwrap()
 }
 
 #[test]
