@@ -397,7 +397,7 @@
         });
         tl.marks.forEach(function (k) {
           var x = m.x(k.t), y = m.y(k.lane);
-          ctx.fillStyle = /^exit/.test(k.label) ? '#c02020' : k.kind === 'recovered' ? '#208020' : '#2a2a2a';
+          ctx.fillStyle = /^exit/.test(k.label) && !/ rc=0$/.test(k.label) ? '#c02020' : k.kind === 'recovered' ? '#208020' : '#2a2a2a';
           ctx.beginPath(); ctx.moveTo(x, y - 11); ctx.lineTo(x - 5, y - 3); ctx.lineTo(x + 5, y - 3); ctx.closePath(); ctx.fill();
         });
       },
@@ -413,7 +413,7 @@
       var item = el('span', 'item static'), sw = el('span', 'key band'); sw.style.background = alpha(KIND[k[0]], 0.55);
       item.appendChild(sw); item.appendChild(document.createTextNode(k[1])); legend.appendChild(item);
     });
-    var it = el('span', 'item static', '▲ start, exit (red), recovered (green)'); legend.appendChild(it);
+    var it = el('span', 'item static', '▲ start, restart, hold, exit (red: failed), recovered (green)'); legend.appendChild(it);
     host.appendChild(legend);
     cv.draw();
     return cv;

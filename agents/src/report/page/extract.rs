@@ -409,6 +409,14 @@ pub fn timeline(
             ));
         }
     }
+    // the nodes' lanes in launch order: recorder, leader, followers by index, plant
+    let mut nodes: Vec<&str> = events.iter().filter_map(|(_, w)| w.split_whitespace().nth(1)).collect();
+    nodes.extend(outages.iter().map(|o| o.node.as_str()));
+    nodes.sort_by_key(|n| node_order(n));
+    nodes.dedup();
+    for n in nodes {
+        tl.lane(n);
+    }
     for o in outages {
         let lane = tl.lane(&o.node);
         let t0 = t(o.exit_step.unwrap_or(0));
@@ -445,14 +453,30 @@ pub fn timeline(
     tl
 }
 
-/// events.log's `start` and `exit` lines as (step, "start NAME ..."): the words after the step.
+/// Where node `name` comes in launch order (then by name).
+fn node_order(name: &str) -> (u8, u64, String) {
+    let j = name.strip_prefix("follower_").and_then(|j| j.parse().ok());
+    let rank = match (name, j) {
+        ("recorder", _) => 0,
+        ("leader", _) => 1,
+        (_, Some(_)) => 2,
+        ("plant", _) => 3,
+        _ => 4,
+    };
+    (rank, j.unwrap_or(0), name.to_string())
+}
+
+/// events.log's `start`, `exit`, `restart` and `hold` lines as (step, "start NAME ..."): the words after the step.
 pub fn events(text: &str) -> Vec<(Option<u64>, String)> {
     text.lines()
         .filter_map(|l| {
             let w: Vec<&str> = l.split_whitespace().collect();
             let step = w.get(1)?.strip_prefix("step=")?;
-            matches!(w.get(2), Some(&"start") | Some(&"exit") | Some(&"restart"))
-                .then(|| (step.parse().ok(), w[2..].join(" ")))
+            matches!(
+                w.get(2),
+                Some(&"start") | Some(&"exit") | Some(&"restart") | Some(&"hold")
+            )
+            .then(|| (step.parse().ok(), w[2..].join(" ")))
         })
         .collect()
 }

@@ -216,8 +216,8 @@ fn the_timeline_holds_faults_links_restarts_and_the_plants_outages() {
         [
             "scenario faults",
             "link 2->3",
-            "follower_2",
             "recorder",
+            "follower_2",
             "follower_2 (plant's view)"
         ]
     );
@@ -228,7 +228,7 @@ fn the_timeline_holds_faults_links_restarts_and_the_plants_outages() {
         (bar(1)[0].t0, bar(1)[0].t1, bar(1)[0].kind.as_str()),
         (0.003, 0.006, "down")
     );
-    let out = bar(2);
+    let out = bar(3);
     assert_eq!(out.len(), 1);
     assert_eq!((out[0].t0, out[0].t1), (0.004, 0.006));
     assert!(
