@@ -424,6 +424,10 @@
   D.figures.forEach(function (f) { var p = figure(figs, f); plotted.push(p); canvases.push(p.canvas); });
   var tcv = timeline(document.getElementById('lanes'), D.timeline);
   if (tcv) canvases.push(tcv);
+  // for a test driving the page: each plot's canvas (its view, element and readout) by id
+  var byId = { timeline: tcv };
+  plotted.forEach(function (p) { byId[p.id] = p.canvas; });
+  window.__report = { canvases: byId };
   window.addEventListener('resize', function () { canvases.forEach(function (c) { c.draw(); }); });
   document.getElementById('plotted').textContent = JSON.stringify({
     rows: T.length,

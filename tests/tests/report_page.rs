@@ -204,6 +204,50 @@ fn the_report_page_renders_the_records_data_and_its_link_drops_in_chromium() {
         assert!(lanes.iter().any(|l| l == lane), "timeline lane {lane}: {lanes:?}");
     }
 
+    // driven like a user: hover shows y_0 of the nearest sample, the wheel zooms in time
+    // around the pointer, a double-click goes back to the first view
+    let driven = drive(&page, &dir.path().join("profile3"));
+    assert_eq!(driven["error"], serde_json::Value::Null, "{driven}");
+    let view = |k: &str| -> [f64; 4] { ["x0", "x1", "y0", "y1"].map(|c| driven[k][c].as_f64().unwrap()) };
+    let (home, zoomed, reset) = (view("home"), view("zoomed"), view("reset"));
+    assert_eq!(reset, home, "double-click: back to the first view");
+    let (w0, w1) = (home[1] - home[0], zoomed[1] - zoomed[0]);
+    assert!(
+        (w1 - w0 / 1.2).abs() < 1e-9 * w0,
+        "one wheel step zooms in time by 1.2: {home:?} -> {zoomed:?}"
+    );
+    assert!(
+        zoomed[0] > home[0] && zoomed[1] < home[1] && zoomed[2..] == home[2..],
+        "{zoomed:?}"
+    );
+    let tip: Vec<String> = driven["tip"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap().to_string())
+        .collect();
+    let t: f64 = tip[0]
+        .trim_start_matches("t = ")
+        .trim_end_matches(" s")
+        .parse()
+        .unwrap();
+    let row = rows
+        .iter()
+        .find(|r| (r[0] - t).abs() < 1e-9)
+        .unwrap_or_else(|| panic!("no row at t = {t}: {tip:?}"));
+    let y0_shown: f64 = tip
+        .iter()
+        .find_map(|l| l.strip_prefix("y0  leader = "))
+        .unwrap_or_else(|| panic!("no y_0 in the readout: {tip:?}"))
+        .parse()
+        .unwrap();
+    let y0 = row[systest::col(&header, "y0")];
+    assert!(
+        (y0_shown - y0).abs() <= 1e-5 * y0.abs() + 1e-12,
+        "readout y_0 = {y0_shown} at t = {t}, the record has {y0}"
+    );
+    assert!(tip.len() >= 6, "t and the 5 lines: {tip:?}");
+
     // the screenshot, kept
     let shot = systest::root().join("target/report-screenshot.png");
     let _ = std::fs::remove_file(&shot);
@@ -234,4 +278,38 @@ fn the_report_page_renders_the_records_data_and_its_link_drops_in_chromium() {
             png.len()
         )],
     );
+}
+
+/// A test driver appended to the page: one wheel step in, a double-click, a hover over the
+/// middle of the outputs figure; what it saw, as JSON.
+const DRIVER: &str = "<script>(function () { var out = {}; try {
+  var cv = window.__report.canvases.outputs, c = cv.canvas, r = c.getBoundingClientRect();
+  var x = r.left + r.width / 2, y = r.top + r.height / 2;
+  out.home = Object.assign({}, cv.view);
+  c.dispatchEvent(new WheelEvent('wheel', { clientX: x, clientY: y, deltaY: -100, bubbles: true, cancelable: true }));
+  out.zoomed = Object.assign({}, cv.view);
+  c.dispatchEvent(new MouseEvent('dblclick', { bubbles: true }));
+  out.reset = Object.assign({}, cv.view);
+  c.dispatchEvent(new MouseEvent('mousemove', { clientX: x, clientY: y, bubbles: true }));
+  out.tip = Array.prototype.map.call(cv.tip.children, function (d) { return d.textContent; });
+} catch (e) { out.error = String(e); }
+var p = document.createElement('pre'); p.id = 'driven'; p.textContent = JSON.stringify(out);
+document.body.appendChild(p); })();</script>";
+
+fn drive(page: &Path, profile: &Path) -> serde_json::Value {
+    let html = std::fs::read_to_string(page).unwrap();
+    let at = html.rfind("</body>").expect("the page's </body>");
+    let driven = page.with_file_name("report-driven.html");
+    std::fs::write(&driven, format!("{}{DRIVER}{}", &html[..at], &html[at..])).unwrap();
+    let o = browser(
+        profile,
+        &[
+            "--window-size=1400,900".into(),
+            "--dump-dom".into(),
+            format!("file://{}", driven.display()),
+        ],
+    );
+    let dom = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert_eq!(probe(&dom, "errors"), "[]", "script errors while driven");
+    serde_json::from_str(&probe(&dom, "driven")).unwrap()
 }
