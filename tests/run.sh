@@ -23,6 +23,9 @@ docs_setup=$!
 # the live view test's client, the Foxglove app's npm packages (pinned, cached): beside the build too
 bash tests/live/setup.sh >target/live-setup.log 2>&1 &
 live_setup=$!
+# headless Chromium for the report page's test (tests/tests/report_page.rs), beside the build too
+bash tests/report/setup_chromium.sh >target/chromium-setup.log 2>&1 &
+chromium_setup=$!
 # formatting: rustfmt.toml's style, checked, never rewritten here
 # of the default members (ours), not of the vendored crates
 mapfile -t packages < <(cargo metadata --no-deps --format-version 1 | grep -o '"workspace_default_members":\[[^]]*\]' |
@@ -52,6 +55,7 @@ selection=(--release --workspace --lib --bins "${tests[@]}")
 wait $ros2_setup || { echo "tests/run.sh: tests/ros2/setup.sh failed:" >&2; tail -20 target/ros2-setup.log >&2; status=1; }
 wait $docs_setup || { echo "tests/run.sh: tests/docs/setup.sh failed:" >&2; tail -20 target/docs-setup.log >&2; status=1; }
 wait $live_setup || { echo "tests/run.sh: tests/live/setup.sh failed:" >&2; tail -20 target/live-setup.log >&2; status=1; }
+wait $chromium_setup || { echo "tests/run.sh: tests/report/setup_chromium.sh failed:" >&2; tail -20 target/chromium-setup.log >&2; status=1; }
 : >target/test-notes.txt
 # cargo nextest runs every test in a process of its own, three at a time (.config/nextest.toml);
 # without it, cargo test runs one test binary at a time

@@ -12,8 +12,8 @@ die() { echo "[live-setup] ERROR: $*" >&2; exit 1; }
 # on Debian as root, what is missing is installed
 if [ "$(id -u)" = 0 ] && ! { command -v node && command -v npm; } >/dev/null; then
   export DEBIAN_FRONTEND=noninteractive
-  apt-get install -y -q nodejs npm >/dev/null 2>&1 ||
-    { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q nodejs npm >/dev/null; } || true
+  apt-get install -y -q -o DPkg::Lock::Timeout=300 nodejs npm >/dev/null 2>&1 ||
+    { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q -o DPkg::Lock::Timeout=300 nodejs npm >/dev/null; } || true
 fi
 command -v node >/dev/null || die "node not found: the live view test needs Node.js >= 18 (Debian: apt-get install nodejs npm)"
 command -v npm >/dev/null || die "npm not found (Debian: apt-get install npm)"
