@@ -287,6 +287,36 @@ fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it()
          {restored} (frozen {a}..{b})",
         after.len()
     );
+    // the record names the drop: summary.json's intervals (what `mas report` shades) cover the
+    // frozen span, on follower 3 only, and the report page shows them
+    let s = read_json(&out.join("summary.json"));
+    let iv = s["distributed"]["dropped_intervals"]
+        .as_array()
+        .expect("dropped_intervals");
+    assert_eq!(iv.len(), 4, "{iv:?}");
+    let dt = 1e-3;
+    let mut covered = 0.0;
+    for (j, f) in iv.iter().enumerate() {
+        for i in f.as_array().unwrap() {
+            assert_eq!(j, 2, "follower {} has a link down: {i}", j + 1);
+            assert_eq!(i["label"], "link 2->3 down", "{i}");
+            let (t0, t1) = (i["t0"].as_f64().unwrap(), i["t1"].as_f64().unwrap());
+            covered += (t1.min((b + 1) as f64 * dt) - t0.max(a as f64 * dt)).max(0.0);
+        }
+    }
+    let span = (b + 1 - a) as f64 * dt;
+    assert!(
+        covered >= 0.9 * span,
+        "the intervals {iv:?} cover {covered:.3} s of the frozen {span:.3} s"
+    );
+    let o = std::process::Command::new(bin("mas"))
+        .arg("report")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let page = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(page.contains("link 2->3 down"), "the report shades no drop");
 }
 
 #[test]

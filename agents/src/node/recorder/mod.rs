@@ -214,6 +214,9 @@ pub async fn run(
     let mut distributed = m.distributed();
     distributed.insert("duplicate_node_names".into(), serde_json::json!(prov.duplicate_names()));
     distributed.insert("bag".into(), bag.finish());
+    // every link down, scheduled or set at run time (`mas report` shades them)
+    let dropped = crate::report::dropped_intervals(&m.assembler().dropped, sc.followers(), sc.dt);
+    distributed.insert("dropped_intervals".into(), serde_json::json!(dropped));
     let missing = report(&sc, &out, what, m.assembler(), distributed)?;
     rt.shutdown(Duration::ZERO, ()).await?;
     // what never arrived is a fact of the run (reported above and in summary.json), not a

@@ -15,6 +15,7 @@ mod tests;
 
 use super::files::{parse_json, read_optional, read_text, ReportError, Table};
 use super::soak::{parse_faults, Fault};
+use crate::report::plot::Interval;
 use crate::scenario::{Scenario, ScenarioFile};
 use serde::Serialize;
 use serde_json::Value;
@@ -276,10 +277,17 @@ pub fn page(f: &RunFiles) -> Result<Page, ReportError> {
     let sc = &f.scenario;
     let sp = f.dir.join("summary.json");
     let mut notes = Vec::new();
+    // a distributed run's record says which links were down (scheduled or set at run time);
+    // otherwise the scenario's schedule does
     let drops = extract::scheduled_drops(sc);
-    let links = crate::report::dropped_intervals(&drops, sc.followers(), sc.dt);
+    let links = match f.summary.pointer("/distributed/dropped_intervals") {
+        Some(v) => recorded_drops(v, sc.followers(), &sp)?,
+        None => {
+            notes.extend(unexplained_drops(&f.summary, drops.len() as u64));
+            crate::report::dropped_intervals(&drops, sc.followers(), sc.dt)
+        }
+    };
     let outages = extract::outages(&f.summary, sc, &sp)?;
-    notes.extend(unexplained_drops(&f.summary, drops.len() as u64));
     let shaded: Vec<Vec<_>> = links
         .iter()
         .zip(&outages)
@@ -347,6 +355,27 @@ pub fn page(f: &RunFiles) -> Result<Page, ReportError> {
         nodes,
         notes,
     })
+}
+
+/// summary.json's `distributed.dropped_intervals`: per follower, the intervals its links were
+/// down, as the recorder saw them.
+fn recorded_drops(v: &Value, followers: usize, sp: &Path) -> Result<Vec<Vec<Interval>>, ReportError> {
+    let field = "distributed.dropped_intervals";
+    let iv: Vec<Vec<Interval>> = serde_json::from_value(v.clone()).map_err(|e| {
+        ReportError::field(
+            sp,
+            field,
+            format!("expected a list of interval lists per follower: {e}"),
+        )
+    })?;
+    if iv.len() != followers {
+        return Err(ReportError::field(
+            sp,
+            field,
+            format!("{} lists, the scenario has {followers} followers", iv.len()),
+        ));
+    }
+    Ok(iv)
 }
 
 /// A note if the record counts more (step, follower) pairs with a link down than the

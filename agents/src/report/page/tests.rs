@@ -315,3 +315,33 @@ fn a_run_directory_reads_and_a_truncated_or_bad_file_is_named() {
         "{e}"
     );
 }
+
+#[test]
+fn a_distributed_runs_recorded_drops_are_shaded_and_a_bad_list_is_named() {
+    let s = sc("");
+    let recorded = json!([[], [], [{"t0": 0.002, "t1": 0.007, "label": "link 2->3 down"}], []]);
+    let files = |summary: Value| RunFiles {
+        dir: PathBuf::from("/run"),
+        summary,
+        scenario: s.clone(),
+        trajectories: Some(table(&s, 11)),
+        events: None,
+        faults: None,
+        node_reports: vec![],
+    };
+    let summary = json!({"T": 2.0, "followers": [], "distributed": {"dropped_intervals": recorded, "steps_with_dropped_links": 5}});
+    let p = page(&files(summary)).unwrap();
+    let spans: Vec<&Span> = p.data.figures.iter().flat_map(|f| &f.spans).collect();
+    assert!(!spans.is_empty(), "no figure shades the recorded drop");
+    for sp in &spans {
+        assert_eq!((sp.t0, sp.t1, sp.label.as_str()), (0.002, 0.007, "link 2->3 down"));
+    }
+    // the recorder's list explains every drop: no note that some are not shaded
+    assert!(!p.notes.iter().any(|n| n.contains("not shaded")), "{:?}", p.notes);
+    let bad = json!({"T": 2.0, "followers": [], "distributed": {"dropped_intervals": [[]]}});
+    let e = page(&files(bad)).unwrap_err().to_string();
+    assert!(
+        e.contains("distributed.dropped_intervals") && e.contains("1 lists, the scenario has 4"),
+        "{e}"
+    );
+}

@@ -46,7 +46,7 @@ use text::{ensure_font, fmt_num};
 // ---------------------------------------------------------------------------
 
 /// A shaded time span, e.g. a dropped communication link.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Interval {
     pub t0: f64,
     pub t1: f64,
