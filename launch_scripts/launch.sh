@@ -32,7 +32,7 @@
 #                a node's DDS threads and its control loop then hand samples over on one core.
 #                The recorder, which nobody waits for within a step, runs on any core, at
 #                nice 19 while it keeps up and at 0 when it falls behind (--nice 19).
-#                See README "Where a distributed step's time goes".
+#                See docs/src/benchmarks.md, "Where a distributed step's time goes".
 #   --progress   print the plant's step, the step rate and the time left, once a second (on a
 #                terminal that is the default, as one line rewritten in place; --progress makes
 #                it a line each second wherever stderr goes): "step K/N (P%), R steps/s, ETA S s"
@@ -220,7 +220,7 @@ on_exit() { # name pid rc; returns 1 when the run is to stop
     return 0
   fi
   # killed by a signal (rc > 128) or a Rust panic (101): restartable; 1-4 are the node's
-  # verdict (README.md, "Exit statuses"). A node stopped and continued just carries on.
+  # verdict (docs/src/distributed.md, "Exit statuses"). A node stopped and continued just carries on.
   if [ "$restart" = 1 ] && [ "$plant_done" = 0 ] && { [ "$rc" -gt 128 ] || [ "$rc" -eq 101 ]; }; then
     echo "launch.sh: $name died (exit $rc) at step $(step_now); restarting it" >&2
     if [ -e "$out/run/$name.hold" ]; then

@@ -2,7 +2,7 @@
 # Pinned: the plant on the first core this shell may use, follower j on core j of them (round
 # robin), so that a node's DDS threads and its loop hand samples over on one core; the recorder,
 # which nobody waits for within a step, anywhere, its loop at nice 19 while it keeps up
-# (recorder --nice 19). Unpinned: the kernel places every node. README "Where a distributed
+# (recorder --nice 19). Unpinned: the kernel places every node. docs/src/benchmarks.md "Where a distributed
 # step's time goes" has the measurements behind it.
 cores=($(taskset -c -p $$ 2>/dev/null | sed 's/.*: //' | tr ',' '\n' |
   awk -F- '{ for (c = $1; c <= ($2 == "" ? $1 : $2); c++) print c }'))

@@ -1,4 +1,4 @@
-//! The exit check every launch passes through when it ends (README "Faults": any exit that a
+//! The exit check every launch passes through when it ends (docs/src/faults.md: any exit that a
 //! test did not inject fails the test that saw it, restarted or not). `launch.sh` writes each
 //! node's exit to `run/events.log`; the helpers that inject an exit (`kill_agent`, `signal`)
 //! record it here, and a test that expects a node's own failure declares it ([`expect_exit`]).

@@ -86,7 +86,7 @@ fn a_real_time_run_tracks() {
     // What real time promises on a shared machine: every follower enters the band and stays
     // in it. Settling within T is the lockstep runs' promise (they are the in-process run to the
     // bit); in real time a late control is held, and the law's delay margin in its first 0.1 s
-    // is a few steps (README, Faults item 7). Each run's settling times are noted.
+    // is a few steps (docs/src/design-notes.md, item 7). Each run's settling times are noted.
     let _alone = cpu_alone();
     let d = domain(BASE);
     let tmp = tempfile::tempdir().unwrap();

@@ -1,7 +1,7 @@
-//! launch.sh as README "Distributed system" and its usage header describe it: one failing node
+//! launch.sh as docs/src/distributed.md and its usage header describe it: one failing node
 //! stops the run and is named, Ctrl-C stops every node, the placement (pinned or `--no-pin`),
 //! `timing.absent_timeout_s` ends a run naming the absent node; and the exit check that every
-//! launch passes through (README "Faults") reports a crash that `--restart` papered over. Each
+//! launch passes through (docs/src/faults.md) reports a crash that `--restart` papered over. Each
 //! test on its own ROS_DOMAIN_ID; every process spawned is killed at the end.
 
 use std::path::{Path, PathBuf};

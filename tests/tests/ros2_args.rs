@@ -1,4 +1,4 @@
-//! What ROS 2 tools see of our nodes, and the ROS command line our nodes take (README "Using it
+//! What ROS 2 tools see of our nodes, and the ROS command line our nodes take (docs/src/ros2.md "Using it
 //! from ROS 2", "Command line"): `-r __node:=`, `-r __ns:=`, `-p`, `--params-file`,
 //! `--log-level`, checked through rclpy; each test on its own ROS_DOMAIN_ID (220..225).
 

@@ -377,7 +377,7 @@ fn in_a_plain_run_a_second_node_named_follower_2_is_reported() {
 
 #[test]
 fn with_encrypt_a_listener_on_the_wire_reads_no_value_of_the_run() {
-    // README "DDS Security": with --encrypt nothing can be read. A listener on the wire (an
+    // docs/src/security.md: with --encrypt nothing can be read. A listener on the wire (an
     // AF_PACKET capture of the run's RTPS ports, as tshark) looks for the states' values of
     // the record, as CDR doubles, and finds none (the same capture finds them in a plain run:
     // in_a_plain_run_the_forger_is_a_foreign_writer_and_changes_nothing).

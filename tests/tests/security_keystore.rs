@@ -12,7 +12,7 @@ const BASE: u32 = 200;
 
 #[test]
 fn a_valid_identity_without_the_permission_cannot_create_the_writer() {
-    // README "DDS Security": each node publishes only what its permissions allow, checked by its
+    // docs/src/security.md: each node publishes only what its permissions allow, checked by its
     // own stack when it creates the endpoint. Only follower 2 may write /follower_2/state: the
     // recorder (subscribes only), the plant (measurements and /clock), the leader
     // (/leader/state) and follower 1 (its own topics) are refused.

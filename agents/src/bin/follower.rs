@@ -1,5 +1,5 @@
 //! `follower --scenario FILE --index J`: follower J's node. Honours `ROS_DOMAIN_ID` and
-//! `RUST_LOG`. Exit status (README.md, "Exit statuses"): 0 done, 1 DDS or I/O failure, 2 bad
+//! `RUST_LOG`. Exit status (docs/src/distributed.md, "Exit statuses"): 0 done, 1 DDS or I/O failure, 2 bad
 //! input, 4 a peer absent past its time-out, 75 continued after a stop.
 
 use agents::node;

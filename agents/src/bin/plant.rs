@@ -1,5 +1,5 @@
 //! `plant --scenario FILE`: the plant simulator node (integrates the followers, owns `/clock`).
-//! Honours `ROS_DOMAIN_ID` and `RUST_LOG`. Exit status (README.md, "Exit statuses"): 0 done,
+//! Honours `ROS_DOMAIN_ID` and `RUST_LOG`. Exit status (docs/src/distributed.md, "Exit statuses"): 0 done,
 //! 1 DDS or I/O failure, 2 bad input, 3 diverged, 4 a follower absent past its time-out, 75
 //! continued after a stop.
 

@@ -1,5 +1,5 @@
 //! `recorder --scenario FILE --out DIR`: records a distributed run into DIR
-//! (trajectories.csv, summary.json, plots). Exit status (README.md, "Exit statuses"): 0 record
+//! (trajectories.csv, summary.json, plots). Exit status (docs/src/distributed.md, "Exit statuses"): 0 record
 //! written (samples that never arrived are in it, not a failure), 1 DDS or I/O failure, 2 bad
 //! input, 75 continued after a stop.
 

@@ -1,5 +1,5 @@
 //! `leader --scenario FILE`: the leader node (publishes `/leader/state`). Honours
-//! `ROS_DOMAIN_ID` and `RUST_LOG`. Exit status (README.md, "Exit statuses"): 0 done, 1 DDS or
+//! `ROS_DOMAIN_ID` and `RUST_LOG`. Exit status (docs/src/distributed.md, "Exit statuses"): 0 done, 1 DDS or
 //! I/O failure, 2 bad input, 4 the plant absent past its time-out, 75 continued after a stop.
 
 use clap::Parser;

@@ -538,7 +538,7 @@ fn dst(a: &ScenarioArgs, (first, count): (u64, u64), replay: bool, faults: &str)
         r.sc.timing.steps() + 1,
         count as f64 / secs.max(1e-9)
     );
-    // 5: a schedule broke an invariant (README, exit statuses)
+    // 5: a schedule broke an invariant (docs/src/distributed.md, "Exit statuses")
     Ok(if failed.is_empty() {
         ExitCode::SUCCESS
     } else {
