@@ -320,7 +320,10 @@ fn in_a_plain_run_the_forger_is_a_foreign_writer_and_changes_nothing() {
     let r = forger_report(g, &f);
     // it heard the plant and reached the followers that hear follower 2 ...
     assert!(r["measurements"].as_u64().unwrap() > 1000, "{r}");
-    assert_eq!(r["max_matched_readers"], 2, "followers 1 and 3: {r}");
+    assert_eq!(
+        r["max_matched_readers"], 3,
+        "followers 1 and 3, and the recorder (its bag): {r}"
+    );
     // ... which took none of it
     assert_equals_in_process(&out, &tmp.path().join("sim"));
     let s = read_json(&out.join("summary.json"));

@@ -99,10 +99,14 @@ pub async fn run(
     let meas_topic = topics::follower_measurement(agent);
     let control_topic = topics::follower_control(agent);
     let cs_topic = topics::follower_controller_state(agent);
+    // the recorder reads every topic (its bag): it counts among the matches of our writers, so a
+    // missing out-neighbour is not hidden by the recorder's reader
+    let mut state_readers = out.clone();
+    state_readers.push(topics::RECORDER_NODE.to_string());
     let mut reqs = vec![
         Requirement::new(&meas_sub, meas_topic.clone(), 1).peers([topics::PLANT_NODE]),
-        Requirement::new(&state_pub, state_topic.clone(), out.len()).peers(out.clone()),
-        Requirement::new(&control_pub, control_topic.clone(), 1).peers([topics::PLANT_NODE]),
+        Requirement::new(&state_pub, state_topic.clone(), state_readers.len()).peers(state_readers),
+        Requirement::new(&control_pub, control_topic.clone(), 2).peers([topics::PLANT_NODE, topics::RECORDER_NODE]),
         Requirement::new(&cs_pub, cs_topic.clone(), 1).peers([topics::RECORDER_NODE]),
     ];
     for (a, sub) in &link_subs {
