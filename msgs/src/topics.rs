@@ -202,10 +202,11 @@ impl TopicId {
     /// The node that publishes on this topic.
     pub fn publisher_node(&self) -> NodeId {
         match *self {
-            TopicId::LeaderState | TopicId::FollowerState(_) | TopicId::FollowerMeasurement(_) | TopicId::Clock => {
-                NodeId::Plant
+            TopicId::LeaderState => NodeId::Leader,
+            TopicId::FollowerMeasurement(_) | TopicId::Clock => NodeId::Plant,
+            TopicId::FollowerState(j) | TopicId::FollowerControl(j) | TopicId::FollowerControllerState(j) => {
+                NodeId::Follower(j)
             }
-            TopicId::FollowerControl(j) | TopicId::FollowerControllerState(j) => NodeId::Follower(j),
         }
     }
 
@@ -345,5 +346,27 @@ mod tests {
         let e = topic_name("/a//b").unwrap_err();
         assert!(e.to_string().contains("'/a//b'"), "{e}");
         assert!(topic_name("/x/").is_err());
+    }
+
+    #[test]
+    fn every_topic_is_published_by_its_owner() {
+        let owners: Vec<(String, String)> = TopicId::all(2)
+            .iter()
+            .map(|t| (t.name(), t.publisher_node().name()))
+            .collect();
+        let want = [
+            ("/clock", "/plant"),
+            ("/leader/state", "/leader"),
+            ("/follower_1/state", "/follower_1"),
+            ("/follower_1/measurement", "/plant"),
+            ("/follower_1/control", "/follower_1"),
+            ("/follower_1/controller_state", "/follower_1"),
+            ("/follower_2/state", "/follower_2"),
+            ("/follower_2/measurement", "/plant"),
+            ("/follower_2/control", "/follower_2"),
+            ("/follower_2/controller_state", "/follower_2"),
+        ];
+        let want: Vec<(String, String)> = want.iter().map(|(a, b)| (a.to_string(), b.to_string())).collect();
+        assert_eq!(owners, want);
     }
 }

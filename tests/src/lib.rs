@@ -434,6 +434,18 @@ pub fn check_bag(run: &Path, partial: bool) -> String {
 
 /// Asserts that two `trajectories.csv` files hold the same numbers to the bit; on failure names
 /// the first differing row (its step) and column with both values, and `context` (e.g. the
+/// Simulates the run's resolved scenario (`out/scenario.toml`) in process into `sim` and asserts
+/// that the run's record equals it to the bit ([`assert_same_record`], with the run's deadline
+/// misses as context).
+pub fn assert_as_simulated(out: &Path, sim: &Path) {
+    simulate(&out.join("scenario.toml"), sim);
+    assert_same_record(
+        &out.join("trajectories.csv"),
+        &sim.join("trajectories.csv"),
+        &misses_context(&out.join("summary.json")),
+    );
+}
+
 /// deadline misses of the run), never a dump.
 pub fn assert_same_record(run: &Path, reference: &Path, context: &str) {
     let (h, a) = read_csv(run);

@@ -350,13 +350,7 @@ fn run_sh_runs_the_paper_example_and_prints_the_summary_table() {
     }
     assert!(said.contains(&format!("wrote {}", out.display())), "{said}");
     // the record: the in-process computation, to the bit, with its plots
-    let sim = tmp.path().join("sim");
-    simulate(&out.join("scenario.toml"), &sim);
-    assert_same_record(
-        &out.join("trajectories.csv"),
-        &sim.join("trajectories.csv"),
-        &misses_context(&out.join("summary.json")),
-    );
+    assert_as_simulated(&out, &tmp.path().join("sim"));
     assert_eq!(read_json(&out.join("summary.json"))["all_settled_within_T"], true);
     for png in ["z1.png", "outputs.png", "control.png"] {
         assert!(out.join(png).exists(), "{png}");

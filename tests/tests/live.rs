@@ -256,13 +256,7 @@ fn a_viewer_that_never_reads_loses_frames_never_the_run_and_bad_input_is_named()
     wait_ok(&mut launch, "launch.sh --live", LIMIT, &out);
     staller.kill();
     // the run is what `mas simulate` computes, to the bit
-    let sim = tmp.path().join("sim");
-    simulate(&out.join("scenario.toml"), &sim);
-    assert_same_record(
-        &out.join("trajectories.csv"),
-        &sim.join("trajectories.csv"),
-        &misses_context(&out.join("summary.json")),
-    );
+    assert_as_simulated(&out, &tmp.path().join("sim"));
     assert_eq!(read_json(&stalled)["subscribed"], 18);
     // the stalled client's drops, per topic, in the node's report (mas node-reports)
     let s = read_json(&out.join("summary.json"));

@@ -120,12 +120,7 @@ fn forger_report(mut g: Group, file: &Path) -> serde_json::Value {
 /// counted against it: when the CPU is busy, a first sample can go out before the endpoints'
 /// keys are exchanged, is repaired later, and the plant has meanwhile repeated its step.)
 fn assert_equals_in_process(out: &Path, sim: &Path) {
-    simulate(&out.join("scenario.toml"), sim);
-    assert_same_record(
-        &out.join("trajectories.csv"),
-        &sim.join("trajectories.csv"),
-        &misses_context(&out.join("summary.json")),
-    );
+    assert_as_simulated(out, sim);
     let s = read_json(&out.join("summary.json"));
     assert_eq!(s["distributed"]["missing_samples"], 0, "{}", s["distributed"]);
 }

@@ -64,13 +64,7 @@ fn nanos(t: &Time) -> u64 {
 
 /// The node that owns `t` (its samples are taken only from that node's writers).
 fn owner(t: TopicId) -> String {
-    match t {
-        TopicId::Clock | TopicId::FollowerMeasurement(_) => topics::PLANT_NODE.into(),
-        TopicId::LeaderState => topics::LEADER_NODE.into(),
-        TopicId::FollowerState(j) | TopicId::FollowerControl(j) | TopicId::FollowerControllerState(j) => {
-            topics::follower_node(j)
-        }
-    }
+    t.publisher_node().name()
 }
 
 /// The subscriptions, by message type, each with its topic and channel id.
