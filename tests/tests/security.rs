@@ -361,11 +361,14 @@ fn in_a_plain_run_a_second_node_named_follower_2_is_reported() {
     assert!(st.success(), "launch.sh {st}:\n{}", launch_output(&out));
     assert!(r["published"].as_u64().unwrap() > 100, "{r}");
     let s = read_json(&out.join("summary.json"));
+    let rec = std::fs::read_to_string(out.join("logs/recorder.log")).unwrap_or_default();
+    let claims: Vec<&str> = rec.lines().filter(|l| l.contains("claim") || l.contains("announced")).collect();
     assert_eq!(
         s["distributed"]["duplicate_node_names"],
         serde_json::json!({"/follower_2": 2}),
-        "{}",
-        s["distributed"]
+        "{}\nthe recorder's log on claims and announcements:\n{}",
+        s["distributed"],
+        claims.join("\n")
     );
     let w = &follower_report(&s, 1)["writers"];
     assert_eq!(w["duplicate_node_names"], serde_json::json!({"/follower_2": 2}), "{w}");

@@ -199,8 +199,10 @@ pub fn compare_table(cases: &[Case]) -> Result<String, String> {
 }
 
 /// Adds the nodes' end-of-run reports (one list of incarnations per node name) to a run's
-/// summary: `distributed.nodes`, and the totals `distributed.would_block` (writes refused by a
-/// full send window) and `distributed.plant_restarts`.
+/// summary: `distributed.nodes`, the totals `distributed.would_block` (writes refused by a
+/// full send window) and `distributed.plant_restarts`, and in `distributed.duplicate_node_names`
+/// every name some node saw claimed twice (the most participants any node saw claim it; a
+/// node that discovered a claimant late, or not at all, hides it from no one).
 pub fn fold_node_reports(
     summary: &mut serde_json::Value,
     reports: &[(String, Vec<serde_json::Value>)],
@@ -211,10 +213,22 @@ pub fn fold_node_reports(
         .ok_or("summary.json has no \"distributed\" object (not a distributed run)")?;
     let mut nodes = serde_json::Map::new();
     let mut would_block = 0u64;
+    let mut claims = dist
+        .get("duplicate_node_names")
+        .and_then(|d| d.as_object())
+        .cloned()
+        .unwrap_or_default();
     for (name, incarnations) in reports {
         for r in incarnations {
             if let Some(m) = r.pointer("/publish/would_block").and_then(|w| w.as_object()) {
                 would_block += m.values().filter_map(|v| v.as_u64()).sum::<u64>();
+            }
+            let seen = r.pointer("/writers/duplicate_node_names").and_then(|w| w.as_object());
+            for (claimed, n) in seen.into_iter().flatten() {
+                let most = claims.get(claimed).and_then(|c| c.as_u64()).unwrap_or(0);
+                if n.as_u64().unwrap_or(0) > most {
+                    claims.insert(claimed.clone(), n.clone());
+                }
             }
         }
         nodes.insert(name.clone(), serde_json::Value::from(incarnations.clone()));
@@ -223,6 +237,7 @@ pub fn fold_node_reports(
         v.iter().filter(|r| !r["resumed_from_step"].is_null()).count()
     });
     dist.insert("nodes".into(), serde_json::Value::Object(nodes));
+    dist.insert("duplicate_node_names".into(), serde_json::Value::Object(claims));
     dist.insert("would_block".into(), would_block.into());
     dist.insert("plant_resumes".into(), restarts.into());
     Ok(())
@@ -287,5 +302,28 @@ mod compare_tests {
                 "interval {i}"
             );
         }
+    }
+
+    #[test]
+    fn the_nodes_reports_are_folded_in_and_a_second_claim_seen_by_one_node_is_the_runs() {
+        let mut s = serde_json::json!({"distributed": {"duplicate_node_names": {}}});
+        let claim = |n: u64| serde_json::json!({"writers": {"duplicate_node_names": {"/follower_2": n}}});
+        let reports = vec![
+            ("follower_1".to_string(), vec![claim(2), claim(3)]),
+            (
+                "plant".to_string(),
+                vec![serde_json::json!({"resumed_from_step": null, "publish": {"would_block": {"/clock": 4}}}),
+                    serde_json::json!({"resumed_from_step": 7, "publish": {"would_block": {"/clock": 1}}})],
+            ),
+            ("follower_3".to_string(), vec![claim(2)]),
+        ];
+        fold_node_reports(&mut s, &reports).unwrap();
+        let d = &s["distributed"];
+        assert_eq!(d["duplicate_node_names"], serde_json::json!({"/follower_2": 3}), "{d}");
+        assert_eq!((d["would_block"].as_u64(), d["plant_resumes"].as_u64()), (Some(5), Some(1)), "{d}");
+        assert_eq!(d["nodes"]["follower_1"].as_array().map(Vec::len), Some(2), "{d}");
+        let mut none = serde_json::json!({"leader": 1});
+        let e = fold_node_reports(&mut none, &[]).unwrap_err();
+        assert!(e.contains("no \"distributed\" object"), "{e}");
     }
 }

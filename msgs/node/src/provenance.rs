@@ -165,8 +165,12 @@ impl Registry {
                 }
             }
         }
+        let filed = self.filed.entry(p).or_default();
+        if *filed == 0 {
+            tracing::info!(participant = ?info.gid, nodes = ?announced.nodes, "a participant announced its nodes");
+        }
+        *filed += 1;
         self.by_participant.insert(p, announced);
-        *self.filed.entry(p).or_default() += 1;
         true
     }
 
