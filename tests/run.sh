@@ -49,8 +49,8 @@ ours() { # KIND DIR-NAME
 mapfile -t tests < <(ours test tests | tr ' ' '\n')
 mapfile -t examples < <(ours example examples | tr ' ' '\n')
 selection=(--release --workspace --lib --bins "${tests[@]}")
-{ cargo build --release --workspace --lib --bins --benches "${examples[@]}" &&
-  cargo test --no-run "${selection[@]}"; } || { echo "tests/run.sh: the build or clippy failed" >&2; exit 1; }
+{ cargo build --timings --release --workspace --lib --bins --benches "${examples[@]}" &&
+  cargo test --timings --no-run "${selection[@]}"; } || { echo "tests/run.sh: the build or clippy failed" >&2; exit 1; }
 # retried, skipped and noting tests write here (systest::note); printed at the end
 wait $ros2_setup || { echo "tests/run.sh: tests/ros2/setup.sh failed:" >&2; tail -20 target/ros2-setup.log >&2; status=1; }
 wait $docs_setup || { echo "tests/run.sh: tests/docs/setup.sh failed:" >&2; tail -20 target/docs-setup.log >&2; status=1; }
