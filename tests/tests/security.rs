@@ -362,7 +362,10 @@ fn in_a_plain_run_a_second_node_named_follower_2_is_reported() {
     assert!(r["published"].as_u64().unwrap() > 100, "{r}");
     let s = read_json(&out.join("summary.json"));
     let rec = std::fs::read_to_string(out.join("logs/recorder.log")).unwrap_or_default();
-    let claims: Vec<&str> = rec.lines().filter(|l| l.contains("claim") || l.contains("announced")).collect();
+    let claims: Vec<&str> = rec
+        .lines()
+        .filter(|l| l.contains("claim") || l.contains("announced"))
+        .collect();
     assert_eq!(
         s["distributed"]["duplicate_node_names"],
         serde_json::json!({"/follower_2": 2}),

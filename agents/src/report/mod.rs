@@ -312,15 +312,21 @@ mod compare_tests {
             ("follower_1".to_string(), vec![claim(2), claim(3)]),
             (
                 "plant".to_string(),
-                vec![serde_json::json!({"resumed_from_step": null, "publish": {"would_block": {"/clock": 4}}}),
-                    serde_json::json!({"resumed_from_step": 7, "publish": {"would_block": {"/clock": 1}}})],
+                vec![
+                    serde_json::json!({"resumed_from_step": null, "publish": {"would_block": {"/clock": 4}}}),
+                    serde_json::json!({"resumed_from_step": 7, "publish": {"would_block": {"/clock": 1}}}),
+                ],
             ),
             ("follower_3".to_string(), vec![claim(2)]),
         ];
         fold_node_reports(&mut s, &reports).unwrap();
         let d = &s["distributed"];
         assert_eq!(d["duplicate_node_names"], serde_json::json!({"/follower_2": 3}), "{d}");
-        assert_eq!((d["would_block"].as_u64(), d["plant_resumes"].as_u64()), (Some(5), Some(1)), "{d}");
+        assert_eq!(
+            (d["would_block"].as_u64(), d["plant_resumes"].as_u64()),
+            (Some(5), Some(1)),
+            "{d}"
+        );
         assert_eq!(d["nodes"]["follower_1"].as_array().map(Vec::len), Some(2), "{d}");
         let mut none = serde_json::json!({"leader": 1});
         let e = fold_node_reports(&mut none, &[]).unwrap_err();
