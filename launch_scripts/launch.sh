@@ -6,7 +6,8 @@
 # Usage: launch_scripts/launch.sh SCENARIO [--out DIR] [--set KEY=VALUE ...] [--stats]
 #                                 [--wait-for TOPIC=COUNT ...] [--restart]
 #                                 [--restart-delay SECONDS] [--secure KEYSTORE] [--no-pin]
-#                                 [--live [PORT]] [--live-queue N] [--progress] [--dry-run]
+#                                 [--per-process K] [--live [PORT]] [--live-queue N]
+#                                 [--progress] [--dry-run]
 #   --out DIR    where the recorder writes the report (default results/<UTC timestamp>)
 #   --set K=V    scenario overrides, as for `mas simulate`
 #   --wait-for TOPIC=COUNT  TOPIC's writer waits before step 0 until COUNT subscriptions from
@@ -27,6 +28,12 @@
 #   --secure KS  DDS Security for every node: ROS_SECURITY_ENABLE=true, ROS_SECURITY_STRATEGY=Enforce,
 #                ROS_SECURITY_KEYSTORE=KS, and each node's enclave /NAME (`--ros-args --enclave`);
 #                make KS with launch_scripts/keystore.sh for this scenario and domain.
+#   --per-process K  K followers per process (default 1: one process per agent), as ROS 2
+#                composition does: followers 1..K in the process named followers_1-K, and so on.
+#                Each follower is still its own ROS 2 node (name, topics, parameters, report,
+#                checkpoint DIR/run/follower_J.checkpoint.json); the process has one DDS
+#                participant. With --restart a killed process restarts its followers, each from
+#                its checkpoint. Not with --secure (an enclave is one node's).
 #   --no-pin     let the kernel place every node. By default the plant and each follower run on
 #                one core each (taskset; round robin over the cores, the plant on the first):
 #                a node's DDS threads and its control loop then hand samples over on one core.
@@ -48,7 +55,8 @@
 #                (shell-quoted words, as bash's printf %q writes them). The launch file
 #                launch_scripts/mas.launch.xml is checked against this plan.
 # DIR/run holds NAME.pid (current pid), step (the plant's step, every /clock period),
-# events.log (starts, exits, restarts, with the step) and the nodes' end-of-run reports
+# events.log (starts, exits, restarts, with the step; and "discovered after S s": how long from
+# the launch until step 0 began, which it also prints) and the nodes' end-of-run reports
 # (NAME.report.jsonl, via MAS_RUN_DIR), folded into summary.json at the end. Binaries come
 # from $MAS_BIN (default target/release of this checkout; build them with `cargo build --release`).
 set -uo pipefail
@@ -62,7 +70,7 @@ usage() { awk 'NR == 1 { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' 
 case "$1" in -h|--help) usage; exit 0 ;; esac
 scenario=$1; shift
 out="results/$(date -u +%Y%m%d-%H%M%S)"
-sets=(); stats=0; restart=0; delay=1; secure=; waits=(); pin=1; dry=0; progress=0; live=; live_queue=4096
+sets=(); stats=0; restart=0; delay=1; secure=; waits=(); pin=1; dry=0; progress=0; live=; live_queue=4096; per=1
 [ -t 2 ] && progress=tty
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -75,6 +83,9 @@ while [ $# -gt 0 ]; do
       waits+=("\"${BASH_REMATCH[1]}\" = ${BASH_REMATCH[2]}") ;;
     --restart) restart=1; shift ;;
     --no-pin) pin=0; shift ;;
+    --per-process)
+      per="${2:?--per-process needs a number of followers}"; shift 2
+      [[ "$per" =~ ^[1-9][0-9]*$ ]] || { echo "launch.sh: --per-process: expected a number of followers per process >= 1, got '$per'" >&2; exit 2; } ;;
     --dry-run) dry=1; shift ;;
     --progress) progress=lines; shift ;;
     --live) live=8765; shift
@@ -95,6 +106,9 @@ done
 for b in mas leader follower plant recorder ${live:+live}; do
   [ -x "$bin/$b" ] || { echo "launch.sh: $bin/$b not found: run 'cargo build --release' first" >&2; exit 2; }
 done
+if [ "$per" -gt 1 ] && [ -n "$secure" ]; then
+  echo "launch.sh: --per-process $per with --secure: a secured node has an enclave of its own, so a secured run has one follower per process" >&2; exit 2
+fi
 if [ -n "$live" ] && [ -n "$secure" ] && [ ! -d "$secure/enclaves/live" ]; then
   echo "launch.sh: --live with --secure $secure: the keystore has no enclave /live (enclaves/live); a live view of a secured run needs one" >&2; exit 2
 fi
@@ -165,6 +179,7 @@ stop_all() {
 trap 'echo "launch.sh: interrupted, stopping all nodes" >&2; stop_all; exit 130' INT TERM
 
 [ "$dry" = 1 ] || : >"$out/run/events.log"
+launched_at=${EPOCHREALTIME/./}
 # the live view first: its subscriptions are there when the run's writers look for observers
 if [ -n "$live" ]; then
   start live "$bin/live" --scenario "$resolved" --port "$live" --queue "$live_queue" $(enclave live)
@@ -172,14 +187,24 @@ if [ -n "$live" ]; then
 fi
 start recorder "$bin/recorder" --scenario "$resolved" --out "$out" $(niced) $(enclave recorder)
 start leader "$bin/leader" --scenario "$resolved" $(enclave leader)
-for j in $(seq 1 "$followers"); do
-  fck=(); [ "$restart" = 1 ] && fck=(--checkpoint "$out/run/follower_$j.checkpoint.json")
-  start "follower_$j" $(on_core "$j") "$bin/follower" --scenario "$resolved" --index "$j" "${fck[@]}" $(statarg "follower_$j") $(enclave "follower_$j")
+processes=0
+for first in $(seq 1 "$per" "$followers"); do
+  last=$((first + per - 1)); [ "$last" -gt "$followers" ] && last=$followers
+  processes=$((processes + 1))
+  if [ "$first" = "$last" ]; then
+    j=$first
+    fck=(); [ "$restart" = 1 ] && fck=(--checkpoint "$out/run/follower_$j.checkpoint.json")
+    start "follower_$j" $(on_core "$j") "$bin/follower" --scenario "$resolved" --index "$j" "${fck[@]}" $(statarg "follower_$j") $(enclave "follower_$j")
+    continue
+  fi
+  # one process, one node per follower: {j} in its paths is each follower's index
+  fck=(); [ "$restart" = 1 ] && fck=(--checkpoint "$out/run/follower_{j}.checkpoint.json")
+  start "followers_$first-$last" $(on_core "$first") "$bin/follower" --scenario "$resolved" --index "$(seq -s, "$first" "$last")" "${fck[@]}" $(statarg "follower_{j}")
 done
 ckpt=(); [ "$restart" = 1 ] && ckpt=(--checkpoint "$out/run/plant.checkpoint.json")
 start plant $(on_core 0) "$bin/plant" --scenario "$resolved" --progress "$out/run/step" "${ckpt[@]}" $(statarg plant) $(enclave plant)
 [ "$dry" = 1 ] && exit 0
-nodes=$((followers + 3)); [ -n "$live" ] && nodes=$((nodes + 1))
+nodes=$((processes + 3)); [ -n "$live" ] && nodes=$((nodes + 1))
 echo "launch.sh: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $nodes processes${secure:+, secured by $secure}, logs in $out/logs" >&2
 
 status=0
@@ -208,6 +233,8 @@ restart_node() { # name
      [ -f "$out/run/$name.checkpoint.json" ]; then
     cmd="$cmd --resume"
   fi
+  # a group resumes each of its followers whose checkpoint exists
+  [[ "$name" =~ ^followers_ ]] && [[ "$cmd" == *--checkpoint* ]] && [[ "$cmd" != *--resume* ]] && cmd="$cmd --resume"
   eval "start \"\$name\" $cmd"
   event "restart $name"
 }
@@ -260,6 +287,14 @@ while [ "$running" = 1 ] && [ $((${#pid_of[@]} + ${#due[@]})) -gt 0 ]; do
   done
   read -r -t 0.02 -u 3 _
   show_progress
+  # the plant starts step 0 once it has matched every follower, and every follower its
+  # peers: the time from the launch to there is how long discovery took
+  if [ -z "${discovered:-}" ] && [ -s "$out/run/step" ]; then
+    discovered=$(((${EPOCHREALTIME/./} - launched_at) / 1000))
+    discovered=$(printf '%d.%03d' $((discovered / 1000)) $((discovered % 1000)))
+    echo "launch.sh: discovery: step 0 began ${discovered} s after the launch ($nodes processes)" >&2
+    event "discovered after ${discovered} s"
+  fi
 done
 [ "$progress" = tty ] && [ "$shown_at" -gt 0 ] && echo >&2
 if [ -f "$out/summary.json" ]; then

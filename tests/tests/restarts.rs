@@ -70,6 +70,23 @@ impl Run {
         }
     }
 
+    /// Waits until each of `members` of the group process `name` said `times` times in its log
+    /// that it resumed from its checkpoint.
+    fn resumed(&mut self, name: &str, members: &[u32], times: usize) {
+        let since = Instant::now();
+        while !members.iter().all(|&j| resumed(&log(&self.out(), name), j) >= times) {
+            assert!(
+                since.elapsed() < LIMIT,
+                "{name}: {members:?} did not resume:\n{}",
+                log(&self.out(), name)
+            );
+            if let Some(st) = self.launch.child.try_wait().unwrap() {
+                panic!("launch.sh ended ({st}):\n{}", events(&self.out()));
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
     /// Waits for the end: launch.sh succeeded, and the record is the in-process run to the bit
     /// with no sample missing. Returns summary.json.
     fn finish_exact(&mut self) -> Value {
@@ -266,4 +283,37 @@ fn a_restarted_follower_whose_out_neighbour_is_still_dead_rejoins() {
         "a node failed: {}",
         events(&out)
     );
+}
+
+#[test]
+fn a_killed_group_restarts_each_of_its_followers_from_its_checkpoint() {
+    // two followers per process: the process of 1 and 2 dies; once both of them resumed, both
+    // processes die at once. Each follower resumes from its own checkpoint every time
+    let mut run = Run::start(4, &["--per-process", "2"]);
+    run.at(1200);
+    run.kill_together(&["followers_1-2"]);
+    run.restarted("followers_1-2", 1);
+    run.resumed("followers_1-2", &[1, 2], 1);
+    run.kill_together(&["followers_1-2", "followers_3-4"]);
+    run.restarted("followers_1-2", 2);
+    run.restarted("followers_3-4", 1);
+    let s = run.finish_exact();
+    let out = run.out();
+    for (g, members, resumes) in [("followers_1-2", [1, 2], 2), ("followers_3-4", [3, 4], 1)] {
+        let l = log(&out, g);
+        for j in members {
+            assert_eq!(resumed(&l, j), resumes, "follower {j} in {g}:\n{l}");
+            // a process killed -9 reports nothing: the last life's report
+            let r = &s["distributed"]["nodes"][format!("follower_{j}")];
+            assert_eq!(r.as_array().map(Vec::len), Some(1), "follower {j}: {r}");
+        }
+    }
+}
+
+/// How many times follower `j` of a group says in the group's log `l` that it resumed.
+fn resumed(l: &str, j: u32) -> usize {
+    let span = format!("follower{{j={j}}}");
+    l.lines()
+        .filter(|line| line.contains(&span) && line.contains("resuming from the checkpoint"))
+        .count()
 }

@@ -7,6 +7,7 @@
 
 pub mod checkpoint;
 pub mod follower;
+pub mod group;
 pub mod keystore;
 pub mod live;
 pub mod params;

@@ -186,14 +186,22 @@ pub fn check_plant_param(sc: &Scenario, name: &str, v: &ParameterValue) -> Resul
     }
 }
 
+/// The DDS participant a node is made on.
+pub enum Participant<'a> {
+    /// Its own, from the environment, with this security enclave.
+    Own(Option<&'a str>),
+    /// One shared with the other nodes of its process.
+    Shared(ros2_client::Context),
+}
+
 /// A node with parameter services, the given parameters declared (command-line values applied
-/// and checked first) and a validator, on this process's DDS context; and the watcher its loop
-/// polls for parameters set while it runs.
+/// and checked first) and a validator, on `participant`; and the watcher its loop polls for
+/// parameters set while it runs.
 pub fn create_param_node(
     fqn: &str,
     mut params: Vec<Param>,
     overrides: &[(String, ParameterValue)],
-    enclave: Option<&str>,
+    participant: Participant<'_>,
     use_sim_time: bool,
     check: impl Fn(&str, &ParameterValue) -> Result<(), String> + Send + Sync + Clone + 'static,
 ) -> Result<(NodeRuntime, ParamWatch), RunError> {
@@ -228,7 +236,10 @@ pub fn create_param_node(
             Ok(())
         }));
     let name = node_name(fqn).map_err(NodeError::from)?;
-    let ctx = NodeRuntime::context(enclave)?;
+    let ctx = match participant {
+        Participant::Own(enclave) => NodeRuntime::context(enclave)?,
+        Participant::Shared(ctx) => ctx,
+    };
     let node = create_node_with_options(&ctx, name, options)?;
     let sim = overrides
         .iter()

@@ -205,29 +205,26 @@ fn status_with_cache(node: &Node, reqs: &[Requirement<'_>], seen: &mut [bool]) -
                 Side::Publisher => node.subscription_count(&r.topic),
                 Side::Subscription => node.publisher_count(&r.topic),
             };
-            let matched = matched_quietly(node, r.endpoint, seen, discovered);
+            let matched = matched_quietly(node, r.endpoint, seen);
             MatchStatus {
                 topic: r.topic.clone(),
                 side,
                 required: r.min_matched,
                 matched,
-                discovered,
+                // with the endpoints of this participant, which discovery does not list
+                discovered: discovered.max(matched),
                 peers: r.peers.clone(),
             }
         })
         .collect()
 }
 
-/// `endpoint`'s matched remote endpoints, read without ros2-client's error log for an endpoint
-/// that never matched: `seen` caches "has matched before"; `discovered` is how many endpoints
-/// of the other kind discovery knows on the topic (none: nothing can have matched).
-pub(crate) fn matched_quietly(
-    node: &Node,
-    endpoint: &(dyn Matched + Sync),
-    seen: &mut bool,
-    discovered: usize,
-) -> usize {
-    if !*seen && discovered > 0 {
+/// `endpoint`'s matched endpoints, read without ros2-client's error log for an endpoint that
+/// never matched: `seen` caches "has matched before". Asked whatever discovery knows of other
+/// participants: an endpoint of this participant (another node of a group, `--per-process`)
+/// matches without being among the discovered ones.
+pub(crate) fn matched_quietly(node: &Node, endpoint: &(dyn Matched + Sync), seen: &mut bool) -> usize {
+    if !*seen {
         *seen = endpoint.has_ever_matched(node);
     }
     if *seen {

@@ -308,10 +308,7 @@ fn snapshot(ctx: &Context, node: &Node, prov: &Provenance, writers: &[Writer<'_>
     let matched = writers
         .iter()
         .zip(seen.iter_mut())
-        .map(|(w, seen)| {
-            let discovered = readers.iter().filter(|r| r.topic == w.topic).count();
-            matched_quietly(node, w.endpoint, seen, discovered)
-        })
+        .map(|(w, seen)| matched_quietly(node, w.endpoint, seen))
         .collect();
     Snapshot {
         participants: dp

@@ -22,13 +22,15 @@ mod inbox;
 use crate::protocol::follower::{ahead, Links, Src};
 use inbox::In;
 
-/// Runs follower j (0-based) until the run ends.
+/// Runs follower j (0-based) until the run ends: on a participant of its own, or on `ctx`,
+/// shared with the other followers of its process ([`super::group`]).
 pub async fn run(
     sc: Scenario,
     j: usize,
     stats_path: Option<PathBuf>,
     checkpoint: Option<super::Checkpointing>,
     ros: RosArgs,
+    ctx: Option<ros2_client::Context>,
 ) -> Result<(), RunError> {
     let agent = j as u32 + 1;
     let name = topics::follower_node(agent);
@@ -46,7 +48,10 @@ pub async fn run(
         &fqn,
         params::follower_defaults(&sc, &in_links),
         &ros.params,
-        ros.enclave.as_deref(),
+        match ctx {
+            Some(c) => params::Participant::Shared(c),
+            None => params::Participant::Own(ros.enclave.as_deref()),
+        },
         true,
         move |n: &str, v: &ros2_client::ParameterValue| params::check_follower_param(&in_links, n, v),
     )?;

@@ -36,7 +36,7 @@ pub async fn run(
         &fqn,
         params::plant_defaults(&sc),
         &ros.params,
-        ros.enclave.as_deref(),
+        params::Participant::Own(ros.enclave.as_deref()),
         false,
         move |n: &str, v: &ros2_client::ParameterValue| params::check_plant_param(&sc_check, n, v),
     )?;
