@@ -82,6 +82,7 @@ impl World<'_> {
                 self.push(
                     at,
                     Ev::Deliver {
+                        from: id,
                         to: id,
                         inc,
                         payload: Payload::Acked,

@@ -42,7 +42,9 @@ pub(super) enum Recorded {
 
 #[derive(Debug)]
 enum Ev {
+    /// `payload` on `from`'s writer (its topic), to `to`.
     Deliver {
+        from: NodeId,
         to: NodeId,
         inc: u32,
         payload: Payload,
@@ -299,6 +301,7 @@ impl<'a> World<'a> {
             self.push(
                 again,
                 Ev::Deliver {
+                    from,
                     to,
                     inc,
                     payload: payload.clone(),
@@ -307,9 +310,17 @@ impl<'a> World<'a> {
         }
         if self.rng.chance(self.s.malformed) {
             let bad = super::malformed(&mut self.rng, &payload, self.sc.timing.steps());
-            self.push(at, Ev::Deliver { to, inc, payload: bad });
+            self.push(
+                at,
+                Ev::Deliver {
+                    from,
+                    to,
+                    inc,
+                    payload: bad,
+                },
+            );
         }
-        self.push(at, Ev::Deliver { to, inc, payload });
+        self.push(at, Ev::Deliver { from, to, inc, payload });
     }
 
     /// Whether `payload`'s topic is best effort: `/clock` always (ROS 2's clock QoS), the
@@ -401,8 +412,9 @@ impl<'a> World<'a> {
         self.push(now + down + wait, Ev::Restart(id));
     }
 
-    /// Hands `payload` to node `to`'s machine.
-    fn deliver(&mut self, to: NodeId, payload: Payload) {
+    /// Hands `payload`, from `from`'s writer, to node `to`'s machine. A state is filed under
+    /// the writer it came on, as a node's subscription files it, whatever agent it claims to be.
+    fn deliver(&mut self, from: NodeId, to: NodeId, payload: Payload) {
         let now = self.now;
         let Some(proto) = self.slot(to).proto.as_mut() else {
             return;
@@ -411,7 +423,11 @@ impl<'a> World<'a> {
             (Proto::Leader(m), Payload::Clock(c)) => m.handle(now, LeaderEvent::Clock(c)),
             (Proto::Follower(m), Payload::Meas(msg)) => m.handle(now, FollowerEvent::Measurement { msg, late_ns: 0 }),
             (Proto::Follower(m), Payload::State(msg)) => {
-                let from = msg.agent;
+                let from = match from {
+                    NodeId::Leader => 0,
+                    NodeId::Follower(k) => k as u32 + 1,
+                    NodeId::Plant => return, // the plant writes no states
+                };
                 m.handle(now, FollowerEvent::State { from, msg })
             }
             (Proto::Plant(m), Payload::Control(msg)) => {
@@ -479,9 +495,9 @@ impl<'a> World<'a> {
                 }
             }
             match ev {
-                Ev::Deliver { to, inc, payload } => {
+                Ev::Deliver { from, to, inc, payload } => {
                     if self.slot(to).inc == inc {
-                        self.deliver(to, payload);
+                        self.deliver(from, to, payload);
                     }
                 }
                 Ev::Record(r) => self.recorded(r),
