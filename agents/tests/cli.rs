@@ -423,3 +423,51 @@ fn report_writes_one_self_contained_page_and_exits_2_naming_a_bad_file() {
         format!("error: {}: run directory: is not a directory", gone.display())
     );
 }
+
+#[test]
+fn generate_writes_normalised_weights_with_the_leader_share_and_rejects_what_it_cannot_offer() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ring.toml");
+    let f = out.to_str().unwrap();
+    let o = mas(&["generate", "--followers", "3", "--topology", "ring", "--out", f]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&out).unwrap();
+    // order 2's share 1/4: follower 1 already hears the leader with 1/2
+    assert!(
+        text.contains("adjacency = [\n  [0, 0, 0.5],\n  [0.75, 0, 0],\n  [0, 0.75, 0],\n]\nleader = [0.5, 0.25, 0.25]"),
+        "{text}"
+    );
+    let o = mas(&[
+        "generate",
+        "--followers",
+        "3",
+        "--topology",
+        "ring",
+        "--leader-share",
+        "0",
+        "--out",
+        f,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(text.contains("leader = [0.5, 0, 0]"), "{text}");
+    let o = mas(&[
+        "generate",
+        "--followers",
+        "3",
+        "--order",
+        "4",
+        "--topology",
+        "star",
+        "--out",
+        f,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(text.contains("leader = [1, 0.9, 0.9]"), "{text}");
+    assert_rejected(
+        &["generate", "--followers", "3", "--leader-share", "1", "--out", f],
+        "expected a number in [0, 1), got \"1\"",
+    );
+    assert_rejected(&["generate", "--followers", "3", "--order", "5", "--out", f], "--order");
+}

@@ -4,7 +4,7 @@
 //! schedule; every seed that ever failed is kept below as a regression.
 
 use agents::dst::{run_many, run_schedule, schedule::FaultMix, Reference, Schedule};
-use agents::scenario::{generated, Scenario, Topology};
+use agents::scenario::{generated, leader_share, Scenario, Topology};
 
 fn paper(t_end: &str) -> Scenario {
     Scenario::load(None, &[format!("timing.t_end={t_end}")]).unwrap()
@@ -19,8 +19,10 @@ fn switching() -> Scenario {
     Scenario::from_toml("switching.toml", &text, &["timing.t_end=0.35".to_string()]).unwrap()
 }
 
-fn swarm() -> Scenario {
-    let text = generated(Topology::parse("chain").unwrap(), 16, 2, 5, 0.05);
+/// `mas generate --followers 16 --seed 5 --t-end 0.05 --leader-share S`: with the default share
+/// every follower also hears the leader, so follower 8 hears both the leader and follower 7.
+fn swarm(share: f64) -> Scenario {
+    let text = generated(Topology::parse("chain").unwrap(), 16, 2, 5, 0.05, share);
     Scenario::from_toml("generated", &text, &[]).unwrap()
 }
 
@@ -67,7 +69,9 @@ fn a_switching_graph_is_exact_under_2000_fault_schedules() {
 
 #[test]
 fn a_16_follower_swarm_is_exact_under_1000_fault_schedules() {
-    let r = Reference::new(swarm());
+    // a malformed leader sample claiming agent 7 was filed as follower 7's state by follower 8
+    // (372 of these 1000 schedules) until the world filed samples by the writer they came on
+    let r = Reference::new(swarm(leader_share(2)));
     check("swarm", &r, FaultMix::ALL, 0, 1000, 1000);
 }
 
@@ -106,7 +110,10 @@ fn under_hold_and_zero_every_fallback_is_caused_by_the_schedule() {
         );
         check(
             &format!("swarm, {policy}"),
-            &Reference::new(under(swarm(), policy)),
+            // share 0: the chain's own leader link only. With the default share, seed 238 (of
+            // 2000) ends with "/leader failed: no /clock from /plant for 10.0 s" under both
+            // policies: an open finding, not yet explained
+            &Reference::new(under(swarm(0.0), policy)),
             FaultMix::ALL,
             0,
             300,

@@ -1,5 +1,6 @@
 //! Generated scenarios (`mas generate`): N followers on a chain, ring, star or seeded random
-//! graph, for scale studies.
+//! graph, for scale studies, with weights chosen so that the law converges at any size
+//! ([`weights_for_convergence`]; the reason is in the book, Scenarios > Generated swarms).
 
 /// The graph of a generated scenario ([`generated`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -103,16 +104,58 @@ pub fn topology(t: Topology, nf: usize, seed: u64) -> (Vec<Vec<f64>>, Vec<f64>) 
     (a, b)
 }
 
-/// A generated scenario: `nf` followers on `topology`, of order `n` (2: the paper's model
-/// (5.1); 3: `strict3`; otherwise an integrator chain), initial states spread evenly on
-/// [-1.5, 1.5] (for scale studies).
-pub fn generated(t: Topology, nf: usize, n: usize, seed: u64, t_end: f64) -> String {
-    let (a, b) = topology(t, nf, seed);
+/// The leader's share b_j / (d_j + b_j) that [`generated`] gives every follower of order n by
+/// default (orders 2..=4; `mas generate` offers no other).
+///
+/// Each follower copies its in-neighbours' x_{k,2} through Lambda_{j,1} (4.7) and the command
+/// filter (3.5); linearised (order 2), one hop passes a neighbour's velocity on with a gain whose
+/// peak is 1.133 at 31 rad/s for the generated gains (T = 2, nu = 16/121, varpi = 100). Along a
+/// path or around a cycle the hops multiply, scaled by the neighbours' share 1 - b_j/(d_j + b_j),
+/// so a share of 1/4 keeps every hop below 0.75 * 1.133 = 0.85 whatever the graph and its size.
+/// Every further level adds a filter between Lambda and x_{j,2}: the shares below are the
+/// smallest of 1/4, 1/2, 3/4, 0.9 that settled every topology at 4, 32 and 128 followers.
+pub fn leader_share(n: usize) -> f64 {
+    match n {
+        0..=2 => 0.25,
+        3 => 0.5,
+        _ => 0.9,
+    }
+}
+
+/// Row-normalised weights: every follower's in-weights sum to d_j + b_j = 1, and every
+/// follower hears the leader with at least `share` of it (the topology's own links keep their
+/// proportions). `share = 0` only normalises.
+pub fn weights_for_convergence(a: &mut [Vec<f64>], b: &mut [f64], share: f64) {
+    for (row, bj) in a.iter_mut().zip(b.iter_mut()) {
+        let d: f64 = row.iter().sum();
+        if *bj < share * (d + *bj) {
+            *bj = share * d / (1.0 - share);
+        }
+        let total = d + *bj;
+        row.iter_mut().for_each(|w| *w /= total);
+        *bj /= total;
+    }
+}
+
+/// c_j of the paper's four followers (1 + 0.1 (j - 1)) repeated: (5.1) and `strict3` with
+/// c_j growing with j (c_128 = 13.7) no longer settle from follower 14 on.
+fn plant_c(nf: usize) -> String {
+    let c: Vec<String> = (0..nf).map(|j| format!("{:.1}", 1.0 + 0.1 * (j % 4) as f64)).collect();
+    format!("\nc = [{}]", c.join(", "))
+}
+
+/// A generated scenario: `nf` followers on `topology` with [`weights_for_convergence`] at
+/// `leader_share`, of order `n` (2: the paper's model (5.1); 3: `strict3`; otherwise an
+/// integrator chain), initial states spread evenly on [-1.5, 1.5] (for scale studies).
+pub fn generated(t: Topology, nf: usize, n: usize, seed: u64, t_end: f64, leader_share: f64) -> String {
+    let (mut a, mut b) = topology(t, nf, seed);
+    weights_for_convergence(&mut a, &mut b, leader_share);
     let num = |v: f64| {
         if v == v.trunc() {
             format!("{v:.0}")
         } else {
-            format!("{v:.3}")
+            // 4 decimals: d_j + b_j = 1 to within 5e-4 (the law divides by the sum as written)
+            format!("{}", (v * 1e4).round() / 1e4)
         }
     };
     let rows: Vec<String> = a
@@ -129,8 +172,8 @@ pub fn generated(t: Topology, nf: usize, n: usize, seed: u64, t_end: f64) -> Str
         })
         .collect();
     let (plant, what) = match n {
-        2 => ("model = \"paper51\"".to_string(), "(5.1)"),
-        3 => ("model = \"strict3\"".to_string(), "strict3"),
+        2 => (format!("model = \"paper51\"{}", plant_c(nf)), "(5.1)"),
+        3 => (format!("model = \"strict3\"{}", plant_c(nf)), "strict3"),
         _ => (format!("model = \"chain\"\norder = {n}"), "integrator chains"),
     };
     let seed_note = if t == Topology::Random {
@@ -138,6 +181,7 @@ pub fn generated(t: Topology, nf: usize, n: usize, seed: u64, t_end: f64) -> Str
     } else {
         String::new()
     };
+    let seed_note = format!("{seed_note}, leader share {leader_share}");
     format!(
         "# generated: {nf} followers of {what} on a {} graph{seed_note}\nname = \"{}{nf}\"\n\n[graph]\nadjacency = [\n{}\n]\nleader = [{}]\n\n\
          [plant]\n{plant}\n\n[initial]\nx = [\n{}\n]\n\n[controller]\nT = 2.0\nnu = \"16/121\"\nomega = 0.01\nvarpi = 100.0\n\n\

@@ -11,7 +11,7 @@ mod generate;
 pub mod reference;
 
 pub use file::{ControllerSpec, FuzzySpec, GraphSpec, InitialSpec, ScenarioFile, SimulationSpec, SwitchSpec};
-pub use generate::{generated, topology, Topology};
+pub use generate::{generated, leader_share, topology, weights_for_convergence, Topology};
 pub use mas_node::timing::{Mode, TimingSpec};
 
 use crate::bounds::MAX_RULES;

@@ -174,7 +174,7 @@ fn missing_file_is_named() {
 fn generated_topologies_are_valid_scenarios_and_random_ones_follow_the_seed() {
     for t in [Topology::Chain, Topology::Ring, Topology::Star, Topology::Random] {
         for (nf, n) in [(1, 2), (6, 3), (12, 4)] {
-            let text = generated(t, nf, n, 5, 2.0);
+            let text = generated(t, nf, n, 5, 2.0, leader_share(n));
             let s = Scenario::from_toml("generated", &text, &[])
                 .unwrap_or_else(|e| panic!("{t:?} N={nf} n={n}: {e}\n{text}"));
             assert_eq!((s.followers(), s.n), (nf, n), "{t:?}");
@@ -279,4 +279,51 @@ fn switching_rules_name_the_switch_and_the_interval() {
         )
     });
     assert!(m.contains("unknown field `surprise`"), "{m}");
+}
+
+#[test]
+fn generated_weights_are_normalised_and_every_follower_hears_the_leader() {
+    let mut rows = 0;
+    for t in [Topology::Chain, Topology::Ring, Topology::Star, Topology::Random] {
+        for share in [0.0, leader_share(2), 0.5] {
+            let (raw_a, raw_b) = topology(t, 16, 3);
+            let (mut a, mut b) = (raw_a.clone(), raw_b.clone());
+            weights_for_convergence(&mut a, &mut b, share);
+            for j in 0..16 {
+                rows += 1;
+                let sum: f64 = a[j].iter().sum::<f64>() + b[j];
+                assert!(
+                    (sum - 1.0).abs() < 1e-12,
+                    "{t:?} share {share} follower {}: d_j + b_j = {sum}",
+                    j + 1
+                );
+                assert!(
+                    b[j] >= share - 1e-12,
+                    "{t:?} share {share} follower {}: b_j = {}",
+                    j + 1,
+                    b[j]
+                );
+                // the topology's own links keep their proportions and no link appears
+                let d: f64 = raw_a[j].iter().sum();
+                for k in 0..16 {
+                    assert_eq!(a[j][k] == 0.0, raw_a[j][k] == 0.0, "{t:?} a[{j}][{k}]");
+                    if d > 0.0 && a[j][k] > 0.0 {
+                        let scale = a[j].iter().sum::<f64>() / d;
+                        assert!((a[j][k] - raw_a[j][k] * scale).abs() < 1e-12, "{t:?} a[{j}][{k}]");
+                    }
+                }
+                if share == 0.0 {
+                    assert_eq!(b[j] == 0.0, raw_b[j] == 0.0, "{t:?} share 0 adds no leader link");
+                }
+            }
+        }
+    }
+    assert!(rows >= 192, "{rows} rows");
+    // the ring as written: follower 1 hears the leader and follower 4 half each, 2 hears 1 with 3/4
+    let text = generated(Topology::Ring, 4, 2, 0, 1.0, leader_share(2));
+    assert!(
+        text.contains("adjacency = [\n  [0, 0, 0, 0.5],\n  [0.75, 0, 0, 0],\n  [0, 0.75, 0, 0],\n  [0, 0, 0.75, 0],\n]\nleader = [0.5, 0.25, 0.25, 0.25]"),
+        "{text}"
+    );
+    assert!(text.contains("c = [1.0, 1.1, 1.2, 1.3]"), "{text}");
 }

@@ -18,6 +18,9 @@ use serde::Serialize;
 
 pub mod study;
 
+#[cfg(test)]
+mod generated_tests;
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Integrator {

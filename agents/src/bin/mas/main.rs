@@ -75,7 +75,11 @@ enum Cmd {
     },
     /// Write a generated scenario: N followers on a chain (j hears j-1, and j-2 with weight 0.5),
     /// ring, star or seeded random graph, of order n (2: the paper's model (5.1), 3: strict3,
-    /// else integrator chains), initial states spread on [-1.5, 1.5].
+    /// 4: integrator chains), initial states spread on [-1.5, 1.5]. Weights are normalised
+    /// (d_j + b_j = 1) and every follower hears the leader with --leader-share of it, so that
+    /// every follower settles within T (checked in-process for 1..=200 followers, every
+    /// topology); the paper's Theorem 4.1 gives no such guarantee for paths or cycles of
+    /// followers (book: Scenarios > Generated swarms).
     Generate {
         #[arg(long, value_parser = clap::value_parser!(u32).range(1..=200))]
         followers: u32,
@@ -84,10 +88,16 @@ enum Cmd {
         /// Seed of the random topology.
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(2..=8))]
+        /// 2..=4: from order 5 on the law with T = 2 diverges within 0.12 s even for one follower.
+        #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(2..=4))]
         order: u32,
         #[arg(long, default_value_t = 10.0)]
         t_end: f64,
+        /// The leader's share b_j / (d_j + b_j) of every follower's in-weight, in [0, 1)
+        /// (default: 0.25 for order 2, 0.5 for 3, 0.9 for 4); 0 keeps the topology's own leader
+        /// links only (order 2: a chain then diverges from 64 followers, a ring from 8).
+        #[arg(long, value_parser = leader_share)]
+        leader_share: Option<f64>,
         #[arg(long, value_name = "FILE")]
         out: PathBuf,
     },
@@ -313,8 +323,15 @@ fn main() -> ExitCode {
             seed,
             order,
             t_end,
+            leader_share,
             out,
-        } => generate(&topology, followers as usize, order as usize, seed, t_end, &out),
+        } => generate(
+            &topology,
+            (followers as usize, order as usize),
+            seed,
+            (t_end, leader_share),
+            &out,
+        ),
         Cmd::Policy {
             scenario,
             domain,
@@ -476,12 +493,27 @@ fn info(a: &ScenarioArgs) -> Result<ExitCode, ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn generate(topology: &str, nf: usize, n: usize, seed: u64, t_end: f64, out: &Path) -> Result<ExitCode, ExitCode> {
+/// `--leader-share`: a number in [0, 1).
+fn leader_share(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.0..1.0).contains(&v) => Ok(v),
+        _ => Err(format!("expected a number in [0, 1), got \"{s}\"")),
+    }
+}
+
+fn generate(
+    topology: &str,
+    (nf, n): (usize, usize),
+    seed: u64,
+    (t_end, share): (f64, Option<f64>),
+    out: &Path,
+) -> Result<ExitCode, ExitCode> {
     let t = agents::scenario::Topology::parse(topology).map_err(|e| {
         eprintln!("error: {e}");
         ExitCode::from(2)
     })?;
-    let text = agents::scenario::generated(t, nf, n, seed, t_end);
+    let share = share.unwrap_or_else(|| agents::scenario::leader_share(n));
+    let text = agents::scenario::generated(t, nf, n, seed, t_end, share);
     // the generated text must itself be a valid scenario
     if let Err(e) = Scenario::from_toml("generated", &text, &[]) {
         eprintln!("error: {e}");
