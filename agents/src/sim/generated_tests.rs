@@ -79,15 +79,24 @@ fn generated_stars_settle_within_t_at_every_size() {
     check_all(&every_size(Topology::Star, 0), 10);
 }
 
-#[test]
-fn generated_random_graphs_settle_within_t_at_every_size_and_seed() {
-    let mut cases: Vec<_> = [1, 2, 3, 5, 7, 11]
+/// Random graphs of every size for each of `seeds`, and one 128-follower swarm to t_end = 10 s.
+fn random_graphs(seeds: [u64; 3], long: u64) {
+    let mut cases: Vec<_> = seeds
         .into_iter()
         .flat_map(|seed| every_size(Topology::Random, seed))
         .collect();
-    // one swarm of 128 to the default t_end
-    cases.push((Topology::Random, 128, 2, 5, 10.0));
-    check_all(&cases, 61);
+    cases.push((Topology::Random, 128, 2, long, 10.0));
+    check_all(&cases, 31);
+}
+
+#[test]
+fn generated_random_graphs_of_seeds_1_2_3_settle_within_t_at_every_size() {
+    random_graphs([1, 2, 3], 1);
+}
+
+#[test]
+fn generated_random_graphs_of_seeds_5_7_11_settle_within_t_at_every_size() {
+    random_graphs([5, 7, 11], 5);
 }
 
 #[test]

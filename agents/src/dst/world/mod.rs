@@ -298,28 +298,17 @@ impl<'a> World<'a> {
         }
         if self.rng.chance(self.s.duplicate) {
             let again = at + self.rng.range(0, self.s.repair);
-            self.push(
-                again,
-                Ev::Deliver {
-                    from,
-                    to,
-                    inc,
-                    payload: payload.clone(),
-                },
-            );
+            self.push_delivery(again, (from, to, inc), payload.clone());
         }
         if self.rng.chance(self.s.malformed) {
             let bad = super::malformed(&mut self.rng, &payload, self.sc.timing.steps());
-            self.push(
-                at,
-                Ev::Deliver {
-                    from,
-                    to,
-                    inc,
-                    payload: bad,
-                },
-            );
+            self.push_delivery(at, (from, to, inc), bad);
         }
+        self.push_delivery(at, (from, to, inc), payload);
+    }
+
+    /// `payload` on `from`'s writer reaches `to` (incarnation `inc`) at `at`.
+    fn push_delivery(&mut self, at: Nanos, (from, to, inc): (NodeId, NodeId, u32), payload: Payload) {
         self.push(at, Ev::Deliver { from, to, inc, payload });
     }
 
