@@ -50,6 +50,13 @@ fn a_grouped_run_equals_the_in_process_run_for_every_k() {
             !ev.contains(" start follower_"),
             "--per-process {k}: a follower alone: {ev}"
         );
+        // how long discovery took: printed, and in events.log
+        let line = format!(" s after the launch ({processes} processes)");
+        assert!(
+            said.contains("launch.sh: discovery: step 0 began ") && said.contains(&line),
+            "--per-process {k}: {said}"
+        );
+        assert_eq!(ev.matches(" discovered after ").count(), 1, "--per-process {k}: {ev}");
         let sim = tmp.path().join("sim");
         simulate(&out.join("scenario.toml"), &sim);
         assert_as_simulated(&out, &sim);
