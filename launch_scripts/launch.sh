@@ -287,8 +287,9 @@ while [ "$running" = 1 ] && [ $((${#pid_of[@]} + ${#due[@]})) -gt 0 ]; do
   done
   read -r -t 0.02 -u 3 _
   show_progress
-  # the plant starts step 0 once it has matched every follower, and every follower its
-  # peers: the time from the launch to there is how long discovery took
+  # the plant starts step 0 once it has matched every follower's measurement reader and
+  # control writer: the time from the launch to there (a follower answers step 0 only once it
+  # has matched its in-neighbours too)
   if [ -z "${discovered:-}" ] && [ -s "$out/run/step" ]; then
     discovered=$(((${EPOCHREALTIME/./} - launched_at) / 1000))
     discovered=$(printf '%d.%03d' $((discovered / 1000)) $((discovered % 1000)))
