@@ -601,3 +601,24 @@ pub fn keystore_of(name: &str, dir: &Path, d: u32, args: &[&str]) {
 pub fn openssl(args: &[&str]) -> Output {
     Command::new("openssl").args(args).output().expect("openssl")
 }
+
+/// peer_graph.py on domain `d` once `nodes` are visible: its JSON.
+pub fn ros2_graph(d: u32, nodes: &str, out: &Path) -> serde_json::Value {
+    let o = ros2_python(&[
+        &ros2_script("peer_graph.py"),
+        "--expect-nodes",
+        nodes,
+        "--timeout",
+        "40",
+        // a follower subscribes to its inputs after its wait for observers (2 s here)
+        "--settle",
+        "4",
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .env("ROS_DOMAIN_ID", d.to_string())
+    .output()
+    .unwrap();
+    assert!(o.status.success(), "peer_graph: {}", String::from_utf8_lossy(&o.stderr));
+    read_json(out)
+}

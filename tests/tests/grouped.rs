@@ -3,12 +3,13 @@
 //! same nodes and topics as with one process per follower (docs/src/distributed.md, "Several
 //! followers per process"). Each test on its own ROS_DOMAIN_ID; every process spawned is killed.
 
-use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 use systest::*;
 
 const BASE: u32 = 236;
+/// The nodes ros2_tools_see_the_same_nodes_and_topics_in_one_process_as_in_four waits for.
+const FOUR: &str = "/follower_1,/follower_2,/follower_3,/follower_4";
 const LIMIT: Duration = Duration::from_secs(120);
 
 #[test]
@@ -84,27 +85,6 @@ fn a_grouped_run_equals_the_in_process_run_for_every_k() {
     assert_eq!(runs, 3);
 }
 
-/// peer_graph.py on domain `d` once the four followers are visible: its JSON.
-fn graph(d: u32, out: &Path) -> serde_json::Value {
-    let o = ros2_python(&[
-        &ros2_script("peer_graph.py"),
-        "--expect-nodes",
-        "/follower_1,/follower_2,/follower_3,/follower_4",
-        "--timeout",
-        "40",
-        // a follower subscribes to its inputs after its wait for observers (2 s here)
-        "--settle",
-        "4",
-        "--out",
-        out.to_str().unwrap(),
-    ])
-    .env("ROS_DOMAIN_ID", d.to_string())
-    .output()
-    .unwrap();
-    assert!(o.status.success(), "peer_graph: {}", String::from_utf8_lossy(&o.stderr));
-    read_json(out)
-}
-
 /// Per node of the run (sorted), its publishers' and subscriptions' topics with their types.
 fn endpoints(g: &serde_json::Value) -> Vec<(String, String, Vec<String>)> {
     let mut all = Vec::new();
@@ -128,7 +108,7 @@ fn ros2_tools_see_the_same_nodes_and_topics_in_one_process_as_in_four() {
     let d4 = domain(BASE);
     let four = {
         let _f = waiting_followers(d4, &sc);
-        graph(d4, &tmp.path().join("four.json"))
+        ros2_graph(d4, FOUR, &tmp.path().join("four.json"))
     };
     let d1 = domain(BASE);
     let mut cmd = Command::new(bin("follower"));
@@ -141,7 +121,7 @@ fn ros2_tools_see_the_same_nodes_and_topics_in_one_process_as_in_four() {
         ));
     let one = {
         let _g = Group::spawn("followers 1-4", cmd, d1);
-        graph(d1, &tmp.path().join("one.json"))
+        ros2_graph(d1, FOUR, &tmp.path().join("one.json"))
     };
     let nodes = |g: &serde_json::Value| {
         let mut n: Vec<String> = g["nodes"].as_array().unwrap().iter().map(|n| n.to_string()).collect();

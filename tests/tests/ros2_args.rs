@@ -21,27 +21,6 @@ fn follower_with(d: u32, sc: &Path, j: u32, ros: &[&str], log: &Path) -> Group {
     Group::spawn("follower", cmd, d)
 }
 
-/// peer_graph.py on domain `d` once `nodes` are visible: its JSON.
-fn graph(d: u32, nodes: &str, out: &Path) -> serde_json::Value {
-    let o = ros2_python(&[
-        &ros2_script("peer_graph.py"),
-        "--expect-nodes",
-        nodes,
-        "--timeout",
-        "40",
-        // a follower subscribes to its inputs after its wait for observers (2 s here)
-        "--settle",
-        "4",
-        "--out",
-        out.to_str().unwrap(),
-    ])
-    .env("ROS_DOMAIN_ID", d.to_string())
-    .output()
-    .unwrap();
-    assert!(o.status.success(), "peer_graph: {}", String::from_utf8_lossy(&o.stderr));
-    read_json(out)
-}
-
 #[test]
 fn ros_tools_see_our_nodes_and_topic_types() {
     let d = domain(BASE);
@@ -50,8 +29,8 @@ fn ros_tools_see_our_nodes_and_topic_types() {
     resolve(&["timing.discovery_timeout_s=60"], &sc);
     let _f = waiting_followers(d, &sc);
     // (a follower subscribes to its inputs after its wait for observers, timing.observer_wait_s
-    // = 2 s here: no recorder runs, whose reader it expects; graph() lets 4 s settle)
-    let g = graph(
+    // = 2 s here: no recorder runs, whose reader it expects; ros2_graph() lets 4 s settle)
+    let g = ros2_graph(
         d,
         "/follower_1,/follower_2,/follower_3,/follower_4",
         &tmp.path().join("graph.json"),
@@ -148,7 +127,7 @@ fn a_remapped_name_and_namespace_move_the_node_and_not_its_topics() {
         &["-r", "__ns:=/fleet", "-r", "__node:=f3"],
         &tmp.path().join("f3.log"),
     );
-    let g = graph(d, "/fleet/follower_1,/fleet/f3", &tmp.path().join("graph.json"));
+    let g = ros2_graph(d, "/fleet/follower_1,/fleet/f3", &tmp.path().join("graph.json"));
     let nodes: Vec<(String, String)> = g["nodes"]
         .as_array()
         .unwrap()
