@@ -4,17 +4,14 @@
 //!
 //! What ros2-client 0.12 exposes (DDS backend):
 //! - `Publisher::get_subscription_count(&node)` /
-//!   `Subscription::get_publisher_count(&node)`: matched remote endpoints of
-//!   this very writer/reader, QoS-compatible ones only. Kept up to date by
-//!   the node's Spinner from RustDDS `RemoteReaderMatched` /
-//!   `RemoteWriterMatched` / `ReaderLost` / `WriterLost` participant status
-//!   events; always 0 without a running Spinner. Logs an `error!` (log
-//!   crate) when asked before the first match of that endpoint, so this
-//!   module first checks "has it ever matched" quietly (below).
+//!   `Subscription::get_publisher_count(&node)`: matched endpoints of this
+//!   very writer/reader, QoS-compatible ones only, those of this participant
+//!   included: the participant's matched endpoints, kept by RustDDS's event
+//!   loop (vendor/rustdds patch 18, vendor/ros2-client patch 7), which miss
+//!   no match even when the participant's status channel drops events.
 //! - `Publisher::wait_for_subscription(&node)` /
 //!   `Subscription::wait_for_publisher(&node)`: futures for "at least one",
-//!   no timeout, no count; ready at once if already matched (used here with
-//!   `now_or_never` as the quiet check).
+//!   no timeout, no count; ready at once if already matched.
 //! - `Node::subscription_count(topic)` / `Node::publisher_count(topic)`:
 //!   remote readers/writers *discovered* on a topic name (SEDP), matched or
 //!   not (e.g. with incompatible QoS). Used here to explain failures.
@@ -30,8 +27,7 @@ use std::{
     time::{Duration, Instant},
 };
 
-use futures::FutureExt;
-use ros2_client::{Node, Publisher, Subscription};
+use ros2_client::{dds::rustdds::GUID, Node, Publisher, Subscription};
 use serde::Serialize;
 
 /// How often matched counts are re-read when no graph event wakes us.
@@ -49,14 +45,10 @@ pub enum Side {
 /// Anything that can report its matched remote endpoints.
 pub trait Matched {
     fn side(&self) -> Side;
-    /// Matched remote endpoints; `node` must be the node that created `self`.
-    /// (ros2-client logs an error if this endpoint has never matched; see
-    /// [`Matched::has_ever_matched`].)
+    /// Matched endpoints; `node` must be the node that created `self`.
     fn matched_count(&self, node: &Node) -> usize;
-    /// Whether the endpoint currently has a match, asked without the error
-    /// log: resolves ros2-client's `wait_for_*` future once, without
-    /// waiting. Needs a running Spinner.
-    fn has_ever_matched(&self, node: &Node) -> bool;
+    /// The endpoint's DDS GUID.
+    fn guid(&self) -> GUID;
 }
 
 impl<M: Serialize> Matched for Publisher<M> {
@@ -66,8 +58,8 @@ impl<M: Serialize> Matched for Publisher<M> {
     fn matched_count(&self, node: &Node) -> usize {
         self.get_subscription_count(node)
     }
-    fn has_ever_matched(&self, node: &Node) -> bool {
-        self.wait_for_subscription(node).now_or_never().is_some()
+    fn guid(&self) -> GUID {
+        Publisher::guid(self)
     }
 }
 
@@ -78,8 +70,8 @@ impl<M: 'static> Matched for Subscription<M> {
     fn matched_count(&self, node: &Node) -> usize {
         self.get_publisher_count(node)
     }
-    fn has_ever_matched(&self, node: &Node) -> bool {
-        self.wait_for_publisher(node).now_or_never().is_some()
+    fn guid(&self) -> GUID {
+        Subscription::guid(self)
     }
 }
 
@@ -173,7 +165,7 @@ impl fmt::Display for MatchStatus {
 /// Discovery did not complete.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum DiscoveryError {
-    #[error("node '{node}' has no running Spinner, so matched counts never change; call spawn_spinner first")]
+    #[error("node '{node}' has no running Spinner, whose graph events wake the wait; call spawn_spinner first")]
     NoSpinner { node: String },
     #[error("node '{node}': discovery timed out after {:.1} s; missing: {}", waited.as_secs_f64(), list(missing))]
     Timeout {
@@ -190,22 +182,14 @@ fn list(v: &[MatchStatus]) -> String {
 
 /// Reads the current state of each requirement. Needs a running Spinner.
 pub fn match_status(node: &Node, reqs: &[Requirement<'_>]) -> Vec<MatchStatus> {
-    let mut seen = vec![false; reqs.len()];
-    status_with_cache(node, reqs, &mut seen)
-}
-
-/// `seen[i]`: requirement i's endpoint has matched before, so its matched
-/// count can be read without ros2-client logging an error.
-fn status_with_cache(node: &Node, reqs: &[Requirement<'_>], seen: &mut [bool]) -> Vec<MatchStatus> {
     reqs.iter()
-        .zip(seen.iter_mut())
-        .map(|(r, seen)| {
+        .map(|r| {
             let side = r.endpoint.side();
             let discovered = match side {
                 Side::Publisher => node.subscription_count(&r.topic),
                 Side::Subscription => node.publisher_count(&r.topic),
             };
-            let matched = matched_quietly(node, r.endpoint, seen);
+            let matched = r.endpoint.matched_count(node);
             MatchStatus {
                 topic: r.topic.clone(),
                 side,
@@ -217,21 +201,6 @@ fn status_with_cache(node: &Node, reqs: &[Requirement<'_>], seen: &mut [bool]) -
             }
         })
         .collect()
-}
-
-/// `endpoint`'s matched endpoints, read without ros2-client's error log for an endpoint that
-/// never matched: `seen` caches "has matched before". Asked whatever discovery knows of other
-/// participants: an endpoint of this participant (another node of a group, `--per-process`)
-/// matches without being among the discovered ones.
-pub(crate) fn matched_quietly(node: &Node, endpoint: &(dyn Matched + Sync), seen: &mut bool) -> usize {
-    if !*seen {
-        *seen = endpoint.has_ever_matched(node);
-    }
-    if *seen {
-        endpoint.matched_count(node)
-    } else {
-        0
-    }
 }
 
 /// Waits until every requirement is met, or `timeout` passes. Needs the
@@ -246,9 +215,8 @@ pub async fn wait_for_matches(node: &Node, reqs: &[Requirement<'_>], timeout: Du
             node: node.fully_qualified_name(),
         });
     }
-    let mut seen = vec![false; reqs.len()];
     loop {
-        let status = status_with_cache(node, reqs, &mut seen);
+        let status = match_status(node, reqs);
         if status.iter().all(MatchStatus::is_met) {
             tracing::debug!(
                 node = %node.fully_qualified_name(),

@@ -31,7 +31,7 @@ use std::time::{Duration, Instant};
 use ros2_client::dds::rustdds::{QosPolicies, RTPSEntity};
 use ros2_client::{Context, Gid, Node};
 
-use crate::discovery::{matched_quietly, Matched};
+use crate::discovery::Matched;
 use crate::provenance::{prefix, Announced, Provenance};
 
 /// How often the state is looked at again.
@@ -293,7 +293,7 @@ fn ros_name(dds: &str) -> String {
     }
 }
 
-fn snapshot(ctx: &Context, node: &Node, prov: &Provenance, writers: &[Writer<'_>], seen: &mut [bool]) -> Snapshot {
+fn snapshot(ctx: &Context, prov: &Provenance, writers: &[Writer<'_>]) -> Snapshot {
     let dp = ctx.domain_participant();
     let me = dp.guid().prefix;
     let readers: Vec<Reader> = dp
@@ -305,10 +305,13 @@ fn snapshot(ctx: &Context, node: &Node, prov: &Provenance, writers: &[Writer<'_>
             qos: d.subscription_topic_data.qos(),
         })
         .collect();
+    // matched readers of other participants: `compatible` below counts only those (discovery
+    // does not list this participant's own), and another node of a group must not stand in
+    // for an outside observer
+    let matches = dp.matched_endpoints();
     let matched = writers
         .iter()
-        .zip(seen.iter_mut())
-        .map(|(w, seen)| matched_quietly(node, w.endpoint, seen))
+        .map(|w| matches.of(w.endpoint.guid()).iter().filter(|g| g.prefix != me).count())
         .collect();
     Snapshot {
         participants: dp
@@ -364,13 +367,12 @@ pub async fn wait_for_observers(
 ) -> Result<Waited, ObserverTimeout> {
     let start = Instant::now();
     let specs: Vec<(&str, &QosPolicies, u32)> = writers.iter().map(|w| (w.topic.as_str(), &w.qos, w.outside)).collect();
-    let mut seen = vec![false; writers.len()];
     let mut gave_up_on = String::new();
     let mut ignored = HashSet::new();
     let mut soft_deadline = start + existing;
     let mut needs: Vec<Need> = needs.to_vec();
     loop {
-        let mut snap = snapshot(ctx, node, prov, writers, &mut seen);
+        let mut snap = snapshot(ctx, prov, writers);
         snap.ignored.clone_from(&ignored);
         let m = assess(&snap, &specs, &needs, run_nodes);
         let now = Instant::now();
