@@ -6,7 +6,7 @@
 use super::Checkpointing;
 use crate::scenario::Scenario;
 use mas_node::rosargs::RosArgs;
-use mas_node::runtime::NodeRuntime;
+use mas_node::runtime::{NodeRuntime, SharedProvenance};
 use mas_node::RunError;
 use std::path::{Path, PathBuf};
 use tracing::Instrument;
@@ -132,13 +132,19 @@ pub async fn run(sc: Scenario, members: Vec<Member>, ros: RosArgs) -> Result<(),
         return super::follower::run(sc, m.index as usize - 1, m.stats.clone(), m.checkpointing(), ros, None).await;
     }
     let ctx = NodeRuntime::context(None)?;
+    // one ros_discovery_info reader for the process, not one per follower
+    let provenance = SharedProvenance::default();
     tracing::info!(
         followers = ?members.iter().map(|m| m.index).collect::<Vec<_>>(),
         "one process, one participant, one node per follower"
     );
     let runs = members.into_iter().map(|m| {
         let span = tracing::info_span!("follower", j = m.index);
-        let (sc, ros, ctx) = (sc.clone(), ros.clone(), ctx.clone());
+        let (sc, ros) = (sc.clone(), ros.clone());
+        let shared = super::follower::SharedParticipant {
+            ctx: ctx.clone(),
+            provenance: provenance.clone(),
+        };
         async move {
             super::follower::run(
                 sc,
@@ -146,7 +152,7 @@ pub async fn run(sc: Scenario, members: Vec<Member>, ros: RosArgs) -> Result<(),
                 m.stats.clone(),
                 m.checkpointing(),
                 ros,
-                Some(ctx),
+                Some(shared),
             )
             .await
             .inspect_err(|e| tracing::error!("follower {} failed: {e}", m.index))

@@ -266,6 +266,17 @@ impl Provenance {
         Ok(p)
     }
 
+    /// Another node's view of the same registry (the nodes of one process, `--per-process`):
+    /// one `ros_discovery_info` reader per participant, each node's own rejection counts.
+    pub fn for_another_node(&self) -> Provenance {
+        Provenance {
+            registry: self.registry.clone(),
+            generation: self.generation.clone(),
+            rejections: Arc::default(),
+            held: Arc::default(),
+        }
+    }
+
     /// A provenance with a given registry (tests).
     pub fn with_registry(r: Registry) -> Provenance {
         Provenance {
@@ -506,5 +517,36 @@ pub(crate) mod tests {
         assert!(r.announce(&info(1, &[("follower_2", &[3])]), &gid(1, 0x02)));
         assert!(r.announce(&info(9, &[("follower_2", &[3])]), &gid(9, 0x02)));
         assert_eq!(r.duplicate_names.get("/follower_2"), Some(&2));
+    }
+
+    // the nodes of one process: one registry, each node's own rejections
+    #[test]
+    fn another_node_sees_the_same_announcements_and_keeps_its_own_counts() {
+        let mut r = Registry::default();
+        assert!(r.announce(&info(1, &[("leader", &[3])]), &gid(1, 0x02)));
+        let first = Provenance::with_registry(r);
+        let second = first.for_another_node();
+        assert_eq!(second.verdict(&gid(1, 3), "/leader"), Verdict::Owner);
+        first
+            .registry
+            .lock()
+            .unwrap()
+            .announce(&info(2, &[("follower_1", &[4])]), &gid(2, 0x02));
+        assert_eq!(
+            second.verdict(&gid(2, 4), "/follower_1"),
+            Verdict::Owner,
+            "an announcement filed later"
+        );
+        first
+            .rejections
+            .lock()
+            .unwrap()
+            .reject_other("/t", "unannounced writer (no node claims it)");
+        assert_eq!(first.report()["foreign_writers"], 1);
+        assert_eq!(
+            second.report()["foreign_writers"],
+            0,
+            "the other node's rejections are its own"
+        );
     }
 }

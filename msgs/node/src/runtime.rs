@@ -30,6 +30,9 @@ pub const LINGER: Duration = Duration::from_millis(1500);
 /// How long [`NodeRuntime::shutdown`] waits for the spinner to stop.
 const SPINNER_STOP: Duration = Duration::from_secs(2);
 
+/// The [`Provenance`] of the nodes of one process, once the first of them started.
+pub type SharedProvenance = std::sync::Arc<std::sync::Mutex<Option<Provenance>>>;
+
 /// One node of one process, from start-up to shutdown. Errors are what a node exits with
 /// ([`RunError`]: they name the node, topic and type).
 pub struct NodeRuntime {
@@ -37,6 +40,8 @@ pub struct NodeRuntime {
     pub node: Node,
     spinner: Option<SpinnerHandle>,
     provenance: Option<Provenance>,
+    /// The provenance the nodes of this process share, made by the first of them to start.
+    shared_provenance: Option<SharedProvenance>,
     /// A node restarted into a running run (`launch.sh --restart`): its start-up waits
     /// ([`Self::discover`], [`Self::wait_for_observers`]) do not fail when they time out, they
     /// warn and let the node go on. Its peers may be dead at that moment (two nodes killed
@@ -60,6 +65,7 @@ impl NodeRuntime {
             node,
             spinner: None,
             provenance: None,
+            shared_provenance: None,
             rejoining: false,
         }
     }
@@ -89,12 +95,31 @@ impl NodeRuntime {
     /// recorder). Idempotent.
     pub fn start(&mut self) -> Result<(), RunError> {
         if self.provenance.is_none() {
-            self.provenance = Some(Provenance::start(&self.ctx, &mut self.node)?);
+            self.provenance = Some(match &self.shared_provenance {
+                None => Provenance::start(&self.ctx, &mut self.node)?,
+                Some(shared) => {
+                    let mut slot = shared.lock().unwrap();
+                    match slot.as_ref() {
+                        Some(first) => first.for_another_node(),
+                        None => {
+                            let p = Provenance::start(&self.ctx, &mut self.node)?;
+                            *slot = Some(p.for_another_node());
+                            p
+                        }
+                    }
+                }
+            });
         }
         if self.spinner.is_none() {
             self.spinner = Some(spawn_spinner(&mut self.node)?);
         }
         Ok(())
+    }
+
+    /// This node shares its process's [`Provenance`] (one `ros_discovery_info` reader per
+    /// participant): the first node of `shared` to start makes it. Call before [`Self::start`].
+    pub fn share_provenance(&mut self, shared: SharedProvenance) {
+        self.shared_provenance = Some(shared);
     }
 
     /// Who owns which writer ([`crate::provenance`]); there once [`Self::start`] ran.

@@ -22,7 +22,14 @@ mod inbox;
 use crate::protocol::follower::{ahead, Links, Src};
 use inbox::In;
 
-/// Runs follower j (0-based) until the run ends: on a participant of its own, or on `ctx`,
+/// What the followers of one process share ([`super::group`]): the participant, and the
+/// provenance made by the first of them to start.
+pub struct SharedParticipant {
+    pub ctx: ros2_client::Context,
+    pub provenance: mas_node::runtime::SharedProvenance,
+}
+
+/// Runs follower j (0-based) until the run ends: on a participant of its own, or on the one
 /// shared with the other followers of its process ([`super::group`]).
 pub async fn run(
     sc: Scenario,
@@ -30,7 +37,7 @@ pub async fn run(
     stats_path: Option<PathBuf>,
     checkpoint: Option<super::Checkpointing>,
     ros: RosArgs,
-    ctx: Option<ros2_client::Context>,
+    shared: Option<SharedParticipant>,
 ) -> Result<(), RunError> {
     let agent = j as u32 + 1;
     let name = topics::follower_node(agent);
@@ -48,13 +55,16 @@ pub async fn run(
         &fqn,
         params::follower_defaults(&sc, &in_links),
         &ros.params,
-        match ctx {
-            Some(c) => params::Participant::Shared(c),
+        match &shared {
+            Some(s) => params::Participant::Shared(s.ctx.clone()),
             None => params::Participant::Own(ros.enclave.as_deref()),
         },
         true,
         move |n: &str, v: &ros2_client::ParameterValue| params::check_follower_param(&in_links, n, v),
     )?;
+    if let Some(s) = shared {
+        rt.share_provenance(s.provenance);
+    }
     // restarted: peers that are dead now are waited for by the lockstep loop, not by start-up
     rt.rejoining = checkpoint.as_ref().is_some_and(|c| c.resume);
     let profile = timing.qos_kind().profile(timing.depth);
