@@ -135,17 +135,61 @@ pub fn unexpected_exits(out: &Path) -> Vec<Unexpected> {
     bad
 }
 
-/// Panics, naming each node, rc and its log's tail, if [`unexpected_exits`] found any.
+/// The nodes (`/leader`, `/plant`, `/follower_J`) an error line names, as log names.
+fn named_nodes(text: &str) -> Vec<String> {
+    let mut names = Vec::new();
+    for (i, _) in text.match_indices('/') {
+        let rest = &text[i + 1..];
+        let name: String = if let Some(r) = rest.strip_prefix("follower_") {
+            let digits: String = r.chars().take_while(|c| c.is_ascii_digit()).collect();
+            if digits.is_empty() {
+                continue;
+            }
+            format!("follower_{digits}")
+        } else if rest.starts_with("leader") || rest.starts_with("plant") {
+            rest.chars().take_while(|c| c.is_ascii_alphabetic()).collect()
+        } else {
+            continue;
+        };
+        if !names.contains(&name) {
+            names.push(name);
+        }
+    }
+    names
+}
+
+/// Panics, naming each node, rc and its log's tail, if [`unexpected_exits`] found any; with
+/// the log tails of the nodes their error lines name (the follower the plant waited for).
 pub fn assert_exits_injected(out: &Path) {
     let bad = unexpected_exits(out);
     if !bad.is_empty() {
         let list: Vec<String> = bad.iter().map(|b| b.to_string()).collect();
+        let errors: String = bad
+            .iter()
+            .flat_map(|b| b.log_tail.lines().filter(|l| l.contains("error")))
+            .collect();
+        let named: Vec<String> = named_nodes(&errors)
+            .into_iter()
+            .filter(|n| !bad.iter().any(|b| &b.node == n))
+            .map(|n| format!("  logs/{n}.log ends:\n{}", log_tail(out, &n)))
+            .collect();
         panic!(
-            "{} exit(s) that the test did not inject in {}:\n{}\nevents.log:\n{}",
+            "{} exit(s) that the test did not inject in {}:\n{}\n{}\nevents.log:\n{}",
             bad.len(),
             out.display(),
             list.join("\n"),
+            named.join("\n"),
             std::fs::read_to_string(out.join("run/events.log")).unwrap_or_default()
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn an_error_line_names_its_nodes() {
+        let e = "error: plant: no control from /follower_1 for step 1200 (/follower_12, /leader/state, /plant)";
+        assert_eq!(super::named_nodes(e), ["follower_1", "follower_12", "leader", "plant"]);
+        assert!(super::named_nodes("/follower_/x /tmp/a").is_empty());
     }
 }

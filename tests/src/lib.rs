@@ -64,6 +64,21 @@ pub const PAPER_NODES: [&str; 7] = [
     "plant",
 ];
 
+/// A test's temporary directory; with `MAS_TEST_KEEP=1` it is kept (its path printed) for a look
+/// at the node logs after a failure.
+pub fn tempdir() -> tempfile::TempDir {
+    let keep = std::env::var_os("MAS_TEST_KEEP").is_some_and(|v| v == "1");
+    let dir = tempfile::Builder::new()
+        .prefix("mas-test-")
+        .disable_cleanup(keep)
+        .tempdir()
+        .expect("a temporary directory");
+    if keep {
+        eprintln!("MAS_TEST_KEEP: {} is kept", dir.path().display());
+    }
+    dir
+}
+
 pub fn launch_script() -> PathBuf {
     root().join("launch_scripts/launch.sh")
 }

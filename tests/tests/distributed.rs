@@ -11,7 +11,7 @@ const BASE: u32 = 100;
 
 fn lockstep_equals_in_process(scenario_file: &str, sets: &[&str], limit_s: u64) {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let run = launch(
         &scenario(scenario_file),
         &tmp.path().join("dist"),
@@ -89,7 +89,7 @@ fn a_real_time_run_tracks() {
     // is a few steps (docs/src/design-notes.md, item 7). Each run's settling times are noted.
     let _alone = cpu_alone();
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let out = tmp.path().join("rt");
     let t_end = 6.0;
     let run = launch(
@@ -155,7 +155,7 @@ fn a_real_time_run_tracks() {
 #[test]
 fn start_up_timeout_names_the_missing_nodes() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let sc = tmp.path().join("s.toml");
     let o = Command::new(bin("mas"))
         .args(["resolve", "--set", "timing.discovery_timeout_s=2", "--out"])
@@ -190,7 +190,7 @@ fn start_up_timeout_names_the_missing_nodes() {
 #[test]
 fn the_fan_out_ping_pong_counts_every_echo() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let pp = bin("examples/pingpong");
     let pongs: Vec<Group> = (1..=2)
         .map(|i| {
@@ -274,7 +274,7 @@ fn the_fan_out_ping_pong_counts_every_echo() {
 #[test]
 fn each_follower_subscribes_exactly_to_its_in_neighbours() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let sc = tmp.path().join("s.toml");
     let o = Command::new(bin("mas"))
         .args(["resolve", "--scenario"])
@@ -388,7 +388,7 @@ fn y2_used_by_3(h: &[String], row: &[f64]) -> f64 {
 fn real_time_drop(policy: &str) -> (Vec<String>, Vec<Vec<f64>>) {
     let _alone = cpu_alone();
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let out = tmp.path().join("rt");
     let p = format!("controller.link_policy=\"{policy}\"");
     let run = launch(

@@ -185,7 +185,7 @@ fn every_chapter_is_in_the_summary_and_the_book_builds_without_a_warning() {
         "docs/book.toml must fail on a missing chapter"
     );
     let mdbook = mdbook();
-    let out_dir = tempfile::tempdir().unwrap();
+    let out_dir = systest::tempdir();
     let out = Command::new(&mdbook)
         .args(["build", "docs", "--dest-dir"])
         .arg(out_dir.path())

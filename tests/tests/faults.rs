@@ -213,7 +213,7 @@ fn every_node_kind_stopped_and_continued_carries_on_and_the_run_stays_exact() {
     // follower or leader stops simulated time; the recorder is waited for by nobody, so the
     // run goes on while it is stopped (until the plant's own stop, which may then overlap it),
     // and timing.depth keeps every sample of the run for its repair.
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let out = tmp.path().join("dist");
     let mut launch = launch_bg_env(
         &scenario("paper.toml"),

@@ -23,7 +23,7 @@ fn a_grouped_run_equals_the_in_process_run_for_every_k() {
         (6, vec!["1-6"]),
     ] {
         let d = domain(BASE);
-        let tmp = tempfile::tempdir().unwrap();
+        let tmp = systest::tempdir();
         let out = tmp.path().join("dist");
         let per = k.to_string();
         let mut launch = launch_bg(
@@ -101,7 +101,7 @@ fn endpoints(g: &serde_json::Value) -> Vec<(String, String, Vec<String>)> {
 
 #[test]
 fn ros2_tools_see_the_same_nodes_and_topics_in_one_process_as_in_four() {
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let sc = tmp.path().join("s.toml");
     resolve(&["timing.discovery_timeout_s=60"], &sc);
     // four processes, then one, each waiting for a plant that never comes
@@ -148,7 +148,7 @@ fn ros2_tools_see_the_same_nodes_and_topics_in_one_process_as_in_four() {
 
 #[test]
 fn a_group_refuses_what_would_apply_to_all_of_its_followers() {
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let sc = tmp.path().join("s.toml");
     resolve(&[], &sc);
     let run = |args: &[&str]| {

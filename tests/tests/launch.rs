@@ -85,7 +85,7 @@ fn failures(out: &Path) -> Vec<(String, i32)> {
 #[test]
 fn a_node_killed_without_restart_stops_the_run_and_launch_sh_names_it() {
     // kill_agent.sh: "Without --restart, launch.sh treats the kill as a failure and stops the run"
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let (out, mut launch) = start(tmp.path(), &["--set", "timing.t_end=30"]);
     wait_for_step(&mut launch, &out, 1000, LIMIT);
     let pids = node_pids(&out);
@@ -110,7 +110,7 @@ fn a_node_killed_without_restart_stops_the_run_and_launch_sh_names_it() {
 
 /// Ctrl-C: SIGINT to `target` (launch.sh's pid, or its process group as a terminal sends it).
 fn ctrl_c_stops_every_node(to_group: bool) {
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let (out, mut launch) = start(tmp.path(), &["--set", "timing.t_end=30"]);
     wait_for_step(&mut launch, &out, 1000, LIMIT);
     let pids = node_pids(&out);
@@ -166,7 +166,7 @@ fn cores(list: &str) -> Vec<u32> {
 /// Each node's affinity and the recorder's command line while the run is at step 500 or later,
 /// then the run to its end.
 fn placement(args: &[&str]) -> Vec<(String, String, String)> {
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let mut all = vec!["--set", "timing.t_end=5"];
     all.extend_from_slice(args);
     let (out, mut launch) = start(tmp.path(), &all);
@@ -212,7 +212,7 @@ fn past_absent_timeout_s_the_run_ends_with_an_error_naming_the_absent_node() {
     // README, timing.on_absent = "wait": "after timing.absent_timeout_s without it the run ends
     // with an error naming the node". Follower 1 (nobody else hears it) is stopped: the plant
     // alone waits for its control, and gives up with status 4 (PeerAbsent)
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let (out, mut launch) = start(
         tmp.path(),
         &["--set", "timing.t_end=30", "--set", "timing.absent_timeout_s=2"],
@@ -244,7 +244,7 @@ fn past_absent_timeout_s_the_run_ends_with_an_error_naming_the_absent_node() {
 fn a_crash_that_restart_recovers_from_still_fails_the_exit_check() {
     // SIGABRT is a crash, not an injected kill: launch.sh --restart restarts the follower and
     // the run succeeds, but the exit check names it
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let (out, mut launch) = start(tmp.path(), &["--restart", "--set", "timing.t_end=5"]);
     wait_for_step(&mut launch, &out, 1500, LIMIT);
     // no core file (core_pattern may be "core", in the current directory)
@@ -281,7 +281,7 @@ fn a_crash_that_restart_recovers_from_still_fails_the_exit_check() {
 #[test]
 fn the_exit_check_counts_injected_exits_and_finds_panics_in_the_logs() {
     // a run directory as launch.sh leaves it, without processes
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let out = tmp.path().join("run");
     std::fs::create_dir_all(out.join("run")).unwrap();
     std::fs::create_dir_all(out.join("logs")).unwrap();
@@ -322,7 +322,7 @@ fn the_exit_check_counts_injected_exits_and_finds_panics_in_the_logs() {
 fn run_sh_runs_the_paper_example_and_prints_the_summary_table() {
     // README "The two commands": the main job runs the paper's example as 7 processes, writes
     // the record to --out and prints the summary table (--no-build: the test build's binaries)
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let out = tmp.path().join("main");
     let stdout = tmp.path().join("run.sh.stdout");
     let mut cmd = std::process::Command::new("bash");
@@ -385,7 +385,7 @@ fn run_sh_names_an_unknown_argument_and_shows_its_usage() {
 #[test]
 fn with_progress_launch_sh_prints_the_step_its_rate_and_the_time_left() {
     // a line a second: "step K/N (P%)", then with ", R steps/s, ETA S s" once K moved
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let (out, mut g) = start(tmp.path(), &["--progress", "--set", "timing.t_end=3"]);
     let st = g.wait_timeout(LIMIT);
     assert!(st.success(), "launch.sh {st}: {}", launch_said(&out));

@@ -205,7 +205,7 @@ fn check_received(got: &Value, out: &Path) {
 #[test]
 fn a_live_client_receives_every_topic_as_the_record_holds_it() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let out = tmp.path().join("run");
     let p = port(d).to_string();
     let recv = tmp.path().join("received.json");
@@ -239,7 +239,7 @@ fn a_live_client_receives_every_topic_as_the_record_holds_it() {
 #[test]
 fn a_viewer_that_never_reads_loses_frames_never_the_run_and_bad_input_is_named() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let out = tmp.path().join("run");
     let p = port(d).to_string();
     let stalled = tmp.path().join("stalled.json");
@@ -293,7 +293,7 @@ fn running(pid: i32) -> bool {
 #[test]
 fn ctrl_c_stops_the_live_view_with_the_run() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let out = tmp.path().join("run");
     let p = port(d).to_string();
     let mut launch = launch_bg(

@@ -105,7 +105,7 @@ fn agents_on_four_hosts_with_a_lossy_link_still_compute_the_in_process_run() {
     let Some(h) = Hosts::up(&format!("m{}", std::process::id() % 100_000), 77) else {
         return;
     };
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     // a generous deadline: a lost sample is repaired by the reliable protocol, which takes
     // a heartbeat period or more
     let sc = tmp.path().join("s.toml");

@@ -79,7 +79,7 @@ fn column_stats(rows: &[Vec<f64>], c: usize) -> (usize, f64, f64, f64) {
 
 #[test]
 fn the_report_page_renders_the_records_data_and_its_link_drops_in_chromium() {
-    let dir = tempfile::tempdir().unwrap();
+    let dir = systest::tempdir();
     let run = dir.path().join("run");
     let mut sim = Command::new(systest::bin("mas"));
     sim.args(["simulate", "--no-plots", "--out"]).arg(&run);

@@ -20,7 +20,7 @@ struct Run {
 
 impl Run {
     fn start(t_end: u32, args: &[&str]) -> Run {
-        let tmp = tempfile::tempdir().unwrap();
+        let tmp = systest::tempdir();
         let t = format!("timing.t_end={t_end}");
         let mut all = vec!["--restart", "--set", t.as_str()];
         all.extend_from_slice(args);

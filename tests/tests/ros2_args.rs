@@ -24,7 +24,7 @@ fn follower_with(d: u32, sc: &Path, j: u32, ros: &[&str], log: &Path) -> Group {
 #[test]
 fn ros_tools_see_our_nodes_and_topic_types() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let sc = tmp.path().join("s.toml");
     resolve(&["timing.discovery_timeout_s=60"], &sc);
     let _f = waiting_followers(d, &sc);
@@ -116,7 +116,7 @@ fn topics_of(g: &serde_json::Value, node: &str) -> Vec<String> {
 fn a_remapped_name_and_namespace_move_the_node_and_not_its_topics() {
     // follower 1 under -r __ns:=/fleet, follower 3 under -r __ns:=/fleet -r __node:=f3
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let sc = tmp.path().join("s.toml");
     resolve(&["timing.discovery_timeout_s=60"], &sc);
     let _f1 = follower_with(d, &sc, 1, &["-r", "__ns:=/fleet"], &tmp.path().join("f1.log"));
@@ -166,7 +166,7 @@ fn a_remapped_name_and_namespace_move_the_node_and_not_its_topics() {
 #[test]
 fn parameters_from_the_command_line_and_a_params_file_hold_and_a_bad_one_is_refused_naming_it() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let sc = tmp.path().join("s.toml");
     resolve(&["timing.discovery_timeout_s=60"], &sc);
     let file = tmp.path().join("params.yaml");
@@ -231,7 +231,7 @@ fn the_log_level_changes_what_a_node_logs() {
     // four followers that end on their own (no plant: discovery times out after 3 s, exit 1),
     // each at another --log-level; counted: the lines of each level in its stderr
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let sc = tmp.path().join("s.toml");
     resolve(&["timing.discovery_timeout_s=3"], &sc);
     let levels: [&[&str]; 4] = [

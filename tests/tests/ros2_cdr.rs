@@ -229,7 +229,7 @@ fn cdr_bytes_match_rosidl_both_ways() {
         };
         json_cases.push(json!({"name": name, "type": ty, "fields": fields, "hex": hex(&bytes.unwrap())}));
     }
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let cases_path = tmp.path().join("cases.json");
     let dump = tmp.path().join("rosidl.json");
     std::fs::write(&cases_path, serde_json::to_string_pretty(&json_cases).unwrap()).unwrap();

@@ -25,7 +25,7 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
     let mut tries = Vec::new();
     for _ in 0..3 {
         let d = domain(BASE);
-        let tmp = tempfile::tempdir().unwrap();
+        let tmp = systest::tempdir();
         let fj = tmp.path().join("flood.json");
         let mut flood = start_ready(
             "rclpy flood",

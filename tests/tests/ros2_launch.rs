@@ -103,7 +103,7 @@ fn the_launch_file_starts_the_same_processes_as_launch_sh() {
         std::fs::canonicalize(&defaults["scenario"]).unwrap(),
         std::fs::canonicalize(&paper).unwrap()
     );
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let out = tmp.path().join("plan");
     let plan = launch_sh_plan(&paper, &out);
     let resolved = out.join("scenario.toml").display().to_string();

@@ -30,7 +30,7 @@ fn drop_link(d: u32, args: &[&str]) {
 #[test]
 fn parameters_through_the_standard_services() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let sc = tmp.path().join("s.toml");
     resolve(&["timing.discovery_timeout_s=60"], &sc);
     let _f = waiting_followers(d, &sc);
@@ -136,7 +136,7 @@ fn parameters_through_the_standard_services() {
 #[test]
 fn dropping_a_link_at_run_time_through_a_parameter_is_applied_and_recorded() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let out = tmp.path().join("run");
     let mut cmd = Command::new("bash");
     cmd.arg(launch_script())
@@ -206,7 +206,7 @@ fn in_real_time_dropping_a_link_through_the_parameter_freezes_then_restores_it()
     // uses (z3_1 + x3_1, a_32 = 1, b_3 = 0) stays frozen; after the restore it moves again
     let _alone = cpu_alone();
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let out = tmp.path().join("rt");
     let mut run = launch_bg(
         &scenario("paper.toml"),
@@ -329,7 +329,7 @@ fn gains_and_the_disturbance_follow_ros2_param_set_live() {
     // recorded state and controls, with amplitudes 0.25 up to the step it took effect and
     // 0.5 from there on, to the bit.
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let out = tmp.path().join("run");
     let mut run = launch_bg(&scenario("paper.toml"), &out, &["--set", "timing.t_end=8"], d);
     wait_for_step(&mut run, &out, 1500, Duration::from_secs(60));

@@ -58,7 +58,7 @@ fn observer_args(obs: &std::path::Path) -> Vec<String> {
 
 fn observed_run() -> (Launched, Value, tempfile::TempDir) {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let obs = tmp.path().join("obs.json");
     let args = observer_args(&obs);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
@@ -166,7 +166,7 @@ fn check_observed_from(run: &Launched, o: &Value, first_of: &dyn Fn(&str) -> u64
 #[test]
 fn a_run_told_to_wait_for_an_observer_gives_it_step_0() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let out = tmp.path().join("run");
     let mut run = launch_bg(
         &scenario("paper.toml"),
@@ -229,7 +229,7 @@ fn a_run_told_to_wait_for_an_observer_gives_it_step_0() {
 #[test]
 fn a_run_waiting_for_an_observer_that_never_comes_fails_naming_the_topic() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     // the plant's verdict: a start-up time-out, exit 1 (the only exit the check lets pass)
     expect_exit(&tmp.path().join("run"), "plant", 1);
     let run = launch(
@@ -256,7 +256,7 @@ fn a_run_waiting_for_an_observer_that_never_comes_fails_naming_the_topic() {
 #[test]
 fn an_rclpy_leader_drives_our_followers() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let sc = tmp.path().join("s.toml");
     // a generous deadline: Fast DDS may resend a first sample only on its next heartbeat
     resolve(&["timing.t_end=3", "timing.deadline_ms=8000"], &sc);
@@ -324,7 +324,7 @@ fn an_rclpy_leader_drives_our_followers() {
 #[test]
 fn the_bag_holds_every_topic_and_reads_back_in_mcap_and_rosbags() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let run = launch(
         &scenario("paper.toml"),
         &tmp.path().join("run"),
@@ -371,7 +371,7 @@ fn the_bag_holds_every_topic_and_reads_back_in_mcap_and_rosbags() {
 #[test]
 fn our_leader_follows_a_clock_published_by_rclpy() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let sc = tmp.path().join("s.toml");
     resolve(&["timing.t_end=0.5"], &sc);
     let mut cmd = Command::new(bin("leader"));
@@ -450,7 +450,7 @@ fn an_rclpy_follower_sends_state_control_and_controller_state_to_our_nodes() {
 
 fn rclpy_follower_run() -> Result<(), String> {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let sc = tmp.path().join("s.toml");
     resolve(&["timing.t_end=2", "timing.deadline_ms=8000"], &sc);
     let sim = tmp.path().join("sim");
@@ -543,7 +543,7 @@ fn rclpy_follower_run() -> Result<(), String> {
 #[test]
 fn the_subscriptions_of_a_switching_graph_follow_it_in_rclpy() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let (watch, stop) = (tmp.path().join("watch.json"), tmp.path().join("stop"));
     let mut w = start_ready(
         "peer_topic_watch",

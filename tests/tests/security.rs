@@ -150,7 +150,7 @@ fn a_secured_run_equals_the_in_process_run_and_no_forger_reaches_a_reader() {
     // one genuine pair ran out of resends and never met (PATCHED.md, patch 6); this run must
     // pass at the first try.
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let ks = tmp.path().join("keystore");
     keystore(&ks, d, &[]);
     // another CA's keystore, and in it an identity /intruder that may publish
@@ -217,7 +217,7 @@ fn a_secured_run_on_a_switching_graph_equals_the_in_process_run() {
     // keep a subscription once made (a reader made again on a topic failed to decode with
     // RustDDS's DDS Security: the run stalled at the second switch, 2 s)
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let ks = tmp.path().join("keystore");
     keystore_of("switching.toml", &ks, d, &[]);
     let out = tmp.path().join("dist");
@@ -235,7 +235,7 @@ fn a_secured_run_on_a_switching_graph_equals_the_in_process_run() {
 #[test]
 fn a_secured_killed_follower_authenticates_again_and_the_run_stays_exact() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let ks = tmp.path().join("keystore");
     keystore(&ks, d, &[]);
     let out = tmp.path().join("dist");
@@ -284,7 +284,7 @@ fn follower_report(s: &serde_json::Value, j: u32) -> serde_json::Value {
 fn in_a_plain_run_the_forger_is_a_foreign_writer_and_changes_nothing() {
     // the forger, without DDS Security: /follower_2/state from node /forger
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let out = tmp.path().join("dist");
     let sniffer = sniffer(d, "in_a_plain_run_the_forger_is_a_foreign_writer_and_changes_nothing");
     let mut launch = launch_bg(&scenario("paper.toml"), &out, &["--set", "timing.t_end=6"], d);
@@ -342,7 +342,7 @@ fn in_a_plain_run_a_second_node_named_follower_2_is_reported() {
     // what plain mode cannot stop: a forger on its own participant that calls itself
     // /follower_2 is taken for it; every node that hears it reports the second claim
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let out = tmp.path().join("dist");
     let mut launch = launch_bg(&scenario("paper.toml"), &out, &["--set", "timing.t_end=3"], d);
     let done = out.join("summary.json");
@@ -386,7 +386,7 @@ fn with_encrypt_a_listener_on_the_wire_reads_no_value_of_the_run() {
     // the record, as CDR doubles, and finds none (the same capture finds them in a plain run:
     // in_a_plain_run_the_forger_is_a_foreign_writer_and_changes_nothing).
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let ks = tmp.path().join("keystore");
     keystore(&ks, d, &["--encrypt"]);
     let Some(sniffer) = sniffer(d, "with_encrypt_a_listener_on_the_wire_reads_no_value_of_the_run") else {

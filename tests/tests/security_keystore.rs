@@ -17,7 +17,7 @@ fn a_valid_identity_without_the_permission_cannot_create_the_writer() {
     // recorder (subscribes only), the plant (measurements and /clock), the leader
     // (/leader/state) and follower 1 (its own topics) are refused.
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let ks = tmp.path().join("keystore");
     keystore(&ks, d, &[]);
     let forge_with = |enclave: &str| {
@@ -76,7 +76,7 @@ fn follower_with(env: &[(&str, &str)], enclave: &str, d: u32, tmp: &Path) -> (Op
 #[test]
 fn enforce_refuses_to_start_without_a_valid_enclave_naming_the_file() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let ks = tmp.path().join("keystore");
     keystore(&ks, d, &[]);
     let k = ks.to_str().unwrap();
@@ -126,7 +126,7 @@ fn enforce_refuses_to_start_without_a_valid_enclave_naming_the_file() {
 #[test]
 fn permissive_without_an_enclave_runs_unsecured_and_says_so() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let sc = tmp.path().join("scenario.toml");
     resolve(&[], &sc);
     let log = tmp.path().join("follower.log");
@@ -157,7 +157,7 @@ fn permissive_without_an_enclave_runs_unsecured_and_says_so() {
 #[test]
 fn the_keystore_has_sros2s_layout_and_verifiable_signatures() {
     let d = domain(BASE);
-    let tmp = tempfile::tempdir().unwrap();
+    let tmp = systest::tempdir();
     let ks = tmp.path().join("ks");
     keystore(&ks, d, &["--encrypt"]);
     for f in [

@@ -41,7 +41,7 @@ fn a_soak_with_every_fault_kind_completes_with_every_row_and_back_in_the_band() 
         bin("mas");
     }
     ros2_env(); // drop_link.sh sets the parameter with rclpy
-    let tmp = KeepOnPanic(Some(tempfile::tempdir().unwrap()));
+    let tmp = KeepOnPanic(Some(systest::tempdir()));
     let dir = tmp.0.as_ref().unwrap().path().to_path_buf();
     let out = dir.join("soak");
     let (so, se) = (dir.join("soak.stdout"), dir.join("soak.stderr"));

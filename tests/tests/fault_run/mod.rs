@@ -30,7 +30,7 @@ impl Run {
     }
     /// launch_scripts/scenarios/`name` for `t_end` s.
     pub fn start_on(name: &str, t_end: u32, args: &[&str]) -> Run {
-        let tmp = tempfile::tempdir().unwrap();
+        let tmp = systest::tempdir();
         let t = format!("timing.t_end={t_end}");
         let mut all = vec!["--set", t.as_str()];
         all.extend_from_slice(args);
