@@ -51,6 +51,10 @@ pub struct Outcome {
     pub diverged: bool,
     /// When the plant first published the run's last step [simulated s].
     pub last_step_s: Option<f64>,
+    /// Leader states and measurements the recorder never got: sent, lost once, and their
+    /// killed writer took the repair with it (not said again yet: the leader and the plant
+    /// keep no journal).
+    pub lost_with_writer: u64,
 }
 
 /// How long a run may take in simulated time before "it did not end" [ns]: every step's hops
@@ -123,9 +127,12 @@ pub fn run_schedule(r: &Reference, schedule: Schedule) -> Outcome {
             rows,
             ending.first_cause.as_ref(),
             diverged,
+            &ending.lost_with_writer,
         ));
     }
+    let lost = ending.lost_with_writer.len() as u64;
     let mut o = outcome(schedule, violations, ending);
+    o.lost_with_writer = lost;
     o.exact_rows = if o.violations.is_empty() { rows } else { 0 };
     o.diverged = diverged;
     o
@@ -141,6 +148,7 @@ fn outcome(schedule: Schedule, violations: Vec<String>, e: world::Ending) -> Out
         exact_rows: 0,
         diverged: false,
         last_step_s: e.last_step_at.map(|t| t as f64 / 1e9),
+        lost_with_writer: 0,
     }
 }
 
@@ -149,31 +157,40 @@ fn outcome(schedule: Schedule, violations: Vec<String>, e: world::Ending) -> Out
 /// step of its first cause (all rows, when none) are equal to the bit; and every step's
 /// measurements are recorded (up to the divergence, when the run `diverged`).
 /// `rows`: how many rows are held to the bit (under hold and zero, those before the cause).
+/// `lost`: the leader's and the plant's samples their killed writer took with it; their cells
+/// may be empty, and only theirs.
 fn record_violation(
     r: &Reference,
     rec: &Assembler,
     rows: u64,
     cause: Option<&world::Cause>,
     diverged: bool,
+    lost: &Lost,
 ) -> Option<String> {
     if r.sc.timing.waits_for_absent() {
-        return first_difference(&r.result, rec);
+        return first_difference(&r.result, rec, lost);
     }
     let why = cause.map_or("the schedule causes no fallback".to_string(), |c| {
         format!("before step {} ({} at {:.6} s)", c.step, c.what, c.at as f64 / 1e9)
     });
-    if let Some(d) = first_difference_in(&r.result, rec, rows) {
+    if let Some(d) = first_difference_in(&r.result, rec, rows, lost) {
         return Some(format!("{d}, {why}"));
     }
     if diverged {
         return None;
     }
-    let lost = (0..=rec.last()).find(|&k| (0..r.sc.followers()).any(|j| !rec.has(Part::Measurement(j), k)));
-    lost.map(|k| format!("step {k}: a measurement was never recorded"))
+    let never = (0..=rec.last()).find(|&k| {
+        (0..r.sc.followers()).any(|j| !rec.has(Part::Measurement(j), k) && !lost.contains(&(Part::Measurement(j), k)))
+    });
+    never.map(|k| format!("step {k}: a measurement was never recorded"))
 }
 
-/// The first cell where the record differs from `mas simulate` (bit for bit), or a missing row.
-pub fn first_difference(reference: &RunResult, rec: &Assembler) -> Option<String> {
+/// Samples lost with their writer: (part, step).
+pub type Lost = std::collections::BTreeSet<(Part, u64)>;
+
+/// The first cell where the record differs from `mas simulate` (bit for bit), or a missing row
+/// (but for the cells of `lost` samples).
+pub fn first_difference(reference: &RunResult, rec: &Assembler, lost: &Lost) -> Option<String> {
     let last = rec.last();
     if reference.row_count() as u64 != last + 1 {
         return Some(format!(
@@ -182,17 +199,25 @@ pub fn first_difference(reference: &RunResult, rec: &Assembler) -> Option<String
             last + 1
         ));
     }
-    first_difference_in(reference, rec, last + 1)
+    first_difference_in(reference, rec, last + 1, lost)
 }
 
 /// [`first_difference`] over the first `rows` rows.
-fn first_difference_in(reference: &RunResult, rec: &Assembler, rows: u64) -> Option<String> {
+fn first_difference_in(reference: &RunResult, rec: &Assembler, rows: u64, lost: &Lost) -> Option<String> {
     for k in 0..rows.min(rec.last() + 1) {
+        let mut skip = Vec::new();
         if !rec.complete(k) {
-            return Some(format!("row {k} incomplete: {:?}", rec.missing().first()));
+            for p in parts(rec.layout.followers) {
+                if !rec.has(p, k) {
+                    if !lost.contains(&(p, k)) {
+                        return Some(format!("row {k} incomplete: {:?}", rec.missing().first()));
+                    }
+                    skip.extend(part_columns(rec, p));
+                }
+            }
         }
         let (a, b) = (reference.row(k as usize), rec.row(k));
-        if let Some(c) = (0..a.len()).find(|&c| a[c].to_bits() != b[c].to_bits()) {
+        if let Some(c) = (0..a.len()).find(|&c| !skip.contains(&c) && a[c].to_bits() != b[c].to_bits()) {
             return Some(format!(
                 "row {k} column {} ({}): simulate {:e}, run {:e}",
                 c, reference.columns[c], a[c], b[c]
@@ -202,17 +227,20 @@ fn first_difference_in(reference: &RunResult, rec: &Assembler, rows: u64) -> Opt
     None
 }
 
-/// A sample recorded again: it must equal the first one, cell for cell.
-fn check_duplicate(rec: &Assembler, part: Part, step: u64, values: &[f64], conflicts: &mut Vec<(u64, String)>) {
+/// Every part of a row of `nf` followers.
+fn parts(nf: usize) -> impl Iterator<Item = Part> {
+    std::iter::once(Part::Leader)
+        .chain((0..nf).map(Part::Measurement))
+        .chain((0..nf).map(Part::ControllerState))
+}
+
+/// The columns of a row that `part` fills.
+fn part_columns(rec: &Assembler, part: Part) -> Vec<usize> {
     use crate::record::Quantity;
-    if !rec.has(part, step) {
-        return; // rejected, not a duplicate
-    }
-    let row = rec.row(step);
     let lay = &rec.layout;
-    let cells: Vec<f64> = match part {
-        Part::Leader => vec![row[crate::record::RowLayout::Y0]],
-        Part::Measurement(j) => row[lay.cells(Quantity::X, j)].to_vec(),
+    match part {
+        Part::Leader => vec![crate::record::RowLayout::Y0],
+        Part::Measurement(j) => lay.cells(Quantity::X, j).collect(),
         Part::ControllerState(j) => [
             Quantity::Z,
             Quantity::Alpha,
@@ -221,9 +249,18 @@ fn check_duplicate(rec: &Assembler, part: Part, step: u64, values: &[f64], confl
             Quantity::U,
         ]
         .iter()
-        .flat_map(|q| row[lay.cells(*q, j)].to_vec())
+        .flat_map(|q| lay.cells(*q, j))
         .collect(),
-    };
+    }
+}
+
+/// A sample recorded again: it must equal the first one, cell for cell.
+fn check_duplicate(rec: &Assembler, part: Part, step: u64, values: &[f64], conflicts: &mut Vec<(u64, String)>) {
+    if !rec.has(part, step) {
+        return; // rejected, not a duplicate
+    }
+    let row = rec.row(step);
+    let cells: Vec<f64> = part_columns(rec, part).into_iter().map(|c| row[c]).collect();
     let same = cells.len() == values.len() && cells.iter().zip(values).all(|(a, b)| a.to_bits() == b.to_bits());
     if !same {
         conflicts.push((step, part.topic()));
@@ -278,6 +315,8 @@ pub struct Summary {
     pub exact_rows: u64,
     /// Schedules ended by the plant's divergence after a fault (hold and zero only).
     pub diverged: u64,
+    /// Leader states and measurements lost with their killed writer, over all schedules.
+    pub lost_with_writer: u64,
 }
 
 /// Runs `count` schedules from `first_seed` on.
@@ -289,6 +328,7 @@ pub fn run_many(r: &Reference, mix: FaultMix, first_seed: u64, count: u64) -> Su
         sum.exact_rows += o.exact_rows;
         sum.exact += u64::from(o.exact_rows == r.sc.timing.steps() + 1);
         sum.diverged += u64::from(o.diverged);
+        sum.lost_with_writer += o.lost_with_writer;
         if !o.violations.is_empty() {
             sum.failed.push(o);
         }

@@ -25,7 +25,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 const MAGIC: &[u8; 8] = b"MASCKPT1";
-const HEADER: usize = 40;
+pub(super) const HEADER: usize = 40;
 const PAGE: usize = 4096;
 
 /// What went wrong with a checkpoint file; every variant names the file.
@@ -62,7 +62,7 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 }
 
 /// One slot: header, then the payload.
-fn slot_bytes(size: usize, seq: u64, payload: &[u8]) -> Vec<u8> {
+pub(super) fn slot_bytes(size: usize, seq: u64, payload: &[u8]) -> Vec<u8> {
     let mut v = Vec::with_capacity(HEADER + payload.len());
     v.extend_from_slice(MAGIC);
     for x in [size as u64, seq, payload.len() as u64, fnv1a(payload)] {
@@ -77,7 +77,7 @@ fn u64_at(b: &[u8], at: usize) -> u64 {
 }
 
 /// The sequence number and payload of a slot, if it is complete.
-fn parse_slot(b: &[u8], size: usize) -> Option<(u64, &[u8])> {
+pub(super) fn parse_slot(b: &[u8], size: usize) -> Option<(u64, &[u8])> {
     if b.len() < HEADER || &b[..8] != MAGIC || u64_at(b, 8) != size as u64 {
         return None;
     }

@@ -8,6 +8,7 @@
 pub mod checkpoint;
 pub mod follower;
 pub mod group;
+pub mod journal;
 pub mod keystore;
 pub mod live;
 pub mod params;

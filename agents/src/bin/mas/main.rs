@@ -545,6 +545,7 @@ fn dst(a: &ScenarioArgs, (first, count): (u64, u64), replay: bool, faults: &str)
         exact,
         exact_rows,
         diverged,
+        lost_with_writer,
     } = dst::run_many(&r, mix, first, count);
     let secs = began.elapsed().as_secs_f64();
     if replay {
@@ -563,7 +564,8 @@ fn dst(a: &ScenarioArgs, (first, count): (u64, u64), replay: bool, faults: &str)
     println!(
         "dst: {} schedules ({} failed) of {} followers x {} steps, {events} events, in {secs:.2} s: {:.0} schedules/s; \
          {exact} held against mas simulate in full, {exact_rows} rows to the bit, \
-         {diverged} diverged after a fault (hold, zero)",
+         {diverged} diverged after a fault (hold, zero), \
+         {lost_with_writer} leader or plant samples lost with their killed writer",
         count,
         failed.len(),
         r.sc.followers(),

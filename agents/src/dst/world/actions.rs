@@ -1,9 +1,11 @@
 //! What the world does with a node's actions: publishing sends on the simulated links,
-//! checkpoints are kept for its next incarnation, subscriptions match after a delay.
+//! checkpoints are kept for its next incarnation, subscriptions match after a delay; what
+//! reaches the recorder is filed.
 //!
 //! Layer: dst.
 
 use super::{Act, Ev, NodeId, Payload, Recorded, World};
+use crate::protocol::assembly::Part;
 use crate::protocol::follower::FollowerAction;
 use crate::protocol::plant::PlantAction;
 use leader::protocol::LeaderAction;
@@ -13,7 +15,7 @@ impl World<'_> {
         match act {
             Act::Leader(a) => match a {
                 LeaderAction::Publish(st) => {
-                    self.record(Recorded::Leader(st.clone()));
+                    self.record(id, Recorded::Leader(st.clone()));
                     self.publish_state(id, 0, st);
                 }
                 LeaderAction::Finished { .. } => self.slot(id).done = true,
@@ -35,8 +37,16 @@ impl World<'_> {
         match a {
             FollowerAction::PublishState(st) => self.publish_state(id, j as u32 + 1, st),
             FollowerAction::PublishControl(c) => self.send(id, NodeId::Plant, Payload::Control(c)),
-            FollowerAction::PublishControllerState(cs) => self.record(Recorded::Cs(cs)),
-            FollowerAction::Checkpoint(cp) => self.slot(id).follower_cp = Some(*cp),
+            FollowerAction::PublishControllerState(cs) => self.record(id, Recorded::Cs(cs)),
+            FollowerAction::Checkpoint(cp) => {
+                let depth = self.sc.timing.depth;
+                let slot = self.slot(id);
+                slot.journal.push_back(cp.controller_state.clone());
+                while slot.journal.len() > depth {
+                    slot.journal.pop_front();
+                }
+                slot.follower_cp = Some(*cp);
+            }
             FollowerAction::Subscribe(a) => {
                 let m = self.now + self.rng.range(self.s.match_delay.0, self.s.match_delay.1);
                 let took = m - self.now;
@@ -66,7 +76,7 @@ impl World<'_> {
                 if m.step == self.sc.timing.steps() && self.ending.last_step_at.is_none() {
                     self.ending.last_step_at = Some(self.now);
                 }
-                self.record(Recorded::Meas(m.clone()));
+                self.record(id, Recorded::Meas(m.clone()));
                 self.send(id, NodeId::Follower(j), Payload::Meas(m));
             }
             PlantAction::PublishClock(c) => {
@@ -97,6 +107,32 @@ impl World<'_> {
                 }
                 self.failed(id, e.to_string())
             }
+        }
+    }
+
+    pub(super) fn recorded(&mut self, r: Recorded) {
+        let rec = &mut self.recorder;
+        let (part, step, ok, values) = match r {
+            Recorded::Leader(m) => {
+                let v = vec![m.x.first().copied().unwrap_or(f64::NAN)];
+                (Part::Leader, m.step, rec.offer_leader(&m), v)
+            }
+            Recorded::Meas(m) => {
+                let (j, v) = (m.agent as usize - 1, m.x.clone());
+                (Part::Measurement(j), m.step, rec.offer_measurement(j, &m), v)
+            }
+            Recorded::Cs(m) => {
+                let j = m.agent as usize - 1;
+                let mut v = m.z.clone();
+                v.extend(&m.alpha);
+                v.extend(&m.zeta);
+                v.extend(&m.chi_hat);
+                v.push(m.u);
+                (Part::ControllerState(j), m.step, rec.offer_controller_state(j, &m), v)
+            }
+        };
+        if !ok && step <= rec.last() {
+            crate::dst::check_duplicate(rec, part, step, &values, &mut self.ending.conflicts);
         }
     }
 }

@@ -49,7 +49,14 @@ enum Ev {
         inc: u32,
         payload: Payload,
     },
-    Record(Recorded),
+    /// `r` from `from` (incarnation `inc`) to the recorder; `repaired`: lost once and sent
+    /// again, which only a live writer does.
+    Record {
+        from: NodeId,
+        inc: u32,
+        repaired: bool,
+        r: Recorded,
+    },
     Timer {
         node: NodeId,
         inc: u32,
@@ -82,6 +89,8 @@ struct Slot {
     done: bool,
     failed: Option<String>,
     follower_cp: Option<FollowerCheckpoint>,
+    /// A follower's journal: its controller states of the last `timing.depth` steps.
+    journal: VecDeque<ControllerState>,
     plant_cp: Option<PlantCheckpoint>,
     /// A follower's subscriptions: source agent -> matched from.
     subs: BTreeMap<u32, Nanos>,
@@ -109,6 +118,9 @@ pub struct Ending {
     pub diverged: Option<String>,
     /// When the plant first published the run's last step.
     pub last_step_at: Option<Nanos>,
+    /// The leader's and the plant's samples to the recorder that their killed writer took with
+    /// it (a follower's journal says its own again).
+    pub lost_with_writer: super::Lost,
 }
 
 /// A fault of the schedule that can make a source miss a deadline.
@@ -124,6 +136,9 @@ pub(super) struct World<'a> {
     sc: &'a Scenario,
     s: &'a Schedule,
     rng: Rng,
+    /// The recorder's links' losses, drawn apart from `rng`: each seed's run is what it was
+    /// before they were drawn.
+    record_rng: Rng,
     now: Nanos,
     seq: u64,
     queue: BinaryHeap<Reverse<(Nanos, u64)>>,
@@ -168,6 +183,7 @@ impl<'a> World<'a> {
                 done: false,
                 failed: None,
                 follower_cp: None,
+                journal: VecDeque::new(),
                 plant_cp: None,
                 subs: BTreeMap::new(),
                 restarts: 0,
@@ -178,6 +194,7 @@ impl<'a> World<'a> {
             sc,
             s,
             rng: super::schedule::Rng::new(s.seed.wrapping_mul(31).wrapping_add(7)),
+            record_rng: super::schedule::Rng::new(s.seed.wrapping_mul(37).wrapping_add(11)),
             now: 0,
             seq: 0,
             queue: BinaryHeap::new(),
@@ -251,6 +268,7 @@ impl<'a> World<'a> {
                         j,
                         keep_subscriptions: false,
                         resume: slot.follower_cp.clone(),
+                        replay: slot.journal.iter().cloned().collect(),
                     },
                 )
                 .map_err(|e| e.to_string())?;
@@ -318,9 +336,16 @@ impl<'a> World<'a> {
         matches!(payload, Payload::Clock(_)) || self.sc.timing.qos_kind() == mas_msgs::qos::QosKind::BestEffort
     }
 
-    fn record(&mut self, r: Recorded) {
-        let at = self.now + self.rng.range(self.s.delay.0, self.s.delay.1);
-        self.push(at, Ev::Record(r));
+    /// `r` from `from`'s writer to the recorder: reliable, so a lost sample is repaired after a
+    /// heartbeat, by the writer; one that dies first takes it with it.
+    fn record(&mut self, from: NodeId, r: Recorded) {
+        let mut at = self.now + self.rng.range(self.s.delay.0, self.s.delay.1);
+        let repaired = self.record_rng.chance(self.s.loss);
+        if repaired {
+            at += self.s.repair;
+        }
+        let inc = self.slot(from).inc;
+        self.push(at, Ev::Record { from, inc, repaired, r });
     }
 
     /// An agent's state to every follower subscribed to it, into the writer's history.
@@ -489,7 +514,17 @@ impl<'a> World<'a> {
                         self.deliver(from, to, payload);
                     }
                 }
-                Ev::Record(r) => self.recorded(r),
+                Ev::Record { from, inc, repaired, r } => {
+                    // a sample the writer had to send again is lost if it died meanwhile
+                    if !repaired || self.slot(from).inc == inc {
+                        self.recorded(r);
+                    } else if let Recorded::Leader(m) = &r {
+                        self.ending.lost_with_writer.insert((Part::Leader, m.step));
+                    } else if let Recorded::Meas(m) = &r {
+                        let j = m.agent as usize - 1;
+                        self.ending.lost_with_writer.insert((Part::Measurement(j), m.step));
+                    }
+                }
                 Ev::Timer { node, inc, at } => {
                     let slot = self.slot(node);
                     if slot.inc == inc && slot.timer_at == Some(at) {
@@ -537,32 +572,6 @@ impl<'a> World<'a> {
             .unwrap_or_default();
         for st in h {
             self.send(from, id, Payload::State(st));
-        }
-    }
-
-    fn recorded(&mut self, r: Recorded) {
-        let rec = &mut self.recorder;
-        let (part, step, ok, values) = match r {
-            Recorded::Leader(m) => {
-                let v = vec![m.x.first().copied().unwrap_or(f64::NAN)];
-                (Part::Leader, m.step, rec.offer_leader(&m), v)
-            }
-            Recorded::Meas(m) => {
-                let (j, v) = (m.agent as usize - 1, m.x.clone());
-                (Part::Measurement(j), m.step, rec.offer_measurement(j, &m), v)
-            }
-            Recorded::Cs(m) => {
-                let j = m.agent as usize - 1;
-                let mut v = m.z.clone();
-                v.extend(&m.alpha);
-                v.extend(&m.zeta);
-                v.extend(&m.chi_hat);
-                v.push(m.u);
-                (Part::ControllerState(j), m.step, rec.offer_controller_state(j, &m), v)
-            }
-        };
-        if !ok && step <= rec.last() {
-            super::check_duplicate(rec, part, step, &values, &mut self.ending.conflicts);
         }
     }
 

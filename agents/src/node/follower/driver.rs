@@ -4,13 +4,14 @@
 //!
 //! Layer: node.
 
+use crate::node::journal::{self, Journal};
 use crate::node::StepStats;
 use crate::protocol::follower::{
     FollowerAction, FollowerCheckpoint, FollowerEvent, FollowerMachine, FollowerSetup, StepTimes,
 };
 use crate::scenario::Mode;
 use mas_msgs::machine::{Machine, Nanos};
-use mas_msgs::topics;
+use mas_msgs::{topics, ControllerState};
 use mas_node::drive::Driver;
 
 use super::inbox::Arrivals;
@@ -23,6 +24,10 @@ pub(super) async fn run(
 ) -> Result<(), mas_node::RunError> {
     let sc = f.sc;
     let mut m = machine(f, checkpoint)?;
+    let mut journal = match checkpoint.filter(|_| sc.timing.mode == Mode::Lockstep) {
+        Some(c) => Some(Journal::open(&journal::beside(&c.path), sc.timing.depth, c.resume)?),
+        None => None,
+    };
     f.wiring.subscribe_exactly(&m.sources())?;
     let resumed = checkpoint.is_some_and(|c| c.resume) && sc.timing.mode == Mode::Lockstep;
     let mut stats = Stats::new(sc.timing.mode, f.stats_path.as_deref(), resumed)?;
@@ -47,6 +52,9 @@ pub(super) async fn run(
                 FollowerAction::Checkpoint(cp) => {
                     if let Some(c) = checkpoint {
                         crate::node::write_checkpoint(&c.path, &*cp)?;
+                    }
+                    if let Some(j) = journal.as_mut() {
+                        j.append(cp.step, &cp.controller_state)?;
                     }
                 }
                 FollowerAction::Subscribe(a) => f.wiring.subscribe(a)?,
@@ -81,10 +89,18 @@ fn machine(
         None => None,
     };
     let resumed = resume.as_ref().map(|c| c.step);
+    let replay = match (checkpoint, resumed) {
+        (Some(c), Some(_)) => journal::read::<ControllerState>(&journal::beside(&c.path))?
+            .into_iter()
+            .map(|(_, cs)| cs)
+            .collect(),
+        _ => Vec::new(),
+    };
     let setup = FollowerSetup {
         j: f.wiring.j,
         keep_subscriptions: f.wiring.keep,
         resume,
+        replay,
     };
     let m = FollowerMachine::new(sc, setup).map_err(|e| match (checkpoint, e) {
         (Some(c), crate::protocol::ProtocolError::Checkpoint(m)) => {
@@ -95,6 +111,7 @@ fn machine(
     if let (Some(c), Some(step)) = (checkpoint, resumed) {
         tracing::warn!(
             step,
+            replayed = m.replay_len(),
             "resuming from the checkpoint {}: step {step} was answered",
             c.path.display()
         );

@@ -84,4 +84,7 @@ pub struct FollowerSetup {
     /// Keep every subscription once made (secured runs, see the node driver).
     pub keep_subscriptions: bool,
     pub resume: Option<FollowerCheckpoint>,
+    /// A resumed follower's controller states of the steps before its checkpoint's (its
+    /// journal, oldest first): said again for the record, which may not have had them.
+    pub replay: Vec<ControllerState>,
 }

@@ -42,7 +42,8 @@ pub(super) enum Phase {
 
 impl FollowerMachine {
     /// The first poll: a resumed follower says its checkpointed step again (the previous
-    /// incarnation may have died before all of it went out; receivers drop what they have).
+    /// incarnation may have died before all of it went out; receivers drop what they have),
+    /// after the controller states of its journal.
     fn start(&mut self, now: Nanos) {
         self.started = true;
         self.phase = self.measure_phase(now);
@@ -53,6 +54,14 @@ impl FollowerMachine {
             };
         }
         if let Some(cp) = self.resume.take() {
+            // what the previous incarnation sent for the record before its checkpointed step
+            // (its writer died with what the recorder had not acknowledged)
+            for cs in std::mem::take(&mut self.replay)
+                .into_iter()
+                .filter(|cs| cs.step < cp.step)
+            {
+                self.out.push_back(FollowerAction::PublishControllerState(cs));
+            }
             self.last_state = Some(cp.state.clone());
             self.last_control = Some(cp.control.clone());
             self.out.push_back(FollowerAction::PublishState(cp.state));

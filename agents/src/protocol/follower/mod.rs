@@ -12,7 +12,7 @@ use crate::control::links::InLinks;
 use crate::protocol::ProtocolError;
 use crate::scenario::{Mode, Scenario};
 use mas_msgs::machine::{Machine, Nanos};
-use mas_msgs::{AgentState, Control};
+use mas_msgs::{AgentState, Control, ControllerState};
 use std::collections::VecDeque;
 
 mod events;
@@ -83,6 +83,7 @@ pub struct FollowerMachine {
     out: VecDeque<FollowerAction>,
     started: bool,
     resume: Option<FollowerCheckpoint>,
+    replay: Vec<ControllerState>,
     rt: realtime::Realtime,
 }
 
@@ -139,6 +140,7 @@ impl FollowerMachine {
             out: VecDeque::new(),
             started: false,
             resume: setup.resume,
+            replay: setup.replay,
             rt: realtime::Realtime::new(timing.dt),
         };
         if let Some(cp) = m.resume.clone() {
@@ -155,6 +157,12 @@ impl FollowerMachine {
     /// Everything received and rejected so far.
     pub fn rejections(&self) -> &mas_msgs::validate::Rejections {
         &self.inbox.rejections
+    }
+
+    /// How many controller states of its journal a resumed follower will say again.
+    pub fn replay_len(&self) -> usize {
+        let at = self.resume.as_ref().map_or(0, |c| c.step);
+        self.replay.iter().filter(|cs| cs.step < at).count()
     }
 
     pub fn deadline_misses(&self) -> u64 {

@@ -12,6 +12,7 @@ pub(super) fn machine(sc: &Scenario, j: usize, resume: Option<FollowerCheckpoint
         j,
         keep_subscriptions: false,
         resume,
+        replay: Vec::new(),
     };
     FollowerMachine::new(sc, setup).unwrap()
 }
@@ -208,11 +209,57 @@ fn a_resumed_follower_repeats_its_step_and_answers_the_next() {
             j: 1,
             keep_subscriptions: false,
             resume: Some(bad),
+            replay: Vec::new(),
         },
     )
     .err()
     .unwrap();
     assert_eq!(e.to_string(), "checkpoint: held: expected 1 in-links of follower 2");
+}
+
+/// A resumed follower says the controller states of its journal again, oldest first, before its
+/// checkpointed step: its killed writer took with it what the recorder had not acknowledged.
+/// Entries of the checkpointed step or later (a journal written ahead of a torn checkpoint)
+/// are not said.
+#[test]
+fn a_resumed_follower_says_its_journal_again_before_its_step() {
+    let sc = paper(&[]);
+    let mut m = machine(&sc, 1, None);
+    let mut journal = Vec::new();
+    let mut cp = None;
+    for k in 0..4 {
+        m.handle(k * 10, meas(&sc, 2, k, &[0.6, -0.9]));
+        m.handle(k * 10, leader(&sc, k));
+        for a in drain(&mut m, k * 10) {
+            if let FollowerAction::Checkpoint(c) = a {
+                journal.push(c.controller_state.clone());
+                cp = Some(*c);
+            }
+        }
+    }
+    assert_eq!(journal.len(), 4, "a checkpoint per step");
+    let cp = cp.unwrap();
+    assert_eq!(cp.step, 3);
+    let setup = FollowerSetup {
+        j: 1,
+        keep_subscriptions: false,
+        resume: Some(cp.clone()),
+        replay: journal.clone(),
+    };
+    let mut r = FollowerMachine::new(&sc, setup).unwrap();
+    assert_eq!(r.replay_len(), 3);
+    let a = drain(&mut r, 100);
+    assert_eq!(kinds(&a), ["cs", "cs", "cs", "state", "control", "cs"]);
+    let said: Vec<&ControllerState> = a
+        .iter()
+        .filter_map(|a| match a {
+            FollowerAction::PublishControllerState(cs) => Some(cs),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(said[..3], journal.iter().take(3).collect::<Vec<_>>()[..]);
+    assert_eq!(said[3], &cp.controller_state);
+    assert_eq!(r.replay_len(), 0, "said once");
 }
 
 /// Under hold, a follower a few steps behind the plant catches up; far behind, it reads its
