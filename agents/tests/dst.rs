@@ -110,10 +110,7 @@ fn under_hold_and_zero_every_fallback_is_caused_by_the_schedule() {
         );
         check(
             &format!("swarm, {policy}"),
-            // share 0: the chain's own leader link only. With the default share, seed 238 (of
-            // 2000) ends with "/leader failed: no /clock from /plant for 10.0 s" under both
-            // policies: an open finding, not yet explained
-            &Reference::new(under(swarm(0.0), policy)),
+            &Reference::new(under(swarm(leader_share(2)), policy)),
             FaultMix::ALL,
             0,
             300,
@@ -191,6 +188,13 @@ fn under_hold_a_loop_left_open_by_a_fault_may_diverge_and_the_plant_says_where()
 /// - hold 996 (and 181 others of the first 1000): the simulation itself started the plant
 ///   before the followers, whose readers then missed step 0; the plant's discovery waits for
 ///   them, so the world now starts it last.
+/// - the 16-chain under hold and zero, seed 238 (default share) and 162 (share 0): steps slowed
+///   by an absent follower spaced /clock (every 10 steps, best effort) 3.5 s apart; two lost in
+///   a row and the leader took the plant for gone ("no /clock from /plant for 10.0 s"). The
+///   plant now also sends it at a step begun 1 s after the last one.
+/// - wait 368, 422, 760, 962, 1089 (13 of the first 3000): a follower killed while a
+///   controller state of it was being repaired took the repair with it, and the recorder never
+///   had that step. A resumed follower now says its journal's controller states again.
 #[test]
 fn every_seed_that_found_a_bug_passes() {
     let hold =
@@ -203,6 +207,29 @@ fn every_seed_that_found_a_bug_passes() {
         assert!(
             o.violations.is_empty(),
             "{}\n  -> {}",
+            o.schedule,
+            o.violations.join("\n  -> ")
+        );
+    }
+    let wait = Reference::new(paper("0.1"));
+    for seed in [368u64, 422, 760, 962, 1089] {
+        let o = run_schedule(
+            &wait,
+            Schedule::draw(seed, FaultMix::ALL, &wait.nodes, wait.sc.timing.steps()),
+        );
+        assert!(
+            o.violations.is_empty(),
+            "wait, seed {seed}: {}\n  -> {}",
+            o.schedule,
+            o.violations.join("\n  -> ")
+        );
+    }
+    for (share, policy, seed) in [(None, "hold", 238), (None, "zero", 238), (Some(0.0), "hold", 162)] {
+        let r = Reference::new(under(swarm(share.unwrap_or(leader_share(2))), policy));
+        let o = run_schedule(&r, Schedule::draw(seed, FaultMix::ALL, &r.nodes, r.sc.timing.steps()));
+        assert!(
+            o.violations.is_empty(),
+            "16-chain, {policy}, seed {seed}: {}\n  -> {}",
             o.schedule,
             o.violations.join("\n  -> ")
         );

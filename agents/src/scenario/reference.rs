@@ -183,7 +183,7 @@ pub const TABLES: &[Table] = &[
             key("timing.depth", "integer", Value("1000"), "1..=100000",
                 "keep-last depth of those topics; the recorder writes a row still incomplete this many steps behind the plant"),
             key("timing.clock_period_s", "number [s]", Value("0.01"), "finite, > 0",
-                "lockstep: `/clock` is published every this many seconds of simulated time; the leader runs at most two periods ahead"),
+                "lockstep: `/clock` is published every this many seconds of simulated time, and at a step begun 1 s of wall time after the last one (slow steps); the leader runs at most two periods ahead"),
             key("timing.absent_after", "integer", Value("3"), ">= 0; 0 = always wait",
                 "lockstep: a source that misses this many deadlines in a row is absent"),
             key("timing.on_absent", "string", Value("\"wait\""), "`\"wait\"`, `\"hold\"`, `\"zero\"`",

@@ -133,6 +133,12 @@ enum Phase {
 pub const CLOSE_TIMES: u32 = 5;
 pub const CLOSE_EVERY: Nanos = 100_000_000;
 
+/// Lockstep: /clock goes out every `timing.clock_every` steps, and at a step begun this long
+/// after the last one. Slow steps (under hold, each waits a deadline for an absent follower)
+/// would otherwise space them seconds apart, and /clock is best effort: two lost in a row left
+/// the leader 10 s without one, and it took the plant for gone (DST seeds 238, 162).
+pub const CLOCK_AT_LEAST_EVERY: Nanos = 1_000_000_000;
+
 /// The /clock that ends a lockstep run: t_end + dt (step last + 1).
 pub fn end_clock(timing: &mas_node::timing::TimingSpec) -> Clock {
     Clock {
@@ -156,6 +162,8 @@ pub struct PlantMachine {
     disturbance: Option<Vec<f64>>,
     phase: Phase,
     out: VecDeque<PlantAction>,
+    /// When /clock last went out (lockstep).
+    clock_at: Option<Nanos>,
     /// The real-time policy's state (None: lockstep).
     rt: Option<Realtime>,
 }
@@ -191,6 +199,7 @@ impl PlantMachine {
             disturbance: None,
             phase: Phase::Publish(0),
             out: VecDeque::new(),
+            clock_at: None,
             rt: (timing.mode == Mode::Realtime).then(|| Realtime::new(nf, timing.steps(), timing.dt)),
         };
         if m.rt.is_some() && resume.is_some() {
@@ -286,7 +295,12 @@ impl PlantMachine {
             .push_back(PlantAction::Checkpoint(Box::new(self.checkpoint(k))));
         let timing = &self.sc.timing;
         let (every, last) = (timing.clock_every(), timing.steps());
-        self.publish(k, k.is_multiple_of(every) || k == last || k == self.first);
+        let due = self.clock_at.is_some_and(|t| now >= t + CLOCK_AT_LEAST_EVERY);
+        let clock = k.is_multiple_of(every) || k == last || k == self.first || due;
+        if clock {
+            self.clock_at = Some(now);
+        }
+        self.publish(k, clock);
         if k.is_multiple_of(every) || k == last {
             self.out.push_back(PlantAction::Progress(k));
         }
