@@ -200,40 +200,27 @@ fn every_seed_that_found_a_bug_passes() {
     let hold =
         Reference::new(Scenario::load(None, &["timing.t_end=0.1".into(), "timing.on_absent=hold".into()]).unwrap());
     for seed in [633u64, 970, 986, 989, 991, 994, 996, 1690] {
-        let o = run_schedule(
-            &hold,
-            Schedule::draw(seed, FaultMix::ALL, &hold.nodes, hold.sc.timing.steps()),
-        );
-        assert!(
-            o.violations.is_empty(),
-            "{}\n  -> {}",
-            o.schedule,
-            o.violations.join("\n  -> ")
-        );
+        passes("paper, hold", &hold, seed);
     }
     let wait = Reference::new(paper("0.1"));
     for seed in [368u64, 422, 760, 962, 1089] {
-        let o = run_schedule(
-            &wait,
-            Schedule::draw(seed, FaultMix::ALL, &wait.nodes, wait.sc.timing.steps()),
-        );
-        assert!(
-            o.violations.is_empty(),
-            "wait, seed {seed}: {}\n  -> {}",
-            o.schedule,
-            o.violations.join("\n  -> ")
-        );
+        passes("paper, wait", &wait, seed);
     }
     for (share, policy, seed) in [(None, "hold", 238), (None, "zero", 238), (Some(0.0), "hold", 162)] {
         let r = Reference::new(under(swarm(share.unwrap_or(leader_share(2))), policy));
-        let o = run_schedule(&r, Schedule::draw(seed, FaultMix::ALL, &r.nodes, r.sc.timing.steps()));
-        assert!(
-            o.violations.is_empty(),
-            "16-chain, {policy}, seed {seed}: {}\n  -> {}",
-            o.schedule,
-            o.violations.join("\n  -> ")
-        );
+        passes(&format!("16-chain, {policy}"), &r, seed);
     }
+}
+
+/// Schedule `seed` of `r` breaks no invariant.
+fn passes(name: &str, r: &Reference, seed: u64) {
+    let o = run_schedule(r, Schedule::draw(seed, FaultMix::ALL, &r.nodes, r.sc.timing.steps()));
+    assert!(
+        o.violations.is_empty(),
+        "{name}, seed {seed}: {}\n  -> {}",
+        o.schedule,
+        o.violations.join("\n  -> ")
+    );
 }
 
 /// A schedule replays bit for bit: the same seed, the same events and the same record.
