@@ -165,7 +165,7 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>, rej
         Mode::Lockstep => mas_node::publish::OnFull::Retry(timing.absent_timeout()),
         Mode::Realtime => mas_node::publish::OnFull::Drop,
     };
-    let prov = rt.provenance()?.clone();
+    let prov = rt.provenance()?.room_for_replay(timing.depth).clone();
     let d = Driver::new();
     {
         // only the plant's clock

@@ -491,20 +491,50 @@ pub fn assert_same_record(run: &Path, reference: &Path, context: &str) {
     );
 }
 
-/// The deadline misses and node reports of a distributed run's summary.json, for messages.
+/// The deadline misses and node reports of a distributed run's summary.json, for messages,
+/// and what each resumed node said it took up again (`logs/*.log` beside it).
 pub fn misses_context(summary: &Path) -> String {
+    let resumed = summary
+        .parent()
+        .map(|out| resumed_lines(&out.join("logs")))
+        .unwrap_or_default();
+    format!("{}{resumed}", summary_context(summary))
+}
+
+/// The log lines in which a restarted node says where it resumed, one per line, named.
+fn resumed_lines(logs: &Path) -> String {
+    let Ok(dir) = std::fs::read_dir(logs) else {
+        return String::new();
+    };
+    let mut names: Vec<_> = dir.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    names.sort();
+    let mut out = String::new();
+    for p in names {
+        let text = std::fs::read_to_string(&p).unwrap_or_default();
+        for l in text.lines().filter(|l| l.contains("resuming")) {
+            let name = p.file_stem().map(|s| s.to_string_lossy()).unwrap_or_default();
+            out.push_str(&format!("\n  {name}: {}", l.trim()));
+        }
+    }
+    out
+}
+
+fn summary_context(summary: &Path) -> String {
     match std::fs::read_to_string(summary)
         .ok()
         .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
     {
         Some(s) => format!(
-            "deadline misses {} (plant {}), missing samples {}",
+            "deadline misses {} (plant {}), missing samples {} {}, rejected {}, late {}",
             s["distributed"]["deadline_misses"],
             s["distributed"]["nodes"]["plant"]
                 .as_array()
                 .and_then(|v| v.last())
                 .map_or(serde_json::Value::Null, |p| p["deadline_misses"].clone()),
-            s["distributed"]["missing_samples"]
+            s["distributed"]["missing_samples"],
+            s["distributed"]["missing"],
+            s["distributed"]["rejected"],
+            s["distributed"]["late_samples"]
         ),
         None => format!("no readable {}", summary.display()),
     }

@@ -7,8 +7,11 @@
 //! (`MessageInfo::publisher_gid`) against it:
 //! - the owner's writer: passed on;
 //! - another node's writer: rejected, counted as `foreign writer (node /x)`;
-//! - a writer nobody announced yet: held (at most [`HOLD`], then rejected as `unannounced
-//!   writer`), since a genuine writer's first sample can overtake its node's announcement.
+//! - a writer nobody announced yet: held until an announcement says whose it is, since a
+//!   genuine writer's samples can overtake its node's announcement (a restarted node's replay
+//!   of a thousand steps does, and on a loaded host the announcement can take seconds). No
+//!   clock decides: a queue holds at most [`Provenance::room`] samples, beyond that the oldest
+//!   is rejected as `unannounced writer`, and so is what is still held when the stream ends.
 //!
 //! A writer stays its node's after a later announcement no longer lists it (the node dropped
 //! it, at shutdown say): its last samples can be read after that announcement.
@@ -46,13 +49,11 @@ fn entity_error(name: &str, source: ros2_client::CreateError) -> NodeError {
     }
 }
 
-/// How long a sample from a writer nobody has announced is held before it is rejected.
-pub const HOLD: Duration = Duration::from_secs(5);
-
 /// How often held samples are looked at again.
 const RECHECK: Duration = Duration::from_millis(20);
 
-/// At most this many samples are held per subscription; beyond, the oldest is rejected.
+/// At least this many samples are held per subscription ([`Provenance::room_for_replay`]); beyond,
+/// the oldest is rejected.
 pub const HOLD_MAX: usize = 1024;
 
 /// `rmw_dds_common/msg/NodeEntitiesInfo`.
@@ -216,6 +217,8 @@ pub struct Provenance {
     pub rejections: Arc<Mutex<Rejections>>,
     /// Samples held for an announcement and then passed: how many, and the longest wait [ms].
     pub held: Arc<Mutex<(u64, f64)>>,
+    /// How many samples a gate holds ([`Provenance::room_for_replay`]).
+    room: Arc<std::sync::atomic::AtomicUsize>,
 }
 
 impl Provenance {
@@ -247,6 +250,7 @@ impl Provenance {
             generation: Arc::default(),
             rejections: Arc::default(),
             held: Arc::default(),
+            room: Arc::new(HOLD_MAX.into()),
         };
         let registry = p.registry.clone();
         let generation = p.generation.clone();
@@ -274,6 +278,7 @@ impl Provenance {
             generation: self.generation.clone(),
             rejections: Arc::default(),
             held: Arc::default(),
+            room: Arc::new(self.room().into()),
         }
     }
 
@@ -284,7 +289,21 @@ impl Provenance {
             generation: Arc::default(),
             rejections: Arc::default(),
             held: Arc::default(),
+            room: Arc::new(HOLD_MAX.into()),
         }
+    }
+
+    /// Gates made from now on hold up to `depth` + [`HOLD_MAX`] samples of unannounced
+    /// writers: room for a restarted peer's journal (`timing.depth` steps, said again at once)
+    /// and what it sends before its announcement is in.
+    pub fn room_for_replay(&self, depth: usize) -> &Self {
+        self.room.store(depth.saturating_add(HOLD_MAX), Ordering::Relaxed);
+        self
+    }
+
+    /// How many samples of unannounced writers a gate holds.
+    pub fn room(&self) -> usize {
+        self.room.load(Ordering::Relaxed)
     }
 
     pub fn verdict(&self, writer: &Gid, expected: &str) -> Verdict {
@@ -326,6 +345,7 @@ impl Provenance {
             topic: topic.to_string(),
             owner: owner.to_string(),
             held: VecDeque::new(),
+            room: self.room(),
             tick: None,
             scanned: 0,
             explained: Default::default(),
@@ -342,6 +362,8 @@ pub struct Gate<'a, M> {
     topic: String,
     owner: String,
     held: VecDeque<(Instant, M, MessageInfo)>,
+    /// At most this many held ([`Provenance::room_for_replay`]).
+    room: usize,
     tick: Option<Pin<Box<tokio::time::Sleep>>>,
     /// The registry generation the held samples were last looked at in.
     scanned: u64,
@@ -358,7 +380,7 @@ impl<M> Gate<'_, M> {
             .reject_other(&self.topic, reason);
     }
 
-    /// Rejects a sample held too long; says once per writer what its participant announced.
+    /// Rejects a held sample; says once per writer what its participant announced.
     fn reject_unannounced(&mut self, info: &MessageInfo) {
         let w = info.publisher_gid();
         if self.explained.insert(w) {
@@ -369,22 +391,18 @@ impl<M> Gate<'_, M> {
     }
 
     /// The first held sample whose writer is now known to be the owner; drops the ones now
-    /// known to be foreign and the ones held too long.
+    /// known to be foreign.
     ///
-    /// The whole queue is looked at only after a new announcement; otherwise only its oldest
-    /// samples, for expiry (a flood of unannounced samples costs O(1) per sample, not O(held)).
+    /// The queue is looked at only after a new announcement (a flood of unannounced samples
+    /// costs O(1) per sample, not O(held)).
     fn release(&mut self) -> Option<(M, MessageInfo)> {
         let generation = self.provenance.generation.load(Ordering::Acquire);
         if generation == self.scanned {
-            while self.held.front().is_some_and(|(since, _, _)| since.elapsed() >= HOLD) {
-                let (_, _, info) = self.held.pop_front().unwrap();
-                self.reject_unannounced(&info);
-            }
             return None;
         }
         let mut i = 0;
         while i < self.held.len() {
-            let (since, _, info) = &self.held[i];
+            let (_, _, info) = &self.held[i];
             match self.provenance.verdict(&info.publisher_gid(), &self.owner) {
                 Verdict::Owner => {
                     let (since, m, info) = self.held.remove(i).unwrap();
@@ -397,10 +415,6 @@ impl<M> Gate<'_, M> {
                     self.held.remove(i);
                     self.reject(&format!("foreign writer (node {n})"));
                 }
-                Verdict::Unannounced if since.elapsed() >= HOLD => {
-                    let (_, _, info) = self.held.remove(i).unwrap();
-                    self.reject_unannounced(&info);
-                }
                 Verdict::Unannounced => i += 1,
             }
         }
@@ -411,6 +425,15 @@ impl<M> Gate<'_, M> {
 
 // held samples are plain values, never pinned
 impl<M> Unpin for Gate<'_, M> {}
+
+/// What is still held when the gate goes never passed: rejected, counted.
+impl<M> Drop for Gate<'_, M> {
+    fn drop(&mut self) {
+        while let Some((_, _, info)) = self.held.pop_front() {
+            self.reject_unannounced(&info);
+        }
+    }
+}
 
 impl<M> Stream for Gate<'_, M> {
     type Item = Item<M>;
@@ -428,7 +451,7 @@ impl<M> Stream for Gate<'_, M> {
                     Verdict::Owner => return Poll::Ready(Some(Ok((m, info)))),
                     Verdict::Foreign(n) => this.reject(&format!("foreign writer (node {n})")),
                     Verdict::Unannounced => {
-                        if this.held.len() >= HOLD_MAX {
+                        if this.held.len() >= this.room {
                             let (_, _, old) = this.held.pop_front().unwrap();
                             this.reject_unannounced(&old);
                         }
@@ -517,6 +540,58 @@ pub(crate) mod tests {
         assert!(r.announce(&info(1, &[("follower_2", &[3])]), &gid(1, 0x02)));
         assert!(r.announce(&info(9, &[("follower_2", &[3])]), &gid(9, 0x02)));
         assert_eq!(r.duplicate_names.get("/follower_2"), Some(&2));
+    }
+
+    fn sample(writer: Gid, n: u32) -> Item<u32> {
+        Ok((n, MessageInfo::new(None, None, i64::from(n), writer, None)))
+    }
+
+    /// What the gate passes now, in order (it is polled until it has nothing ready).
+    fn passed(g: &mut Gate<'_, u32>) -> Vec<u32> {
+        use futures::FutureExt;
+        std::iter::from_fn(|| g.next().now_or_never().flatten().map(|r| r.unwrap().0)).collect()
+    }
+
+    // no clock decides: a genuine writer whose announcement comes late loses nothing; only
+    // the room (depth + HOLD_MAX) and the stream's end reject
+    #[tokio::test]
+    async fn a_late_announcement_loses_nothing_and_the_room_bounds_the_rest() {
+        let p = Provenance::with_registry(Registry::default());
+        p.room_for_replay(6);
+        assert_eq!(p.room(), 6 + HOLD_MAX);
+        let (tx, rx) = futures::channel::mpsc::unbounded();
+        let mut g = p.gate(rx, "/follower_3/controller_state", "/follower_3");
+        let n = 1000 + 30; // a replay of a depth of 1000 and 30 live steps
+        for k in 0..n {
+            tx.unbounded_send(sample(gid(4, 3), k)).unwrap();
+        }
+        assert_eq!(passed(&mut g), Vec::<u32>::new(), "held: nobody announced writer 4.3");
+        tokio::time::sleep(RECHECK * 3).await;
+        assert_eq!(passed(&mut g), Vec::<u32>::new(), "still held after rechecks");
+        assert!(p.rejections.lock().unwrap().counts().is_empty());
+        p.registry
+            .lock()
+            .unwrap()
+            .announce(&info(4, &[("follower_3", &[3])]), &gid(4, 0x02));
+        p.generation.fetch_add(1, Ordering::Release);
+        let got = passed(&mut g);
+        assert_eq!(got.len(), n as usize, "every held sample passes once announced");
+        assert!(got.windows(2).all(|w| w[0] < w[1]), "in the order they came");
+        assert_eq!(p.report()["held_then_passed"], u64::from(n));
+        // a writer never announced: the oldest beyond the room, then the rest at the end
+        let extra = 5;
+        for k in 0..(p.room() + extra) as u32 {
+            tx.unbounded_send(sample(gid(7, 3), k)).unwrap();
+        }
+        assert_eq!(passed(&mut g), Vec::<u32>::new());
+        let unannounced = |p: &Provenance| p.rejections.lock().unwrap().matching("unannounced writer");
+        assert_eq!(unannounced(&p), extra as u64);
+        drop(g);
+        assert_eq!(
+            unannounced(&p),
+            (p.room() + extra) as u64,
+            "what was held at the end is counted"
+        );
     }
 
     // the nodes of one process: one registry, each node's own rejections

@@ -132,7 +132,7 @@ pub async fn run(
     tracing::info!(follower = agent, sources = ?sources, "discovered its peers");
 
     // only the owners' samples: the plant's measurement, follower k's state, the leader's
-    let prov = rt.provenance()?.clone();
+    let prov = rt.provenance()?.room_for_replay(timing.depth).clone();
     let mut subs = Subscriptions {
         fqn: fqn.clone(),
         profile: state_profile.clone(),

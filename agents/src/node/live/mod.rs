@@ -222,7 +222,7 @@ pub async fn run(sc: Scenario, settings: LiveSettings, ros: mas_node::rosargs::R
     let acceptor = tokio::spawn(server::accept(hub.clone(), listener));
     tracing::info!(%addr, queue = settings.queue, "live view listening: ws://{addr}");
     rt.start()?;
-    let prov = rt.provenance()?.clone();
+    let prov = rt.provenance()?.room_for_replay(sc.timing.depth).clone();
     let mut progress = Progress::new(&sc, &hub.channels);
     {
         let mut merged = select_all(subs.events(&prov, &fqn));

@@ -55,7 +55,7 @@ pub async fn run(
     observed(&mut rt, &fqn, (&meas_pubs, &clock_pub), &profile, &timing).await?;
 
     // only follower j's own controls
-    let prov = rt.provenance()?.clone();
+    let prov = rt.provenance()?.room_for_replay(timing.depth).clone();
     let streams: Vec<futures::stream::BoxStream<'_, Item>> = control_subs
         .iter()
         .enumerate()

@@ -179,7 +179,7 @@ pub async fn run(
     let subs = Subscriptions::new(&mut rt, &sc)?;
     // no discovery wait: the recorder takes whatever comes, whenever it comes
     rt.start()?;
-    let prov = rt.provenance()?.clone();
+    let prov = rt.provenance()?.room_for_replay(sc.timing.depth).clone();
     let mut merged = select_all(subs.events(&prov, &fqn));
     let mut asm = Assembler::new(&sc);
     let csv_path = out.join("trajectories.csv");
@@ -213,6 +213,8 @@ pub async fn run(
     m.assembler_mut().rejections.absorb(&prov.rejections.lock().unwrap());
     let mut distributed = m.distributed();
     distributed.insert("duplicate_node_names".into(), serde_json::json!(prov.duplicate_names()));
+    // how often the recorder held a genuine writer's samples for its announcement, and how long
+    distributed.insert("recorder_writers".into(), prov.report());
     distributed.insert("bag".into(), bag.finish());
     // every link down, scheduled or set at run time (`mas report` shades them)
     let dropped = crate::report::dropped_intervals(&m.assembler().dropped, sc.followers(), sc.dt);
