@@ -194,12 +194,17 @@ fn under_hold_a_loop_left_open_by_a_fault_may_diverge_and_the_plant_says_where()
 ///   plant now also sends it at a step begun 1 s after the last one.
 /// - wait 368, 422, 760, 962, 1089 (13 of the first 3000): a follower killed while a
 ///   controller state of it was being repaired took the repair with it, and the recorder never
-///   had that step. A resumed follower now says its journal's controller states again.
+///   had that step. A resumed follower now says its journal's controller states again (the
+///   plant its measurements).
+/// - hold 679 (once the plant said its journal again): follower 4, restarted during the plant's
+///   close, missed the last end /clock (best effort) and waited 40 s for a plant that had
+///   gone. A control of an earlier step during the close now makes the plant say the end
+///   again.
 #[test]
 fn every_seed_that_found_a_bug_passes() {
     let hold =
         Reference::new(Scenario::load(None, &["timing.t_end=0.1".into(), "timing.on_absent=hold".into()]).unwrap());
-    for seed in [633u64, 970, 986, 989, 991, 994, 996, 1690] {
+    for seed in [633u64, 970, 986, 989, 991, 994, 996, 1690, 679] {
         passes("paper, hold", &hold, seed);
     }
     let wait = Reference::new(paper("0.1"));

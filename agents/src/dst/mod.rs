@@ -51,9 +51,8 @@ pub struct Outcome {
     pub diverged: bool,
     /// When the plant first published the run's last step [simulated s].
     pub last_step_s: Option<f64>,
-    /// Leader states and measurements the recorder never got: sent, lost once, and their
-    /// killed writer took the repair with it (not said again yet: the leader and the plant
-    /// keep no journal).
+    /// Leader states the recorder never got: sent, lost once, and the killed leader took the
+    /// repair with it (not said again yet: the leader keeps no journal).
     pub lost_with_writer: u64,
 }
 
@@ -157,8 +156,8 @@ fn outcome(schedule: Schedule, violations: Vec<String>, e: world::Ending) -> Out
 /// step of its first cause (all rows, when none) are equal to the bit; and every step's
 /// measurements are recorded (up to the divergence, when the run `diverged`).
 /// `rows`: how many rows are held to the bit (under hold and zero, those before the cause).
-/// `lost`: the leader's and the plant's samples their killed writer took with it; their cells
-/// may be empty, and only theirs.
+/// `lost`: the leader's samples its killed writer took with it; their cells may be empty, and
+/// only theirs.
 fn record_violation(
     r: &Reference,
     rec: &Assembler,
@@ -315,7 +314,7 @@ pub struct Summary {
     pub exact_rows: u64,
     /// Schedules ended by the plant's divergence after a fault (hold and zero only).
     pub diverged: u64,
-    /// Leader states and measurements lost with their killed writer, over all schedules.
+    /// Leader states lost with the killed leader, over all schedules.
     pub lost_with_writer: u64,
 }
 

@@ -26,6 +26,18 @@ impl World<'_> {
         }
     }
 
+    /// Runs `f` with the draws of a journal said again (`again`) from their own stream: every
+    /// seed's run is otherwise what it was before nodes said their journals.
+    fn replaying(&mut self, again: bool, f: impl FnOnce(&mut Self)) {
+        if again {
+            std::mem::swap(&mut self.rng, &mut self.replay_rng);
+        }
+        f(self);
+        if again {
+            std::mem::swap(&mut self.rng, &mut self.replay_rng);
+        }
+    }
+
     pub(super) fn failed(&mut self, id: NodeId, e: String) {
         let slot = self.slot(id);
         slot.done = true;
@@ -37,7 +49,11 @@ impl World<'_> {
         match a {
             FollowerAction::PublishState(st) => self.publish_state(id, j as u32 + 1, st),
             FollowerAction::PublishControl(c) => self.send(id, NodeId::Plant, Payload::Control(c)),
-            FollowerAction::PublishControllerState(cs) => self.record(id, Recorded::Cs(cs)),
+            FollowerAction::PublishControllerState(cs) => {
+                // a resumed follower's journal, said again: drawn apart (see `replaying`)
+                let again = self.slot(id).follower_cp.as_ref().is_some_and(|cp| cs.step < cp.step);
+                self.replaying(again, |w| w.record(id, Recorded::Cs(cs)));
+            }
             FollowerAction::Checkpoint(cp) => {
                 let depth = self.sc.timing.depth;
                 let slot = self.slot(id);
@@ -69,15 +85,27 @@ impl World<'_> {
 
     fn plant_action(&mut self, id: NodeId, a: PlantAction) {
         match a {
-            PlantAction::Checkpoint(cp) => self.slot(id).plant_cp = Some(*cp),
+            PlantAction::Checkpoint(cp) => {
+                let depth = self.sc.timing.depth;
+                let slot = self.slot(id);
+                slot.plant_journal.push_back((cp.step, cp.x.clone()));
+                while slot.plant_journal.len() > depth {
+                    slot.plant_journal.pop_front();
+                }
+                slot.plant_cp = Some(*cp);
+            }
             PlantAction::PublishMeasurement(m) => {
                 let j = m.agent as usize - 1;
+                // a resumed plant's journal, said again: drawn apart (see `replaying`)
+                let again = m.step < self.plant_step;
                 self.plant_step = self.plant_step.max(m.step);
                 if m.step == self.sc.timing.steps() && self.ending.last_step_at.is_none() {
                     self.ending.last_step_at = Some(self.now);
                 }
-                self.record(id, Recorded::Meas(m.clone()));
-                self.send(id, NodeId::Follower(j), Payload::Meas(m));
+                self.replaying(again, |w| {
+                    w.record(id, Recorded::Meas(m.clone()));
+                    w.send(id, NodeId::Follower(j), Payload::Meas(m));
+                });
             }
             PlantAction::PublishClock(c) => {
                 // the leader, and the followers (a lockstep run ends with the clock past its

@@ -91,6 +91,8 @@ struct Slot {
     follower_cp: Option<FollowerCheckpoint>,
     /// A follower's journal: its controller states of the last `timing.depth` steps.
     journal: VecDeque<ControllerState>,
+    /// The plant's: its states x of the last `timing.depth` steps.
+    plant_journal: VecDeque<(u64, Vec<f64>)>,
     plant_cp: Option<PlantCheckpoint>,
     /// A follower's subscriptions: source agent -> matched from.
     subs: BTreeMap<u32, Nanos>,
@@ -118,8 +120,8 @@ pub struct Ending {
     pub diverged: Option<String>,
     /// When the plant first published the run's last step.
     pub last_step_at: Option<Nanos>,
-    /// The leader's and the plant's samples to the recorder that their killed writer took with
-    /// it (a follower's journal says its own again).
+    /// The leader's samples to the recorder that its killed writer took with it (the plant's
+    /// and a follower's journal say their own again).
     pub lost_with_writer: super::Lost,
 }
 
@@ -139,6 +141,8 @@ pub(super) struct World<'a> {
     /// The recorder's links' losses, drawn apart from `rng`: each seed's run is what it was
     /// before they were drawn.
     record_rng: Rng,
+    /// The draws of the samples of a journal said again (a resumed plant's or follower's).
+    replay_rng: Rng,
     now: Nanos,
     seq: u64,
     queue: BinaryHeap<Reverse<(Nanos, u64)>>,
@@ -184,6 +188,7 @@ impl<'a> World<'a> {
                 failed: None,
                 follower_cp: None,
                 journal: VecDeque::new(),
+                plant_journal: VecDeque::new(),
                 plant_cp: None,
                 subs: BTreeMap::new(),
                 restarts: 0,
@@ -195,6 +200,7 @@ impl<'a> World<'a> {
             s,
             rng: super::schedule::Rng::new(s.seed.wrapping_mul(31).wrapping_add(7)),
             record_rng: super::schedule::Rng::new(s.seed.wrapping_mul(37).wrapping_add(11)),
+            replay_rng: super::schedule::Rng::new(s.seed.wrapping_mul(41).wrapping_add(13)),
             now: 0,
             seq: 0,
             queue: BinaryHeap::new(),
@@ -258,9 +264,13 @@ impl<'a> World<'a> {
                 let n = sc.n;
                 Proto::Leader(Box::new(LeaderMachine::new(sc.leader.clone(), sc.timing.clone(), n)))
             }
-            NodeId::Plant => Proto::Plant(Box::new(
-                PlantMachine::new(sc, slot.plant_cp.clone()).map_err(|e| e.to_string())?,
-            )),
+            NodeId::Plant => {
+                let mut m = PlantMachine::new(sc, slot.plant_cp.clone()).map_err(|e| e.to_string())?;
+                if slot.plant_cp.is_some() {
+                    m.set_replay(slot.plant_journal.iter().cloned().collect());
+                }
+                Proto::Plant(Box::new(m))
+            }
             NodeId::Follower(j) => {
                 let f = FollowerMachine::new(
                     sc,
@@ -520,9 +530,6 @@ impl<'a> World<'a> {
                         self.recorded(r);
                     } else if let Recorded::Leader(m) = &r {
                         self.ending.lost_with_writer.insert((Part::Leader, m.step));
-                    } else if let Recorded::Meas(m) = &r {
-                        let j = m.agent as usize - 1;
-                        self.ending.lost_with_writer.insert((Part::Measurement(j), m.step));
                     }
                 }
                 Ev::Timer { node, inc, at } => {

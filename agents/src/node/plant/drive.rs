@@ -4,6 +4,7 @@
 //! Layer: node.
 
 use super::{Checkpointing, Plant};
+use crate::node::journal::{self, Journal};
 use crate::node::{percentiles_us, StepStats};
 use crate::protocol::plant::{PlantAction, PlantEvent, PlantMachine, PlantReport, RealtimeReport};
 use crate::scenario::Mode;
@@ -23,6 +24,11 @@ pub(super) async fn run(plant: &mut Plant<'_, '_>, checkpoint: Option<&Checkpoin
     };
     let resumed = resume.is_some();
     let mut m = PlantMachine::new(sc, resume)?;
+    if let (Some(c), true) = (checkpoint, resumed) {
+        let journal = journal::read::<Vec<f64>>(&journal::beside(&c.path))?;
+        tracing::warn!(replayed = journal.len(), "saying the measurements of the journal again");
+        m.set_replay(journal);
+    }
     let d = Driver::new();
     // parameters given at start-up (`-p`, `--params-file`); a resumed run has its checkpoint's
     if let Some(dist) = plant.live.changed().filter(|_| !resumed) {
@@ -60,6 +66,10 @@ async fn drive(
     let lockstep = timing.mode == Mode::Lockstep;
     let path = plant.stats_path.as_deref().filter(|_| lockstep);
     let mut stats = StepStats::streaming(names, path, checkpoint.is_some_and(|c| c.resume))?;
+    let mut journal = match checkpoint {
+        Some(c) => Some(Journal::open(&journal::beside(&c.path), timing.depth, c.resume)?),
+        None => None,
+    };
     let to_event = |(j, r): super::Item| match r {
         Ok((msg, _)) => Some(PlantEvent::Control { j, msg }),
         Err(err) => Some(PlantEvent::Undecodable {
@@ -76,6 +86,9 @@ async fn drive(
                 PlantAction::Checkpoint(cp) => {
                     if let Some(c) = checkpoint {
                         crate::node::write_checkpoint(&c.path, &*cp)?;
+                    }
+                    if let Some(j) = journal.as_mut() {
+                        j.append(cp.step, &cp.x)?;
                     }
                 }
                 PlantAction::PublishMeasurement(msg) => io.publish_measurement(msg)?,

@@ -164,6 +164,9 @@ pub struct PlantMachine {
     out: VecDeque<PlantAction>,
     /// When /clock last went out (lockstep).
     clock_at: Option<Nanos>,
+    /// A resumed plant's states of the steps before its checkpoint's (its journal): their
+    /// measurements are said again, for the record.
+    replay: Vec<(u64, Vec<f64>)>,
     /// The real-time policy's state (None: lockstep).
     rt: Option<Realtime>,
 }
@@ -200,6 +203,7 @@ impl PlantMachine {
             phase: Phase::Publish(0),
             out: VecDeque::new(),
             clock_at: None,
+            replay: Vec::new(),
             rt: (timing.mode == Mode::Realtime).then(|| Realtime::new(nf, timing.steps(), timing.dt)),
         };
         if m.rt.is_some() && resume.is_some() {
@@ -249,6 +253,29 @@ impl PlantMachine {
         }));
     }
 
+    /// A resumed plant's journal: the states x of the steps before `first` (oldest first; from
+    /// its checkpoints), whose measurements it says again before its own step. Its killed
+    /// writers took with them what the recorder had not acknowledged. Followers take them for
+    /// stale (and count them).
+    pub fn set_replay(&mut self, journal: Vec<(u64, Vec<f64>)>) {
+        let width = self.x.len();
+        self.replay = journal.into_iter().filter(|(_, x)| x.len() == width).collect();
+    }
+
+    fn say_journal_again(&mut self, first: u64) {
+        let n = self.sc.n;
+        for (k, x) in std::mem::take(&mut self.replay).into_iter().filter(|(k, _)| *k < first) {
+            for j in 0..self.sc.followers() {
+                self.out.push_back(PlantAction::PublishMeasurement(AgentState {
+                    stamp: Time::from_secs_f64_clamped(self.sc.timing.t(k)),
+                    step: k,
+                    agent: j as u32 + 1,
+                    x: x[j * n..j * n + n].to_vec(),
+                }));
+            }
+        }
+    }
+
     /// Step k's measurements, and /clock when `clock`.
     fn publish(&mut self, k: u64, clock: bool) {
         for j in 0..self.sc.followers() {
@@ -290,6 +317,9 @@ impl PlantMachine {
         self.apply_disturbance();
         if let Err(e) = check_divergence(&self.sc, k, &self.x) {
             return self.fail(e);
+        }
+        if k == self.first {
+            self.say_journal_again(k);
         }
         self.out
             .push_back(PlantAction::Checkpoint(Box::new(self.checkpoint(k))));
@@ -527,6 +557,19 @@ impl Machine for PlantMachine {
     type Action = PlantAction;
 
     fn handle(&mut self, now: Nanos, ev: PlantEvent) {
+        if let (Phase::Closing { next, ended, .. }, PlantEvent::Control { msg, .. }) = (self.phase, &ev) {
+            // a control of a step before the last while the end is said: a follower restarted
+            // during the close (it says its checkpointed step) has not heard the end yet, and
+            // /clock is best effort: say it [`CLOSE_TIMES`] more times (DST paper, hold, 679),
+            // for at most 10 s after the end
+            if msg.step < self.sc.timing.steps() && now < ended + 10_000_000_000 {
+                self.phase = Phase::Closing {
+                    next,
+                    left: CLOSE_TIMES,
+                    ended,
+                };
+            }
+        }
         if matches!(self.phase, Phase::Over | Phase::Closing { .. }) {
             return;
         }

@@ -195,6 +195,54 @@ fn a_resumed_plant_starts_at_its_checkpoint() {
     assert_eq!(e.to_string(), "checkpoint: x: expected 8 finite values");
 }
 
+/// A resumed plant says the measurements of its journal's steps before its checkpoint's again,
+/// oldest first and from each step's x, before its own step (a later or malformed entry is
+/// not said).
+#[test]
+fn a_resumed_plant_says_its_journal_again_before_its_step() {
+    let sc = paper(&[]);
+    let cp = PlantCheckpoint {
+        step: 1234,
+        x: vec![0.1; 8],
+        held: vec![0.5; 4],
+        disturbance: vec![0.25, 0.25],
+        deadline_misses: vec![0; 4],
+    };
+    let x = |k: u64| (0..8).map(|i| k as f64 + i as f64 / 8.0).collect::<Vec<f64>>();
+    let mut m = PlantMachine::new(&sc, Some(cp)).unwrap();
+    m.set_replay(vec![
+        (1232, x(1232)),
+        (1233, x(1233)),
+        (1234, x(1234)),
+        (1200, vec![1.0; 3]),
+    ]);
+    let a = drain(&mut m, 0);
+    let k = kinds(&a);
+    assert_eq!(
+        k[..9],
+        ["meas"; 8].iter().chain(&["checkpoint"]).copied().collect::<Vec<_>>()[..]
+    );
+    let steps = meas_steps(&a);
+    assert_eq!(
+        steps[..8],
+        [
+            (1, 1232),
+            (2, 1232),
+            (3, 1232),
+            (4, 1232),
+            (1, 1233),
+            (2, 1233),
+            (3, 1233),
+            (4, 1233)
+        ]
+    );
+    assert_eq!(steps[8..], [(1, 1234), (2, 1234), (3, 1234), (4, 1234)]);
+    let PlantAction::PublishMeasurement(third) = &a[2] else {
+        panic!("{a:?}")
+    };
+    assert_eq!(third.x, x(1232)[4..6], "follower 3's states of step 1232");
+}
+
 /// The last step complete, the plant checkpoints the run as complete (step last + 1) before it
 /// says the end; restarted from there it says the end again instead of waiting for controls of
 /// the last step from followers that heard the end and went (`mas dst`, a kill at every action
