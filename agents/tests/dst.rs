@@ -58,7 +58,14 @@ fn check(name: &str, r: &Reference, mix: FaultMix, first: u64, count: u64, min_e
 #[test]
 fn the_paper_run_is_exact_under_7000_fault_schedules() {
     let r = Reference::new(paper("0.1"));
-    check("paper", &r, FaultMix::ALL, 0, 7000, 7000);
+    let sum = check("paper", &r, FaultMix::ALL, 0, 7000, 7000);
+    // killed writers took samples with them (168 in the first 3000), and every one of them is
+    // in the record: their next incarnations said them again
+    assert!(
+        sum.lost_with_writer >= 100,
+        "only {} samples lost with their writer: the journals are hardly exercised",
+        sum.lost_with_writer
+    );
 }
 
 #[test]
@@ -195,7 +202,8 @@ fn under_hold_a_loop_left_open_by_a_fault_may_diverge_and_the_plant_says_where()
 /// - wait 368, 422, 760, 962, 1089 (13 of the first 3000): a follower killed while a
 ///   controller state of it was being repaired took the repair with it, and the recorder never
 ///   had that step. A resumed follower now says its journal's controller states again (the
-///   plant its measurements).
+///   plant its measurements, a restarted leader its states before the step it joins at; the
+///   record may no longer lack any sample).
 /// - hold 679 (once the plant said its journal again): follower 4, restarted during the plant's
 ///   close, missed the last end /clock (best effort) and waited 40 s for a plant that had
 ///   gone. A control of an earlier step during the close now makes the plant say the end

@@ -1,6 +1,9 @@
 //! The leader's protocol as a sans-IO machine ([`LeaderMachine`]): it follows the plant's
 //! `/clock` and publishes x_0 for the steps up to a window ahead of it (lockstep), or up to it
 //! (real time); joins a run under way at its step; says its steps again when the plant waits.
+//! Joined late (restarted) in lockstep, it first says the `timing.depth` states before the
+//! plant's step again: x_0(k) is a function of k alone, so it needs no journal, and its killed
+//! writer took with it what the recorder had not acknowledged.
 //!
 //! No I/O and no clock inside: the node driver (`node`) and the deterministic simulation run it.
 
@@ -63,6 +66,8 @@ pub struct LeaderMachine {
     rejections: Rejections,
     out: VecDeque<LeaderAction>,
     over: bool,
+    /// Joined a run under way at this step (its states before it were said again).
+    joined_at: Option<u64>,
 }
 
 impl LeaderMachine {
@@ -81,7 +86,14 @@ impl LeaderMachine {
             rejections: Rejections::default(),
             out: VecDeque::new(),
             over: false,
+            joined_at: None,
         }
+    }
+
+    /// The step this leader joined a run under way at: its states before it, published at the
+    /// join, are said again for the record.
+    pub fn joined_at(&self) -> Option<u64> {
+        self.joined_at
     }
 
     pub fn rejections(&self) -> &Rejections {
@@ -121,7 +133,7 @@ impl LeaderMachine {
 
     fn on_clock(&mut self, now: Nanos, c: Clock) {
         let t = &self.timing;
-        let (last, window) = (t.steps(), t.leader_window());
+        let (last, window, mode, depth) = (t.steps(), t.leader_window(), t.mode, t.depth as u64);
         // the plant's /clock advances clock_every steps per message; allow a few lost ones
         let max_jump = match t.mode {
             Mode::Lockstep => 4 * t.clock_every() + 2,
@@ -140,12 +152,20 @@ impl LeaderMachine {
         }
         if !self.started && s > window {
             self.next = self.next.max(s);
-            tracing::warn!(step = s, "joined the run at step {s}");
+            self.joined_at = Some(s);
+            let again = if mode == Mode::Lockstep {
+                let from = s.saturating_sub(depth);
+                self.publish_from(from, s - 1);
+                s - from
+            } else {
+                0
+            };
+            tracing::warn!(step = s, said_again = again, "joined the run at step {s}");
         }
         // the same clock again: the plant waits at step s (for a restarted node, or it was
         // restarted itself): say our steps from s on again, at most every REPEAT_EVERY
         // (receivers drop duplicates)
-        if self.started && s == self.clock_step && s < self.next && t.mode == Mode::Lockstep {
+        if self.started && s == self.clock_step && s < self.next && mode == Mode::Lockstep {
             if self.last_repeat.is_none_or(|r| now >= r + REPEAT_EVERY) {
                 self.last_repeat = Some(now);
                 self.publish_from(s, self.next - 1);
@@ -154,7 +174,7 @@ impl LeaderMachine {
         }
         self.started = true;
         self.clock_step = s;
-        match t.mode {
+        match mode {
             Mode::Lockstep => self.publish_up_to(s + window),
             // every step up to the clock (a best-effort /clock may skip ticks)
             Mode::Realtime => self.publish_up_to(s),
@@ -309,9 +329,26 @@ mod tests {
     fn a_restarted_leader_joins_at_the_clock_and_repeats_when_the_plant_waits() {
         let v = paper();
         let w = v.timing.leader_window();
+        let d = v.timing.depth as u64;
+        assert!(d >= 100, "a journal's worth: {d}");
         let mut m = LeaderMachine::new(v.leader.clone(), v.timing.clone(), 2);
         m.handle(0, clock(&v, 5000));
-        assert_eq!(steps(&drain(&mut m, 0)), (5000..=5000 + w).collect::<Vec<_>>());
+        let joined = drain(&mut m, 0);
+        assert_eq!(
+            steps(&joined),
+            (5000 - d..=5000 + w).collect::<Vec<_>>(),
+            "the depth's states before the clock's step said again, then its window"
+        );
+        assert_eq!(m.joined_at(), Some(5000));
+        // said again exactly as first said: x_0(k) depends on k alone
+        let LeaderAction::Publish(again) = &joined[0] else {
+            panic!("{:?}", joined[0])
+        };
+        assert_eq!(again, &state_message(&v.leader, &v.timing, 2, 5000 - d));
+        // near the start there is less to say again
+        let mut early = LeaderMachine::new(v.leader.clone(), v.timing.clone(), 2);
+        early.handle(0, clock(&v, w + 1));
+        assert_eq!(steps(&drain(&mut early, 0)), (0..=2 * w + 1).collect::<Vec<_>>());
         m.handle(1, clock(&v, 5000));
         assert_eq!(
             steps(&drain(&mut m, 1)),

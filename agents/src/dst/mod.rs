@@ -51,8 +51,9 @@ pub struct Outcome {
     pub diverged: bool,
     /// When the plant first published the run's last step [simulated s].
     pub last_step_s: Option<f64>,
-    /// Leader states the recorder never got: sent, lost once, and the killed leader took the
-    /// repair with it (not said again yet: the leader keeps no journal).
+    /// Samples lost once whose killed writer took the repair with it: its next incarnation
+    /// said them again (the follower's and the plant's journals, the leader's states before
+    /// its join); the record must have them all.
     pub lost_with_writer: u64,
 }
 
@@ -126,7 +127,6 @@ pub fn run_schedule(r: &Reference, schedule: Schedule) -> Outcome {
             rows,
             ending.first_cause.as_ref(),
             diverged,
-            &ending.lost_with_writer,
         ));
     }
     let lost = ending.lost_with_writer.len() as u64;
@@ -156,40 +156,36 @@ fn outcome(schedule: Schedule, violations: Vec<String>, e: world::Ending) -> Out
 /// step of its first cause (all rows, when none) are equal to the bit; and every step's
 /// measurements are recorded (up to the divergence, when the run `diverged`).
 /// `rows`: how many rows are held to the bit (under hold and zero, those before the cause).
-/// `lost`: the leader's samples its killed writer took with it; their cells may be empty, and
-/// only theirs.
+/// No cell may be empty: what a killed writer took with it, its restarted node says again.
 fn record_violation(
     r: &Reference,
     rec: &Assembler,
     rows: u64,
     cause: Option<&world::Cause>,
     diverged: bool,
-    lost: &Lost,
 ) -> Option<String> {
     if r.sc.timing.waits_for_absent() {
-        return first_difference(&r.result, rec, lost);
+        return first_difference(&r.result, rec);
     }
     let why = cause.map_or("the schedule causes no fallback".to_string(), |c| {
         format!("before step {} ({} at {:.6} s)", c.step, c.what, c.at as f64 / 1e9)
     });
-    if let Some(d) = first_difference_in(&r.result, rec, rows, lost) {
+    if let Some(d) = first_difference_in(&r.result, rec, rows) {
         return Some(format!("{d}, {why}"));
     }
     if diverged {
         return None;
     }
-    let never = (0..=rec.last()).find(|&k| {
-        (0..r.sc.followers()).any(|j| !rec.has(Part::Measurement(j), k) && !lost.contains(&(Part::Measurement(j), k)))
-    });
+    let never = (0..=rec.last()).find(|&k| (0..r.sc.followers()).any(|j| !rec.has(Part::Measurement(j), k)));
     never.map(|k| format!("step {k}: a measurement was never recorded"))
 }
 
-/// Samples lost with their writer: (part, step).
+/// Samples lost with their killed writer, to be said again by its next incarnation: (part,
+/// step).
 pub type Lost = std::collections::BTreeSet<(Part, u64)>;
 
-/// The first cell where the record differs from `mas simulate` (bit for bit), or a missing row
-/// (but for the cells of `lost` samples).
-pub fn first_difference(reference: &RunResult, rec: &Assembler, lost: &Lost) -> Option<String> {
+/// The first cell where the record differs from `mas simulate` (bit for bit), or a missing row.
+pub fn first_difference(reference: &RunResult, rec: &Assembler) -> Option<String> {
     let last = rec.last();
     if reference.row_count() as u64 != last + 1 {
         return Some(format!(
@@ -198,25 +194,17 @@ pub fn first_difference(reference: &RunResult, rec: &Assembler, lost: &Lost) -> 
             last + 1
         ));
     }
-    first_difference_in(reference, rec, last + 1, lost)
+    first_difference_in(reference, rec, last + 1)
 }
 
 /// [`first_difference`] over the first `rows` rows.
-fn first_difference_in(reference: &RunResult, rec: &Assembler, rows: u64, lost: &Lost) -> Option<String> {
+fn first_difference_in(reference: &RunResult, rec: &Assembler, rows: u64) -> Option<String> {
     for k in 0..rows.min(rec.last() + 1) {
-        let mut skip = Vec::new();
         if !rec.complete(k) {
-            for p in parts(rec.layout.followers) {
-                if !rec.has(p, k) {
-                    if !lost.contains(&(p, k)) {
-                        return Some(format!("row {k} incomplete: {:?}", rec.missing().first()));
-                    }
-                    skip.extend(part_columns(rec, p));
-                }
-            }
+            return Some(format!("row {k} incomplete: {:?}", rec.missing().first()));
         }
         let (a, b) = (reference.row(k as usize), rec.row(k));
-        if let Some(c) = (0..a.len()).find(|&c| !skip.contains(&c) && a[c].to_bits() != b[c].to_bits()) {
+        if let Some(c) = (0..a.len()).find(|&c| a[c].to_bits() != b[c].to_bits()) {
             return Some(format!(
                 "row {k} column {} ({}): simulate {:e}, run {:e}",
                 c, reference.columns[c], a[c], b[c]
@@ -224,13 +212,6 @@ fn first_difference_in(reference: &RunResult, rec: &Assembler, rows: u64, lost: 
         }
     }
     None
-}
-
-/// Every part of a row of `nf` followers.
-fn parts(nf: usize) -> impl Iterator<Item = Part> {
-    std::iter::once(Part::Leader)
-        .chain((0..nf).map(Part::Measurement))
-        .chain((0..nf).map(Part::ControllerState))
 }
 
 /// The columns of a row that `part` fills.
@@ -314,7 +295,7 @@ pub struct Summary {
     pub exact_rows: u64,
     /// Schedules ended by the plant's divergence after a fault (hold and zero only).
     pub diverged: u64,
-    /// Leader states lost with the killed leader, over all schedules.
+    /// Samples lost with their killed writer (and said again), over all schedules.
     pub lost_with_writer: u64,
 }
 

@@ -565,7 +565,7 @@ fn dst(a: &ScenarioArgs, (first, count): (u64, u64), replay: bool, faults: &str)
         "dst: {} schedules ({} failed) of {} followers x {} steps, {events} events, in {secs:.2} s: {:.0} schedules/s; \
          {exact} held against mas simulate in full, {exact_rows} rows to the bit, \
          {diverged} diverged after a fault (hold, zero), \
-         {lost_with_writer} leader states lost with the killed leader",
+         {lost_with_writer} samples lost with their killed writer and said again",
         count,
         failed.len(),
         r.sc.followers(),

@@ -15,8 +15,16 @@ impl World<'_> {
         match act {
             Act::Leader(a) => match a {
                 LeaderAction::Publish(st) => {
-                    self.record(id, Recorded::Leader(st.clone()));
-                    self.publish_state(id, 0, st);
+                    // a restarted leader's states before its join, said again: drawn apart
+                    let joined = match &self.slot(id).proto {
+                        Some(super::Proto::Leader(m)) => m.joined_at(),
+                        _ => None,
+                    };
+                    let again = joined.is_some_and(|s| st.step < s);
+                    self.replaying(again, |w| {
+                        w.record(id, Recorded::Leader(st.clone()));
+                        w.publish_state(id, 0, st);
+                    });
                 }
                 LeaderAction::Finished { .. } => self.slot(id).done = true,
                 LeaderAction::Failed(e) => self.failed(id, e.to_string()),

@@ -40,6 +40,17 @@ pub(super) enum Recorded {
     Cs(ControllerState),
 }
 
+impl Recorded {
+    /// The record's part and step this sample fills.
+    fn part_step(&self) -> (Part, u64) {
+        match self {
+            Recorded::Leader(m) => (Part::Leader, m.step),
+            Recorded::Meas(m) => (Part::Measurement(m.agent as usize - 1), m.step),
+            Recorded::Cs(m) => (Part::ControllerState(m.agent as usize - 1), m.step),
+        }
+    }
+}
+
 #[derive(Debug)]
 enum Ev {
     /// `payload` on `from`'s writer (its topic), to `to`.
@@ -528,8 +539,8 @@ impl<'a> World<'a> {
                     // a sample the writer had to send again is lost if it died meanwhile
                     if !repaired || self.slot(from).inc == inc {
                         self.recorded(r);
-                    } else if let Recorded::Leader(m) = &r {
-                        self.ending.lost_with_writer.insert((Part::Leader, m.step));
+                    } else {
+                        self.ending.lost_with_writer.insert(r.part_step());
                     }
                 }
                 Ev::Timer { node, inc, at } => {
