@@ -66,6 +66,7 @@ fn the_paper_run_is_exact_under_7000_fault_schedules() {
         "only {} samples lost with their writer: the journals are hardly exercised",
         sum.lost_with_writer
     );
+    assert_eq!(sum.lost_unrecorded, 0, "under wait every one is said again");
 }
 
 #[test]

@@ -1,9 +1,9 @@
 //! The leader's protocol as a sans-IO machine ([`LeaderMachine`]): it follows the plant's
 //! `/clock` and publishes x_0 for the steps up to a window ahead of it (lockstep), or up to it
 //! (real time); joins a run under way at its step; says its steps again when the plant waits.
-//! Joined late (restarted) in lockstep, it first says the `timing.depth` states before the
-//! plant's step again: x_0(k) is a function of k alone, so it needs no journal, and its killed
-//! writer took with it what the recorder had not acknowledged.
+//! Joined late (restarted) in lockstep under `on_absent = "wait"`, it first says the
+//! `timing.depth` states before the plant's step again: x_0(k) is a function of k alone, so it
+//! needs no journal, and its killed writer took with it what the recorder had not acknowledged.
 //!
 //! No I/O and no clock inside: the node driver (`node`) and the deterministic simulation run it.
 
@@ -134,6 +134,7 @@ impl LeaderMachine {
     fn on_clock(&mut self, now: Nanos, c: Clock) {
         let t = &self.timing;
         let (last, window, mode, depth) = (t.steps(), t.leader_window(), t.mode, t.depth as u64);
+        let waits = t.waits_for_absent();
         // the plant's /clock advances clock_every steps per message; allow a few lost ones
         let max_jump = match t.mode {
             Mode::Lockstep => 4 * t.clock_every() + 2,
@@ -153,7 +154,9 @@ impl LeaderMachine {
         if !self.started && s > window {
             self.next = self.next.max(s);
             self.joined_at = Some(s);
-            let again = if mode == Mode::Lockstep {
+            // under wait the run stood still without us: every step before s was said by the
+            // previous incarnation (under hold and zero the run went on, and an outage is a fact)
+            let again = if waits {
                 let from = s.saturating_sub(depth);
                 self.publish_from(from, s - 1);
                 s - from

@@ -103,21 +103,13 @@ impl Run {
         let s: Value = read_json(&out.join("summary.json"));
         let sim = self.tmp.path().join("sim");
         simulate(&out.join("scenario.toml"), &sim);
-        let (h, rows) = read_csv(&out.join("trajectories.csv"));
-        let (_, twin) = read_csv(&sim.join("trajectories.csv"));
+        let (_, rows) = read_csv(&out.join("trajectories.csv"));
         assert_eq!(rows.len(), self.rows, "every step has a row");
-        for (k, (r, t)) in rows.iter().zip(&twin).enumerate() {
-            for c in 0..h.len() {
-                assert_eq!(
-                    r[c].to_bits(),
-                    t[c].to_bits(),
-                    "step {k}, column {}: {} vs in-process {}",
-                    h[c],
-                    r[c],
-                    t[c]
-                );
-            }
-        }
+        assert_same_record(
+            &out.join("trajectories.csv"),
+            &sim.join("trajectories.csv"),
+            &misses_context(&out.join("summary.json")),
+        );
         assert_eq!(
             s["distributed"]["missing_samples"], 0,
             "{}",
@@ -229,6 +221,24 @@ fn three_nodes_killed_at_once_are_all_restarted() {
     for n in ["plant", "follower_1", "follower_4"] {
         assert_eq!(restarts(&out, n), 1, "{}", events(&out));
     }
+    assert_eq!(s["distributed"]["plant_resumes"], 1, "{}", s["distributed"]["nodes"]);
+}
+
+#[test]
+fn the_leader_killed_with_the_plant_and_a_follower_says_its_states_again() {
+    // every kind of node at once; the record must still be complete and exact: what the
+    // killed writers had not delivered is said again (journals; the leader's states before
+    // the step it rejoins at)
+    let mut run = Run::start(4, &[]);
+    run.at(1500);
+    run.kill_together(&["leader", "plant", "follower_2"]);
+    let s = run.finish_exact();
+    let out = run.out();
+    for n in ["leader", "plant", "follower_2"] {
+        assert_eq!(restarts(&out, n), 1, "{}", events(&out));
+    }
+    let l = log(&out, "leader");
+    assert!(l.contains("joined the run at step") && l.contains("said_again"), "{l}");
     assert_eq!(s["distributed"]["plant_resumes"], 1, "{}", s["distributed"]["nodes"]);
 }
 

@@ -51,10 +51,13 @@ pub struct Outcome {
     pub diverged: bool,
     /// When the plant first published the run's last step [simulated s].
     pub last_step_s: Option<f64>,
-    /// Samples lost once whose killed writer took the repair with it: its next incarnation
-    /// said them again (the follower's and the plant's journals, the leader's states before
-    /// its join); the record must have them all.
+    /// Samples lost once whose killed writer took the repair with it; its next incarnation
+    /// says them again (the follower's and the plant's journals; under wait, the leader's
+    /// states before its join).
     pub lost_with_writer: u64,
+    /// Of those, the ones the record lacks at the end (under wait there may be none: a
+    /// violation; under hold and zero, rows after the first cause are not held to the bit).
+    pub lost_unrecorded: u64,
 }
 
 /// How long a run may take in simulated time before "it did not end" [ns]: every step's hops
@@ -130,8 +133,14 @@ pub fn run_schedule(r: &Reference, schedule: Schedule) -> Outcome {
         ));
     }
     let lost = ending.lost_with_writer.len() as u64;
+    let unrecorded = ending
+        .lost_with_writer
+        .iter()
+        .filter(|&&(p, k)| !recorder.has(p, k))
+        .count() as u64;
     let mut o = outcome(schedule, violations, ending);
     o.lost_with_writer = lost;
+    o.lost_unrecorded = unrecorded;
     o.exact_rows = if o.violations.is_empty() { rows } else { 0 };
     o.diverged = diverged;
     o
@@ -148,6 +157,7 @@ fn outcome(schedule: Schedule, violations: Vec<String>, e: world::Ending) -> Out
         diverged: false,
         last_step_s: e.last_step_at.map(|t| t as f64 / 1e9),
         lost_with_writer: 0,
+        lost_unrecorded: 0,
     }
 }
 
@@ -295,8 +305,10 @@ pub struct Summary {
     pub exact_rows: u64,
     /// Schedules ended by the plant's divergence after a fault (hold and zero only).
     pub diverged: u64,
-    /// Samples lost with their killed writer (and said again), over all schedules.
+    /// Samples lost with their killed writer, over all schedules.
     pub lost_with_writer: u64,
+    /// Of those, the ones not in the record, over all schedules.
+    pub lost_unrecorded: u64,
 }
 
 /// Runs `count` schedules from `first_seed` on.
@@ -309,6 +321,7 @@ pub fn run_many(r: &Reference, mix: FaultMix, first_seed: u64, count: u64) -> Su
         sum.exact += u64::from(o.exact_rows == r.sc.timing.steps() + 1);
         sum.diverged += u64::from(o.diverged);
         sum.lost_with_writer += o.lost_with_writer;
+        sum.lost_unrecorded += o.lost_unrecorded;
         if !o.violations.is_empty() {
             sum.failed.push(o);
         }

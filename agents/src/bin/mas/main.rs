@@ -546,6 +546,7 @@ fn dst(a: &ScenarioArgs, (first, count): (u64, u64), replay: bool, faults: &str)
         exact_rows,
         diverged,
         lost_with_writer,
+        lost_unrecorded,
     } = dst::run_many(&r, mix, first, count);
     let secs = began.elapsed().as_secs_f64();
     if replay {
@@ -565,7 +566,7 @@ fn dst(a: &ScenarioArgs, (first, count): (u64, u64), replay: bool, faults: &str)
         "dst: {} schedules ({} failed) of {} followers x {} steps, {events} events, in {secs:.2} s: {:.0} schedules/s; \
          {exact} held against mas simulate in full, {exact_rows} rows to the bit, \
          {diverged} diverged after a fault (hold, zero), \
-         {lost_with_writer} samples lost with their killed writer and said again",
+         {lost_with_writer} samples lost with their killed writer ({lost_unrecorded} not said again)",
         count,
         failed.len(),
         r.sc.followers(),
