@@ -11,7 +11,8 @@
 //!   genuine writer's samples can overtake its node's announcement (a restarted node's replay
 //!   of a thousand steps does, and on a loaded host the announcement can take seconds). No
 //!   clock decides: a queue holds at most [`Provenance::room`] samples, beyond that the oldest
-//!   is rejected as `unannounced writer`, and so is what is still held when the stream ends.
+//!   is rejected as `unannounced writer`, and so is what is still held when the gate is
+//!   dropped (its node ends).
 //!
 //! A writer stays its node's after a later announcement no longer lists it (the node dropped
 //! it, at shutdown say): its last samples can be read after that announcement.
