@@ -2,10 +2,12 @@
 //! (value and its ratio to the ping-pong yardstick or the paper example's rate), written as
 //! bench.json and rendered as a Markdown table.
 
+use super::bench_stats::Stats;
 use super::files::{median, read_json, read_optional, read_text, ReportError};
+use super::samples::{lockstep_samples_per_step, SamplesPerStep};
+use crate::scenario::Scenario;
 use serde::Serialize;
 use serde_json::Value;
-use std::collections::BTreeMap;
 use std::path::Path;
 
 /// One row: `value` in `unit` shown with `decimals`; None: the run failed or was not run.
@@ -16,63 +18,6 @@ pub struct BenchRow {
     pub unit: String,
     pub decimals: usize,
     pub ratio: String,
-}
-
-/// A `--stats` CSV: integer columns by name, rows by step.
-struct Stats {
-    cols: Vec<String>,
-    rows: BTreeMap<u64, Vec<i64>>,
-}
-
-impl Stats {
-    fn read(path: &Path) -> Result<Stats, ReportError> {
-        let text = read_text(path)?;
-        let mut lines = text.lines();
-        let cols: Vec<String> = lines.next().unwrap_or_default().split(',').map(String::from).collect();
-        let step = cols
-            .iter()
-            .position(|c| c == "step")
-            .ok_or_else(|| ReportError::field(path, "header", "has no column \"step\""))?;
-        let mut rows = BTreeMap::new();
-        for (i, l) in lines.enumerate().filter(|(_, l)| !l.is_empty()) {
-            let r: Vec<i64> = l
-                .split(',')
-                .enumerate()
-                .map(|(c, v)| {
-                    v.parse().map_err(|_| {
-                        let col = cols.get(c).map_or("?", String::as_str);
-                        ReportError::field(
-                            path,
-                            format!("line {}, column \"{col}\"", i + 2),
-                            format!("expected an integer, got '{v}'"),
-                        )
-                    })
-                })
-                .collect::<Result<_, _>>()?;
-            rows.insert(r[step] as u64, r);
-        }
-        Ok(Stats { cols, rows })
-    }
-
-    fn get(&self, k: u64, col: &str) -> Option<i64> {
-        let c = self.cols.iter().position(|x| x == col)?;
-        self.rows.get(&k)?.get(c).copied()
-    }
-
-    /// Steps per second from step 100 on (by meas_pub_ns), and those steps.
-    fn rate(&self) -> Option<(f64, Vec<u64>)> {
-        let s: Vec<u64> = self.rows.keys().copied().skip(100).collect();
-        let (a, b) = (*s.first()?, *s.last()?);
-        let ns = self.get(b, "meas_pub_ns")? - self.get(a, "meas_pub_ns")?;
-        Some(((s.len() - 1) as f64 / (ns as f64 / 1e9), s))
-    }
-
-    /// Steps per second over steps a..b (by meas_recv_ns).
-    fn window_rate(&self, a: u64, b: u64) -> Option<f64> {
-        let s: Vec<u64> = self.rows.range(a..b).map(|(k, _)| *k).collect();
-        let ns = self.get(*s.last()?, "meas_recv_ns")? - self.get(*s.first()?, "meas_recv_ns")?;
-        (ns > 0 && s.len() > 1).then(|| (s.len() - 1) as f64 / (ns as f64 / 1e9))
-    }
 }
 
 /// The number after `key` (and anything up to ": " if `colon`) in a text: `median 137.4`.
@@ -232,6 +177,7 @@ pub fn bench_rows(i: &BenchInput) -> Result<Vec<BenchRow>, ReportError> {
                     c / n as f64 / rtt
                 ),
             );
+            per_sample_row(&mut b, run, c, rtt_cpu);
         }
     }
     let sim_steps = i.t_end / 1e-3 + 1.0;
@@ -247,6 +193,35 @@ pub fn bench_rows(i: &BenchInput) -> Result<Vec<BenchRow>, ReportError> {
     realtime_rows(&mut b, rtt)?;
     scale_rows(&mut b, steps_s)?;
     Ok(b.rows)
+}
+
+/// CPU per step over the samples a step writes and delivers ([`lockstep_samples_per_step`], of
+/// RUN/scenario.toml), against a ping-pong side's CPU per round trip (one written, one taken).
+fn per_sample_row(b: &mut Bench, run: &str, cpu_step: f64, rtt_cpu: f64) {
+    let sc = Scenario::load(Some(&b.d.join(run).join("scenario.toml")), &[]);
+    let Ok(s) = sc.as_ref().map(lockstep_samples_per_step) else {
+        return b.row(
+            "    CPU per sample written",
+            None,
+            "",
+            0,
+            format!("{run}/scenario.toml unreadable"),
+        );
+    };
+    let SamplesPerStep { written, delivered } = s;
+    let per_event = cpu_step / (written + delivered);
+    b.row(
+        "    CPU per sample written / per sample delivered",
+        Some(cpu_step / written),
+        "us",
+        1,
+        format!(
+            "{:.1} us per delivered ({written:.1} written, {delivered:.1} delivered a step); \
+             per write or take {:.2} x a ping-pong side's",
+            cpu_step / delivered,
+            per_event / (rtt_cpu / 2.0)
+        ),
+    );
 }
 
 fn lockstep_variants(b: &mut Bench, steps_s: f64, rtt: f64, steps: &[u64]) -> Result<(), ReportError> {

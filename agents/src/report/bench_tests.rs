@@ -78,3 +78,26 @@ fn the_markdown_rows_show_value_unit_and_ratio() {
          | lockstep, 32 followers on four netns hosts | not run | needs root |\n"
     );
 }
+
+#[test]
+fn cpu_per_sample_divides_the_step_by_the_scenarios_writes_and_deliveries() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut b = super::Bench {
+        d: dir.path(),
+        rows: Vec::new(),
+        ncpu: 2,
+    };
+    super::per_sample_row(&mut b, "lockstep", 1456.0, 76.3);
+    assert_eq!(b.rows[0].value, None);
+    assert_eq!(b.rows[0].ratio, "lockstep/scenario.toml unreadable");
+    std::fs::create_dir_all(dir.path().join("lockstep")).unwrap();
+    std::fs::write(dir.path().join("lockstep/scenario.toml"), crate::scenario::PAPER_TOML).unwrap();
+    super::per_sample_row(&mut b, "lockstep", 1456.0, 76.3);
+    // the paper: 17.1 written and 29.6 delivered a step (report::samples)
+    let r = &b.rows[1];
+    assert!((r.value.unwrap() - 1456.0 / 17.1).abs() < 1e-9, "{r:?}");
+    assert_eq!(
+        r.ratio,
+        "49.2 us per delivered (17.1 written, 29.6 delivered a step); per write or take 0.82 x a ping-pong side's"
+    );
+}

@@ -5,9 +5,11 @@
 //! Layer: imports `record`, `scenario`, `control` and the layers below; never `sim` or `node`.
 
 pub mod bench;
+mod bench_stats;
 pub mod files;
 pub mod page;
 pub mod plot;
+pub mod samples;
 pub mod soak;
 pub mod soak_md;
 
