@@ -275,6 +275,7 @@ fn every_node_kind_stopped_and_continued_carries_on_and_the_run_stays_exact() {
     let said = std::fs::read_to_string(out.with_extension("stderr")).unwrap_or_default();
     assert!(st.success(), "launch.sh {st}:\n{said}");
     // every node is the process it was: nobody exited early or was restarted
+    let mut interrupted = Vec::new();
     for (name, pid) in &pids {
         assert_eq!(pid_of(&out, name), *pid, "{name} was replaced");
         let l = log(&out, name);
@@ -282,12 +283,18 @@ fn every_node_kind_stopped_and_continued_carries_on_and_the_run_stays_exact() {
             !l.contains("poll failed") && !l.contains("Failed in waiting of poll"),
             "{name}: a RustDDS loop ended on its poll:\n{l}"
         );
-        // the mechanism: SIGCONT made its polls fail with EINTR, and they polled again
-        assert!(
-            l.contains("poll interrupted"),
-            "{name}: no interrupted poll logged (RUST_LOG rustdds::polling=debug):\n{l}"
-        );
+        if l.contains("poll interrupted") {
+            interrupted.push(*name);
+        }
     }
+    // the mechanism: SIGCONT made polls fail with EINTR, and they polled again. Only a thread
+    // asleep in epoll_wait at the SIGSTOP gets EINTR; one running, or woken and waiting for a
+    // core (a busy node on a loaded host), does not. So one node may show none (ci of
+    // 2026-12-24: the leader), but the run must have taken that path.
+    assert!(
+        !interrupted.is_empty(),
+        "no node logged an interrupted poll (RUST_LOG rustdds::polling=debug) of {pids:?}"
+    );
     let ev = std::fs::read_to_string(out.join("run/events.log")).unwrap();
     assert!(!ev.contains("restart"), "{ev}");
     for (name, _) in &pids {
