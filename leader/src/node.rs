@@ -206,6 +206,7 @@ pub async fn run(view: LeaderView, node_name: &str, enclave: Option<String>, rej
     }
     // the clock reached the last step, but the recorder and observers may still need a repair
     // of the last window (seen: the recorder lacked the last 8 leader states under load)
+    mas_node::runtime::linger_for_record(&[&publisher], "states").await;
     rt.shutdown(mas_node::runtime::LINGER, (clock, publisher)).await
 }
 

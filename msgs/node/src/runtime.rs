@@ -218,6 +218,24 @@ impl<M: serde::Serialize + Sync> Acknowledge for Publisher<M> {
     }
 }
 
+/// How long a finished node waits at most for the record to acknowledge the samples it keeps
+/// (measurements, the leader's states, controller states), before [`LINGER`] for the rest: the
+/// recorder runs niced and on a loaded host a few hundred steps behind, and what it has not
+/// acknowledged dies with the writer (seen: the last 8 leader states of a secured run). A
+/// killed reader, which never acknowledges, costs this once at the end.
+pub const RECORD_LINGER: Duration = Duration::from_secs(10);
+
+/// Waits at most [`RECORD_LINGER`] until `writers` (of what the record keeps) are
+/// acknowledged; warns, naming `what`, if they were not.
+pub async fn linger_for_record(writers: &[&dyn Acknowledge], what: &str) {
+    if acknowledged(writers, RECORD_LINGER).await.is_none() {
+        tracing::warn!(
+            linger_s = RECORD_LINGER.as_secs_f64(),
+            "not every reader acknowledged our last {what} (the recorder's among them)"
+        );
+    }
+}
+
 /// Waits at most `limit` until every one of `writers` is acknowledged ([`Acknowledge`]): how
 /// long it took, or `None` after `limit`.
 pub async fn acknowledged(writers: &[&dyn Acknowledge], limit: Duration) -> Option<Duration> {

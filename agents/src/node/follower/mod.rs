@@ -185,23 +185,12 @@ pub async fn run(
         &serde_json::json!({"publish": outlet.to_json(), "rejected": rejections.total(), "writers": prov.report()}),
     );
     super::warn_refused(&outlet, &rejections);
-    // the record first: the recorder (on a loaded host a few hundred steps behind) acknowledges
-    // our last controller states, or RECORD_LINGER passes; then every writer, up to LINGER
-    // (the state writer's readers may include a killed neighbour's, which never acknowledge)
-    let cs: [&dyn mas_node::runtime::Acknowledge; 1] = [&cs_pub];
-    if mas_node::runtime::acknowledged(&cs, RECORD_LINGER).await.is_none() {
-        tracing::warn!(
-            linger_s = RECORD_LINGER.as_secs_f64(),
-            "the recorder did not acknowledge our last controller states"
-        );
-    }
+    // the record first (RECORD_LINGER), then every writer, up to LINGER (the state writer's
+    // readers may include a killed neighbour's, which never acknowledge)
+    mas_node::runtime::linger_for_record(&[&cs_pub], "controller states").await;
     rt.shutdown(LINGER, (state_pub, control_pub, cs_pub)).await?;
     result
 }
-
-/// How long a finished follower waits at most for its controller-state readers (the recorder)
-/// to acknowledge its last samples: they die with its writer.
-const RECORD_LINGER: std::time::Duration = std::time::Duration::from_secs(10);
 
 /// What a running follower works with, built by [`run`] for its [`driver`].
 struct Follower<'s, 'n> {

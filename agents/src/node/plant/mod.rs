@@ -97,6 +97,9 @@ pub async fn run(
     };
     rejections.absorb(&prov.rejections.lock().unwrap());
     super::warn_refused(&outlet, &rejections);
+    let meas: Vec<&dyn mas_node::runtime::Acknowledge> = meas_pubs.iter().map(|p| p as _).collect();
+    mas_node::runtime::linger_for_record(&meas, "measurements").await;
+    drop(meas);
     rt.shutdown(LINGER, (meas_pubs, control_subs, clock_pub)).await?;
     result
 }
