@@ -7,6 +7,7 @@ use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::time::{Duration, Instant};
 
 mod exits;
+mod node_logs;
 pub use exits::{assert_exits_injected, exits, expect_exit, signal, unexpected_exits, Unexpected};
 
 /// Workspace root.
@@ -494,29 +495,31 @@ pub fn assert_same_record(run: &Path, reference: &Path, context: &str) {
 /// The deadline misses and node reports of a distributed run's summary.json, for messages,
 /// and what each resumed node said it took up again (`logs/*.log` beside it).
 pub fn misses_context(summary: &Path) -> String {
-    let resumed = summary
-        .parent()
-        .map(|out| resumed_lines(&out.join("logs")))
+    let logs = summary.parent().map(|out| out.join("logs"));
+    let resumed = logs.as_deref().map(node_logs::resumed_lines).unwrap_or_default();
+    let topics = missing_topics(summary);
+    let dds = logs
+        .as_deref()
+        .map(|l| node_logs::dds_lines(l, &topics))
         .unwrap_or_default();
-    format!("{}{resumed}", summary_context(summary))
+    format!("{}{resumed}{dds}", summary_context(summary))
 }
 
-/// The log lines in which a restarted node says where it resumed, one per line, named.
-fn resumed_lines(logs: &Path) -> String {
-    let Ok(dir) = std::fs::read_dir(logs) else {
-        return String::new();
-    };
-    let mut names: Vec<_> = dir.filter_map(|e| e.ok().map(|e| e.path())).collect();
-    names.sort();
-    let mut out = String::new();
-    for p in names {
-        let text = std::fs::read_to_string(&p).unwrap_or_default();
-        for l in text.lines().filter(|l| l.contains("resuming")) {
-            let name = p.file_stem().map(|s| s.to_string_lossy()).unwrap_or_default();
-            out.push_str(&format!("\n  {name}: {}", l.trim()));
-        }
-    }
-    out
+/// The topics summary.json's `distributed.missing` names.
+fn missing_topics(summary: &Path) -> Vec<String> {
+    let s: serde_json::Value = std::fs::read_to_string(summary)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_default();
+    let mut t: Vec<String> = s["distributed"]["missing"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|m| m["topic"].as_str().map(String::from))
+        .collect();
+    t.sort();
+    t.dedup();
+    t
 }
 
 fn summary_context(summary: &Path) -> String {

@@ -239,12 +239,19 @@ fn a_secured_killed_follower_authenticates_again_and_the_run_stays_exact() {
     let ks = tmp.path().join("keystore");
     keystore(&ks, d, &[]);
     let out = tmp.path().join("dist");
-    let mut launch = launch_bg(
+    let mut launch = launch_bg_env(
         &scenario("paper.toml"),
         &out,
         // under wait, simulated time stops while a node is down: 4 s hold both deaths
         &["--secure", ks.to_str().unwrap(), "--restart", "--set", "timing.t_end=4"],
         d,
+        // RustDDS's errors and its endpoints' matches, named by a failed comparison
+        // (systest::misses_context): CI lost 33 and 151 controller states of the restarted
+        // follower after its restart, never seen here
+        &[(
+            "RUST_LOG",
+            "info,rustdds=error,rustdds::rtps::writer=info,rustdds::rtps::reader=info,ros2_client=error",
+        )],
     );
     wait_for_step(&mut launch, &out, 1500, LIMIT);
     kill_agent(&out, "follower_3", None);
