@@ -360,20 +360,7 @@ fn dst_rows(b: &mut Bench) {
             .ok()
             .flatten()
             .unwrap_or_default();
-        // "dst: N schedules (F failed) ... R schedules/s"
-        let parsed = txt.lines().find_map(|l| {
-            let r = &l[l.find("dst: ")? + 5..];
-            let (n, r) = r.split_once(" schedules (")?;
-            let (failed, r) = r.split_once(" failed)")?;
-            let rate = r
-                .trim_end()
-                .strip_suffix(" schedules/s")?
-                .rsplit(' ')
-                .next()?
-                .parse::<f64>()
-                .ok()?;
-            Some((n.parse::<u64>().ok()?, failed.parse::<u64>().ok()?, rate))
-        });
+        let parsed = txt.lines().find_map(dst_line);
         match parsed {
             Some((n, failed, rate)) => b.row(
                 &format!("mas dst, {label}, all faults"),
@@ -385,6 +372,21 @@ fn dst_rows(b: &mut Bench) {
             None => b.row(&format!("mas dst, {label}"), None, "", 0, String::new()),
         }
     }
+}
+
+/// `mas dst`'s summary line, "dst: N schedules (F failed) of ... : R schedules/s; ...": (N, F, R).
+fn dst_line(l: &str) -> Option<(u64, u64, f64)> {
+    let r = &l[l.find("dst: ")? + 5..];
+    let (n, r) = r.split_once(" schedules (")?;
+    let (failed, r) = r.split_once(" failed)")?;
+    let rate = r
+        .split_once(" schedules/s")?
+        .0
+        .rsplit(' ')
+        .next()?
+        .parse::<f64>()
+        .ok()?;
+    Some((n.parse().ok()?, failed.parse().ok()?, rate))
 }
 
 fn realtime_rows(b: &mut Bench, rtt: f64) -> Result<(), ReportError> {

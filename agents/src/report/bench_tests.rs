@@ -101,3 +101,17 @@ fn cpu_per_sample_divides_the_step_by_the_scenarios_writes_and_deliveries() {
         "49.2 us per delivered (17.1 written, 29.6 delivered a step); per write or take 0.82 x a ping-pong side's"
     );
 }
+
+#[test]
+fn the_dst_summary_line_gives_schedules_failures_and_rate() {
+    // as `mas dst` prints it (2026-12-24): the rate is followed by what was held and lost
+    let l = "dst: 200 schedules (0 failed) of 4 followers x 101 steps, 514677 events, in 0.49 s: \
+             404 schedules/s; 200 held against mas simulate in full, 20200 rows to the bit";
+    assert_eq!(super::dst_line(l), Some((200, 0, 404.0)));
+    assert_eq!(
+        super::dst_line("dst: 3 schedules (1 failed) in 1 s: 3 schedules/s"),
+        Some((3, 1, 3.0))
+    );
+    assert_eq!(super::dst_line("dst: 3 schedules (1 failed) in 1 s"), None);
+    assert_eq!(super::dst_line("mas dst: no scenario"), None);
+}
