@@ -171,17 +171,22 @@ fn hold_and_zero_fall_back_as_their_names_say() {
     }
 }
 
-/// A resumed plant starts at its checkpoint's step; a checkpoint that does not fit is named.
-#[test]
-fn a_resumed_plant_starts_at_its_checkpoint() {
-    let sc = paper(&[]);
-    let cp = PlantCheckpoint {
+/// A paper-example plant checkpoint at step 1234 (the resume tests).
+fn checkpoint_1234() -> PlantCheckpoint {
+    PlantCheckpoint {
         step: 1234,
         x: vec![0.1; 8],
         held: vec![0.5; 4],
         disturbance: vec![0.25, 0.25],
         deadline_misses: vec![0; 4],
-    };
+    }
+}
+
+/// A resumed plant starts at its checkpoint's step; a checkpoint that does not fit is named.
+#[test]
+fn a_resumed_plant_starts_at_its_checkpoint() {
+    let sc = paper(&[]);
+    let cp = checkpoint_1234();
     let mut m = PlantMachine::new(&sc, Some(cp.clone())).unwrap();
     let a = drain(&mut m, 0);
     assert_eq!(meas_steps(&a), [(1, 1234), (2, 1234), (3, 1234), (4, 1234)]);
@@ -201,13 +206,7 @@ fn a_resumed_plant_starts_at_its_checkpoint() {
 #[test]
 fn a_resumed_plant_says_its_journal_again_before_its_step() {
     let sc = paper(&[]);
-    let cp = PlantCheckpoint {
-        step: 1234,
-        x: vec![0.1; 8],
-        held: vec![0.5; 4],
-        disturbance: vec![0.25, 0.25],
-        deadline_misses: vec![0; 4],
-    };
+    let cp = checkpoint_1234();
     let x = |k: u64| (0..8).map(|i| k as f64 + i as f64 / 8.0).collect::<Vec<f64>>();
     let mut m = PlantMachine::new(&sc, Some(cp)).unwrap();
     m.set_replay(vec![
