@@ -531,3 +531,27 @@ fn under_zero_the_plant_applies_u_0_to_an_absent_follower() {
     }
     assert!(checked > 100, "only {checked} steps checked");
 }
+
+#[test]
+fn a_recorder_stopped_over_the_last_steps_still_gets_every_sample_of_them() {
+    // SIGSTOP the recorder just before the end for 4 s: longer than LINGER (1.5 s), shorter
+    // than RECORD_LINGER (10 s). The leader, the plant and the followers wait for its
+    // acknowledgements before they leave (mas_node::runtime::linger_for_record); when they
+    // left after LINGER, the last rows lacked their samples for good.
+    let mut run = Run::start_for(2, &[]);
+    let out = run.out();
+    wait_for_step(&mut run.launch, &out, 1900, LIMIT);
+    let pid = pid_of(&out, "recorder");
+    // SAFETY: signals to a process this test started.
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_secs(4));
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    let (s, rows, twin, h) = run.finish();
+    assert_eq!(rows.len(), twin.len(), "rows of the run and of its twin");
+    assert_rows_equal(&rows, &twin, rows.len(), &h);
+    assert_eq!(
+        s["distributed"]["missing_samples"], 0,
+        "{}",
+        s["distributed"]["missing"]
+    );
+}
