@@ -24,8 +24,12 @@ to come: such a message is indistinguishable from the genuine one without DDS Se
 README). Its own messages come back to its subscriptions; only well-formed ones for steps up to
 the newest genuine one count as traffic, so it never runs ahead of the run. It stops once it
 has seen step K (the run is over), after --idle seconds without genuine traffic (once it had
-some) or after --max-s, and writes
-{"sent": {category: count}, "seen_steps": newest genuine step, "genuine": messages received}.
+some; --idle 0: never) or after --max-s, or on SIGINT/SIGTERM, and writes
+{"sent": {category: count}, "seen_steps": newest genuine step, "genuine": messages received,
+ "rounds": rounds flooded, "taken": messages taken (ours coming back included)}.
+After each round it takes what has arrived (its own messages come back, about as many as it
+sent) before the next, so genuine traffic is never buried under its own: on a starved host it
+floods more slowly, and it still sees the run.
 Prints READY when its subscriptions exist. Exit 0 if it flooded, 3 if it never saw the run.
 """
 
@@ -35,6 +39,7 @@ import sys
 import time
 
 import rclpy
+import rclpy.executors
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from builtin_interfaces.msg import Time
@@ -70,6 +75,7 @@ def main() -> int:
     )
     newest = [-1]
     genuine = [0]
+    taken = [0]
     last_genuine = [0.0]
     copies = {}  # topic -> newest genuine message
     history = {}  # topic -> {step: genuine message}, the last 200 steps
@@ -89,6 +95,7 @@ def main() -> int:
 
     def heard(topic, agent):
         def cb(m):
+            taken[0] += 1
             if not well_formed(m, agent):
                 return  # one of ours coming back
             step = int(m.step)
@@ -162,19 +169,33 @@ def main() -> int:
             m.u = vals[0]
         return m
 
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
+
+    def take_arrived(limit):
+        # until a call takes nothing (or another entity's callback ran), at most `limit` calls
+        for _ in range(limit):
+            before = taken[0]
+            executor.spin_once(timeout_sec=0)
+            if taken[0] == before:
+                return
+
     start = time.monotonic()
     flooding = False
+    rounds = 0
     try:
         while rclpy.ok():
-            rclpy.spin_once(node, timeout_sec=0.0005)
+            executor.spin_once(timeout_sec=0.0005)
+            before_round = sum(sent.values())
             now = time.monotonic()
             if now - start > a.max_s:
                 break
             if newest[0] < 0:
                 continue
-            if flooding and (now - last_genuine[0] > a.idle or newest[0] >= a.last_step):
+            if flooding and ((a.idle > 0 and now - last_genuine[0] > a.idle) or newest[0] >= a.last_step):
                 break  # the run paused too long, or it is over
             flooding = True
+            rounds += 1
             k = newest[0]
             for topic, ty, agent in targets:
                 p = pubs[topic]
@@ -214,11 +235,12 @@ def main() -> int:
                 m.clock.nanosec = int((t - int(t)) * 1e9)
                 clock_pub.publish(m)
                 count(cat)
+            take_arrived(2 * (sum(sent.values()) - before_round) + 64)
             time.sleep(0.002)
-    except Exception as e:  # noqa: BLE001 - e.g. the context shut down by a signal: report anyway
+    except (Exception, KeyboardInterrupt) as e:  # noqa: BLE001 - e.g. the context shut down by a signal: report anyway
         print(f"flood stopped: {e!r}", file=sys.stderr)
     with open(a.out, "w") as f:
-        json.dump({"sent": sent, "seen_steps": newest[0], "genuine": genuine[0]}, f)
+        json.dump({"sent": sent, "seen_steps": newest[0], "genuine": genuine[0], "rounds": rounds, "taken": taken[0]}, f)
     try:
         node.destroy_node()
         rclpy.shutdown()

@@ -208,6 +208,16 @@ impl Group {
         s
     }
 
+    /// SIGINT to the whole group (Ctrl-C), if it still runs; [`Group::wait_timeout`] next.
+    pub fn interrupt(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            // SAFETY: kill(2) on our own process group id.
+            unsafe {
+                libc::kill(-(self.child.id() as i32), libc::SIGINT);
+            }
+        }
+    }
+
     pub fn kill(&mut self) {
         let pid = self.child.id() as i32;
         // SAFETY: kill(2) on our own process group id.

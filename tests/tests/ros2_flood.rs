@@ -37,10 +37,10 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
                 "2",
                 "--last-step",
                 "6000",
-                // it stops at the run's last step; a pause of the run shorter than this
-                // does not end the flood (one of 3 s did, c26 and c32: 2 490 messages sent)
+                // it stops at the run's last step or when told, after the run: no pause of the
+                // run ends it (a 10 s idle limit did, CI of ea02dc5: 2 324 messages sent)
                 "--idle",
-                "10",
+                "0",
                 "--out",
                 fj.to_str().unwrap(),
             ],
@@ -60,14 +60,15 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
             run.stdout,
             run.stderr
         );
+        flood.interrupt();
         assert!(flood.wait_timeout(Duration::from_secs(60)).success(), "flood failed");
         let sent = read_json(&fj);
         let total_sent: u64 = sent["sent"]
             .as_object()
             .map_or(0, |m| m.values().filter_map(|v| v.as_u64()).sum());
         eprintln!(
-            "the flood sent {total_sent} messages: {}; newest genuine step it saw {}, genuine messages {}",
-            sent["sent"], sent["seen_steps"], sent["genuine"]
+            "the flood sent {total_sent} messages in {} rounds: {}; newest genuine step it saw {}, genuine messages {}, taken {}",
+            sent["rounds"], sent["sent"], sent["seen_steps"], sent["genuine"], sent["taken"]
         );
         let s = read_json(&run.out.join("summary.json"));
         let rejected = s["distributed"]["rejected"].as_object().unwrap().clone();
@@ -192,7 +193,11 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
             .and_then(|t| t.split_whitespace().next())
             .and_then(|t| t.parse().ok())
             .expect("plant's rejection total");
-        assert!(total > 1000, "the plant rejected {total}");
+        assert!(
+            total > 1000,
+            "the plant rejected {total} of the flood's {} rounds ({total_sent} messages)",
+            sent["rounds"]
+        );
         assert!(
             (lines as f64) <= bound && (lines as u64) < total,
             "rate-limited: {lines} log lines for {total} rejections on {} topics over {span:.1} s (at most {bound})",
