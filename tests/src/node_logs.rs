@@ -82,6 +82,29 @@ pub fn dds_lines(logs: &Path, topics: &[String]) -> String {
     out
 }
 
+/// At most this many lines of each node's log in [`stall_context`].
+const STALL_TAIL: usize = 4;
+
+/// Where a launch writing to `out` stands when a test gives up waiting for it: the step the
+/// plant reached, the tail of `run/events.log`, and each node's last log lines.
+pub fn stall_context(out: &Path) -> String {
+    let step = std::fs::read_to_string(out.join("run/step")).unwrap_or_default();
+    let mut s = format!("\n  at step {}", step.trim());
+    let events = std::fs::read_to_string(out.join("run/events.log")).unwrap_or_default();
+    let ev: Vec<&str> = events.lines().collect();
+    for l in &ev[ev.len().saturating_sub(STALL_TAIL * 2)..] {
+        s.push_str(&format!("\n  events.log: {l}"));
+    }
+    for p in logs_of(&out.join("logs")) {
+        let text = std::fs::read_to_string(&p).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        for l in &lines[lines.len().saturating_sub(STALL_TAIL)..] {
+            s.push_str(&format!("\n  {}: {}", stem(&p), l.trim()));
+        }
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -110,5 +133,22 @@ mod tests {
         );
         assert_eq!(resumed_lines(d.path()), "\n  recorder: t WARN resuming the record");
         assert_eq!(dds_lines(d.path(), &[]).lines().count(), 2);
+    }
+    #[test]
+    fn a_stalled_launch_says_its_step_its_last_events_and_each_nodes_last_lines() {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(d.path().join("run")).unwrap();
+        std::fs::create_dir_all(d.path().join("logs")).unwrap();
+        std::fs::write(d.path().join("run/step"), "1999\n").unwrap();
+        let events: String = (1..=10).map(|i| format!("event {i}\n")).collect();
+        std::fs::write(d.path().join("run/events.log"), events).unwrap();
+        let log: String = (1..=6).map(|i| format!("line {i}\n")).collect();
+        std::fs::write(d.path().join("logs/plant.log"), log).unwrap();
+        let c = stall_context(d.path());
+        assert!(c.starts_with("\n  at step 1999\n  events.log: event 3\n"), "{c}");
+        assert!(c.contains("events.log: event 10\n  plant: line 3\n"), "{c}");
+        assert!(c.ends_with("plant: line 6") && !c.contains("line 2"), "{c}");
+        // a run dir without anything yet
+        assert_eq!(stall_context(&d.path().join("none")), "\n  at step ");
     }
 }
