@@ -27,9 +27,9 @@ has seen step K (the run is over), after --idle seconds without genuine traffic 
 some; --idle 0: never) or after --max-s, or on SIGINT/SIGTERM, and writes
 {"sent": {category: count}, "seen_steps": newest genuine step, "genuine": messages received,
  "rounds": rounds flooded, "taken": messages taken (ours coming back included)}.
-After each round it takes what has arrived (its own messages come back, about as many as it
-sent) before the next, so genuine traffic is never buried under its own: on a starved host it
-floods more slowly, and it still sees the run.
+After each round it takes what has arrived (its own messages may come back too) before the
+next, so genuine traffic is never left unread behind its own: on a starved host it floods more
+slowly, and it still sees the run.
 Prints READY when its subscriptions exist. Exit 0 if it flooded, 3 if it never saw the run.
 """
 

@@ -99,33 +99,23 @@ impl Group {
     /// at most [`PROGRESS_CAP`] times `limit` in all: a stall ends it, a run slowed by a loaded
     /// host does not.
     pub fn wait_exits(&mut self, limit: Duration) -> (ExitStatus, Vec<Unexpected>) {
-        let start = Instant::now();
-        let mut progress = (start, String::new());
+        let mut progress = Progress::new(limit);
         loop {
             if let Some(s) = self.child.try_wait().expect("try_wait") {
                 let bad = self.run.take().map(|r| unexpected_exits(&r)).unwrap_or_default();
                 return (s, bad);
             }
             if let Some(r) = &self.run {
-                let step = std::fs::read_to_string(r.join("run/step")).unwrap_or_default();
-                if step != progress.1 {
-                    progress = (Instant::now(), step);
-                }
+                progress.saw(step_now(r));
             }
-            let stalled = progress.0.elapsed() > limit;
-            if stalled || start.elapsed() > limit * PROGRESS_CAP {
+            if progress.is_over() {
                 let context = self
                     .run
                     .take()
                     .map(|r| node_logs::stall_context(&r))
                     .unwrap_or_default();
                 self.kill();
-                panic!(
-                    "{} did not finish: {:?} in all, {:?} since its last step ({limit:?} allowed){context}",
-                    self.name,
-                    start.elapsed(),
-                    progress.0.elapsed()
-                );
+                panic!("{} did not finish: {progress}{context}", self.name);
             }
             std::thread::sleep(Duration::from_millis(50));
         }
@@ -185,8 +175,7 @@ impl Drop for Group {
 /// file `out/run/step`); panics after `limit` without progress (as [`Group::wait_exits`]) or if
 /// the launch ended first.
 pub fn wait_for_step(launch: &mut Group, out: &Path, k: u64, limit: Duration) -> u64 {
-    let start = Instant::now();
-    let mut progress = (start, None);
+    let mut progress = Progress::new(limit);
     loop {
         let now = step_now(out);
         if let Some(s) = now.filter(|s| *s >= k) {
@@ -195,18 +184,58 @@ pub fn wait_for_step(launch: &mut Group, out: &Path, k: u64, limit: Duration) ->
         if let Some(st) = launch.child.try_wait().expect("try_wait") {
             panic!("the launch ended ({st}) before step {k}; {}", launch_said(out));
         }
-        if now != progress.1 {
-            progress = (Instant::now(), now);
-        }
-        // as Group::wait_exits: `limit` without progress, PROGRESS_CAP times it in all
+        progress.saw(now);
         assert!(
-            progress.0.elapsed() < limit && start.elapsed() < limit * PROGRESS_CAP,
-            "step {k} not reached: {:?} in all, {:?} since the last step ({limit:?} allowed){}",
-            start.elapsed(),
-            progress.0.elapsed(),
+            !progress.is_over(),
+            "step {k} not reached: {progress}{}",
             node_logs::stall_context(out)
         );
         std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// The time limit of a wait on a launch: `limit` from the start or from the last change of the
+/// plant's step, whichever is later, and [`PROGRESS_CAP`] times `limit` in all.
+struct Progress {
+    limit: Duration,
+    start: Instant,
+    since: Instant,
+    step: Option<u64>,
+}
+
+impl Progress {
+    fn new(limit: Duration) -> Progress {
+        let start = Instant::now();
+        Progress {
+            limit,
+            start,
+            since: start,
+            step: None,
+        }
+    }
+
+    /// The step seen now (`None`: none written yet).
+    fn saw(&mut self, step: Option<u64>) {
+        if step != self.step {
+            self.step = step;
+            self.since = Instant::now();
+        }
+    }
+
+    fn is_over(&self) -> bool {
+        self.since.elapsed() > self.limit || self.start.elapsed() > self.limit * PROGRESS_CAP
+    }
+}
+
+impl std::fmt::Display for Progress {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{:?} in all, {:?} since the last step ({:?} allowed)",
+            self.start.elapsed(),
+            self.since.elapsed(),
+            self.limit
+        )
     }
 }
 
@@ -216,4 +245,29 @@ pub fn step_now(out: &Path) -> Option<u64> {
     std::fs::read_to_string(out.join("run/step"))
         .ok()
         .and_then(|t| t.trim().parse::<u64>().ok())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_wait_is_over_without_progress_or_past_the_cap_and_says_how_long() {
+        let mut p = Progress::new(Duration::from_secs(3600));
+        assert!(!p.is_over());
+        p.saw(Some(5));
+        assert_eq!(p.step, Some(5));
+        let since = p.since;
+        p.saw(Some(5));
+        assert_eq!(p.since, since, "the same step is no progress");
+        p.saw(Some(6));
+        assert!(p.since >= since);
+        // a zero limit is over at once, progress or not
+        let mut z = Progress::new(Duration::ZERO);
+        std::thread::sleep(Duration::from_millis(1));
+        z.saw(Some(1));
+        assert!(z.is_over(), "past PROGRESS_CAP x 0");
+        let text = p.to_string();
+        assert!(text.contains("in all") && text.ends_with("(3600s allowed)"), "{text}");
+    }
 }

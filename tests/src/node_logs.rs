@@ -134,6 +134,7 @@ mod tests {
         assert_eq!(resumed_lines(d.path()), "\n  recorder: t WARN resuming the record");
         assert_eq!(dds_lines(d.path(), &[]).lines().count(), 2);
     }
+
     #[test]
     fn a_stalled_launch_says_its_step_its_last_events_and_each_nodes_last_lines() {
         let d = tempfile::tempdir().unwrap();
