@@ -76,6 +76,13 @@ left=$(pgrep -a -f "^$root/target/release/(leader|follower|plant|recorder|live|m
 # the vendored crates are their crates.io releases plus their numbered patches (their unit tests
 # ran above, with ours)
 bash vendor/check_patches.sh || status=$?
+# why each failing test failed, last, where a shortened CI log still shows it: its panic
+# message, at most 12 lines of it
+if [ -f target/tests.log ] && grep -q "panicked at" target/tests.log; then
+  echo
+  echo "== why the failing tests failed (from target/tests.log) =="
+  awk '/panicked at/ { n = 12 } /stack backtrace:|^ *note: run with/ { n = 0 } n > 0 { print; n-- }' target/tests.log
+fi
 echo
 echo "== tests that were retried, skipped or noted a measurement (target/test-notes.txt) =="
 if [ -s target/test-notes.txt ]; then cat target/test-notes.txt; else echo "(none)"; fi

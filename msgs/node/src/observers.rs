@@ -122,8 +122,8 @@ pub struct Snapshot {
     pub participants: Vec<[u8; 12]>,
     pub announced: HashMap<[u8; 12], Announced>,
     pub readers: Vec<Reader>,
-    /// Per writer, its matched subscriptions.
-    pub matched: Vec<usize>,
+    /// Per writer, the subscriptions of other participants it has matched.
+    pub matched: Vec<Vec<Gid>>,
     /// Participants given up on (items 1-3 left them out).
     pub ignored: HashSet<[u8; 12]>,
 }
@@ -138,6 +138,9 @@ pub struct WriterState {
     /// Of those, announced by participants outside the run.
     pub outside: usize,
     pub outside_wanted: u32,
+    /// The compatible subscriptions not matched, by their node (or participant, if it
+    /// announced none).
+    pub unmatched_of: Vec<String>,
 }
 
 /// What [`assess`] found missing (empty lists: nothing).
@@ -191,8 +194,11 @@ impl fmt::Display for Missing {
         }
         for w in &self.unmatched {
             parts.push(format!(
-                "{}: matched {} of the {} compatible subscriptions discovered",
-                w.topic, w.matched, w.compatible
+                "{}: matched {} of the {} compatible subscriptions discovered (not matched: {})",
+                w.topic,
+                w.matched,
+                w.compatible,
+                w.unmatched_of.join(", ")
             ));
         }
         for n in self.needs.iter().chain(&self.expected) {
@@ -248,15 +254,24 @@ pub fn assess(snap: &Snapshot, writers: &[(&str, &QosPolicies, u32)], needs: &[N
             .iter()
             .filter(|r| r.topic == *topic && qos.compliance_failure_wrt(&r.qos).is_none())
             .collect();
+        let matched: &[Gid] = snap.matched.get(i).map_or(&[], Vec::as_slice);
+        // of the remote participants: discovery lists this participant's own readers too (the
+        // plant's /clock reader), which `matched` leaves out
+        let waited_for: Vec<&&Reader> = on_topic
+            .iter()
+            .filter(|r| snap.participants.contains(&prefix(&r.gid)) && !snap.ignored.contains(&prefix(&r.gid)))
+            .collect();
         let w = WriterState {
             topic: topic.to_string(),
-            matched: snap.matched.get(i).copied().unwrap_or(0),
-            compatible: on_topic
-                .iter()
-                .filter(|r| !snap.ignored.contains(&prefix(&r.gid)))
-                .count(),
+            matched: matched.len(),
+            compatible: waited_for.len(),
             outside: on_topic.iter().filter(|r| outside_run(&r.gid)).count(),
             outside_wanted: *wanted,
+            unmatched_of: waited_for
+                .iter()
+                .filter(|r| !matched.contains(&r.gid))
+                .map(|r| owner(snap, &r.gid))
+                .collect(),
         };
         m.outside_total += w.outside;
         if w.matched < w.compatible {
@@ -284,6 +299,14 @@ pub fn assess(snap: &Snapshot, writers: &[(&str, &QosPolicies, u32)], needs: &[N
     m
 }
 
+/// Whose subscription `g` is: the nodes its participant announced, or the participant.
+fn owner(snap: &Snapshot, g: &Gid) -> String {
+    match snap.announced.get(&prefix(g)) {
+        Some(a) if !a.nodes.is_empty() => a.nodes.join("+"),
+        _ => format!("participant {}", hex(&prefix(g))),
+    }
+}
+
 /// A DDS topic name (`rt/follower_1/state`) as its ROS name; other names (services, DDS
 /// topics) as they are.
 fn ros_name(dds: &str) -> String {
@@ -305,13 +328,19 @@ fn snapshot(ctx: &Context, prov: &Provenance, writers: &[Writer<'_>]) -> Snapsho
             qos: d.subscription_topic_data.qos(),
         })
         .collect();
-    // matched readers of other participants: `compatible` below counts only those (discovery
-    // does not list this participant's own), and another node of a group must not stand in
-    // for an outside observer
+    // matched readers of other participants: `assess` counts only those as compatible, and
+    // another node of a group must not stand in for an outside observer
     let matches = dp.matched_endpoints();
     let matched = writers
         .iter()
-        .map(|w| matches.of(w.endpoint.guid()).iter().filter(|g| g.prefix != me).count())
+        .map(|w| {
+            matches
+                .of(w.endpoint.guid())
+                .into_iter()
+                .filter(|g| g.prefix != me)
+                .map(Gid::from)
+                .collect()
+        })
         .collect();
     Snapshot {
         participants: dp
@@ -473,7 +502,7 @@ mod tests {
                 reader(2, 1, "/follower_1/state", &rel),
                 reader(3, 1, "/follower_1/state", &rel),
             ],
-            matched: vec![2],
+            matched: vec![vec![gid(2, 1), gid(3, 1)]],
             ignored: HashSet::new(),
         };
         let m = assess(&snap, &writers, &[], &run());
@@ -497,10 +526,10 @@ mod tests {
         assert_eq!(
             m.to_string(),
             "1 subscription(s) of /rclpy_observer not yet discovered; /follower_1/state: matched 2 of \
-             the 3 compatible subscriptions discovered"
+             the 3 compatible subscriptions discovered (not matched: /rclpy_observer)"
         );
         snap.readers.push(reader(9, 2, "/rosout", &rel));
-        snap.matched = vec![3];
+        snap.matched = vec![vec![gid(2, 1), gid(3, 1), gid(9, 1)]];
         let m = assess(&snap, &writers, &[], &run());
         assert!(m.existing_met() && m.required_met(), "{m}");
     }
@@ -515,7 +544,7 @@ mod tests {
             participants: vec![[9; 12]],
             announced: HashMap::from([([9; 12], announced(&["/echo"], &[gid(9, 1)]))]),
             readers: vec![reader(9, 1, "/clock", &qos::lockstep(10))],
-            matched: vec![0],
+            matched: vec![vec![]],
             ignored: HashSet::new(),
         };
         let needs = [
@@ -534,10 +563,39 @@ mod tests {
         snap.participants.push([1; 12]);
         snap.announced.insert([1; 12], announced(&["/leader"], &[gid(1, 7)]));
         snap.readers.push(reader(1, 7, "/clock", &best));
-        snap.matched = vec![1];
+        snap.matched = vec![vec![gid(1, 7)]];
         let m = assess(&snap, &writers, &needs, &run());
         assert!(m.required_met() && !m.existing_met(), "{m}");
         assert_eq!(m.expected, [Need::expected("/clock", "/recorder")]);
+    }
+
+    #[test]
+    fn our_own_subscription_on_a_topic_we_write_is_not_waited_for() {
+        // the plant's own /clock reader, which discovery lists (participant 1, not a remote one)
+        let rel = qos::lockstep(10);
+        let w: QosPolicies = (&rel).into();
+        let snap = Snapshot {
+            participants: vec![[2; 12]],
+            announced: HashMap::from([
+                ([1; 12], announced(&["/plant"], &[gid(1, 1)])),
+                ([2; 12], announced(&["/leader"], &[gid(2, 1)])),
+            ]),
+            readers: vec![reader(1, 1, "/clock", &rel), reader(2, 1, "/clock", &rel)],
+            matched: vec![vec![gid(2, 1)]],
+            ignored: HashSet::new(),
+        };
+        let m = assess(&snap, &[("/clock", &w, 0)], &[], &run());
+        assert!(m.existing_met(), "{m}");
+        // the leader's reader not matched yet is waited for, and named
+        let snap = Snapshot {
+            matched: vec![vec![]],
+            ..snap
+        };
+        let m = assess(&snap, &[("/clock", &w, 0)], &[], &run());
+        assert_eq!(
+            m.to_string(),
+            "/clock: matched 0 of the 1 compatible subscriptions discovered (not matched: /leader)"
+        );
     }
 
     #[test]
@@ -549,7 +607,7 @@ mod tests {
             participants: vec![],
             announced: HashMap::from([([9; 12], announced(&["/gone"], &[gid(9, 1)]))]),
             readers: vec![],
-            matched: vec![0],
+            matched: vec![vec![]],
         };
         let m = assess(&snap, &[("/leader/state", &w, 0)], &[], &run());
         assert!(m.existing_met(), "{m}");
