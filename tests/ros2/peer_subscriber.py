@@ -10,7 +10,8 @@ published after a reader matched is received (volatile topics).
 
 It exits when every follower's /control and /controller_state has delivered
 step K (then it spins --linger seconds more for the stragglers of the other
-topics), or after --timeout seconds, and writes FILE.json:
+topics), or once nothing has arrived for --timeout seconds (a loaded host only
+slows it; at most 5 times --timeout in all), and writes FILE.json:
 
   {"topics": {TOPIC: {"type": "mas_msgs/msg/Control", "count": n,
                       "samples": [[step, {"u": ...}], ...]}, ...},
@@ -54,7 +55,9 @@ def main() -> int:
     ap.add_argument("--steps", type=int, required=True, help="last step K (round(t_end/dt)); done when every "
                     "/follower_j/control and /controller_state has step K")
     ap.add_argument("--out", required=True, help="JSON file to write")
-    ap.add_argument("--timeout", type=float, default=300.0, help="give up after this many seconds (default 300)")
+    ap.add_argument("--timeout", type=float, default=300.0,
+                    help="give up when nothing arrived for this many seconds, or after 5 times as long in all "
+                         "(default 300)")
     ap.add_argument("--linger", type=float, default=0.5,
                     help="after completion keep spinning this long for late samples of other topics (default 0.5)")
     ap.add_argument("--dt", type=float, default=None, help="step dt, to give /clock samples a step round(t/dt)")
@@ -163,14 +166,18 @@ def main() -> int:
     print(f"peer_subscriber: /{args.name} on ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}, "
           f"{len(subs)} subscriptions, waiting for step {K} on {len(pending)} topics", file=sys.stderr, flush=True)
 
-    deadline = t_start + args.timeout
+    deadline = t_start + 5 * args.timeout
+    last_progress, seen = time.monotonic(), 0
     interrupted = False
     t_complete = None
     matched_at = {}  # topic -> seconds after READY when a publisher first matched
     try:
         while rclpy.ok():
             now = time.monotonic()
-            if now >= deadline:
+            total = sum(len(e["_msgs"]) for e in topics.values())
+            if total != seen:
+                last_progress, seen = now, total
+            if now >= deadline or now - last_progress >= args.timeout:
                 break
             if not pending:
                 if t_complete is None:
@@ -238,7 +245,8 @@ def main() -> int:
         print(f"peer_subscriber: interrupted; no step {K} yet on {sorted(pending)}", file=sys.stderr)
         return 3
     if not complete:
-        print(f"peer_subscriber: timeout after {args.timeout} s; no step {K} yet on {sorted(pending)}",
+        print(f"peer_subscriber: nothing for {args.timeout} s (or {5 * args.timeout} s in all); no step {K} yet on "
+              f"{sorted(pending)}",
               file=sys.stderr)
         return 3
     return 0

@@ -71,15 +71,38 @@ fn observed_run() -> (Launched, Value, tempfile::TempDir) {
         Duration::from_secs(90),
     );
     assert!(run.status.success(), "{}\n{}", run.stdout, run.stderr);
-    let st = observer.wait_timeout(Duration::from_secs(120));
-    let o = read_json(&obs);
+    let o = observer_result(&mut observer, &obs);
+    (run, o, tmp)
+}
+
+/// The observer's record once it exited (it gives up after 60 s without a message, at most
+/// 300 s in all); fails naming the topics it did not see to the end and how far each got.
+fn observer_result(observer: &mut Group, obs: &std::path::Path) -> Value {
+    let st = observer.wait_timeout(Duration::from_secs(330));
+    let o = read_json(obs);
+    let newest: Vec<String> = o["topics"]
+        .as_object()
+        .map(|t| {
+            t.iter()
+                .map(|(name, v)| {
+                    let last = v["samples"]
+                        .as_array()
+                        .and_then(|s| s.iter().filter_map(|x| x[0].as_u64()).max());
+                    format!("{name} to step {last:?}")
+                })
+                .collect()
+        })
+        .unwrap_or_default();
     assert_eq!(
         st.code(),
         Some(0),
-        "the rclpy observer did not see step 4000 everywhere: {}",
-        o["complete"]
+        "the rclpy observer did not see step 4000 everywhere (missing on {}; timed out: {}, after {} s): {}",
+        o["missing_last_step"],
+        o["timed_out"],
+        o["elapsed_s"],
+        newest.join(", ")
     );
-    (run, o, tmp)
+    o
 }
 
 /// Every topic the observer subscribed to has every step `first..=4000` of the record once, each
@@ -198,9 +221,7 @@ fn a_run_told_to_wait_for_an_observer_gives_it_step_0() {
         stderr: std::fs::read_to_string(out.with_extension("stderr")).unwrap_or_default(),
     };
     assert!(st.success(), "{}\n{}", launched.stdout, launched.stderr);
-    let ost = observer.wait_timeout(Duration::from_secs(120));
-    let o = read_json(&obs);
-    assert_eq!(ost.code(), Some(0), "observer: {}", o["complete"]);
+    let o = observer_result(&mut observer, &obs);
     // the two topics waited for: every step from 0; the others: from wherever they matched
     let waited = ["/follower_2/state", "/leader/state"];
     let firsts: std::collections::BTreeMap<String, u64> = topic_names()

@@ -55,6 +55,25 @@ pub fn warn_refused(outlet: &mas_node::publish::Outlet, rejections: &Rejections)
     }
 }
 
+/// When the protocol gives up on absent peers, says whom the reader of each one's input is
+/// matched with (`reader_of`: node name -> its input's topic and our reader's GUID): a reader
+/// that lost its writer, or a writer that stopped sending to a reader it still has.
+pub fn explain_absent(
+    ctx: &ros2_client::Context,
+    prov: &mas_node::provenance::Provenance,
+    e: &crate::protocol::ProtocolError,
+    reader_of: impl Fn(&str) -> Option<(String, ros2_client::dds::rustdds::GUID)>,
+) {
+    if let crate::protocol::ProtocolError::Absent { nodes, .. } = e {
+        for n in nodes {
+            if let Some((topic, guid)) = reader_of(n) {
+                let who = mas_node::discovery::matched_nodes(ctx, prov, guid);
+                tracing::warn!(topic = %topic, "{n} absent: our reader of {topic} is {who}");
+            }
+        }
+    }
+}
+
 /// Percentiles of a latency sample in microseconds: (p50, p90, p99, max).
 pub fn percentiles_us(ns: &mut [i64]) -> Option<[f64; 4]> {
     if ns.is_empty() {

@@ -180,6 +180,45 @@ fn list(v: &[MatchStatus]) -> String {
     v.iter().map(ToString::to_string).collect::<Vec<_>>().join("; ")
 }
 
+/// Whom local endpoint `local` of `ctx`'s participant is matched with now, by node name (a
+/// participant that announced none by its GUID prefix): what a node says of an input that
+/// stopped coming, to tell a reader that lost its writer from a writer that stopped sending.
+pub fn matched_nodes(ctx: &ros2_client::Context, prov: &crate::provenance::Provenance, local: GUID) -> String {
+    let remote: Vec<[u8; 12]> = ctx
+        .domain_participant()
+        .matched_endpoints()
+        .of(local)
+        .into_iter()
+        .map(|g| {
+            let mut p = [0; 12];
+            p.copy_from_slice(g.prefix.as_ref());
+            p
+        })
+        .collect();
+    name_matches(&remote, &prov.announced())
+}
+
+/// [`matched_nodes`]' text for the matched endpoints' GUID prefixes (one per endpoint).
+fn name_matches(
+    remote: &[[u8; 12]],
+    announced: &std::collections::HashMap<[u8; 12], crate::provenance::Announced>,
+) -> String {
+    if remote.is_empty() {
+        return "matched with no remote endpoint".into();
+    }
+    let names: Vec<String> = remote
+        .iter()
+        .map(|p| match announced.get(p) {
+            Some(a) if !a.nodes.is_empty() => a.nodes.join("+"),
+            _ => format!(
+                "participant {}",
+                p.iter().map(|b| format!("{b:02x}")).collect::<String>()
+            ),
+        })
+        .collect();
+    format!("matched with {} remote endpoint(s): {}", names.len(), names.join(", "))
+}
+
 /// Reads the current state of each requirement. Needs a running Spinner.
 pub fn match_status(node: &Node, reqs: &[Requirement<'_>]) -> Vec<MatchStatus> {
     reqs.iter()
@@ -276,6 +315,23 @@ pub async fn wait_for_publishers<M: Sync + 'static>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn matched_endpoints_are_named_by_their_nodes_or_participants() {
+        let ann = std::collections::HashMap::from([(
+            [3; 12],
+            crate::provenance::Announced {
+                nodes: vec!["/follower_3".into()],
+                readers: vec![],
+                writers: vec![],
+            },
+        )]);
+        assert_eq!(name_matches(&[], &ann), "matched with no remote endpoint");
+        assert_eq!(
+            name_matches(&[[3; 12], [0xab; 12]], &ann),
+            "matched with 2 remote endpoint(s): /follower_3, participant abababababababababababab"
+        );
+    }
 
     #[test]
     fn status_text() {

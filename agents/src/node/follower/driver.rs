@@ -62,6 +62,8 @@ pub(super) async fn run(
                 FollowerAction::Step(t) => stats.step(&d, &t, &mut arrivals),
                 FollowerAction::Finished { .. } => break 'run,
                 FollowerAction::Failed(e) => {
+                    let subs = &f.wiring.subs;
+                    crate::node::explain_absent(&f.wiring.rt.ctx, &subs.prov, &e, |n| subs.readers.get(n).cloned());
                     result = Err(e.into());
                     break 'run;
                 }

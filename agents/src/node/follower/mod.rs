@@ -138,6 +138,7 @@ pub async fn run(
         profile: state_profile.clone(),
         prov: prov.clone(),
         handles: Default::default(),
+        readers: Default::default(),
         merged: select_all(Vec::new()),
     };
     subs.add(Src::Meas, &meas_topic, topics::PLANT_NODE, meas_sub);
@@ -235,12 +236,16 @@ struct Subscriptions {
     prov: mas_node::provenance::Provenance,
     /// Per in-link source, what ends its stream and its reader's gid.
     handles: std::collections::BTreeMap<u32, (futures::stream::AbortHandle, ros2_client::Gid)>,
+    /// Per node we read, its input's topic and our reader's GUID (the last one made).
+    readers: std::collections::BTreeMap<String, (String, ros2_client::dds::rustdds::GUID)>,
     merged: Merged,
 }
 
 impl Subscriptions {
     fn add(&mut self, src: Src, topic: &str, owner_node: &str, sub: Subscription<AgentState>) {
         let gid = ros2_client::Gid::from(sub.guid());
+        self.readers
+            .insert(owner_node.to_string(), (topic.to_string(), sub.guid()));
         let owned = futures::stream::unfold(sub, |sub| async move {
             let r = sub.async_take().await;
             Some((r, sub))

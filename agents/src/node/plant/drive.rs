@@ -106,7 +106,13 @@ async fn drive(
                     stats.push(&[step as i64, d.wall_ns(published), d.wall_ns(done)]);
                 }
                 PlantAction::Finished(r) => return Ok((r, stats)),
-                PlantAction::Failed(e) => return Err(e.into()),
+                PlantAction::Failed(e) => {
+                    crate::node::explain_absent(plant.ctx, &plant.prov, &e, |n| {
+                        let j = (1..=plant.control_guids.len() as u32).find(|&j| topics::follower_node(j) == n)?;
+                        Some((topics::follower_control(j), plant.control_guids[j as usize - 1]))
+                    });
+                    return Err(e.into());
+                }
             }
         }
         d.wait(m, merged, to_event).await?;

@@ -87,6 +87,8 @@ pub async fn run(
             stats_path,
             progress,
             prov: prov.clone(),
+            ctx: &rt.ctx,
+            control_guids: control_subs.iter().map(|s| s.guid()).collect(),
         };
         let result = drive::run(&mut plant, checkpoint.as_ref()).await;
         (
@@ -160,6 +162,9 @@ struct Plant<'s, 'n> {
     stats_path: Option<PathBuf>,
     progress: Option<PathBuf>,
     prov: mas_node::provenance::Provenance,
+    /// For what an absent follower's control reader is matched with ([`super::explain_absent`]).
+    ctx: &'n ros2_client::Context,
+    control_guids: Vec<ros2_client::dds::rustdds::GUID>,
 }
 
 type Merged<'n> = futures::stream::SelectAll<futures::stream::BoxStream<'n, Item>>;
