@@ -208,13 +208,7 @@ fn name_matches(
     }
     let names: Vec<String> = remote
         .iter()
-        .map(|p| match announced.get(p) {
-            Some(a) if !a.nodes.is_empty() => a.nodes.join("+"),
-            _ => format!(
-                "participant {}",
-                p.iter().map(|b| format!("{b:02x}")).collect::<String>()
-            ),
-        })
+        .map(|p| crate::provenance::participant_name(announced, p))
         .collect();
     format!("matched with {} remote endpoint(s): {}", names.len(), names.join(", "))
 }

@@ -32,7 +32,7 @@ use ros2_client::dds::rustdds::{QosPolicies, RTPSEntity};
 use ros2_client::{Context, Gid, Node};
 
 use crate::discovery::Matched;
-use crate::provenance::{prefix, Announced, Provenance};
+use crate::provenance::{hex, participant_name, prefix, Announced, Provenance};
 
 /// How often the state is looked at again.
 const POLL: Duration = Duration::from_millis(10);
@@ -174,10 +174,6 @@ impl Missing {
     }
 }
 
-fn hex(p: &[u8; 12]) -> String {
-    p.iter().map(|b| format!("{b:02x}")).collect()
-}
-
 impl fmt::Display for Missing {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let mut parts: Vec<String> = Vec::new();
@@ -270,7 +266,7 @@ pub fn assess(snap: &Snapshot, writers: &[(&str, &QosPolicies, u32)], needs: &[N
             unmatched_of: waited_for
                 .iter()
                 .filter(|r| !matched.contains(&r.gid))
-                .map(|r| owner(snap, &r.gid))
+                .map(|r| participant_name(&snap.announced, &prefix(&r.gid)))
                 .collect(),
         };
         m.outside_total += w.outside;
@@ -297,14 +293,6 @@ pub fn assess(snap: &Snapshot, writers: &[(&str, &QosPolicies, u32)], needs: &[N
         }
     }
     m
-}
-
-/// Whose subscription `g` is: the nodes its participant announced, or the participant.
-fn owner(snap: &Snapshot, g: &Gid) -> String {
-    match snap.announced.get(&prefix(g)) {
-        Some(a) if !a.nodes.is_empty() => a.nodes.join("+"),
-        _ => format!("participant {}", hex(&prefix(g))),
-    }
 }
 
 /// A DDS topic name (`rt/follower_1/state`) as its ROS name; other names (services, DDS

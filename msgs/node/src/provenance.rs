@@ -80,6 +80,20 @@ pub(crate) fn prefix(g: &Gid) -> [u8; 12] {
     p
 }
 
+/// A participant by the nodes it announced ("/follower_3"), or by its GUID prefix in hex if it
+/// announced none.
+pub(crate) fn participant_name(announced: &HashMap<[u8; 12], Announced>, p: &[u8; 12]) -> String {
+    match announced.get(p) {
+        Some(a) if !a.nodes.is_empty() => a.nodes.join("+"),
+        _ => format!("participant {}", hex(p)),
+    }
+}
+
+/// A GUID prefix in hex.
+pub(crate) fn hex(p: &[u8; 12]) -> String {
+    p.iter().map(|b| format!("{b:02x}")).collect()
+}
+
 fn fqn(ns: &str, name: &str) -> String {
     if ns.ends_with('/') {
         format!("{ns}{name}")

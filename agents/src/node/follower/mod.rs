@@ -273,6 +273,7 @@ impl Subscriptions {
     /// Ends source `a`'s stream: its subscription goes with it when the merged stream next
     /// looks. Returns the reader's gid.
     fn remove(&mut self, a: u32) -> Option<ros2_client::Gid> {
+        self.readers.remove(&topics::agent_node(a));
         self.handles.remove(&a).map(|(h, gid)| {
             h.abort();
             gid
