@@ -180,10 +180,31 @@ fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
         .and_then(|t| t.split_whitespace().next())
         .and_then(|t| t.parse().ok())
         .unwrap_or_else(|| panic!("follower 2 did not start afresh after its pause:\n{l2}"));
-    assert!(joined as u64 > r[0].0, "joined at {joined}, paused from {}", r[0].0);
     assert_reinitialised(&rows, &h, 2, joined);
-    // from the pause (at step 1200 or later) to the resume (after 1800)
-    assert!(r[0].0 >= 1200 && end >= 1800, "{r:?}");
+    // its gap runs from the pause (at step 1200 or later: the plant had published 1200) to the
+    // step it joined at, the newest measurement it had once continued (which can be the step the
+    // plant had just said); far behind: more than MAX_CATCH_UP = 20 steps. Later gaps are
+    // catch-ups over a slow step, at most 20 steps each.
+    let (a, b) = r[0];
+    assert!(
+        a >= 1200,
+        "its gap {a}..={b} begins before the pause at step 1200: {r:?}"
+    );
+    assert_eq!(
+        b + 1,
+        joined as u64,
+        "its gap {a}..={b} does not end where it joined: {r:?}"
+    );
+    assert!(
+        joined as u64 > a + 20,
+        "it joined at {joined}, within 20 steps of its gap's start {a}"
+    );
+    for &(c, d) in &r[1..] {
+        assert!(
+            d - c < 20,
+            "a gap {c}..={d} after it joined at {joined} is no catch-up: {r:?}"
+        );
+    }
     for m in s["distributed"]["missing"].as_array().unwrap() {
         assert_eq!(m["topic"], "/follower_2/controller_state", "{m}");
     }

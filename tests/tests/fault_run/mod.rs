@@ -111,8 +111,8 @@ pub fn outage(s: &Value, topic: &str, catch_up: u64) -> (u64, u64) {
 }
 
 /// The outage of `topic` after a [`Run::crash_and_restart`] at `killed`: the only topic with
-/// missing samples, starting at the kill (within the kill's latency) and ending after the
-/// release at step 3500.
+/// missing samples, starting at the kill (within the kill's latency) and ending at the
+/// release at step 3500 or after it.
 pub fn crash_outage(s: &Value, topic: &str, catch_up: u64, killed: u64) -> (u64, u64) {
     let (a, b) = outage(s, topic, catch_up);
     assert_eq!(
@@ -127,7 +127,11 @@ pub fn crash_outage(s: &Value, topic: &str, catch_up: u64, killed: u64) -> (u64,
     );
     // how soon after the release it rejoins is wall-clock (the restart, discovery): not
     // asserted here, bench.sh's --restart row measures it
-    assert!(b >= 3500, "{topic}: outage ends after the release (3500): {b}");
+    // restarted at the release, it answers the plant's step of then (3500) or a later one
+    assert!(
+        b + 1 >= 3500,
+        "{topic}: outage ends before the release at 3500: {a}..={b}"
+    );
     (a, b)
 }
 
