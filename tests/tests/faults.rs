@@ -15,7 +15,7 @@ fn a_killed_follower_is_restarted_and_rejoins_at_the_current_step() {
     let out = run.out();
     let (killed, (s, rows, twin, h)) = run.crash_and_restart("follower_3");
     // exactly follower 3's controller states of its outage are missing, nothing else
-    let (a, b) = crash_outage(&s, "/follower_3/controller_state", 60, killed);
+    let (a, b) = crash_outage(&s, "/follower_3/controller_state", 60, killed, (&out, "follower_3", 0));
     let l3 = log(&out, "follower_3");
     assert!(l3.contains(&format!("joined the run at step {}", b + 1)), "{l3}");
     assert_reinitialised(&rows, &h, 3, b as usize + 1);
@@ -80,7 +80,7 @@ fn a_killed_leader_is_restarted_and_its_followers_go_on() {
     let out = run.out();
     let (killed, (s, rows, twin, h)) = run.crash_and_restart("leader");
     // the leader publishes up to 22 steps ahead of the clock, so the gap starts after the kill
-    let (a, b) = crash_outage(&s, "/leader/state", 0, killed);
+    let (a, b) = crash_outage(&s, "/leader/state", 0, killed, (&out, "leader", 22));
     assert!(
         log(&out, "leader").contains("joined the run at step"),
         "{}",
@@ -431,10 +431,14 @@ fn under_wait_a_killed_follower_resumes_from_its_checkpoint_and_the_run_stays_ex
         .and_then(|t| t.split_whitespace().next())
         .and_then(|t| t.parse().ok())
         .unwrap_or_else(|| panic!("follower 3 never resumed:\n{l3}"));
-    // simulated time waited for it: it resumed within a few steps of the kill ...
+    // simulated time waited for it: when the plant said step k (the test saw `killed` before
+    // the kill) every follower had answered k - 1, and once follower 3 was dead the plant said
+    // no step past its checkpoint's next one (launch.sh writes the plant's step into the exit
+    // line when it sees the exit) ...
+    let at_exit = step_at_exit(&out, "follower_3");
     assert!(
-        (killed..killed + 40).contains(&resumed),
-        "killed at {killed}, resumed after {resumed}"
+        resumed + 1 >= killed && at_exit <= resumed + 1,
+        "seen at step {killed} before the kill, at {at_exit} at its exit; resumed after {resumed}"
     );
     // ... with its filters and estimates: the run is the in-process computation, to the bit
     assert_rows_equal(&rows, &twin, rows.len(), &h);

@@ -110,10 +110,17 @@ pub fn outage(s: &Value, topic: &str, catch_up: u64) -> (u64, u64) {
     (a, b)
 }
 
-/// The outage of `topic` after a [`Run::crash_and_restart`] at `killed`: the only topic with
-/// missing samples, starting at the kill (within the kill's latency) and ending at the
-/// release at step 3500 or after it.
-pub fn crash_outage(s: &Value, topic: &str, catch_up: u64, killed: u64) -> (u64, u64) {
+/// The outage of `topic` after a [`Run::crash_and_restart`] of `name` at `killed`: the only
+/// topic with missing samples, starting after the kill and no later than the plant's step
+/// when launch.sh saw the exit (its progress, written every 10 steps, plus `lead`: how far
+/// ahead of the plant `name` publishes), and ending at the release at step 3500 or after it.
+pub fn crash_outage(
+    s: &Value,
+    topic: &str,
+    catch_up: u64,
+    killed: u64,
+    (out, name, lead): (&Path, &str, u64),
+) -> (u64, u64) {
     let (a, b) = outage(s, topic, catch_up);
     assert_eq!(
         s["distributed"]["missing"].as_array().unwrap().len(),
@@ -121,18 +128,33 @@ pub fn crash_outage(s: &Value, topic: &str, catch_up: u64, killed: u64) -> (u64,
         "{}",
         s["distributed"]
     );
+    let at_exit = step_at_exit(out, name);
     assert!(
-        a >= killed && a <= killed + 300,
-        "{topic}: outage starts at the kill ({killed}): {a}"
+        a >= killed && a <= at_exit + 10 + lead,
+        "{topic}: outage from {a}, but the test saw step {killed} before the kill and the plant \
+         was at {at_exit} when {name} had exited"
     );
     // how soon after the release it rejoins is wall-clock (the restart, discovery): not
-    // asserted here, bench.sh's --restart row measures it
-    // restarted at the release, it answers the plant's step of then (3500) or a later one
+    // asserted here, bench.sh's --restart row measures it; restarted at the release, it
+    // answers the plant's step of then (3500) or a later one
     assert!(
         b + 1 >= 3500,
         "{topic}: outage ends before the release at 3500: {a}..={b}"
     );
     (a, b)
+}
+
+/// The plant's step in events.log's line of `name`'s first exit: launch.sh writes the plant's
+/// progress into it when it sees the exit.
+pub fn step_at_exit(out: &Path, name: &str) -> u64 {
+    let ev = std::fs::read_to_string(out.join("run/events.log")).unwrap_or_default();
+    let exit = format!(" exit {name} ");
+    ev.lines()
+        .find(|l| l.contains(&exit))
+        .and_then(|l| l.split("step=").nth(1))
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no exit of {name} with a step in events.log:\n{ev}"))
 }
 
 /// Columns of `name` prefix (e.g. "f3_") in the header.
