@@ -140,6 +140,10 @@ fn check_received(got: &Value, out: &Path) {
     let steps = rows.len();
     assert!(steps >= 3000, "the record has {steps} rows");
     let row_ns: Vec<u64> = rows.iter().map(|r| t_ns(r[0])).collect();
+    // the /clock that ends a lockstep run, t_end + dt (step last + 1), said after the last row
+    let sc = agents::scenario::Scenario::load(Some(&out.join("scenario.toml")), &[]).unwrap();
+    let end_ns = t_ns(sc.timing.t(sc.timing.steps() + 1));
+    let step_or_end = |ts: u64| row_ns.binary_search(&ts).is_ok() || ts == end_ns;
     let topics = check_channels(got);
     let mut compared = 0u64;
     for t in &topics {
@@ -158,7 +162,10 @@ fn check_received(got: &Value, out: &Path) {
             let ts = int(&m["timestamp"]);
             if *t == TopicId::Clock {
                 assert_eq!(ts, stamp_ns(&m["clock"]), "{t}: timestamp of {m}");
-                assert!(row_ns.binary_search(&ts).is_ok(), "{t}: {ts} ns is no step's time");
+                assert!(
+                    step_or_end(ts),
+                    "{t}: {ts} ns is no step's time, nor the end's {end_ns}"
+                );
                 continue;
             }
             let k = int(&m["step"]) as usize;
@@ -196,8 +203,8 @@ fn check_received(got: &Value, out: &Path) {
     }
     for t in &time {
         assert!(
-            row_ns.binary_search(t).is_ok(),
-            "time frame {t} ns is no step's simulated time"
+            step_or_end(*t),
+            "time frame {t} ns is no step's simulated time, nor the end's {end_ns}"
         );
     }
 }
