@@ -181,30 +181,23 @@ fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
         .and_then(|t| t.parse().ok())
         .unwrap_or_else(|| panic!("follower 2 did not start afresh after its pause:\n{l2}"));
     assert_reinitialised(&rows, &h, 2, joined);
-    // its gap runs from the pause (at step 1200 or later: the plant had published 1200) to the
-    // step it joined at, the newest measurement it had once continued (which can be the step the
-    // plant had just said); far behind: more than MAX_CATCH_UP = 20 steps. Later gaps are
-    // catch-ups over a slow step, at most 20 steps each.
-    let (a, b) = r[0];
-    assert!(
-        a >= 1200,
-        "its gap {a}..={b} begins before the pause at step 1200: {r:?}"
-    );
+    // Its gaps: one long one, ending where it joined (the newest measurement it had once
+    // continued, which can be the step the plant had just said), from step 1200 or later (the
+    // plant had published 1200); the others catch-ups of at most MAX_CATCH_UP = 20 steps, where
+    // it answered the newest of a few measurements that came at once. CI of 1a86861: 1201..=1203,
+    // 1205..=1209, 1211..=1815 and the join at 1816; the plant went on at 1201 without it, so it
+    // was stopped from 1201, and the first batches of its backlog after SIGCONT were small
+    // (1201..=1204, 1205..=1210): it answered 1204 and 1210, stale by then, before the one that
+    // showed it how far behind it was.
+    let long: Vec<(u64, u64)> = r.iter().copied().filter(|(c, d)| d - c + 1 > 20).collect();
+    assert_eq!(long.len(), 1, "not one gap longer than 20 steps (the pause): {r:?}");
+    let (a, b) = long[0];
+    assert!(a >= 1200, "its pause {a}..={b} begins before step 1200: {r:?}");
     assert_eq!(
         b + 1,
         joined as u64,
-        "its gap {a}..={b} does not end where it joined: {r:?}"
+        "its pause {a}..={b} does not end where it joined: {r:?}"
     );
-    assert!(
-        joined as u64 > a + 20,
-        "it joined at {joined}, within 20 steps of its gap's start {a}"
-    );
-    for &(c, d) in &r[1..] {
-        assert!(
-            d - c < 20,
-            "a gap {c}..={d} after it joined at {joined} is no catch-up: {r:?}"
-        );
-    }
     for m in s["distributed"]["missing"].as_array().unwrap() {
         assert_eq!(m["topic"], "/follower_2/controller_state", "{m}");
     }
