@@ -184,11 +184,9 @@ fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
     // Its gaps: one long one, ending where it joined (the newest measurement it had once
     // continued, which can be the step the plant had just said), from step 1200 or later (the
     // plant had published 1200); the others catch-ups of at most MAX_CATCH_UP = 20 steps, where
-    // it answered the newest of a few measurements that came at once. CI of 1a86861: 1201..=1203,
-    // 1205..=1209, 1211..=1815 and the join at 1816; the plant went on at 1201 without it, so it
-    // was stopped from 1201, and the first batches of its backlog after SIGCONT were small
-    // (1201..=1204, 1205..=1210): it answered 1204 and 1210, stale by then, before the one that
-    // showed it how far behind it was.
+    // it answered the newest of a few measurements that came at once after being late. CI of
+    // 1a86861: 1201..=1203, 1205..=1209, 1211..=1815 and the join at 1816 (its logs were not
+    // kept: whether it was starved before the SIGSTOP landed is not known).
     let long: Vec<(u64, u64)> = r.iter().copied().filter(|(c, d)| d - c + 1 > 20).collect();
     assert_eq!(long.len(), 1, "not one gap longer than 20 steps (the pause): {r:?}");
     let (a, b) = long[0];
