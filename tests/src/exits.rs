@@ -70,7 +70,7 @@ impl fmt::Display for Unexpected {
 }
 
 fn log_tail(out: &Path, node: &str) -> String {
-    let log = std::fs::read_to_string(out.join("logs").join(format!("{node}.log"))).unwrap_or_default();
+    let log = node_log(out, node);
     let tail: Vec<&str> = log.lines().rev().take(12).collect();
     tail.into_iter()
         .rev()
@@ -79,10 +79,38 @@ fn log_tail(out: &Path, node: &str) -> String {
         .join("\n")
 }
 
+/// `out/run/events.log`, what launch.sh wrote of the run's exits and restarts ("" if none).
+pub fn events_log(out: &Path) -> String {
+    std::fs::read_to_string(out.join("run/events.log")).unwrap_or_default()
+}
+
+/// How many times events.log says `name` was restarted.
+pub fn restarts(out: &Path, name: &str) -> usize {
+    let line = format!(" restart {name}");
+    events_log(out).lines().filter(|l| l.ends_with(&line)).count()
+}
+
+/// The plant's step in events.log's line of `name`'s first exit: launch.sh writes the plant's
+/// progress into it when it sees the exit.
+pub fn step_at_exit(out: &Path, name: &str) -> u64 {
+    let ev = events_log(out);
+    let exit = format!(" exit {name} ");
+    ev.lines()
+        .find(|l| l.contains(&exit))
+        .and_then(|l| l.split("step=").nth(1))
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no exit of {name} with a step in events.log:\n{ev}"))
+}
+
+/// `out/logs/NAME.log`, a node's log ("" if it wrote none).
+pub fn node_log(out: &Path, name: &str) -> String {
+    std::fs::read_to_string(out.join("logs").join(format!("{name}.log"))).unwrap_or_default()
+}
+
 /// (node, rc, line) of every "exit NAME pid=P rc=RC" of `out/run/events.log`.
 pub fn exits(out: &Path) -> Vec<(String, i32, String)> {
-    let events = std::fs::read_to_string(out.join("run/events.log")).unwrap_or_default();
-    events
+    events_log(out)
         .lines()
         .filter_map(|l| {
             let w: Vec<&str> = l.split_whitespace().collect();

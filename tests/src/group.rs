@@ -131,6 +131,20 @@ impl Group {
         s
     }
 
+    /// Its exit status if it ends within `limit`, else `None`, leaving it running.
+    pub fn ended_within(&mut self, limit: Duration) -> Option<ExitStatus> {
+        let since = std::time::Instant::now();
+        loop {
+            if let Some(s) = self.child.try_wait().expect("try_wait") {
+                return Some(s);
+            }
+            if since.elapsed() >= limit {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
     /// SIGINT to the whole group (Ctrl-C), if it still runs; [`Group::wait_timeout`] next.
     pub fn interrupt(&mut self) {
         if let Ok(None) = self.child.try_wait() {

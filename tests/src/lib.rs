@@ -8,7 +8,10 @@ use std::time::Duration;
 mod exits;
 mod group;
 mod node_logs;
-pub use exits::{assert_exits_injected, exits, expect_exit, signal, unexpected_exits, Unexpected};
+pub use exits::{
+    assert_exits_injected, events_log, exits, expect_exit, node_log, restarts, signal, step_at_exit, unexpected_exits,
+    Unexpected,
+};
 pub use group::{cpu_alone, step_now, wait_for_step, CpuShare, Group, PROGRESS_CAP};
 
 /// Workspace root.

@@ -16,13 +16,13 @@ fn a_killed_follower_is_restarted_and_rejoins_at_the_current_step() {
     let (killed, (s, rows, twin, h)) = run.crash_and_restart("follower_3");
     // exactly follower 3's controller states of its outage are missing, nothing else
     let (a, b) = crash_outage(&s, "/follower_3/controller_state", 60, killed, (&out, "follower_3", 0));
-    let l3 = log(&out, "follower_3");
+    let l3 = node_log(&out, "follower_3");
     assert!(l3.contains(&format!("joined the run at step {}", b + 1)), "{l3}");
     assert_reinitialised(&rows, &h, 3, b as usize + 1);
-    let plant = log(&out, "plant");
+    let plant = node_log(&out, "plant");
     assert!(plant.contains("follower absent"), "{plant}");
     assert!(plant.contains("follower is back"), "{plant}");
-    let ev = std::fs::read_to_string(out.join("run/events.log")).unwrap();
+    let ev = events_log(&out);
     assert!(
         ev.contains("exit follower_3") && ev.contains("rc=137") && ev.contains("restart follower_3"),
         "{ev}"
@@ -82,11 +82,11 @@ fn a_killed_leader_is_restarted_and_its_followers_go_on() {
     // the leader publishes up to 22 steps ahead of the clock, so the gap starts after the kill
     let (a, b) = crash_outage(&s, "/leader/state", 0, killed, (&out, "leader", 22));
     assert!(
-        log(&out, "leader").contains("joined the run at step"),
+        node_log(&out, "leader").contains("joined the run at step"),
         "{}",
-        log(&out, "leader")
+        node_log(&out, "leader")
     );
-    let f2 = log(&out, "follower_2");
+    let f2 = node_log(&out, "follower_2");
     assert!(f2.contains("source absent"), "{f2}");
     assert!(f2.contains("source is back"), "{f2}");
     // follower 2 (the only one hearing the leader, b_2 = 1) held y0 while it was gone
@@ -164,7 +164,7 @@ fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
     unsafe { libc::kill(pid, libc::SIGCONT) };
     let (s, rows, twin, h) = run.finish();
     assert!(k >= 1800, "the plant stopped at step {k} while follower 2 was paused");
-    let plant = log(&out, "plant");
+    let plant = node_log(&out, "plant");
     assert!(
         plant.contains("follower absent") && plant.contains("follower is back"),
         "{plant}"
@@ -173,7 +173,7 @@ fn a_paused_follower_under_hold_does_not_stall_the_run_and_comes_back() {
     let r = missing_ranges(&s, "/follower_2/controller_state");
     let end = r.last().unwrap().1;
     // left far behind (more than 20 steps): it skipped its backlog and started afresh
-    let l2 = log(&out, "follower_2");
+    let l2 = node_log(&out, "follower_2");
     let joined: usize = l2
         .split("joined the run at step ")
         .nth(1)
@@ -290,7 +290,7 @@ fn every_node_kind_stopped_and_continued_carries_on_and_the_run_stays_exact() {
     let mut interrupted = Vec::new();
     for (name, pid) in &pids {
         assert_eq!(pid_of(&out, name), *pid, "{name} was replaced");
-        let l = log(&out, name);
+        let l = node_log(&out, name);
         assert!(
             !l.contains("poll failed") && !l.contains("Failed in waiting of poll"),
             "{name}: a RustDDS loop ended on its poll:\n{l}"
@@ -307,7 +307,7 @@ fn every_node_kind_stopped_and_continued_carries_on_and_the_run_stays_exact() {
         !interrupted.is_empty(),
         "no node logged an interrupted poll (RUST_LOG rustdds::polling=debug) of {pids:?}"
     );
-    let ev = std::fs::read_to_string(out.join("run/events.log")).unwrap();
+    let ev = events_log(&out);
     assert!(!ev.contains("restart"), "{ev}");
     for (name, _) in &pids {
         let exits: Vec<&str> = ev.lines().filter(|l| l.contains(&format!("exit {name} "))).collect();
@@ -378,7 +378,7 @@ fn under_wait_a_killed_plant_resumes_from_its_checkpoint_and_the_run_stays_exact
         resumed >= 1500 && (said..=said + 10).contains(&resumed),
         "resumed at {resumed}, its last progress said step {said}"
     );
-    let plant = log(&out, "plant");
+    let plant = node_log(&out, "plant");
     assert!(plant.contains("resuming the run from the checkpoint"), "{plant}");
 }
 
@@ -403,7 +403,7 @@ fn a_recorder_dead_for_longer_than_rustdds_send_window_stalls_no_writer() {
             }
         }
     }
-    let ev = std::fs::read_to_string(out.join("run/events.log")).unwrap();
+    let ev = events_log(&out);
     assert!(ev.contains("restart recorder"), "{ev}");
 }
 
@@ -414,7 +414,7 @@ fn under_wait_a_killed_follower_resumes_from_its_checkpoint_and_the_run_stays_ex
     let killed = wait_for_step(&mut run.launch, &out, 1500, LIMIT);
     kill_agent(&out, "follower_3", None);
     let (s, rows, twin, h) = run.finish();
-    let l3 = log(&out, "follower_3");
+    let l3 = node_log(&out, "follower_3");
     let resumed: u64 = l3
         .split("resuming from the checkpoint ")
         .nth(1)
@@ -451,7 +451,7 @@ fn on_a_switching_graph_a_killed_follower_resumes_on_the_graph_of_its_step() {
     let killed = wait_for_step(&mut run.launch, &out, 1400, LIMIT);
     kill_agent(&out, "follower_3", None);
     let (s, rows, twin, h) = run.finish();
-    let l3 = log(&out, "follower_3");
+    let l3 = node_log(&out, "follower_3");
     let after = l3
         .split("resuming from the checkpoint ")
         .nth(1)

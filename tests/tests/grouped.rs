@@ -40,7 +40,7 @@ fn a_grouped_run_equals_the_in_process_run_for_every_k() {
             said.contains(&format!(", {processes} processes")),
             "--per-process {k}: {said}"
         );
-        let ev = std::fs::read_to_string(out.join("run/events.log")).unwrap();
+        let ev = events_log(&out);
         for g in &groups {
             assert!(
                 ev.contains(&format!(" start followers_{g} pid=")),

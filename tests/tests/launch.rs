@@ -264,7 +264,7 @@ fn a_crash_that_restart_recovers_from_still_fails_the_exit_check() {
     assert_eq!(r, 0, "prlimit: {}", std::io::Error::last_os_error());
     signal(&out, "follower_2", libc::SIGABRT);
     let (st, bad) = launch.wait_exits(LIMIT);
-    let events = std::fs::read_to_string(out.join("run/events.log")).unwrap_or_default();
+    let events = events_log(&out);
     assert!(st.success(), "launch.sh {st}:\n{}", launch_said(&out));
     assert_eq!(
         events.lines().filter(|l| l.ends_with(" restart follower_2")).count(),

@@ -61,10 +61,10 @@ impl Run {
             assert!(
                 since.elapsed() < LIMIT,
                 "{name} not restarted {times} time(s):\n{}",
-                events(&self.out())
+                events_log(&self.out())
             );
             if let Some(st) = self.launch.child.try_wait().unwrap() {
-                panic!("launch.sh ended ({st}):\n{}", events(&self.out()));
+                panic!("launch.sh ended ({st}):\n{}", events_log(&self.out()));
             }
             std::thread::sleep(Duration::from_millis(10));
         }
@@ -74,14 +74,17 @@ impl Run {
     /// that it resumed from its checkpoint.
     fn resumed(&mut self, name: &str, members: &[u32], times: usize) {
         let since = Instant::now();
-        while !members.iter().all(|&j| resumed(&log(&self.out(), name), j) >= times) {
+        while !members
+            .iter()
+            .all(|&j| resumed(&node_log(&self.out(), name), j) >= times)
+        {
             assert!(
                 since.elapsed() < LIMIT,
                 "{name}: {members:?} did not resume:\n{}",
-                log(&self.out(), name)
+                node_log(&self.out(), name)
             );
             if let Some(st) = self.launch.child.try_wait().unwrap() {
-                panic!("launch.sh ended ({st}):\n{}", events(&self.out()));
+                panic!("launch.sh ended ({st}):\n{}", events_log(&self.out()));
             }
             std::thread::sleep(Duration::from_millis(10));
         }
@@ -96,7 +99,7 @@ impl Run {
             format!(
                 "{}\n{}",
                 std::fs::read_to_string(out.with_extension("stderr")).unwrap_or_default(),
-                events(&out)
+                events_log(&out)
             )
         };
         assert!(st.success(), "launch.sh {st}:\n{}", said());
@@ -119,20 +122,6 @@ impl Run {
     }
 }
 
-fn events(out: &Path) -> String {
-    std::fs::read_to_string(out.join("run/events.log")).unwrap_or_default()
-}
-
-/// How many times events.log says `name` was restarted.
-fn restarts(out: &Path, name: &str) -> usize {
-    let line = format!(" restart {name}");
-    events(out).lines().filter(|l| l.ends_with(&line)).count()
-}
-
-fn log(out: &Path, name: &str) -> String {
-    std::fs::read_to_string(out.join("logs").join(format!("{name}.log"))).unwrap_or_default()
-}
-
 #[test]
 fn two_followers_killed_at_once_are_both_restarted() {
     // bash's `wait -n` returned one of two children that died together and dropped the other:
@@ -143,11 +132,11 @@ fn two_followers_killed_at_once_are_both_restarted() {
     run.finish_exact();
     let out = run.out();
     for f in ["follower_2", "follower_3"] {
-        assert_eq!(restarts(&out, f), 1, "{}", events(&out));
+        assert_eq!(restarts(&out, f), 1, "{}", events_log(&out));
         assert!(
-            log(&out, f).contains("resuming from the checkpoint"),
+            node_log(&out, f).contains("resuming from the checkpoint"),
             "{f}: {}",
-            log(&out, f)
+            node_log(&out, f)
         );
     }
     // `mas report` of this run puts both deaths and restarts on its timeline
@@ -219,7 +208,7 @@ fn three_nodes_killed_at_once_are_all_restarted() {
     let s = run.finish_exact();
     let out = run.out();
     for n in ["plant", "follower_1", "follower_4"] {
-        assert_eq!(restarts(&out, n), 1, "{}", events(&out));
+        assert_eq!(restarts(&out, n), 1, "{}", events_log(&out));
     }
     assert_eq!(s["distributed"]["plant_resumes"], 1, "{}", s["distributed"]["nodes"]);
 }
@@ -235,9 +224,9 @@ fn the_leader_killed_with_the_plant_and_a_follower_says_its_states_again() {
     let s = run.finish_exact();
     let out = run.out();
     for n in ["leader", "plant", "follower_2"] {
-        assert_eq!(restarts(&out, n), 1, "{}", events(&out));
+        assert_eq!(restarts(&out, n), 1, "{}", events_log(&out));
     }
-    let l = log(&out, "leader");
+    let l = node_log(&out, "leader");
     assert!(l.contains("joined the run at step") && l.contains("said_again"), "{l}");
     assert_eq!(s["distributed"]["plant_resumes"], 1, "{}", s["distributed"]["nodes"]);
 }
@@ -266,10 +255,15 @@ fn a_node_killed_while_another_is_held_down_is_restarted_meanwhile() {
     std::thread::sleep(Duration::from_millis(200));
     run.kill_together(&["follower_3"]);
     run.restarted("follower_3", 1);
-    assert_eq!(restarts(&out, "follower_2"), 0, "follower 2 is held: {}", events(&out));
+    assert_eq!(
+        restarts(&out, "follower_2"),
+        0,
+        "follower 2 is held: {}",
+        events_log(&out)
+    );
     kill_agent(&out, "follower_2", Some("--release"));
     run.finish_exact();
-    assert_eq!(restarts(&out, "follower_2"), 1, "{}", events(&out));
+    assert_eq!(restarts(&out, "follower_2"), 1, "{}", events_log(&out));
 }
 
 #[test]
@@ -286,12 +280,12 @@ fn a_restarted_follower_whose_out_neighbour_is_still_dead_rejoins() {
     std::thread::sleep(Duration::from_secs(9));
     kill_agent(&out, "follower_3", Some("--release"));
     run.finish_exact();
-    let l2 = log(&out, "follower_2");
+    let l2 = node_log(&out, "follower_2");
     assert!(l2.contains("rejoining the run without them"), "{l2}");
     assert!(
-        !events(&out).lines().any(|l| l.ends_with(" rc=1")),
+        !events_log(&out).lines().any(|l| l.ends_with(" rc=1")),
         "a node failed: {}",
-        events(&out)
+        events_log(&out)
     );
 }
 
@@ -310,7 +304,7 @@ fn a_killed_group_restarts_each_of_its_followers_from_its_checkpoint() {
     let s = run.finish_exact();
     let out = run.out();
     for (g, members, resumes) in [("followers_1-2", [1, 2], 2), ("followers_3-4", [3, 4], 1)] {
-        let l = log(&out, g);
+        let l = node_log(&out, g);
         for j in members {
             assert_eq!(resumed(&l, j), resumes, "follower {j} in {g}:\n{l}");
             // a process killed -9 reports nothing: the last life's report

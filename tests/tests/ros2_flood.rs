@@ -63,11 +63,9 @@ fn a_hostile_rclpy_flood_is_rejected_counted_and_changes_nothing() {
         // it stops by itself once it has seen the run's last step; SIGINT only if it did not
         // (a SIGINT in its shutdown, after rclpy has given the signal back, killed it: CI of
         // 8d490ec, "flood failed" with nothing on its stderr)
-        let since = std::time::Instant::now();
-        while flood.child.try_wait().unwrap().is_none() && since.elapsed() < Duration::from_secs(30) {
-            std::thread::sleep(Duration::from_millis(50));
+        if flood.ended_within(Duration::from_secs(30)).is_none() {
+            flood.interrupt();
         }
-        flood.interrupt();
         let st = flood.wait_timeout(Duration::from_secs(60));
         assert!(st.success(), "the flood failed: {st}");
         let sent = read_json(&fj);

@@ -263,7 +263,7 @@ fn a_secured_killed_follower_authenticates_again_and_the_run_stays_exact() {
         "launch.sh --secure --restart {st}:\n{}",
         launch_output(&out)
     );
-    let ev = std::fs::read_to_string(out.join("run/events.log")).unwrap();
+    let ev = events_log(&out);
     assert!(
         ev.contains("restart follower_3") && ev.contains("restart plant"),
         "{ev}"

@@ -54,21 +54,15 @@ fn a_soak_with_every_fault_kind_completes_with_every_row_and_back_in_the_band() 
         .stderr(Stdio::from(std::fs::File::create(&se).unwrap()));
     let started = Instant::now();
     let mut soak = Group::spawn("soak.sh", cmd, domain(BASE));
-    let status = loop {
-        if let Some(s) = soak.child.try_wait().expect("try_wait") {
-            break s;
-        }
-        if started.elapsed() > LIMIT {
-            soak.kill();
-            panic!(
-                "soak.sh did not finish within {LIMIT:?}; its progress:\n{}\nlaunch.sh:\n{}\n\
-                 --- soak.log (kill_agent.sh, drop_link.sh) ---\n{}",
-                read(&se),
-                read(&out.join("launch.log")),
-                read(&out.join("soak.log"))
-            );
-        }
-        std::thread::sleep(Duration::from_millis(100));
+    let Some(status) = soak.ended_within(LIMIT) else {
+        soak.kill();
+        panic!(
+            "soak.sh did not finish within {LIMIT:?}; its progress:\n{}\nlaunch.sh:\n{}\n\
+             --- soak.log (kill_agent.sh, drop_link.sh) ---\n{}",
+            read(&se),
+            read(&out.join("launch.log")),
+            read(&out.join("soak.log"))
+        );
     };
     let took = started.elapsed();
     eprintln!("soak.sh: {status} after {took:.1?}");

@@ -80,10 +80,6 @@ impl Run {
     }
 }
 
-pub fn log(out: &Path, name: &str) -> String {
-    std::fs::read_to_string(out.join("logs").join(format!("{name}.log"))).unwrap_or_default()
-}
-
 /// The missing step ranges of `topic` in the record (inclusive).
 pub fn missing_ranges(s: &Value, topic: &str) -> Vec<(u64, u64)> {
     let m = s["distributed"]["missing"].as_array().unwrap();
@@ -142,19 +138,6 @@ pub fn crash_outage(
         "{topic}: outage ends before the release at 3500: {a}..={b}"
     );
     (a, b)
-}
-
-/// The plant's step in events.log's line of `name`'s first exit: launch.sh writes the plant's
-/// progress into it when it sees the exit.
-pub fn step_at_exit(out: &Path, name: &str) -> u64 {
-    let ev = std::fs::read_to_string(out.join("run/events.log")).unwrap_or_default();
-    let exit = format!(" exit {name} ");
-    ev.lines()
-        .find(|l| l.contains(&exit))
-        .and_then(|l| l.split("step=").nth(1))
-        .and_then(|t| t.split_whitespace().next())
-        .and_then(|t| t.parse().ok())
-        .unwrap_or_else(|| panic!("no exit of {name} with a step in events.log:\n{ev}"))
 }
 
 /// Columns of `name` prefix (e.g. "f3_") in the header.
