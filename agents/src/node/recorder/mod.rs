@@ -3,7 +3,7 @@
 //! once; what never arrived is reported as missing, never interpolated. Rows are written in
 //! step order as they complete, and flushed as it goes.
 
-use crate::protocol::recorder::{CloseReason, RecorderAction, RecorderEvent, RecorderMachine, Sample};
+use crate::protocol::recorder::{BagTail, CloseReason, RecorderAction, RecorderEvent, RecorderMachine, Sample};
 use crate::record::{output, RunResult};
 use crate::scenario::Scenario;
 use futures::stream::{select_all, Stream, StreamExt};
@@ -29,7 +29,8 @@ pub use csv::CsvStream;
 /// only the bag keeps (as CDR, with its stamp in ns where it has one).
 enum Arrival {
     Record(RecorderEvent),
-    Bag(BagTopic, Option<u64>, Vec<u8>),
+    /// The topic, the stamp (ns) and step where the message has them, the CDR.
+    Bag(BagTopic, Option<u64>, Option<u64>, Vec<u8>),
     Undecodable(BagTopic),
 }
 
@@ -118,19 +119,19 @@ impl Subscriptions {
             let (st, ct) = (TopicId::FollowerState(j + 1), TopicId::FollowerControl(j + 1));
             let s = prov.gate(self.state[j as usize].async_stream(), &st.name(), &node);
             streams.push(
-                s.map(move |r| for_bag(r, BagTopic::Run(st), |m| Some(&m.stamp)))
+                s.map(move |r| for_bag(r, BagTopic::Run(st), |m| Some((&m.stamp, m.step))))
                     .boxed(),
             );
             let c = prov.gate(self.control[j as usize].async_stream(), &ct.name(), &node);
             streams.push(
-                c.map(move |r| for_bag(r, BagTopic::Run(ct), |m| Some(&m.stamp)))
+                c.map(move |r| for_bag(r, BagTopic::Run(ct), |m| Some((&m.stamp, m.step))))
                     .boxed(),
             );
         }
         let clock = prov.gate(self.clock.async_stream(), topics::CLOCK, &plant);
         streams.push(
             clock
-                .map(|r| for_bag(r, BagTopic::Run(TopicId::Clock), |m| Some(&m.clock)))
+                .map(|r| for_bag(r, BagTopic::Run(TopicId::Clock), |m| Some((&m.clock, u64::MAX))))
                 .boxed(),
         );
         // any node's: every node publishes its own
@@ -140,11 +141,12 @@ impl Subscriptions {
     }
 }
 
-/// A sample only the bag keeps, re-encoded as the CDR it came as; `stamp` is its sim time.
+/// A sample only the bag keeps, re-encoded as the CDR it came as; `stamp` is its sim time
+/// and its step (`u64::MAX`: none).
 fn for_bag<M: serde::Serialize>(
     r: ReadResult<(M, MessageInfo)>,
     topic: BagTopic,
-    stamp: impl Fn(&M) -> Option<&mas_msgs::Time>,
+    stamp: impl Fn(&M) -> Option<(&mas_msgs::Time, u64)>,
 ) -> Arrival {
     let Ok((m, _)) = r else {
         return Arrival::Undecodable(topic);
@@ -152,8 +154,14 @@ fn for_bag<M: serde::Serialize>(
     let Ok(bytes) = mas_msgs::cdr::to_cdr_bytes(&m) else {
         return Arrival::Undecodable(topic);
     };
-    let ns = stamp(&m).map(|t| u64::try_from(t.to_nanos()).unwrap_or(0));
-    Arrival::Bag(topic, ns, bytes)
+    let (ns, step) = match stamp(&m) {
+        Some((t, k)) => (
+            Some(u64::try_from(t.to_nanos()).unwrap_or(0)),
+            (k != u64::MAX).then_some(k),
+        ),
+        None => (None, None),
+    };
+    Arrival::Bag(topic, ns, step, bytes)
 }
 
 /// Runs the recorder until every row is complete or the run has gone quiet.
@@ -196,9 +204,13 @@ pub async fn run(
     let mut m = RecorderMachine::new(&sc, asm, csv.written());
     tracing::info!(out = %out.display(), steps = m.assembler().last() + 1, "recorder listening");
     let mut cores = mas_node::node::Yielder::new(nice);
-    drive(&mut m, &mut merged, &mut csv, &mut bag, &mut cores)
+    let mut tail = BagTail::new(sc.followers(), m.assembler().last());
+    let reason = drive(&mut m, &mut merged, &mut csv, (&mut bag, &mut tail), &mut cores)
         .await
         .map_err(csv_err)?;
+    if reason == CloseReason::Complete {
+        take_tail(&mut merged, &mut bag, &mut tail, m.straggle()).await;
+    }
     csv.finish(m.assembler()).map_err(csv_err)?;
     if nice > 0 {
         tracing::info!(
@@ -236,7 +248,7 @@ async fn drive(
     m: &mut RecorderMachine,
     events: &mut (impl Stream<Item = Arrival> + Unpin),
     csv: &mut CsvStream,
-    bag: &mut Bag,
+    (bag, tail): (&mut Bag, &mut BagTail),
     cores: &mut Yielder,
 ) -> std::io::Result<CloseReason> {
     loop {
@@ -275,11 +287,50 @@ async fn drive(
                 None => break RecorderEvent::TimedOut,
                 Some(None) => break RecorderEvent::StreamEnded,
                 Some(Some(Arrival::Record(ev))) => break ev,
-                Some(Some(Arrival::Bag(topic, stamp, bytes))) => bag.write(topic, stamp, &bytes),
+                Some(Some(Arrival::Bag(topic, stamp, step, bytes))) => {
+                    bag_only(bag, tail, (topic, stamp, step), &bytes)
+                }
                 Some(Some(Arrival::Undecodable(topic))) => bag.undecodable(topic),
             }
         };
         m.handle(ev);
+    }
+}
+
+/// A sample only the bag keeps, into it; the tail learns its step.
+fn bag_only(
+    bag: &mut Bag,
+    tail: &mut BagTail,
+    (topic, stamp, step): (BagTopic, Option<u64>, Option<u64>),
+    bytes: &[u8],
+) {
+    if let (BagTopic::Run(t), Some(k)) = (&topic, step) {
+        tail.saw(*t, k);
+    }
+    bag.write(topic, stamp, bytes);
+}
+
+/// Once the record is complete: the last step's samples only the bag keeps (every follower's
+/// state and control), queued or on their way, go into the bag too; for at most `limit`.
+/// Samples of the record that come meanwhile were written already.
+async fn take_tail(
+    events: &mut (impl Stream<Item = Arrival> + Unpin),
+    bag: &mut Bag,
+    tail: &mut BagTail,
+    limit: Duration,
+) {
+    let deadline = tokio::time::Instant::now() + limit;
+    while !tail.is_settled() {
+        match tokio::time::timeout_at(deadline, events.next()).await {
+            Ok(Some(Arrival::Bag(topic, stamp, step, bytes))) => bag_only(bag, tail, (topic, stamp, step), &bytes),
+            Ok(Some(Arrival::Undecodable(topic))) => bag.undecodable(topic),
+            Ok(Some(Arrival::Record(_))) => {}
+            Ok(None) | Err(_) => {
+                let owed: Vec<String> = tail.owed().map(|t| t.name()).collect();
+                tracing::warn!("the bag has no sample of the last step of {}", owed.join(", "));
+                return;
+            }
+        }
     }
 }
 
@@ -545,5 +596,85 @@ mod tests {
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 5);
         assert!(lines[3].contains(",,"), "missing cells are empty: {}", lines[3]);
+    }
+
+    /// follower j's state and control of `step`, as the bag-only streams hand them over
+    fn bag_only_of(j: u32, step: u64) -> [Arrival; 2] {
+        let s = st(step, j, vec![0.0, 0.0]);
+        let c = Control {
+            stamp: Time::ZERO,
+            step,
+            agent: j,
+            u: 0.5,
+        };
+        [
+            Arrival::Bag(
+                BagTopic::Run(TopicId::FollowerState(j)),
+                Some(0),
+                Some(step),
+                mas_msgs::cdr::to_cdr_bytes(&s).unwrap(),
+            ),
+            Arrival::Bag(
+                BagTopic::Run(TopicId::FollowerControl(j)),
+                Some(0),
+                Some(step),
+                mas_msgs::cdr::to_cdr_bytes(&c).unwrap(),
+            ),
+        ]
+    }
+
+    fn block_on<F: std::future::Future>(f: F) -> F::Output {
+        tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .build()
+            .unwrap()
+            .block_on(f)
+    }
+
+    #[test]
+    fn the_last_steps_bag_only_samples_queued_behind_the_complete_record_reach_the_bag() {
+        let sc = sc();
+        let dir = tempfile::tempdir().unwrap();
+        let mut bag = Bag::open(dir.path(), &sc, false);
+        let mut tail = BagTail::new(sc.followers(), 3);
+        // followers 1 and 2 sent theirs before the record completed
+        for j in 1..=2 {
+            for a in bag_only_of(j, 3) {
+                let Arrival::Bag(t, ns, k, b) = a else { unreachable!() };
+                bag_only(&mut bag, &mut tail, (t, ns, k), &b);
+            }
+        }
+        // 3 and 4 after it, a record sample between them, and one more sample behind them all
+        let mut queued: Vec<Arrival> = bag_only_of(3, 3).into();
+        queued.push(Arrival::Record(RecorderEvent::TimedOut));
+        queued.extend(bag_only_of(4, 3));
+        queued.push(Arrival::Undecodable(BagTopic::ParameterEvents));
+        let mut events = futures::stream::iter(queued).chain(futures::stream::pending());
+        block_on(take_tail(&mut events, &mut bag, &mut tail, Duration::from_secs(60)));
+        assert!(tail.is_settled(), "owed: {:?}", tail.owed().collect::<Vec<_>>());
+        assert!(
+            matches!(events.next().now_or_never(), Some(Some(Arrival::Undecodable(_)))),
+            "took past the last owed sample"
+        );
+        let info = bag.finish();
+        for j in 1..=4 {
+            for t in [format!("/follower_{j}/state"), format!("/follower_{j}/control")] {
+                assert_eq!(info["topics"][&t], 1, "{t}: {info}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_tail_that_never_comes_is_waited_for_no_longer_than_the_limit() {
+        let sc = sc();
+        let dir = tempfile::tempdir().unwrap();
+        let mut bag = Bag::open(dir.path(), &sc, false);
+        let mut tail = BagTail::new(sc.followers(), 3);
+        let mut events = futures::stream::iter(bag_only_of(2, 3)).chain(futures::stream::pending());
+        let since = std::time::Instant::now();
+        block_on(take_tail(&mut events, &mut bag, &mut tail, Duration::from_millis(50)));
+        assert!(since.elapsed() >= Duration::from_millis(50));
+        assert_eq!(tail.owed().count(), 6, "{:?}", tail.owed().collect::<Vec<_>>());
+        assert_eq!(bag.finish()["topics"]["/follower_2/control"], 1);
     }
 }

@@ -12,8 +12,11 @@ use mas_node::timing::TimingSpec;
 use std::collections::VecDeque;
 use std::time::Duration;
 
+mod tail;
 #[cfg(test)]
 mod tests;
+
+pub use tail::BagTail;
 
 /// One part of a row, from its owner's writer.
 #[derive(Debug, Clone, PartialEq)]
@@ -162,6 +165,11 @@ impl RecorderMachine {
     }
 
     /// How long to wait for the next event at most; then [`RecorderEvent::TimedOut`].
+    /// How long a sample of the last step may still come once a measurement of it is in.
+    pub fn straggle(&self) -> Duration {
+        self.waits.straggle
+    }
+
     pub fn wait(&self) -> Duration {
         match (self.any, self.newest) {
             (_, Some(k)) if k >= self.asm.last() => self.waits.straggle,
