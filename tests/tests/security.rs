@@ -246,8 +246,8 @@ fn a_secured_killed_follower_authenticates_again_and_the_run_stays_exact() {
         &["--secure", ks.to_str().unwrap(), "--restart", "--set", "timing.t_end=4"],
         d,
         // RustDDS's errors and its endpoints' matches, named by a failed comparison
-        // (systest::misses_context): CI lost 33 and 151 controller states of the restarted
-        // follower after its restart, never seen here
+        // (systest::misses_context): CI lost 8, 33 and 151 controller states of the restarted
+        // follower after its restart (RustDDS patch 27)
         &[(
             "RUST_LOG",
             "info,rustdds=error,rustdds::rtps::writer=info,rustdds::rtps::reader=info,ros2_client=error",
