@@ -119,19 +119,19 @@ impl Subscriptions {
             let (st, ct) = (TopicId::FollowerState(j + 1), TopicId::FollowerControl(j + 1));
             let s = prov.gate(self.state[j as usize].async_stream(), &st.name(), &node);
             streams.push(
-                s.map(move |r| for_bag(r, BagTopic::Run(st), |m| Some((&m.stamp, m.step))))
+                s.map(move |r| for_bag(r, BagTopic::Run(st), |m| Some((&m.stamp, Some(m.step)))))
                     .boxed(),
             );
             let c = prov.gate(self.control[j as usize].async_stream(), &ct.name(), &node);
             streams.push(
-                c.map(move |r| for_bag(r, BagTopic::Run(ct), |m| Some((&m.stamp, m.step))))
+                c.map(move |r| for_bag(r, BagTopic::Run(ct), |m| Some((&m.stamp, Some(m.step)))))
                     .boxed(),
             );
         }
         let clock = prov.gate(self.clock.async_stream(), topics::CLOCK, &plant);
         streams.push(
             clock
-                .map(|r| for_bag(r, BagTopic::Run(TopicId::Clock), |m| Some((&m.clock, u64::MAX))))
+                .map(|r| for_bag(r, BagTopic::Run(TopicId::Clock), |m| Some((&m.clock, None))))
                 .boxed(),
         );
         // any node's: every node publishes its own
@@ -142,11 +142,11 @@ impl Subscriptions {
 }
 
 /// A sample only the bag keeps, re-encoded as the CDR it came as; `stamp` is its sim time
-/// and its step (`u64::MAX`: none).
+/// and its step where it has one.
 fn for_bag<M: serde::Serialize>(
     r: ReadResult<(M, MessageInfo)>,
     topic: BagTopic,
-    stamp: impl Fn(&M) -> Option<(&mas_msgs::Time, u64)>,
+    stamp: impl Fn(&M) -> Option<(&mas_msgs::Time, Option<u64>)>,
 ) -> Arrival {
     let Ok((m, _)) = r else {
         return Arrival::Undecodable(topic);
@@ -155,10 +155,7 @@ fn for_bag<M: serde::Serialize>(
         return Arrival::Undecodable(topic);
     };
     let (ns, step) = match stamp(&m) {
-        Some((t, k)) => (
-            Some(u64::try_from(t.to_nanos()).unwrap_or(0)),
-            (k != u64::MAX).then_some(k),
-        ),
+        Some((t, k)) => (Some(u64::try_from(t.to_nanos()).unwrap_or(0)), k),
         None => (None, None),
     };
     Arrival::Bag(topic, ns, step, bytes)
@@ -312,7 +309,7 @@ fn bag_only(
 
 /// Once the record is complete: the last step's samples only the bag keeps (every follower's
 /// state and control), queued or on their way, go into the bag too; for at most `limit`.
-/// Samples of the record that come meanwhile were written already.
+/// A sample of the record that comes meanwhile repeats one it holds (every row is complete).
 async fn take_tail(
     events: &mut (impl Stream<Item = Arrival> + Unpin),
     bag: &mut Bag,
@@ -623,6 +620,12 @@ mod tests {
         ]
     }
 
+    /// A bag in `dir` for the test scenario and its tail for a record of steps 0..=3.
+    fn bag_and_tail(dir: &std::path::Path) -> (Bag, BagTail) {
+        let sc = sc();
+        (Bag::open(dir, &sc, false), BagTail::new(sc.followers(), 3))
+    }
+
     fn block_on<F: std::future::Future>(f: F) -> F::Output {
         tokio::runtime::Builder::new_current_thread()
             .enable_time()
@@ -633,10 +636,8 @@ mod tests {
 
     #[test]
     fn the_last_steps_bag_only_samples_queued_behind_the_complete_record_reach_the_bag() {
-        let sc = sc();
         let dir = tempfile::tempdir().unwrap();
-        let mut bag = Bag::open(dir.path(), &sc, false);
-        let mut tail = BagTail::new(sc.followers(), 3);
+        let (mut bag, mut tail) = bag_and_tail(dir.path());
         // followers 1 and 2 sent theirs before the record completed
         for j in 1..=2 {
             for a in bag_only_of(j, 3) {
@@ -666,10 +667,8 @@ mod tests {
 
     #[test]
     fn a_tail_that_never_comes_is_waited_for_no_longer_than_the_limit() {
-        let sc = sc();
         let dir = tempfile::tempdir().unwrap();
-        let mut bag = Bag::open(dir.path(), &sc, false);
-        let mut tail = BagTail::new(sc.followers(), 3);
+        let (mut bag, mut tail) = bag_and_tail(dir.path());
         let mut events = futures::stream::iter(bag_only_of(2, 3)).chain(futures::stream::pending());
         let since = std::time::Instant::now();
         block_on(take_tail(&mut events, &mut bag, &mut tail, Duration::from_millis(50)));

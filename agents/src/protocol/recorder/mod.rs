@@ -164,12 +164,12 @@ impl RecorderMachine {
         m
     }
 
-    /// How long to wait for the next event at most; then [`RecorderEvent::TimedOut`].
     /// How long a sample of the last step may still come once a measurement of it is in.
     pub fn straggle(&self) -> Duration {
         self.waits.straggle
     }
 
+    /// How long to wait for the next event at most; then [`RecorderEvent::TimedOut`].
     pub fn wait(&self) -> Duration {
         match (self.any, self.newest) {
             (_, Some(k)) if k >= self.asm.last() => self.waits.straggle,
